@@ -1,0 +1,2 @@
+//! ROBUST ground segment.
+#![warn(missing_docs)]

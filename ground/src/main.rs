@@ -1,0 +1,22 @@
+//! `ground`: the ROBUST ground segment command line.
+//!
+//! Each subcommand lives in the module that owns its stage; this file only dispatches.
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+
+/// ROBUST ground segment: calibration, terrain model, path planning, link daemon and demo.
+#[derive(Parser)]
+#[command(version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    match cli.command {}
+}

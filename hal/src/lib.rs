@@ -1,0 +1,4 @@
+//! Hardware traits of the ROBUST lander.
+#![no_std]
+#![forbid(unsafe_code)]
+#![warn(missing_docs)]

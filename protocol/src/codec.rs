@@ -1,0 +1,1 @@
+//! Lossless image codec (placeholder until the codec lands).

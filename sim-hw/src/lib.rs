@@ -1,0 +1,2 @@
+//! Simulated ROBUST hardware and planetary site.
+#![warn(missing_docs)]
