@@ -1,2 +1,5 @@
-//! ROBUST ground segment.
+//! ROBUST ground segment (DESIGN section 6): the link daemon and mission archive, and the vision
+//! pipeline from survey images to calibration, terrain model and rover path. Each stage is a
+//! module with typed inputs and outputs, usable from the CLI on files and from the daemon.
 #![warn(missing_docs)]
+pub mod image;
