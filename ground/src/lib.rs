@@ -3,3 +3,5 @@
 //! module with typed inputs and outputs, usable from the CLI on files and from the daemon.
 #![warn(missing_docs)]
 pub mod image;
+pub mod dem_raster;
+pub mod geotiff;
