@@ -5,3 +5,4 @@
 pub mod image;
 pub mod dem_raster;
 pub mod geotiff;
+pub mod head;
