@@ -2,7 +2,6 @@
 //! pipeline from survey images to calibration, terrain model and rover path. Each stage is a
 //! module with typed inputs and outputs, usable from the CLI on files and from the daemon.
 #![warn(missing_docs)]
-pub mod image;
 pub mod dem_raster;
 pub mod geotiff;
-pub mod head;
+pub mod image;
