@@ -2,6 +2,7 @@
 //! pipeline from survey images to calibration, terrain model and rover path. Each stage is a
 //! module with typed inputs and outputs, usable from the CLI on files and from the daemon.
 #![warn(missing_docs)]
+pub mod archive;
 pub mod dem_raster;
 pub mod geotiff;
 pub mod image;

@@ -1,0 +1,176 @@
+//! Telecommands in the archive: the anti-replay counter and every command sent with its fate.
+//!
+//! The counter is the one number the ground must never repeat (the lander rejects a counter it
+//! has seen), so [`Archive::next_command_counter`] commits the increment durably *before* the
+//! caller builds and sends the packet: a crash after it only skips a value.
+
+use rusqlite::{OptionalExtension, params};
+
+use super::{Archive, ArchiveError, db_err, unix_now};
+
+/// What became of a telecommand.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CommandStatus {
+    /// Sent, no acknowledgement yet.
+    Pending,
+    /// The lander accepted it.
+    Accepted,
+    /// The lander rejected it (the reason is in the record).
+    Rejected,
+    /// Every attempt went unanswered.
+    TimedOut,
+}
+
+impl CommandStatus {
+    fn as_str(self) -> &'static str {
+        match self {
+            CommandStatus::Pending => "pending",
+            CommandStatus::Accepted => "accepted",
+            CommandStatus::Rejected => "rejected",
+            CommandStatus::TimedOut => "timed_out",
+        }
+    }
+
+    fn parse(s: &str) -> Self {
+        match s {
+            "accepted" => CommandStatus::Accepted,
+            "rejected" => CommandStatus::Rejected,
+            "timed_out" => CommandStatus::TimedOut,
+            _ => CommandStatus::Pending,
+        }
+    }
+}
+
+/// One telecommand as archived.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CommandRecord {
+    /// Its anti-replay counter (unique).
+    pub counter: u32,
+    /// The message name.
+    pub kind: String,
+    /// The message, decoded, as JSON.
+    pub body: serde_json::Value,
+    /// The packet bytes as sent (header, payload, tag, CRC).
+    pub raw: Vec<u8>,
+    /// Times it was sent.
+    pub attempts: u32,
+    /// Its fate so far.
+    pub status: CommandStatus,
+    /// The lander's rejection reason, or why the ground gave up.
+    pub reason: Option<String>,
+}
+
+const COUNTER_KEY: &str = "last_command_counter";
+
+impl Archive {
+    /// Reserves the next anti-replay counter (strictly above every counter this archive ever
+    /// handed out) and commits it durably before returning it.
+    pub fn next_command_counter(&mut self) -> Result<u32, ArchiveError> {
+        self.transaction(true, |tx| {
+            let last: Option<String> = tx
+                .query_row(
+                    "SELECT value FROM meta WHERE key = ?1",
+                    params![COUNTER_KEY],
+                    |r| r.get(0),
+                )
+                .optional()
+                .map_err(|e| db_err(tx, e))?;
+            let last = last.and_then(|v| v.parse::<u32>().ok()).unwrap_or(0);
+            let next = last.checked_add(1).ok_or(ArchiveError::CounterExhausted)?;
+            tx.execute(
+                "INSERT OR REPLACE INTO meta (key, value) VALUES (?1, ?2)",
+                params![COUNTER_KEY, next.to_string()],
+            )
+            .map_err(|e| db_err(tx, e))?;
+            Ok(next)
+        })
+    }
+
+    /// Records that the telecommand with `counter` was sent for the first time.
+    pub fn record_command_sent(
+        &mut self,
+        counter: u32,
+        kind: &str,
+        body: &serde_json::Value,
+        raw: &[u8],
+    ) -> Result<(), ArchiveError> {
+        self.transaction(true, |tx| {
+            tx.execute(
+                "INSERT INTO commands (counter, kind, body, raw, first_sent_unix_s, attempts, status)
+                 VALUES (?1, ?2, ?3, ?4, ?5, 1, 'pending')",
+                params![counter, kind, body.to_string(), raw, unix_now()],
+            )
+            .map_err(|e| db_err(tx, e))
+            .map(drop)
+        })
+    }
+
+    /// Records one more attempt at sending the telecommand `counter`.
+    pub fn record_command_retry(&self, counter: u32) -> Result<(), ArchiveError> {
+        self.db(|c| {
+            c.execute(
+                "UPDATE commands SET attempts = attempts + 1 WHERE counter = ?1",
+                params![counter],
+            )
+            .map(drop)
+        })
+    }
+
+    /// Records the fate of telecommand `counter`. A command already accepted or rejected keeps
+    /// its first answer (a late duplicate acknowledgement changes nothing).
+    pub fn record_command_outcome(
+        &mut self,
+        counter: u32,
+        status: CommandStatus,
+        reason: Option<&str>,
+    ) -> Result<(), ArchiveError> {
+        self.transaction(true, |tx| {
+            tx.execute(
+                "UPDATE commands SET status = ?2, reason = ?3, acked_unix_s = ?4
+                 WHERE counter = ?1 AND status IN ('pending', 'timed_out')",
+                params![counter, status.as_str(), reason, unix_now()],
+            )
+            .map_err(|e| db_err(tx, e))
+            .map(drop)
+        })
+    }
+
+    /// Every telecommand, in counter order.
+    pub fn commands(&self) -> Result<Vec<CommandRecord>, ArchiveError> {
+        type Row = (u32, String, String, Vec<u8>, u32, String, Option<String>);
+        let rows: Vec<Row> = self.db(|c| {
+            let mut stmt = c.prepare(
+                "SELECT counter, kind, body, raw, attempts, status, reason FROM commands
+                 ORDER BY counter",
+            )?;
+            let rows = stmt.query_map([], |r| {
+                Ok((
+                    r.get(0)?,
+                    r.get(1)?,
+                    r.get(2)?,
+                    r.get(3)?,
+                    r.get(4)?,
+                    r.get(5)?,
+                    r.get(6)?,
+                ))
+            })?;
+            rows.collect()
+        })?;
+        rows.into_iter()
+            .map(|(counter, kind, body, raw, attempts, status, reason)| {
+                Ok(CommandRecord {
+                    counter,
+                    kind,
+                    body: serde_json::from_str(&body).map_err(|source| ArchiveError::Json {
+                        what: "command body",
+                        source,
+                    })?,
+                    raw,
+                    attempts,
+                    status: CommandStatus::parse(&status),
+                    reason,
+                })
+            })
+            .collect()
+    }
+}
