@@ -1,0 +1,481 @@
+//! LED spots from an on/off image pair (paper section 1.2: "differencing the images with the LEDs
+//! turned on with background images yields the coordinates of the LEDs").
+//!
+//! The difference `on − off` over a region of interest cancels the terrain, the sun and any fixed
+//! hot pixel; what remains is the LEDs, noise, and whatever changed between the two exposures (a
+//! reflection of an LED on a rock, say, which the pose fit rejects later). The noise is measured
+//! on the difference itself (median absolute deviation via a fixed histogram), the threshold is a
+//! multiple of it, and spots are the 8-connected components above it, found in one pass over the
+//! rows with a bounded union-find table, each with its intensity-weighted sub-pixel centroid and
+//! the centroid's standard deviation under the measured noise. Memory: a few kilobytes of stack,
+//! independent of the region's size.
+
+use hal::Roi;
+use heapless::Vec;
+
+/// Most spots reported from one image (the strongest are kept).
+pub const MAX_SPOTS: usize = 16;
+/// Most connected-component labels in one region; more means the region is cluttered.
+pub const MAX_LABELS: usize = 96;
+/// Most above-threshold runs in one row.
+pub const MAX_RUNS_PER_ROW: usize = 48;
+/// Bins of the |difference| histogram used to measure the noise.
+pub const NOISE_HISTOGRAM_BINS: usize = 512;
+/// Normal-distribution factor from median absolute deviation to standard deviation.
+const MAD_TO_SIGMA: f32 = 1.4826;
+/// Smallest centroid standard deviation reported, pixels (quantisation and model error).
+pub const MIN_CENTROID_SIGMA_PX: f32 = 0.02;
+
+/// How spots are told from noise.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SpotParams {
+    /// Threshold as a multiple of the measured noise standard deviation.
+    pub k_sigma: f32,
+    /// Smallest threshold in grey levels, whatever the noise.
+    pub min_threshold: f32,
+    /// Smallest spot, pixels.
+    pub min_pixels: u32,
+    /// Largest spot, pixels.
+    pub max_pixels: u32,
+}
+
+impl Default for SpotParams {
+    fn default() -> Self {
+        Self {
+            k_sigma: 6.0,
+            min_threshold: 4.0,
+            min_pixels: 1,
+            max_pixels: 4000,
+        }
+    }
+}
+
+/// One LED spot in an image.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Spot {
+    /// Sub-pixel column of the centroid, full-image pixels.
+    pub u: f32,
+    /// Sub-pixel row of the centroid, full-image pixels.
+    pub v: f32,
+    /// Sum of the difference over the spot, grey levels.
+    pub flux: f32,
+    /// Number of pixels above the threshold.
+    pub pixels: u32,
+    /// Standard deviation of the centroid under the measured noise, pixels (each axis).
+    pub sigma_px: f32,
+}
+
+/// Why no spots could be extracted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SpotError {
+    /// A buffer is shorter than the region.
+    BufferTooShort,
+    /// More components than [`MAX_LABELS`] or runs than [`MAX_RUNS_PER_ROW`] in a row: the
+    /// difference is not a few LEDs (the scene changed, or the threshold is far too low).
+    Cluttered,
+}
+
+/// The spots found in one region, and the noise they were judged against.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SpotList {
+    /// Spots, strongest first.
+    pub spots: Vec<Spot, MAX_SPOTS>,
+    /// Measured noise of the difference, grey levels (1 σ).
+    pub noise_sigma: f32,
+    /// Threshold used, grey levels.
+    pub threshold: f32,
+}
+
+/// The noise standard deviation of `on − off`, from the median absolute difference.
+pub fn difference_noise(on: &[u16], off: &[u16]) -> f32 {
+    let mut histogram = [0u32; NOISE_HISTOGRAM_BINS];
+    let mut n = 0u32;
+    for (a, b) in on.iter().zip(off.iter()) {
+        let d = (i32::from(*a) - i32::from(*b)).unsigned_abs() as usize;
+        let bin = d.min(NOISE_HISTOGRAM_BINS - 1);
+        if let Some(h) = histogram.get_mut(bin) {
+            *h = h.saturating_add(1);
+        }
+        n = n.saturating_add(1);
+    }
+    if n == 0 {
+        return 0.0;
+    }
+    // Median of |d| with linear interpolation inside the bin (integer differences spread over
+    // [bin − 0.5, bin + 0.5)), so a noise of one grey level is not rounded to 0 or 1.
+    let half = n as f32 * 0.5;
+    let mut below = 0u32;
+    for (bin, &count) in histogram.iter().enumerate() {
+        let next = below.saturating_add(count);
+        if next as f32 >= half && count > 0 {
+            let within = (half - below as f32) / count as f32;
+            let lower = if bin == 0 { 0.0 } else { bin as f32 - 0.5 };
+            let width = if bin == 0 { 0.5 } else { 1.0 };
+            return MAD_TO_SIGMA * (lower + within * width);
+        }
+        below = next;
+    }
+    MAD_TO_SIGMA * NOISE_HISTOGRAM_BINS as f32
+}
+
+/// Running sums of one component.
+#[derive(Debug, Clone, Copy, Default)]
+struct Moments {
+    n: u32,
+    w: f32,
+    wx: f32,
+    wy: f32,
+    x: f32,
+    y: f32,
+    xx: f32,
+    yy: f32,
+}
+
+impl Moments {
+    fn add(&mut self, x: f32, y: f32, w: f32) {
+        self.n = self.n.saturating_add(1);
+        self.w += w;
+        self.wx += w * x;
+        self.wy += w * y;
+        self.x += x;
+        self.y += y;
+        self.xx += x * x;
+        self.yy += y * y;
+    }
+    fn merge(&mut self, o: &Moments) {
+        self.n = self.n.saturating_add(o.n);
+        self.w += o.w;
+        self.wx += o.wx;
+        self.wy += o.wy;
+        self.x += o.x;
+        self.y += o.y;
+        self.xx += o.xx;
+        self.yy += o.yy;
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Run {
+    start: u16,
+    end: u16,
+    label: u8,
+}
+
+/// Union-find over component labels with their moments.
+struct Components {
+    parent: [u8; MAX_LABELS],
+    moments: [Moments; MAX_LABELS],
+    used: usize,
+}
+
+impl Components {
+    fn new() -> Self {
+        Self {
+            parent: [0; MAX_LABELS],
+            moments: [Moments::default(); MAX_LABELS],
+            used: 0,
+        }
+    }
+    fn create(&mut self) -> Option<u8> {
+        let label = self.used;
+        let parent = self.parent.get_mut(label)?;
+        *parent = label as u8;
+        self.used += 1;
+        Some(label as u8)
+    }
+    fn root(&self, mut label: u8) -> u8 {
+        // Parents always point to a smaller or equal label, so this ends within MAX_LABELS steps.
+        for _ in 0..MAX_LABELS {
+            match self.parent.get(usize::from(label)) {
+                Some(&p) if p != label => label = p,
+                _ => break,
+            }
+        }
+        label
+    }
+    fn union(&mut self, a: u8, b: u8) -> u8 {
+        let (ra, rb) = (self.root(a), self.root(b));
+        if ra == rb {
+            return ra;
+        }
+        let (keep, gone) = if ra < rb { (ra, rb) } else { (rb, ra) };
+        let moved = self
+            .moments
+            .get(usize::from(gone))
+            .copied()
+            .unwrap_or_default();
+        if let Some(m) = self.moments.get_mut(usize::from(keep)) {
+            m.merge(&moved);
+        }
+        if let Some(p) = self.parent.get_mut(usize::from(gone)) {
+            *p = keep;
+        }
+        keep
+    }
+}
+
+/// Finds the LED spots in `roi` from the `on` and `off` exposures (row-major, `roi.width` a row).
+pub fn find_spots(
+    on: &[u16],
+    off: &[u16],
+    roi: Roi,
+    params: &SpotParams,
+) -> Result<SpotList, SpotError> {
+    let width = usize::from(roi.width);
+    let pixels = roi.pixels();
+    let (Some(on), Some(off)) = (on.get(..pixels), off.get(..pixels)) else {
+        return Err(SpotError::BufferTooShort);
+    };
+    let noise_sigma = difference_noise(on, off);
+    let threshold = (params.k_sigma * noise_sigma).max(params.min_threshold);
+    let mut components = Components::new();
+    let mut previous: Vec<Run, MAX_RUNS_PER_ROW> = Vec::new();
+    let mut current: Vec<Run, MAX_RUNS_PER_ROW> = Vec::new();
+    for (row, (on_row, off_row)) in on.chunks(width).zip(off.chunks(width)).enumerate() {
+        current.clear();
+        let mut run_start: Option<usize> = None;
+        // One extra step past the row end closes a run that touches the right edge.
+        for col in 0..=width {
+            let d = match (on_row.get(col), off_row.get(col)) {
+                (Some(a), Some(b)) => (i32::from(*a) - i32::from(*b)) as f32,
+                _ => f32::NEG_INFINITY,
+            };
+            let lit = d > threshold;
+            match (lit, run_start) {
+                (true, None) => run_start = Some(col),
+                (false, Some(start)) => {
+                    run_start = None;
+                    let label = label_run(&mut components, &previous, start, col)?;
+                    let root = components.root(label);
+                    if let Some(m) = components.moments.get_mut(usize::from(root)) {
+                        for x in start..col {
+                            let w = match (on_row.get(x), off_row.get(x)) {
+                                (Some(a), Some(b)) => (i32::from(*a) - i32::from(*b)) as f32,
+                                _ => 0.0,
+                            };
+                            m.add(x as f32, row as f32, w);
+                        }
+                    }
+                    current
+                        .push(Run {
+                            start: start as u16,
+                            end: col as u16,
+                            label: root,
+                        })
+                        .map_err(|_| SpotError::Cluttered)?;
+                }
+                _ => {}
+            }
+        }
+        core::mem::swap(&mut previous, &mut current);
+    }
+    let mut spots: Vec<Spot, MAX_SPOTS> = Vec::new();
+    for label in 0..components.used {
+        if components.root(label as u8) != label as u8 {
+            continue;
+        }
+        let Some(m) = components.moments.get(label) else {
+            continue;
+        };
+        if m.n < params.min_pixels || m.n > params.max_pixels || m.w <= 0.0 {
+            continue;
+        }
+        let cu = m.wx / m.w;
+        let cv = m.wy / m.w;
+        // Var(centroid) = σ² Σ (x − c)² / W², per axis; take the larger axis.
+        let n = m.n as f32;
+        let sxx = (m.xx - 2.0 * cu * m.x + n * cu * cu).max(0.0);
+        let syy = (m.yy - 2.0 * cv * m.y + n * cv * cv).max(0.0);
+        let sigma = noise_sigma * libm::sqrtf(sxx.max(syy)) / m.w;
+        let spot = Spot {
+            u: cu + f32::from(roi.x),
+            v: cv + f32::from(roi.y),
+            flux: m.w,
+            pixels: m.n,
+            sigma_px: sigma.max(MIN_CENTROID_SIGMA_PX),
+        };
+        insert_strongest(&mut spots, spot);
+    }
+    Ok(SpotList {
+        spots,
+        noise_sigma,
+        threshold,
+    })
+}
+
+/// Joins the run `[start, end)` to the components of the 8-connected runs above it; returns its
+/// label.
+fn label_run(
+    components: &mut Components,
+    previous: &[Run],
+    start: usize,
+    end: usize,
+) -> Result<u8, SpotError> {
+    let mut label: Option<u8> = None;
+    for run in previous {
+        // 8-connectivity: touching diagonally counts.
+        let touches = usize::from(run.start) <= end && start <= usize::from(run.end);
+        if touches {
+            label = Some(match label {
+                None => components.root(run.label),
+                Some(l) => components.union(l, run.label),
+            });
+        }
+    }
+    match label {
+        Some(l) => Ok(l),
+        None => components.create().ok_or(SpotError::Cluttered),
+    }
+}
+
+/// Keeps the `MAX_SPOTS` strongest spots, sorted by flux, strongest first.
+fn insert_strongest(spots: &mut Vec<Spot, MAX_SPOTS>, spot: Spot) {
+    let position = spots
+        .iter()
+        .position(|s| s.flux < spot.flux)
+        .unwrap_or(spots.len());
+    if spots.is_full() {
+        if position >= spots.len() {
+            return;
+        }
+        spots.pop();
+    }
+    // Cannot fail: there is room and position ≤ len.
+    let _ = spots.insert(position, spot);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Deterministic pseudo-random noise (xorshift), roughly uniform in ±amp.
+    fn noise(state: &mut u32, amp: f32) -> f32 {
+        *state ^= *state << 13;
+        *state ^= *state >> 17;
+        *state ^= *state << 5;
+        (*state as f32 / u32::MAX as f32 * 2.0 - 1.0) * amp
+    }
+
+    fn render(
+        width: u16,
+        height: u16,
+        spots: &[(f32, f32, f32)],
+        seed: u32,
+    ) -> [std::vec::Vec<u16>; 2] {
+        let mut s = seed;
+        let mut on = std::vec::Vec::new();
+        let mut off = std::vec::Vec::new();
+        for y in 0..height {
+            for x in 0..width {
+                let background = 800.0 + 200.0 * ((x as f32 * 0.3).sin() * (y as f32 * 0.2).cos());
+                let mut led = 0.0;
+                for &(u, v, a) in spots {
+                    let r2 = (x as f32 - u).powi(2) + (y as f32 - v).powi(2);
+                    led += a * (-r2 / (2.0 * 0.9f32.powi(2))).exp();
+                }
+                off.push((background + noise(&mut s, 3.0)).round() as u16);
+                on.push((background + led + noise(&mut s, 3.0)).round() as u16);
+            }
+        }
+        [on, off]
+    }
+
+    extern crate std;
+
+    #[test]
+    fn finds_gaussian_spots_within_a_twentieth_of_a_pixel() {
+        let roi = Roi {
+            x: 100,
+            y: 50,
+            width: 64,
+            height: 48,
+        };
+        let truth = [
+            (10.3, 12.7, 900.0),
+            (40.55, 30.2, 600.0),
+            (55.9, 40.05, 300.0),
+        ];
+        let [on, off] = render(roi.width, roi.height, &truth, 7);
+        let found = find_spots(&on, &off, roi, &SpotParams::default()).unwrap();
+        assert_eq!(found.spots.len(), 3, "{found:?}");
+        // Uniform ±3 noise, difference of two: σ = 3·√(2/3) ≈ 2.45.
+        assert!(
+            (found.noise_sigma - 2.45).abs() < 0.4,
+            "{}",
+            found.noise_sigma
+        );
+        for (spot, (u, v, _)) in found.spots.iter().zip(truth.iter()) {
+            let du = spot.u - (u + 100.0);
+            let dv = spot.v - (v + 50.0);
+            assert!(du.abs() < 0.05 && dv.abs() < 0.05, "{spot:?} vs {u},{v}");
+            assert!(spot.sigma_px < 0.05);
+        }
+    }
+
+    #[test]
+    fn a_static_hot_pixel_cancels_and_a_constant_scene_has_no_spots() {
+        let roi = Roi {
+            x: 0,
+            y: 0,
+            width: 32,
+            height: 32,
+        };
+        let [mut on, mut off] = render(32, 32, &[], 3);
+        on[100] = 4095;
+        off[100] = 4095;
+        let found = find_spots(&on, &off, roi, &SpotParams::default()).unwrap();
+        assert!(found.spots.is_empty());
+    }
+
+    #[test]
+    fn a_changed_scene_is_cluttered_not_a_panic() {
+        let roi = Roi {
+            x: 0,
+            y: 0,
+            width: 200,
+            height: 20,
+        };
+        let pixels = roi.pixels();
+        let off = std::vec![0u16; pixels];
+        // A checkerboard of lit pixels: many separate components.
+        let on: std::vec::Vec<u16> = (0..pixels)
+            .map(|i| {
+                if (i / 200 + i % 200) % 2 == 0 && (i / 200) % 3 == 0 {
+                    1000
+                } else {
+                    0
+                }
+            })
+            .collect();
+        assert_eq!(
+            find_spots(&on, &off, roi, &SpotParams::default()),
+            Err(SpotError::Cluttered)
+        );
+        assert_eq!(
+            find_spots(&on[..10], &off, roi, &SpotParams::default()),
+            Err(SpotError::BufferTooShort)
+        );
+    }
+
+    #[test]
+    fn a_u_shaped_spot_merges_into_one_component() {
+        let roi = Roi {
+            x: 0,
+            y: 0,
+            width: 8,
+            height: 4,
+        };
+        #[rustfmt::skip]
+        let on: [u16; 32] = [
+            0, 50, 0, 0, 0, 50, 0, 0,
+            0, 50, 0, 0, 0, 50, 0, 0,
+            0, 50, 0, 0, 0, 50, 0, 0,
+            0, 0, 50, 50, 50, 0, 0, 0,
+        ];
+        let off = [0u16; 32];
+        let found = find_spots(&on, &off, roi, &SpotParams::default()).unwrap();
+        assert_eq!(found.spots.len(), 1);
+        assert_eq!(found.spots[0].pixels, 9);
+        assert!((found.spots[0].u - 3.0).abs() < 1e-4);
+    }
+}

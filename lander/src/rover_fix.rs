@@ -1,0 +1,556 @@
+//! The rover pose from triangulated LED candidates (paper section 1.2).
+//!
+//! Candidates are 3-D points in S, one per left/right spot pairing that passed the epipolar test;
+//! some are not LEDs (a reflection, a hot pixel, a second bright spot, a wrong pairing). The fit
+//! finds which candidate is which LED of the known layout by hypothesise-and-verify: every pair of
+//! candidates whose 3-D distance matches the distance of a pair of layout LEDs gives a planar
+//! hypothesis (x, y, heading); the hypothesis explaining the most candidates wins. The winner is
+//! refined with a 3-D rigid fit (Kabsch) of the layout to its candidates, dropping the worst
+//! residual while it is past the outlier limit. Bounded: at most [`MAX_CANDIDATES`]² ×
+//! [`MAX_LEDS`]² hypotheses, each checked in `MAX_LEDS × MAX_CANDIDATES` steps.
+
+use heapless::Vec;
+use nalgebra::{Matrix3, Point3, Rotation3, Vector3};
+
+/// Most LEDs on the rover (the `hal` LED mask is 8 bits).
+pub const MAX_LEDS: usize = 8;
+/// Most candidate points considered in one fix.
+pub const MAX_CANDIDATES: usize = 16;
+/// Fewest LEDs a fix needs (a rigid 3-D pose needs three non-collinear points).
+pub const MIN_LEDS_FOR_FIX: usize = 3;
+/// Most distinct LED assignments refined in 3-D in one fix.
+pub const MAX_PROPOSALS: usize = 24;
+
+/// The known LED positions in the rover frame R (x forward, y left, z up), metres.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LedLayout {
+    /// One point per LED, in LED index order.
+    pub leds: Vec<Point3<f32>, MAX_LEDS>,
+}
+
+/// Why a layout was refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LayoutError {
+    /// Fewer than [`MIN_LEDS_FOR_FIX`] LEDs, or a coordinate that is not finite.
+    TooFewLeds,
+    /// All LEDs lie on one line: the heading about that line cannot be observed.
+    Collinear,
+}
+
+impl LedLayout {
+    /// Checks a layout: at least three finite, non-collinear LEDs.
+    pub fn new(leds: &[Point3<f32>]) -> Result<Self, LayoutError> {
+        let mut v = Vec::new();
+        for p in leds {
+            if !p.iter().all(|c| c.is_finite()) {
+                return Err(LayoutError::TooFewLeds);
+            }
+            v.push(*p).map_err(|_| LayoutError::TooFewLeds)?;
+        }
+        if v.len() < MIN_LEDS_FOR_FIX {
+            return Err(LayoutError::TooFewLeds);
+        }
+        let (Some(a), Some(b)) = (v.first(), v.get(1)) else {
+            return Err(LayoutError::TooFewLeds);
+        };
+        let ab = b - a;
+        let spread = v
+            .iter()
+            .map(|p| (p - a).cross(&ab).norm())
+            .fold(0.0, f32::max);
+        if spread < 1e-4 * ab.norm_squared().max(1e-6) {
+            return Err(LayoutError::Collinear);
+        }
+        Ok(Self { leds: v })
+    }
+}
+
+/// One triangulated LED candidate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Candidate {
+    /// Position in S, metres.
+    pub site: Point3<f32>,
+    /// Index of its left spot (a spot is used by at most one LED).
+    pub left_spot: u8,
+    /// Index of its right spot.
+    pub right_spot: u8,
+    /// Standard deviation of the position, metres (largest axis: along the line of sight).
+    pub sigma_m: f32,
+}
+
+/// Tolerances of the fit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FitParams {
+    /// A hypothesis explains a candidate closer than this to a transformed LED, metres.
+    pub match_tolerance_m: f32,
+    /// After the rigid fit, a candidate farther than this from its LED is an outlier, metres
+    /// (or farther than `outlier_k_sigma` of its own standard deviation, if that is larger).
+    pub outlier_limit_m: f32,
+    /// Outlier limit as a multiple of a candidate's standard deviation.
+    pub outlier_k_sigma: f32,
+}
+
+impl Default for FitParams {
+    fn default() -> Self {
+        Self {
+            match_tolerance_m: 0.15,
+            outlier_limit_m: 0.02,
+            outlier_k_sigma: 4.0,
+        }
+    }
+}
+
+/// A rover pose fix in S with its uncertainty.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RoverFix {
+    /// Origin of R (centre of the footprint on the ground) in S, metres.
+    pub position: Point3<f32>,
+    /// Heading: angle of R's x axis in S's xy-plane from S's x axis, radians, counter-clockwise.
+    pub heading: f32,
+    /// Pitch: rotation about R's y axis, right-handed (nose down positive), radians.
+    pub pitch: f32,
+    /// Roll: rotation about R's x axis, right-handed (left side up positive), radians.
+    pub roll: f32,
+    /// Standard deviation of x and y, metres.
+    pub sigma_position_m: f32,
+    /// Standard deviation of the heading, radians.
+    pub sigma_heading_rad: f32,
+    /// Root-mean-square distance of the used candidates from their LEDs, metres.
+    pub residual_rms_m: f32,
+    /// Bit `i` set when LED `i` was used.
+    pub leds_used: u8,
+}
+
+/// Why no fix came out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FixError {
+    /// Fewer than [`MIN_LEDS_FOR_FIX`] candidates match the layout.
+    TooFewLeds {
+        /// Number of LEDs matched.
+        matched: u8,
+    },
+    /// The rigid fit did not converge to a proper rotation.
+    Degenerate,
+}
+
+/// One LED-to-candidate assignment: `assignment[led] = Some(candidate index)`.
+type Assignment = [Option<u8>; MAX_LEDS];
+
+/// Fits the layout to the candidates.
+pub fn fit_rover(
+    layout: &LedLayout,
+    candidates: &[Candidate],
+    params: &FitParams,
+) -> Result<RoverFix, FixError> {
+    let candidates = candidates
+        .get(..candidates.len().min(MAX_CANDIDATES))
+        .unwrap_or(&[]);
+    // Distinct assignments proposed by the planar hypotheses, with how many LEDs each explains.
+    let mut proposals: Vec<(Assignment, usize), MAX_PROPOSALS> = Vec::new();
+    let mut best_count = 0usize;
+    for (a, ca) in candidates.iter().enumerate() {
+        for (b, cb) in candidates.iter().enumerate() {
+            if a == b || ca.left_spot == cb.left_spot || ca.right_spot == cb.right_spot {
+                continue;
+            }
+            let d_cand = (cb.site - ca.site).norm();
+            for (i, li) in layout.leds.iter().enumerate() {
+                for (j, lj) in layout.leds.iter().enumerate() {
+                    if i == j {
+                        continue;
+                    }
+                    let d_led = (lj - li).norm();
+                    if libm::fabsf(d_cand - d_led) > params.match_tolerance_m {
+                        continue;
+                    }
+                    // Planar hypothesis mapping LED i to candidate a and j's direction to b's.
+                    let heading = libm::atan2f(cb.site.y - ca.site.y, cb.site.x - ca.site.x)
+                        - libm::atan2f(lj.y - li.y, lj.x - li.x);
+                    let (s, c) = libm::sincosf(heading);
+                    let tx = ca.site.x - (c * li.x - s * li.y);
+                    let ty = ca.site.y - (s * li.x + c * li.y);
+                    let (assignment, count) =
+                        assign(layout, candidates, params, |p: &Point3<f32>| {
+                            (c * p.x - s * p.y + tx, s * p.x + c * p.y + ty)
+                        });
+                    if count < MIN_LEDS_FOR_FIX || count < best_count {
+                        continue;
+                    }
+                    if count > best_count {
+                        proposals.clear();
+                        best_count = count;
+                    }
+                    if !proposals.iter().any(|(p, _)| *p == assignment) {
+                        // A full list keeps the first proposals; later twins add nothing new.
+                        let _ = proposals.push((assignment, count));
+                    }
+                }
+            }
+        }
+    }
+    if best_count < MIN_LEDS_FOR_FIX {
+        return Err(FixError::TooFewLeds {
+            matched: best_count as u8,
+        });
+    }
+    // The planar hypotheses cannot see height, so a symmetric layout gives several proposals
+    // (a rectangle turned by 180°, say); the 3-D rigid fit tells them apart.
+    let mut best: Result<RoverFix, FixError> = Err(FixError::TooFewLeds { matched: 0 });
+    for (assignment, _) in proposals.iter() {
+        let fix = refine(layout, candidates, params, *assignment);
+        best = match (best, fix) {
+            (Ok(b), Ok(f)) => {
+                let (nb, nf) = (b.leds_used.count_ones(), f.leds_used.count_ones());
+                if nf > nb || (nf == nb && f.residual_rms_m < b.residual_rms_m) {
+                    Ok(f)
+                } else {
+                    Ok(b)
+                }
+            }
+            (Err(_), f) => f,
+            (b, Err(_)) => b,
+        };
+    }
+    best
+}
+
+/// Assigns each LED the nearest unused candidate (in the xy-plane) under a planar hypothesis;
+/// returns the assignment and how many LEDs it explains.
+fn assign(
+    layout: &LedLayout,
+    candidates: &[Candidate],
+    params: &FitParams,
+    site_xy_from_rover: impl Fn(&Point3<f32>) -> (f32, f32),
+) -> (Assignment, usize) {
+    let mut assignment: Assignment = [None; MAX_LEDS];
+    let mut used_left = 0u32;
+    let mut used_right = 0u32;
+    let mut count = 0;
+    let tol2 = params.match_tolerance_m * params.match_tolerance_m;
+    for (led, p) in layout.leds.iter().enumerate() {
+        let (x, y) = site_xy_from_rover(p);
+        let mut nearest: Option<(usize, f32)> = None;
+        for (k, c) in candidates.iter().enumerate() {
+            if used_left & bit(c.left_spot) != 0 || used_right & bit(c.right_spot) != 0 {
+                continue;
+            }
+            let d2 = (c.site.x - x) * (c.site.x - x) + (c.site.y - y) * (c.site.y - y);
+            if d2 < tol2 && nearest.is_none_or(|(_, best)| d2 < best) {
+                nearest = Some((k, d2));
+            }
+        }
+        if let (Some((k, _)), Some(slot)) = (nearest, assignment.get_mut(led)) {
+            *slot = Some(k as u8);
+            if let Some(c) = candidates.get(k) {
+                used_left |= bit(c.left_spot);
+                used_right |= bit(c.right_spot);
+            }
+            count += 1;
+        }
+    }
+    (assignment, count)
+}
+
+fn bit(index: u8) -> u32 {
+    1u32.checked_shl(u32::from(index)).unwrap_or(0)
+}
+
+/// Rigid 3-D fit of the assigned LEDs, dropping the worst outlier while one is past the limit.
+fn refine(
+    layout: &LedLayout,
+    candidates: &[Candidate],
+    params: &FitParams,
+    mut assignment: Assignment,
+) -> Result<RoverFix, FixError> {
+    for _ in 0..MAX_LEDS {
+        let (rotation, translation) = kabsch(layout, candidates, &assignment)?;
+        let fit = residuals(
+            layout,
+            candidates,
+            params,
+            &assignment,
+            &rotation,
+            &translation,
+        );
+        let (n, sum2, sigma2) = (fit.n, fit.sum2, fit.sigma2);
+        if n < MIN_LEDS_FOR_FIX {
+            return Err(FixError::TooFewLeds { matched: n as u8 });
+        }
+        if fit.max > 1.0 {
+            if n == MIN_LEDS_FOR_FIX {
+                return Err(FixError::TooFewLeds {
+                    matched: (n - 1) as u8,
+                });
+            }
+            // One bad point drags the whole fit, so its own residual need not be the largest:
+            // drop the LED whose removal leaves the best fit of the others.
+            let mut drop: Option<(usize, f32)> = None;
+            for led in 0..MAX_LEDS {
+                if assignment.get(led).copied().flatten().is_none() {
+                    continue;
+                }
+                let mut trial = assignment;
+                if let Some(slot) = trial.get_mut(led) {
+                    *slot = None;
+                }
+                let Ok((r, t)) = kabsch(layout, candidates, &trial) else {
+                    continue;
+                };
+                let worst = residuals(layout, candidates, params, &trial, &r, &t).max;
+                if drop.is_none_or(|(_, w)| worst < w) {
+                    drop = Some((led, worst));
+                }
+            }
+            match drop.and_then(|(led, _)| assignment.get_mut(led)) {
+                Some(slot) => *slot = None,
+                None => return Err(FixError::Degenerate),
+            }
+            continue;
+        }
+        let nf = n as f32;
+        let residual_rms = libm::sqrtf(sum2 / nf);
+        // Position: mean point error shrinks as 1/√n; the residual scatter bounds it from below.
+        let point_sigma = libm::sqrtf(sigma2 / nf).max(residual_rms);
+        let sigma_position = point_sigma / libm::sqrtf(nf);
+        // Heading: lateral error over the LEDs' spread about their centroid.
+        let mut centroid = Vector3::zeros();
+        let mut leds_used = 0u8;
+        for (led, slot) in assignment.iter().enumerate() {
+            if let (Some(_), Some(p)) = (slot, layout.leds.get(led)) {
+                centroid += p.coords;
+                leds_used |= 1u8.checked_shl(led as u32).unwrap_or(0);
+            }
+        }
+        centroid /= nf;
+        let mut spread2 = 0.0;
+        for (led, slot) in assignment.iter().enumerate() {
+            if let (Some(_), Some(p)) = (slot, layout.leds.get(led)) {
+                let d = p.coords - centroid;
+                spread2 += d.x * d.x + d.y * d.y;
+            }
+        }
+        let sigma_heading = point_sigma / libm::sqrtf(spread2.max(1e-6));
+        let m = rotation.matrix();
+        let heading = libm::atan2f(m[(1, 0)], m[(0, 0)]);
+        let pitch = -libm::asinf(m[(2, 0)].clamp(-1.0, 1.0));
+        let roll = libm::atan2f(m[(2, 1)], m[(2, 2)]);
+        return Ok(RoverFix {
+            position: Point3::from(translation),
+            heading,
+            pitch,
+            roll,
+            sigma_position_m: sigma_position,
+            sigma_heading_rad: sigma_heading,
+            residual_rms_m: residual_rms,
+            leds_used,
+        });
+    }
+    Err(FixError::Degenerate)
+}
+
+/// Residual statistics of a rigid fit over the assigned LEDs.
+struct Residuals {
+    /// Number of assigned LEDs.
+    n: usize,
+    /// Largest residual over its outlier limit (above 1: an outlier).
+    max: f32,
+    /// Sum of squared residuals, m².
+    sum2: f32,
+    /// Sum of the candidates' variances, m².
+    sigma2: f32,
+}
+
+fn residuals(
+    layout: &LedLayout,
+    candidates: &[Candidate],
+    params: &FitParams,
+    assignment: &Assignment,
+    rotation: &Rotation3<f32>,
+    translation: &Vector3<f32>,
+) -> Residuals {
+    let mut out = Residuals {
+        n: 0,
+        max: 0.0,
+        sum2: 0.0,
+        sigma2: 0.0,
+    };
+    for (led, slot) in assignment.iter().enumerate() {
+        let (Some(k), Some(p)) = (slot, layout.leds.get(led)) else {
+            continue;
+        };
+        let Some(c) = candidates.get(usize::from(*k)) else {
+            continue;
+        };
+        let r = (rotation * p.coords + translation - c.site.coords).norm();
+        out.sum2 += r * r;
+        out.sigma2 += c.sigma_m * c.sigma_m;
+        out.n += 1;
+        let limit = params
+            .outlier_limit_m
+            .max(params.outlier_k_sigma * c.sigma_m);
+        out.max = out.max.max(r / limit.max(f32::MIN_POSITIVE));
+    }
+    out
+}
+
+/// Least-squares rotation and translation with `site = R · rover + t` (Kabsch, via SVD).
+fn kabsch(
+    layout: &LedLayout,
+    candidates: &[Candidate],
+    assignment: &Assignment,
+) -> Result<(Rotation3<f32>, Vector3<f32>), FixError> {
+    let mut n = 0.0f32;
+    let mut mean_r = Vector3::zeros();
+    let mut mean_s = Vector3::zeros();
+    let pairs = || {
+        assignment.iter().enumerate().filter_map(|(led, slot)| {
+            let p = layout.leds.get(led)?;
+            let c = candidates.get(usize::from((*slot)?))?;
+            Some((p.coords, c.site.coords))
+        })
+    };
+    for (r, s) in pairs() {
+        mean_r += r;
+        mean_s += s;
+        n += 1.0;
+    }
+    if n < MIN_LEDS_FOR_FIX as f32 {
+        return Err(FixError::TooFewLeds { matched: n as u8 });
+    }
+    mean_r /= n;
+    mean_s /= n;
+    let mut h = Matrix3::zeros();
+    for (r, s) in pairs() {
+        h += (r - mean_r) * (s - mean_s).transpose();
+    }
+    let svd = h.svd(true, true);
+    let (Some(u), Some(v_t)) = (svd.u, svd.v_t) else {
+        return Err(FixError::Degenerate);
+    };
+    let v = v_t.transpose();
+    let d = (v * u.transpose()).determinant();
+    let correction =
+        Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, if d < 0.0 { -1.0 } else { 1.0 }));
+    let r = v * correction * u.transpose();
+    if !r.iter().all(|x| x.is_finite()) {
+        return Err(FixError::Degenerate);
+    }
+    let rotation = Rotation3::from_matrix_unchecked(r);
+    let translation = mean_s - rotation * mean_r;
+    Ok((rotation, translation))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::UnitQuaternion;
+
+    fn layout() -> LedLayout {
+        LedLayout::new(&[
+            Point3::new(0.15, 0.10, 0.12),
+            Point3::new(0.15, -0.10, 0.12),
+            Point3::new(-0.15, 0.10, 0.16),
+            Point3::new(-0.15, -0.10, 0.10),
+        ])
+        .unwrap()
+    }
+
+    fn candidates_at(
+        layout: &LedLayout,
+        rot: UnitQuaternion<f32>,
+        t: Vector3<f32>,
+    ) -> std::vec::Vec<Candidate> {
+        layout
+            .leds
+            .iter()
+            .enumerate()
+            .map(|(i, p)| Candidate {
+                site: Point3::from(rot * p.coords + t),
+                left_spot: i as u8,
+                right_spot: i as u8,
+                sigma_m: 0.002,
+            })
+            .collect()
+    }
+
+    extern crate std;
+
+    #[test]
+    fn exact_candidates_give_the_exact_pose_in_any_orientation() {
+        let l = layout();
+        for k in 0..12 {
+            let heading = -3.0 + k as f32 * 0.5;
+            let rot = UnitQuaternion::from_euler_angles(0.08, -0.05, heading);
+            let t = Vector3::new(4.0, -2.0, 0.1);
+            let fix = fit_rover(&l, &candidates_at(&l, rot, t), &FitParams::default()).unwrap();
+            assert!((fix.position.coords - t).norm() < 1e-4, "{fix:?}");
+            let dh = libm::remainderf(fix.heading - heading, core::f32::consts::TAU);
+            assert!(dh.abs() < 1e-3, "heading {} vs {heading}", fix.heading);
+            assert!((fix.roll - 0.08).abs() < 1e-3 && (fix.pitch + 0.05).abs() < 1e-3);
+            assert_eq!(fix.leds_used, 0b1111);
+        }
+    }
+
+    #[test]
+    fn rejects_a_reflection_and_a_second_bright_spot() {
+        let l = layout();
+        let rot = UnitQuaternion::from_euler_angles(0.0, 0.0, 1.0);
+        let t = Vector3::new(6.0, 1.0, 0.0);
+        let mut c = candidates_at(&l, rot, t);
+        // A reflection 4 cm below LED 0 (shares no spot), and a bright rock 1 m away.
+        let reflection = Candidate {
+            site: c[0].site + Vector3::new(0.03, 0.0, -0.04),
+            left_spot: 5,
+            right_spot: 5,
+            sigma_m: 0.002,
+        };
+        let rock = Candidate {
+            site: Point3::new(7.0, 1.5, 0.05),
+            left_spot: 6,
+            right_spot: 6,
+            sigma_m: 0.002,
+        };
+        c.insert(0, reflection);
+        c.push(rock);
+        let fix = fit_rover(&l, &c, &FitParams::default()).unwrap();
+        assert!((fix.position.coords - t).norm() < 1e-3, "{fix:?}");
+        assert!(fix.residual_rms_m < 1e-3);
+    }
+
+    #[test]
+    fn a_displaced_led_is_dropped_as_an_outlier() {
+        let l = layout();
+        let rot = UnitQuaternion::from_euler_angles(0.0, 0.0, -2.0);
+        let t = Vector3::new(3.0, 3.0, 0.0);
+        let mut c = candidates_at(&l, rot, t);
+        c[2].site.z += 0.09;
+        let fix = fit_rover(&l, &c, &FitParams::default()).unwrap();
+        assert_eq!(fix.leds_used, 0b1011);
+        assert!((fix.position.coords - t).norm() < 1e-3);
+    }
+
+    #[test]
+    fn two_leds_are_not_a_fix() {
+        let l = layout();
+        let c = candidates_at(&l, UnitQuaternion::identity(), Vector3::new(5.0, 0.0, 0.0));
+        assert!(matches!(
+            fit_rover(&l, &c[..2], &FitParams::default()),
+            Err(FixError::TooFewLeds { .. })
+        ));
+        assert!(matches!(
+            fit_rover(&l, &[], &FitParams::default()),
+            Err(FixError::TooFewLeds { matched: 0 })
+        ));
+    }
+
+    #[test]
+    fn layout_must_not_be_collinear() {
+        let line = [
+            Point3::new(0.0, 0.0, 0.1),
+            Point3::new(0.1, 0.0, 0.1),
+            Point3::new(0.2, 0.0, 0.1),
+        ];
+        assert_eq!(LedLayout::new(&line), Err(LayoutError::Collinear));
+        assert_eq!(LedLayout::new(&line[..2]), Err(LayoutError::TooFewLeds));
+    }
+}
