@@ -1,0 +1,527 @@
+//! Whole packets: secondary header, postcard payload, authentication tag and CRC trailer
+//! (DESIGN section 4), as the lander and the ground create and parse them.
+//!
+//! ```text
+//! telemetry:   | primary 6 | ver 1 | time 8 | payload ...             | CRC 2 |
+//! telecommand: | primary 6 | ver 1 | time 8 | counter 4 | payload ... | tag 16 | CRC 2 |
+//! ```
+//!
+//! * `ver`: [`PROTOCOL_VERSION`], one byte.
+//! * `time`: [`MissionTime`] in microseconds, u64 big-endian.
+//! * `counter`: anti-replay counter, u32 big-endian (telecommands only).
+//! * `payload`: postcard encoding of a [`Telemetry`] or [`Telecommand`]; its first byte is the
+//!   message type.
+//! * `tag`: first 16 bytes of HMAC-SHA-256 over everything before it (telecommands only).
+//! * `CRC`: CRC-16/CCITT-FALSE (`crc::CRC_16_IBM_3740`: poly 0x1021, init 0xFFFF, no reflection,
+//!   no final xor) over everything before it, big-endian; so the CRC of the whole packet,
+//!   trailer included, is zero, which is what the reader checks.
+//!
+//! Parsing checks in this order and returns the first failure: length against the primary
+//! header ([`Error::TruncatedPacket`], [`Error::TrailingBytes`]), [`MTU`], CRC, primary header
+//! fields, secondary header length and protocol version, APID, tag length and tag, anti-replay
+//! counter, payload. A telecommand's counter is recorded as accepted only when the whole
+//! packet parsed.
+#![deny(clippy::indexing_slicing)]
+
+use crc::{CRC_16_IBM_3740, Crc};
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+
+use crate::auth::{AuthKey, TAG_LEN, TelecommandVerifier};
+use crate::sequence::SequenceCounters;
+use crate::space_packet::{
+    CCSDS_VERSION, PRIMARY_HEADER_LEN, PacketType, PrimaryHeader, SequenceFlags, SpacePacketReader,
+};
+use crate::{Error, MissionTime, PayloadFault, Telecommand, Telemetry, apid};
+
+/// Version of this protocol, first byte of every secondary header. Bump it whenever a message
+/// layout changes.
+pub const PROTOCOL_VERSION: u8 = 1;
+
+/// Largest packet on the link, bytes, primary header to CRC. 2048 makes the fixed per-packet
+/// cost (28 bytes of headers, CRC and postcard framing on an image chunk) 1.4 % of the chunk
+/// data, keeping COBS framing plus headers under the 3 % goal, while a lander still holds a
+/// few packets in a few KiB of RAM and a 1e-6 bit error rate loses only 1.6 % of full packets
+/// (selective repeat recovers them).
+pub const MTU: usize = 2048;
+/// Length of the CRC trailer.
+pub const CRC_LEN: usize = 2;
+/// Length of the telemetry secondary header: version (1) and time (8).
+pub const TM_SECONDARY_HEADER_LEN: usize = 9;
+/// Length of the telecommand secondary header: version (1), time (8) and counter (4).
+pub const TC_SECONDARY_HEADER_LEN: usize = 13;
+/// Bytes a telemetry packet adds around its payload.
+pub const TM_OVERHEAD: usize = PRIMARY_HEADER_LEN + TM_SECONDARY_HEADER_LEN + CRC_LEN;
+/// Bytes a telecommand packet adds around its payload.
+pub const TC_OVERHEAD: usize = PRIMARY_HEADER_LEN + TC_SECONDARY_HEADER_LEN + TAG_LEN + CRC_LEN;
+
+/// The CRC-16 of packets.
+pub const PACKET_CRC: Crc<u16> = Crc::<u16>::new(&CRC_16_IBM_3740);
+
+/// Byte ranges of the secondary header, counted from the start of the packet.
+pub mod field {
+    use core::ops::Range;
+
+    /// Protocol version.
+    pub const PROTOCOL_VERSION: usize = 6;
+    /// Mission time, microseconds, u64 big-endian.
+    pub const TIME: Range<usize> = 7..15;
+    /// Anti-replay counter, u32 big-endian (telecommands only).
+    pub const COUNTER: Range<usize> = 15..19;
+}
+
+/// Header fields of a parsed telemetry packet.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TelemetryHeader {
+    /// The primary header.
+    pub primary: PrimaryHeader,
+    /// The protocol version (always [`PROTOCOL_VERSION`] once parsed).
+    pub protocol_version: u8,
+    /// When the lander created the packet.
+    pub time: MissionTime,
+}
+
+/// Header fields of a parsed telecommand packet.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TelecommandHeader {
+    /// The primary header.
+    pub primary: PrimaryHeader,
+    /// The protocol version (always [`PROTOCOL_VERSION`] once parsed).
+    pub protocol_version: u8,
+    /// When the ground created the packet (ground's estimate of mission time).
+    pub time: MissionTime,
+    /// The anti-replay counter.
+    pub counter: u32,
+    /// The authentication tag (already verified).
+    pub tag: [u8; TAG_LEN],
+}
+
+/// Writes one telemetry packet for `telemetry` into `out` and returns its length.
+///
+/// The APID is the message type's ([`Telemetry::apid`]). Never writes more than [`MTU`] bytes:
+/// [`Error::MessageTooLarge`] if the message cannot fit, [`Error::BufferTooSmall`] if `out` is
+/// shorter than `MTU` and too short.
+pub fn encode_telemetry(
+    sequence_count: u16,
+    time: MissionTime,
+    telemetry: &Telemetry,
+    out: &mut [u8],
+) -> Result<usize, Error> {
+    let mut secondary = [0u8; TM_SECONDARY_HEADER_LEN];
+    write_common_secondary(&mut secondary, time);
+    encode_packet(
+        PacketType::Telemetry,
+        telemetry.apid(),
+        sequence_count,
+        &secondary,
+        telemetry,
+        None,
+        out,
+    )
+}
+
+/// Writes one authenticated telecommand packet into `out` and returns its length.
+///
+/// Same length rules as [`encode_telemetry`]; the APID is [`apid::TELECOMMAND`].
+pub fn encode_telecommand(
+    sequence_count: u16,
+    time: MissionTime,
+    counter: u32,
+    telecommand: &Telecommand,
+    key: &AuthKey,
+    out: &mut [u8],
+) -> Result<usize, Error> {
+    let mut secondary = [0u8; TC_SECONDARY_HEADER_LEN];
+    write_common_secondary(&mut secondary, time);
+    if let Some(c) = secondary.get_mut(field::COUNTER.start - PRIMARY_HEADER_LEN..) {
+        c.copy_from_slice(&counter.to_be_bytes());
+    }
+    encode_packet(
+        PacketType::Telecommand,
+        apid::TELECOMMAND,
+        sequence_count,
+        &secondary,
+        telecommand,
+        Some(key),
+        out,
+    )
+}
+
+/// Parses one telemetry packet (exactly `bytes`, no framing).
+pub fn parse_telemetry(bytes: &[u8]) -> Result<(TelemetryHeader, Telemetry), Error> {
+    let envelope = open_envelope(bytes, PacketType::Telemetry, TM_SECONDARY_HEADER_LEN)?;
+    let apid = envelope.primary.apid;
+    if !apid::is_telemetry(apid) {
+        return Err(Error::UnknownApid(apid));
+    }
+    let telemetry: Telemetry = decode_payload(envelope.body, Telemetry::MESSAGE_TYPES)?;
+    if telemetry.apid() != apid {
+        return Err(Error::ApidMismatch {
+            apid,
+            expected: telemetry.apid(),
+        });
+    }
+    let header = TelemetryHeader {
+        primary: envelope.primary,
+        protocol_version: PROTOCOL_VERSION,
+        time: envelope.time,
+    };
+    Ok((header, telemetry))
+}
+
+/// Parses and authenticates one telecommand packet (exactly `bytes`, no framing), and on
+/// success records its counter in `verifier` so that the same packet is never accepted twice.
+pub fn parse_telecommand(
+    bytes: &[u8],
+    verifier: &mut TelecommandVerifier,
+) -> Result<(TelecommandHeader, Telecommand), Error> {
+    let envelope = open_envelope(bytes, PacketType::Telecommand, TC_SECONDARY_HEADER_LEN)?;
+    if envelope.primary.apid != apid::TELECOMMAND {
+        return Err(Error::UnknownApid(envelope.primary.apid));
+    }
+    let body = envelope.body;
+    let payload_len = body
+        .len()
+        .checked_sub(TAG_LEN)
+        .ok_or(Error::TruncatedTag { len: body.len() })?;
+    let (payload, tag) = body.split_at_checked(payload_len).ok_or(Error::BadTag)?;
+    let tag_start = bytes.len() - CRC_LEN - TAG_LEN;
+    let signed = bytes.get(..tag_start).ok_or(Error::BadTag)?;
+    verifier.key().verify(signed, tag)?;
+    let counter = read_u32(bytes, field::COUNTER.start);
+    verifier.check_counter(counter)?;
+    let telecommand: Telecommand = decode_payload(payload, Telecommand::MESSAGE_TYPES)?;
+    verifier.accept(counter);
+    let mut tag_bytes = [0u8; TAG_LEN];
+    tag_bytes.copy_from_slice(tag);
+    let header = TelecommandHeader {
+        primary: envelope.primary,
+        protocol_version: PROTOCOL_VERSION,
+        time: envelope.time,
+        counter,
+        tag: tag_bytes,
+    };
+    Ok((header, telecommand))
+}
+
+/// The lander's telemetry packet factory: keeps one sequence count per APID.
+#[derive(Debug, Clone, Default)]
+pub struct TelemetryCreator {
+    counters: SequenceCounters,
+}
+
+impl TelemetryCreator {
+    /// All sequence counts at 0.
+    pub const fn new() -> Self {
+        Self {
+            counters: SequenceCounters::new(),
+        }
+    }
+
+    /// Writes the next packet for `telemetry` into `out`; returns its length. The APID's
+    /// sequence count advances only when the packet was written.
+    pub fn emit(
+        &mut self,
+        time: MissionTime,
+        telemetry: &Telemetry,
+        out: &mut [u8],
+    ) -> Result<usize, Error> {
+        let apid = telemetry.apid();
+        let len = encode_telemetry(self.counters.peek(apid), time, telemetry, out)?;
+        self.counters.next(apid);
+        Ok(len)
+    }
+
+    /// The sequence count the next packet on `apid` will carry.
+    pub fn next_sequence_count(&self, apid: u16) -> u16 {
+        self.counters.peek(apid)
+    }
+}
+
+/// The ground's telecommand packet factory: holds the key, the next anti-replay counter and
+/// the telecommand APID's sequence count.
+#[derive(Debug, Clone)]
+pub struct TelecommandCreator {
+    key: AuthKey,
+    next_counter: Option<u32>,
+    counters: SequenceCounters<1>,
+}
+
+impl TelecommandCreator {
+    /// A creator whose first telecommand carries `first_counter`, which must be above the last
+    /// counter the lander accepted (the ground keeps it in its archive).
+    pub const fn new(key: AuthKey, first_counter: u32) -> Self {
+        Self {
+            key,
+            next_counter: Some(first_counter),
+            counters: SequenceCounters::new(),
+        }
+    }
+
+    /// Writes the next telecommand packet into `out`; returns its length. Counter and
+    /// sequence count advance only when the packet was written.
+    pub fn emit(
+        &mut self,
+        time: MissionTime,
+        telecommand: &Telecommand,
+        out: &mut [u8],
+    ) -> Result<usize, Error> {
+        let counter = self.next_counter.ok_or(Error::CounterExhausted)?;
+        let sequence_count = self.counters.peek(apid::TELECOMMAND);
+        let len = encode_telecommand(sequence_count, time, counter, telecommand, &self.key, out)?;
+        self.next_counter = counter.checked_add(1);
+        self.counters.next(apid::TELECOMMAND);
+        Ok(len)
+    }
+
+    /// The anti-replay counter the next telecommand will carry (`None`: exhausted).
+    pub const fn next_counter(&self) -> Option<u32> {
+        self.next_counter
+    }
+
+    /// The sequence count the next telecommand will carry.
+    pub fn next_sequence_count(&self) -> u16 {
+        self.counters.peek(apid::TELECOMMAND)
+    }
+}
+
+fn write_common_secondary(secondary: &mut [u8], time: MissionTime) {
+    if let Some(v) = secondary.first_mut() {
+        *v = PROTOCOL_VERSION;
+    }
+    if let Some(t) = secondary.get_mut(1..9) {
+        t.copy_from_slice(&time.micros.to_be_bytes());
+    }
+}
+
+fn encode_packet(
+    packet_type: PacketType,
+    apid: u16,
+    sequence_count: u16,
+    secondary: &[u8],
+    payload: &impl Serialize,
+    key: Option<&AuthKey>,
+    out: &mut [u8],
+) -> Result<usize, Error> {
+    let capacity = out.len();
+    let too_small = || {
+        if capacity < MTU {
+            Error::BufferTooSmall { capacity }
+        } else {
+            Error::MessageTooLarge
+        }
+    };
+    let limit = capacity.min(MTU);
+    let out = out.get_mut(..limit).ok_or_else(too_small)?;
+    let payload_start = PRIMARY_HEADER_LEN + secondary.len();
+    let trailer_len = key.map_or(0, |_| TAG_LEN) + CRC_LEN;
+    let payload_end_max = limit.checked_sub(trailer_len).ok_or_else(too_small)?;
+    let payload_area = out
+        .get_mut(payload_start..payload_end_max)
+        .ok_or_else(too_small)?;
+    let payload_len = match postcard::to_slice(payload, payload_area) {
+        Ok(written) => written.len(),
+        Err(postcard::Error::SerializeBufferFull) => return Err(too_small()),
+        Err(_) => return Err(Error::MalformedPayload(PayloadFault::BadEncoding)),
+    };
+    let payload_end = payload_start + payload_len;
+    let total = payload_end + trailer_len;
+    let primary = PrimaryHeader::unsegmented(
+        packet_type,
+        apid,
+        sequence_count,
+        total - PRIMARY_HEADER_LEN,
+    )?;
+    out.get_mut(..PRIMARY_HEADER_LEN)
+        .ok_or_else(too_small)?
+        .copy_from_slice(&primary.to_bytes());
+    out.get_mut(PRIMARY_HEADER_LEN..payload_start)
+        .ok_or_else(too_small)?
+        .copy_from_slice(secondary);
+    let mut crc_start = payload_end;
+    if let Some(key) = key {
+        let tag = key.tag(out.get(..payload_end).ok_or_else(too_small)?)?;
+        out.get_mut(payload_end..payload_end + TAG_LEN)
+            .ok_or_else(too_small)?
+            .copy_from_slice(&tag);
+        crc_start += TAG_LEN;
+    }
+    let crc = PACKET_CRC.checksum(out.get(..crc_start).ok_or_else(too_small)?);
+    out.get_mut(crc_start..total)
+        .ok_or_else(too_small)?
+        .copy_from_slice(&crc.to_be_bytes());
+    Ok(total)
+}
+
+/// The checked outside of a packet: header, time, and the bytes between secondary header and
+/// CRC (payload, plus tag for telecommands).
+struct Envelope<'a> {
+    primary: PrimaryHeader,
+    time: MissionTime,
+    body: &'a [u8],
+}
+
+fn open_envelope(
+    bytes: &[u8],
+    expected_type: PacketType,
+    secondary_len: usize,
+) -> Result<Envelope<'_>, Error> {
+    let reader = SpacePacketReader::new_checked(bytes)?;
+    let total = reader.packet().len();
+    if bytes.len() > total {
+        return Err(Error::TrailingBytes {
+            expected: total,
+            got: bytes.len(),
+        });
+    }
+    if total > MTU {
+        return Err(Error::PacketTooLarge { len: total });
+    }
+    if PACKET_CRC.checksum(bytes) != 0 {
+        return Err(Error::BadCrc);
+    }
+    let primary = reader.header();
+    if primary.version != CCSDS_VERSION {
+        return Err(Error::UnsupportedCcsdsVersion(primary.version));
+    }
+    if primary.packet_type != expected_type {
+        return Err(Error::WrongPacketType);
+    }
+    if !primary.secondary_header {
+        return Err(Error::MissingSecondaryHeader);
+    }
+    if primary.sequence_flags != SequenceFlags::Unsegmented {
+        return Err(Error::SegmentedPacket(primary.sequence_flags as u8));
+    }
+    let body_start = PRIMARY_HEADER_LEN + secondary_len;
+    let body_end = total.checked_sub(CRC_LEN).filter(|end| *end >= body_start);
+    let body =
+        body_end
+            .and_then(|end| bytes.get(body_start..end))
+            .ok_or(Error::TruncatedPacket {
+                needed: body_start + CRC_LEN,
+                got: total,
+            })?;
+    let version = bytes.get(field::PROTOCOL_VERSION).copied().unwrap_or(0);
+    if version != PROTOCOL_VERSION {
+        return Err(Error::UnknownProtocolVersion(version));
+    }
+    let mut time = [0u8; 8];
+    if let Some(t) = bytes.get(field::TIME) {
+        time.copy_from_slice(t);
+    }
+    Ok(Envelope {
+        primary,
+        time: MissionTime::from_micros(u64::from_be_bytes(time)),
+        body,
+    })
+}
+
+fn read_u32(bytes: &[u8], at: usize) -> u32 {
+    let mut b = [0u8; 4];
+    if let Some(s) = bytes.get(at..at + 4) {
+        b.copy_from_slice(s);
+    }
+    u32::from_be_bytes(b)
+}
+
+/// Decodes a postcard payload whose first varint is the message type.
+fn decode_payload<T: DeserializeOwned>(payload: &[u8], message_types: u32) -> Result<T, Error> {
+    if payload.is_empty() {
+        return Err(Error::EmptyPayload);
+    }
+    let message_type = leading_varint(payload)?;
+    if message_type >= message_types {
+        return Err(Error::UnknownMessageType(message_type));
+    }
+    let (value, rest) = postcard::take_from_bytes::<T>(payload)
+        .map_err(|e| Error::MalformedPayload(PayloadFault::from_postcard(&e)))?;
+    if !rest.is_empty() {
+        return Err(Error::TrailingPayloadBytes { extra: rest.len() });
+    }
+    Ok(value)
+}
+
+/// The unsigned LEB128 varint (postcard's u32 encoding) at the start of `bytes`.
+fn leading_varint(bytes: &[u8]) -> Result<u32, Error> {
+    let mut value: u32 = 0;
+    for (i, byte) in bytes.iter().take(5).enumerate() {
+        let bits = u32::from(byte & 0x7F);
+        let shift = 7 * i as u32;
+        if shift == 28 && bits > 0x0F {
+            break;
+        }
+        value |= bits << shift;
+        if byte & 0x80 == 0 {
+            return Ok(value);
+        }
+    }
+    Err(Error::MalformedPayload(PayloadFault::BadVarint))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn leading_varint_decodes_leb128() {
+        assert_eq!(leading_varint(&[0x05]), Ok(5));
+        assert_eq!(leading_varint(&[0x80, 0x01]), Ok(128));
+        assert_eq!(
+            leading_varint(&[0xFF, 0xFF, 0xFF, 0xFF, 0x0F]),
+            Ok(u32::MAX)
+        );
+        assert!(leading_varint(&[0xFF, 0xFF, 0xFF, 0xFF, 0x1F]).is_err());
+        assert!(leading_varint(&[0x80]).is_err());
+    }
+
+    #[test]
+    fn crc_of_whole_packet_is_zero() {
+        let mut buf = [0u8; MTU];
+        let len = encode_telemetry(
+            3,
+            MissionTime::from_micros(7),
+            &Telemetry::Pong { token: 9 },
+            &mut buf,
+        )
+        .unwrap();
+        assert_eq!(PACKET_CRC.checksum(&buf[..len]), 0);
+        assert_eq!(len, TM_OVERHEAD + 2);
+    }
+
+    #[test]
+    fn telecommand_roundtrip_and_replay_rejected() {
+        let key = AuthKey::test_key();
+        let mut creator = TelecommandCreator::new(key.clone(), 5);
+        let mut buf = [0u8; MTU];
+        let tc = Telecommand::AcknowledgeImage { image_id: 42 };
+        let len = creator
+            .emit(MissionTime::from_micros(1), &tc, &mut buf)
+            .unwrap();
+        let mut verifier = TelecommandVerifier::new(key);
+        let (header, parsed) = parse_telecommand(&buf[..len], &mut verifier).unwrap();
+        assert_eq!(parsed, tc);
+        assert_eq!(header.counter, 5);
+        assert_eq!(header.primary.sequence_count, 0);
+        assert_eq!(
+            parse_telecommand(&buf[..len], &mut verifier),
+            Err(Error::ReplayedCounter { counter: 5 })
+        );
+        assert_eq!(creator.next_counter(), Some(6));
+        assert_eq!(creator.next_sequence_count(), 1);
+    }
+
+    #[test]
+    fn small_buffer_is_reported_as_such() {
+        let mut buf = [0u8; 10];
+        assert_eq!(
+            encode_telemetry(
+                0,
+                MissionTime::default(),
+                &Telemetry::Pong { token: 1 },
+                &mut buf
+            ),
+            Err(Error::BufferTooSmall { capacity: 10 })
+        );
+    }
+}
