@@ -1,0 +1,476 @@
+//! The LOCO-I context model shared by the encoder and the decoder (ITU-T T.87, JPEG-LS, lossless
+//! case NEAR = 0, annex A): the gradient contexts, the median edge detector (MED) predictor with
+//! per-context bias correction, the adaptive Golomb–Rice parameter, and the run mode with its two
+//! run-interruption contexts.
+//!
+//! Encoder and decoder hold one `ContextModel` each and call exactly the same updates in the same
+//! order, so their states never diverge; the decoder also replays the encoder's bookkeeping over a
+//! row stored raw (see `encoder::code_row`).
+
+use super::MAX_BITS;
+
+/// Regular contexts: the 9 × 9 × 9 quantised gradient triples folded by sign, 364 of them, plus
+/// index 0 which stands for "all gradients zero" (run mode) and is never used as a regular
+/// context.
+pub(crate) const REGULAR_CONTEXTS: usize = 365;
+/// Run-interruption contexts (T.87 A.7.2): `RItype` 0 (|Ra − Rb| > 0) and 1 (Ra = Rb).
+const RUN_CONTEXTS: usize = 2;
+/// Counts are halved when they reach this many samples (T.87 default RESET).
+const RESET: u32 = 64;
+/// Bounds of the bias correction value C (T.87 A.6.2).
+const MIN_C: i32 = -128;
+const MAX_C: i32 = 127;
+/// Upper bound on the Golomb parameter. `A` stays below 2 · RESET · 2^(MAX_BITS − 1) = 2^22 for
+/// 16-bit samples, so k never needs to pass 23; the bound keeps the loop provably finite.
+pub(crate) const MAX_GOLOMB_K: u32 = MAX_BITS as u32 + 8;
+/// Run-length code orders (T.87 table A.12): a run-length block at run index i holds 2^J[i] samples.
+pub(crate) const RUN_ORDER: [u32; 32] = [
+    0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 2, 3, 3, 3, 3, 4, 4, 5, 5, 6, 6, 7, 7, 8, 9, 10, 11, 12, 13,
+    14, 15,
+];
+/// Largest run index (last entry of `RUN_ORDER`).
+const MAX_RUN_INDEX: usize = RUN_ORDER.len() - 1;
+
+/// Parameters fixed by the bit depth (T.87 A.2 and C.2.4.1.1).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct CodingParams {
+    /// Largest sample value, 2^bits − 1.
+    pub maxval: i32,
+    /// Number of sample values, 2^bits.
+    pub range: i32,
+    /// Bits per sample value (qbpp).
+    pub qbpp: u32,
+    /// Longest code word in bits (LIMIT = 2 · (bpp + max(8, bpp))).
+    pub limit: u32,
+    t1: i32,
+    t2: i32,
+    t3: i32,
+}
+
+impl CodingParams {
+    /// Parameters for `bits`-bit samples; `bits` must already be validated to 2..=16.
+    pub(crate) const fn new(bits: u8) -> Self {
+        let bits = bits as u32;
+        let maxval = (1i32 << bits) - 1;
+        let limit = 2 * (bits + if bits > 8 { bits } else { 8 });
+        // Default thresholds of T.87 C.2.4.1.1.1 with NEAR = 0.
+        let (t1, t2, t3) = if maxval >= 128 {
+            let factor = ((if maxval < 4095 { maxval } else { 4095 }) + 128) >> 8;
+            let t1 = clamp(factor + 2, 1, maxval);
+            let t2 = clamp(factor * 4 + 3, t1, maxval);
+            let t3 = clamp(factor * 17 + 4, t2, maxval);
+            (t1, t2, t3)
+        } else {
+            let factor = 256 / (maxval + 1);
+            let t1 = clamp(max(2, 3 / factor), 1, maxval);
+            let t2 = clamp(max(3, 7 / factor), t1, maxval);
+            let t3 = clamp(max(4, 21 / factor), t2, maxval);
+            (t1, t2, t3)
+        };
+        Self {
+            maxval,
+            range: maxval + 1,
+            qbpp: bits,
+            limit,
+            t1,
+            t2,
+            t3,
+        }
+    }
+
+    /// Quantises one local gradient into −4..=4 (T.87 A.3.3).
+    #[inline(always)]
+    fn quantize(&self, d: i32) -> i32 {
+        if d <= -self.t3 {
+            -4
+        } else if d <= -self.t2 {
+            -3
+        } else if d <= -self.t1 {
+            -2
+        } else if d < 0 {
+            -1
+        } else if d == 0 {
+            0
+        } else if d < self.t1 {
+            1
+        } else if d < self.t2 {
+            2
+        } else if d < self.t3 {
+            3
+        } else {
+            4
+        }
+    }
+
+    /// Brings a prediction error into [−range/2, range/2) (T.87 A.4.5, modulo reduction).
+    #[inline(always)]
+    pub(crate) fn reduce(&self, mut errval: i32) -> i32 {
+        if errval < 0 {
+            errval += self.range;
+        }
+        if errval >= (self.range + 1) / 2 {
+            errval -= self.range;
+        }
+        errval
+    }
+
+    /// Adds a reduced error to a prediction modulo the range: the decoder's reconstruction.
+    #[inline(always)]
+    pub(crate) fn wrap(&self, value: i32) -> i32 {
+        if value < 0 {
+            value + self.range
+        } else if value > self.maxval {
+            value - self.range
+        } else {
+            value
+        }
+    }
+}
+
+const fn clamp(v: i32, lo: i32, hi: i32) -> i32 {
+    if v < lo {
+        lo
+    } else if v > hi {
+        hi
+    } else {
+        v
+    }
+}
+
+const fn max(a: i32, b: i32) -> i32 {
+    if a > b { a } else { b }
+}
+
+/// Where a regular-mode sample falls: its context index (1..=364) and whether the gradients
+/// were negated to fold the context (then the error is coded with the opposite sign).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Context {
+    pub index: usize,
+    pub negative: bool,
+}
+
+/// The adaptive state of one image: per-context error statistics and the run index.
+#[derive(Debug, Clone)]
+pub(crate) struct ContextModel {
+    pub params: CodingParams,
+    /// Sum of |error| per context (A).
+    a: [u32; REGULAR_CONTEXTS],
+    /// Sum of errors per context, kept in (−N, 0] (B).
+    b: [i32; REGULAR_CONTEXTS],
+    /// Bias correction added to the prediction (C).
+    c: [i16; REGULAR_CONTEXTS],
+    /// Samples seen per context (N).
+    n: [u16; REGULAR_CONTEXTS],
+    run_a: [u32; RUN_CONTEXTS],
+    run_n: [u16; RUN_CONTEXTS],
+    /// Negative errors seen per run-interruption context (Nn).
+    run_nn: [u16; RUN_CONTEXTS],
+    run_index: usize,
+}
+
+impl ContextModel {
+    /// The initial state of T.87 A.2.1.
+    pub(crate) fn new(bits: u8) -> Self {
+        let params = CodingParams::new(bits);
+        let a_init = max(2, (params.range + 32) >> 6) as u32;
+        Self {
+            params,
+            a: [a_init; REGULAR_CONTEXTS],
+            b: [0; REGULAR_CONTEXTS],
+            c: [0; REGULAR_CONTEXTS],
+            n: [1; REGULAR_CONTEXTS],
+            run_a: [a_init; RUN_CONTEXTS],
+            run_n: [1; RUN_CONTEXTS],
+            run_nn: [0; RUN_CONTEXTS],
+            run_index: 0,
+        }
+    }
+
+    /// The context of a sample from its neighbours (a left, b above, c above-left, d
+    /// above-right); `None` means all gradients are zero and the coder enters run mode.
+    #[inline(always)]
+    pub(crate) fn context(&self, ra: i32, rb: i32, rc: i32, rd: i32) -> Option<Context> {
+        let p = &self.params;
+        let q = 81 * p.quantize(rd - rb) + 9 * p.quantize(rb - rc) + p.quantize(rc - ra);
+        if q == 0 {
+            None
+        } else {
+            Some(Context {
+                index: q.unsigned_abs() as usize,
+                negative: q < 0,
+            })
+        }
+    }
+
+    /// MED prediction corrected by the context's bias and clamped to the sample range (T.87
+    /// A.4.1 and A.4.2).
+    #[inline(always)]
+    pub(crate) fn predict(&self, ctx: Context, ra: i32, rb: i32, rc: i32) -> i32 {
+        let med = if rc >= ra.max(rb) {
+            ra.min(rb)
+        } else if rc <= ra.min(rb) {
+            ra.max(rb)
+        } else {
+            ra + rb - rc
+        };
+        let correction = i32::from(self.c.get(ctx.index).copied().unwrap_or(0));
+        let px = if ctx.negative {
+            med - correction
+        } else {
+            med + correction
+        };
+        px.clamp(0, self.params.maxval)
+    }
+
+    /// Golomb–Rice parameter k of a regular context (T.87 A.5.1).
+    #[inline(always)]
+    pub(crate) fn golomb_k(&self, ctx: Context) -> u32 {
+        let a = self.a.get(ctx.index).copied().unwrap_or(0);
+        let n = u32::from(self.n.get(ctx.index).copied().unwrap_or(1));
+        golomb_k(n, a)
+    }
+
+    /// Whether the context uses the inverted error mapping of T.87 A.5.2 (k = 0 and a negative
+    /// bias), which puts the more likely sign first.
+    #[inline(always)]
+    fn inverted_mapping(&self, ctx: Context, k: u32) -> bool {
+        let b = self.b.get(ctx.index).copied().unwrap_or(0);
+        let n = i32::from(self.n.get(ctx.index).copied().unwrap_or(1));
+        k == 0 && 2 * b <= -n
+    }
+
+    /// Maps a reduced error to a non-negative code value (T.87 A.5.2).
+    #[inline(always)]
+    pub(crate) fn map_error(&self, ctx: Context, k: u32, errval: i32) -> u32 {
+        if self.inverted_mapping(ctx, k) {
+            map(-errval - 1)
+        } else {
+            map(errval)
+        }
+    }
+
+    /// Inverse of [`Self::map_error`]; `mapped` must be below `range`.
+    #[inline(always)]
+    pub(crate) fn unmap_error(&self, ctx: Context, k: u32, mapped: u32) -> i32 {
+        if self.inverted_mapping(ctx, k) {
+            -unmap(mapped) - 1
+        } else {
+            unmap(mapped)
+        }
+    }
+
+    /// Updates the context's statistics and bias correction with a coded error (T.87 A.6).
+    #[inline(always)]
+    pub(crate) fn update(&mut self, ctx: Context, errval: i32) {
+        let i = ctx.index;
+        let (Some(a), Some(b), Some(c), Some(n)) =
+            (self.a.get(i), self.b.get(i), self.c.get(i), self.n.get(i))
+        else {
+            return;
+        };
+        let (mut a, mut b, mut c, mut n) = (*a, *b, i32::from(*c), u32::from(*n));
+        b += errval;
+        a += errval.unsigned_abs();
+        if n == RESET {
+            a >>= 1;
+            b >>= 1; // arithmetic shift: the floor division T.87 asks for
+            n >>= 1;
+        }
+        n += 1;
+        let ni = n as i32;
+        if b <= -ni {
+            b += ni;
+            if c > MIN_C {
+                c -= 1;
+            }
+            if b <= -ni {
+                b = -ni + 1;
+            }
+        } else if b > 0 {
+            b -= ni;
+            if c < MAX_C {
+                c += 1;
+            }
+            if b > 0 {
+                b = 0;
+            }
+        }
+        // The bounds above keep every value in its field's range: n ≤ RESET, |c| ≤ 128.
+        self.a[i] = a;
+        self.b[i] = b;
+        self.c[i] = c as i16;
+        self.n[i] = n as u16;
+    }
+
+    /// Samples in the next full run-length block (2^J[run index]).
+    #[inline(always)]
+    pub(crate) fn run_block(&self) -> usize {
+        1 << self.run_order()
+    }
+
+    /// Bits of the remainder of an interrupted run (J[run index]).
+    #[inline(always)]
+    pub(crate) fn run_order(&self) -> u32 {
+        RUN_ORDER.get(self.run_index).copied().unwrap_or(0)
+    }
+
+    /// After a full run-length block: longer blocks next time.
+    #[inline(always)]
+    pub(crate) fn grow_run(&mut self) {
+        if self.run_index < MAX_RUN_INDEX {
+            self.run_index += 1;
+        }
+    }
+
+    /// After a run interruption: shorter blocks next time.
+    #[inline(always)]
+    pub(crate) fn shrink_run(&mut self) {
+        self.run_index = self.run_index.saturating_sub(1);
+    }
+
+    /// Code length limit of the run-interruption sample (T.87 A.7.2.1: LIMIT − J − 1).
+    #[inline(always)]
+    pub(crate) fn interruption_limit(&self) -> u32 {
+        self.params.limit - self.run_order() - 1
+    }
+
+    /// Golomb parameter of a run-interruption context (T.87 A.7.2.1).
+    #[inline(always)]
+    pub(crate) fn interruption_k(&self, ri_type: usize) -> u32 {
+        let a = self.run_a.get(ri_type).copied().unwrap_or(0);
+        let n = self.run_n.get(ri_type).copied().unwrap_or(1);
+        let temp = if ri_type == 0 {
+            a
+        } else {
+            a + u32::from(n >> 1)
+        };
+        golomb_k(u32::from(n), temp)
+    }
+
+    /// Whether the interruption error mapping swaps signs (`map` is 1 for a positive error).
+    #[inline(always)]
+    fn interruption_positive_map(&self, ri_type: usize, k: u32) -> bool {
+        let n = self.run_n.get(ri_type).copied().unwrap_or(1);
+        let nn = self.run_nn.get(ri_type).copied().unwrap_or(0);
+        k == 0 && 2 * u32::from(nn) < u32::from(n)
+    }
+
+    /// Maps a run-interruption error to its code value EMErrval (T.87 A.7.2.1).
+    #[inline(always)]
+    pub(crate) fn map_interruption(&self, ri_type: usize, k: u32, errval: i32) -> u32 {
+        let positive_map = self.interruption_positive_map(ri_type, k);
+        let flag = if errval > 0 {
+            positive_map
+        } else {
+            errval < 0 && !positive_map
+        };
+        2 * errval.unsigned_abs() - ri_type as u32 - u32::from(flag)
+    }
+
+    /// Inverse of [`Self::map_interruption`]; `mapped` must be at most `range`.
+    #[inline(always)]
+    pub(crate) fn unmap_interruption(&self, ri_type: usize, k: u32, mapped: u32) -> i32 {
+        let t = mapped + ri_type as u32;
+        let flag = t & 1 == 1;
+        let magnitude = ((t + 1) >> 1) as i32;
+        if flag == self.interruption_positive_map(ri_type, k) {
+            magnitude
+        } else {
+            -magnitude
+        }
+    }
+
+    /// Updates a run-interruption context (T.87 A.7.2.2).
+    #[inline(always)]
+    pub(crate) fn update_interruption(&mut self, ri_type: usize, errval: i32, mapped: u32) {
+        let (Some(a), Some(n), Some(nn)) = (
+            self.run_a.get(ri_type),
+            self.run_n.get(ri_type),
+            self.run_nn.get(ri_type),
+        ) else {
+            return;
+        };
+        let (mut a, mut n, mut nn) = (*a, u32::from(*n), u32::from(*nn));
+        if errval < 0 {
+            nn += 1;
+        }
+        a += (mapped + 1 - ri_type as u32) >> 1;
+        if n == RESET {
+            a >>= 1;
+            n >>= 1;
+            nn >>= 1;
+        }
+        n += 1;
+        self.run_a[ri_type] = a;
+        self.run_n[ri_type] = n as u16;
+        self.run_nn[ri_type] = nn as u16;
+    }
+}
+
+/// Smallest k with n · 2^k ≥ a, at most [`MAX_GOLOMB_K`].
+#[inline(always)]
+fn golomb_k(n: u32, a: u32) -> u32 {
+    let mut k = 0;
+    while (n << k) < a && k < MAX_GOLOMB_K {
+        k += 1;
+    }
+    k
+}
+
+/// Interleaves signs: 0, −1, 1, −2, 2, … → 0, 1, 2, 3, 4, …
+#[inline(always)]
+fn map(errval: i32) -> u32 {
+    if errval >= 0 {
+        2 * errval as u32
+    } else {
+        2 * errval.unsigned_abs() - 1
+    }
+}
+
+#[inline(always)]
+fn unmap(mapped: u32) -> i32 {
+    if mapped & 1 == 0 {
+        (mapped >> 1) as i32
+    } else {
+        -(((mapped + 1) >> 1) as i32)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_thresholds_match_t87_for_8_and_12_bits() {
+        let p8 = CodingParams::new(8);
+        assert_eq!((p8.t1, p8.t2, p8.t3), (3, 7, 21));
+        assert_eq!(p8.limit, 32);
+        let p12 = CodingParams::new(12);
+        assert_eq!((p12.t1, p12.t2, p12.t3), (18, 67, 276));
+        assert_eq!(p12.limit, 48);
+    }
+
+    #[test]
+    fn error_mappings_invert_over_the_whole_range() {
+        let model = ContextModel::new(4);
+        let ctx = Context {
+            index: 1,
+            negative: false,
+        };
+        for errval in -8..8 {
+            for k in 0..3 {
+                let m = model.map_error(ctx, k, errval);
+                assert!(m < 16);
+                assert_eq!(model.unmap_error(ctx, k, m), errval);
+                for ri_type in 0..2 {
+                    if ri_type == 1 && errval == 0 {
+                        continue; // an interruption with Ra = Rb never has a zero error
+                    }
+                    let m = model.map_interruption(ri_type, k, errval);
+                    assert!(m <= 16);
+                    assert_eq!(model.unmap_interruption(ri_type, k, m), errval);
+                }
+            }
+        }
+    }
+}
