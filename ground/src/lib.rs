@@ -6,3 +6,4 @@ pub mod archive;
 pub mod dem_raster;
 pub mod geotiff;
 pub mod image;
+pub mod survey;
