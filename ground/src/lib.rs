@@ -7,3 +7,4 @@ pub mod dem_raster;
 pub mod geotiff;
 pub mod image;
 pub mod survey;
+pub mod head;
