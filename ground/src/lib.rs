@@ -3,6 +3,7 @@
 //! module with typed inputs and outputs, usable from the CLI on files and from the daemon.
 #![warn(missing_docs)]
 pub mod archive;
+pub mod daemon;
 pub mod dem_raster;
 pub mod geotiff;
 pub mod image;

@@ -15,9 +15,14 @@ fn manifest(image_id: u32, bytes: &[u8], chunk_len: u32) -> ImageManifestRecord 
     let byte_len = bytes.len() as u32;
     ImageManifestRecord {
         image_id,
+        pair_id: image_id / 2,
         camera: "left".into(),
+        ring: Some(1),
+        segment: Some(2),
         pan_rad: 0.25,
         tilt_rad: 0.5,
+        pan_commanded_rad: 0.25,
+        tilt_commanded_rad: 0.5,
         mission_time_s: 12.5,
         width: 64,
         height: 32,
@@ -306,4 +311,86 @@ fn newer_schema_version_is_refused_by_name() {
     drop(conn);
     let err = Archive::open(dir.path()).err().unwrap().to_string();
     assert!(err.contains("schema version 99"), "{err}");
+}
+
+fn store_whole(archive: &mut Archive, m: &ImageManifestRecord, bytes: &[u8]) {
+    archive.begin_image(m).unwrap();
+    for i in 0..m.chunk_count {
+        archive
+            .store_chunk(
+                m.image_id,
+                i,
+                chunk(bytes, m.chunk_len as usize, i as usize),
+            )
+            .unwrap();
+    }
+    assert!(matches!(
+        archive.complete_image(m.image_id).unwrap(),
+        CompletionOutcome::Complete(_)
+    ));
+}
+
+#[test]
+fn exported_survey_loads_with_pixels_identical_to_what_the_lander_encoded() {
+    use ground::archive::{SurveyGeometry, export_survey};
+    let dir = tempfile::tempdir().unwrap();
+    let mut archive = Archive::open(&dir.path().join("archive")).unwrap();
+    let (w, h) = (48usize, 40usize);
+    let mut originals = Vec::new();
+    for pair in 0..2u32 {
+        for (side, camera) in ["left", "right"].into_iter().enumerate() {
+            let pixels: Vec<u16> = (0..w * h)
+                .map(|i| ((i * 7 + pair as usize * 31 + side * 5) % 4096) as u16)
+                .collect();
+            let mut encoded = vec![0u8; protocol::codec::max_encoded_len(w, h, 12)];
+            let n = protocol::codec::encode(&pixels, w, h, 12, &mut encoded).unwrap();
+            encoded.truncate(n);
+            let id = pair * 2 + side as u32;
+            let m = ImageManifestRecord {
+                camera: camera.into(),
+                pair_id: pair,
+                ring: Some(pair),
+                segment: Some(3),
+                width: w as u32,
+                height: h as u32,
+                bits: 12,
+                codec: "Lossless".into(),
+                ..manifest(id, &encoded, 200)
+            };
+            store_whole(&mut archive, &m, &encoded);
+            originals.push(pixels);
+        }
+    }
+    // A lone left image of a third pair is not a pair and is left out.
+    let lone = random_bytes(w * h, 9);
+    let m = ImageManifestRecord {
+        pair_id: 7,
+        width: w as u32,
+        height: h as u32,
+        codec: "Uncompressed".into(),
+        ..manifest(20, &lone, 500)
+    };
+    store_whole(&mut archive, &m, &lone);
+    let geometry = SurveyGeometry {
+        camera: ground::head::CameraIntrinsics {
+            width: w as u32,
+            height: h as u32,
+            fx: 100.0,
+            fy: 100.0,
+            cx: 23.5,
+            cy: 19.5,
+        },
+        baseline_m: 0.5,
+        head_height_m: 1.5,
+    };
+    let out = dir.path().join("survey");
+    export_survey(&archive, &geometry, &out).unwrap();
+    let survey = ground::survey::Survey::load(&out).unwrap();
+    assert_eq!(survey.pairs().len(), 2);
+    for (k, pair) in survey.pairs().iter().enumerate() {
+        assert_eq!(pair.ring, k as u32);
+        let (l, r) = survey.load_images(pair).unwrap();
+        assert_eq!(l.pixels, originals[2 * k]);
+        assert_eq!(r.pixels, originals[2 * k + 1]);
+    }
 }

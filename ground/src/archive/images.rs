@@ -19,12 +19,22 @@ use super::{Archive, ArchiveError, IMAGES_DIR, db_err, unix_now};
 pub struct ImageManifestRecord {
     /// The lander's image id.
     pub image_id: u32,
+    /// The stereo capture it belongs to: the left and right image of one capture share it.
+    pub pair_id: u32,
     /// "left" or "right".
     pub camera: String,
+    /// Survey ring, `None` for a capture outside a survey.
+    pub ring: Option<u32>,
+    /// Survey segment, `None` for a capture outside a survey.
+    pub segment: Option<u32>,
     /// Pan encoder reading at capture, radians.
     pub pan_rad: f64,
     /// Tilt encoder reading at capture, radians.
     pub tilt_rad: f64,
+    /// Commanded pan, radians.
+    pub pan_commanded_rad: f64,
+    /// Commanded tilt, radians.
+    pub tilt_commanded_rad: f64,
     /// Mission time of the capture, seconds.
     pub mission_time_s: f64,
     /// Width in pixels.
@@ -167,9 +177,10 @@ impl Archive {
             c.execute(
                 "INSERT INTO images (image_id, camera, pan_rad, tilt_rad, mission_time_s, width,
                     height, bits, codec, byte_len, crc32, chunk_count, chunk_len, manifest, state,
-                    first_seen_unix_s)
+                    first_seen_unix_s, pair_id, ring, segment, pan_commanded_rad,
+                    tilt_commanded_rad)
                  VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14,
-                    'receiving', ?15)",
+                    'receiving', ?15, ?16, ?17, ?18, ?19, ?20)",
                 params![
                     m.image_id,
                     m.camera,
@@ -185,7 +196,12 @@ impl Archive {
                     m.chunk_count,
                     m.chunk_len,
                     m.manifest.to_string(),
-                    unix_now()
+                    unix_now(),
+                    m.pair_id,
+                    m.ring,
+                    m.segment,
+                    m.pan_commanded_rad,
+                    m.tilt_commanded_rad
                 ],
             )
             .map(drop)
@@ -417,7 +433,7 @@ impl Archive {
 
 const IMAGE_COLUMNS: &str = "SELECT image_id, camera, pan_rad, tilt_rad, mission_time_s, width,
     height, bits, codec, byte_len, crc32, chunk_count, chunk_len, manifest, state, crc_failures,
-    file FROM images";
+    file, pair_id, ring, segment, pan_commanded_rad, tilt_commanded_rad FROM images";
 
 struct ImageRow {
     manifest: ImageManifestRecord,
@@ -431,9 +447,14 @@ fn image_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<ImageRow> {
     Ok(ImageRow {
         manifest: ImageManifestRecord {
             image_id: r.get(0)?,
+            pair_id: r.get(17)?,
             camera: r.get(1)?,
+            ring: r.get(18)?,
+            segment: r.get(19)?,
             pan_rad: r.get(2)?,
             tilt_rad: r.get(3)?,
+            pan_commanded_rad: r.get(20)?,
+            tilt_commanded_rad: r.get(21)?,
             mission_time_s: r.get(4)?,
             width: r.get(5)?,
             height: r.get(6)?,

@@ -20,6 +20,7 @@
 //! and decoded payloads are stored.
 
 mod commands;
+mod export;
 mod images;
 mod schema;
 
@@ -29,6 +30,7 @@ use std::time::{SystemTime, UNIX_EPOCH};
 use rusqlite::{Connection, OptionalExtension, params};
 
 pub use commands::{CommandRecord, CommandStatus};
+pub use export::{SurveyGeometry, decode_image, export_survey};
 pub use images::{ChunkOutcome, CompletionOutcome, ImageManifestRecord, ImageRecord, ImageState};
 
 /// Name of the database file inside an archive directory.

@@ -67,9 +67,14 @@ CREATE TABLE IF NOT EXISTS commands (
 -- Image index: the manifest fields, and the state of the transfer.
 CREATE TABLE IF NOT EXISTS images (
     image_id       INTEGER PRIMARY KEY,
+    pair_id        INTEGER NOT NULL,
     camera         TEXT    NOT NULL,
+    ring           INTEGER,
+    segment        INTEGER,
     pan_rad        REAL    NOT NULL,
     tilt_rad       REAL    NOT NULL,
+    pan_commanded_rad  REAL NOT NULL,
+    tilt_commanded_rad REAL NOT NULL,
     mission_time_s REAL    NOT NULL,
     width          INTEGER NOT NULL,
     height         INTEGER NOT NULL,

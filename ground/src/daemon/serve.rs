@@ -1,0 +1,315 @@
+//! The tokio shell around [`GroundStation`]: connects to the link, moves bytes both ways, ticks
+//! the station's timers, serves requests from a [`DaemonHandle`] and broadcasts the station's
+//! notices. A dropped link is reconnected; a failing archive stops the daemon (nothing more
+//! could be acknowledged safely).
+
+use std::path::PathBuf;
+use std::str::FromStr;
+use std::time::{Duration, Instant};
+
+use protocol::{CommandStatus as AckStatus, Telecommand};
+use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
+use tokio::sync::{broadcast, mpsc, oneshot};
+
+use super::station::{GroundStation, LinkStats, StationError, StationNotice};
+
+/// Period of the station's timer tick.
+const TICK: Duration = Duration::from_millis(20);
+/// Wait between attempts to (re)connect the link.
+const RECONNECT_DELAY: Duration = Duration::from_millis(200);
+/// Notices buffered for slow subscribers.
+const NOTICE_CAPACITY: usize = 1 << 16;
+/// Bytes read from the link at a time.
+const READ_BUFFER: usize = 64 * 1024;
+
+/// Where the link is.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum LinkSpec {
+    /// `tcp://HOST:PORT`: the daemon connects to a TCP server (the radio's modem, or the
+    /// simulated lander's link relay).
+    Tcp(String),
+    /// `serial:/dev/PATH`: a serial line, already configured (baud rate, raw mode; with `stty`).
+    Serial(PathBuf),
+}
+
+impl FromStr for LinkSpec {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        if let Some(addr) = s.strip_prefix("tcp://") {
+            if addr
+                .rsplit_once(':')
+                .is_some_and(|(h, p)| !h.is_empty() && p.parse::<u16>().is_ok())
+            {
+                return Ok(LinkSpec::Tcp(addr.to_string()));
+            }
+            return Err(format!("link {s:?}: expected tcp://HOST:PORT"));
+        }
+        if let Some(path) = s.strip_prefix("serial:") {
+            if !path.is_empty() {
+                return Ok(LinkSpec::Serial(PathBuf::from(path)));
+            }
+        }
+        Err(format!(
+            "link {s:?}: expected tcp://HOST:PORT or serial:/dev/PATH"
+        ))
+    }
+}
+
+/// Why the daemon stopped or a request failed.
+#[derive(Debug, thiserror::Error)]
+pub enum DaemonError {
+    /// The station failed (the archive, typically).
+    #[error(transparent)]
+    Station(#[from] StationError),
+    /// The daemon is no longer running.
+    #[error("the daemon has stopped")]
+    Stopped,
+    /// The link could not be opened.
+    #[error("link {link}: {source}")]
+    Link {
+        /// The link.
+        link: String,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+}
+
+enum Request {
+    Send(Telecommand, oneshot::Sender<Result<u32, StationError>>),
+    Snapshot(oneshot::Sender<Snapshot>),
+    Shutdown,
+}
+
+/// The station's counters at one moment.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Snapshot {
+    /// Link counters.
+    pub stats: LinkStats,
+    /// Images still arriving.
+    pub transfers_in_progress: usize,
+    /// Telecommands waiting for an answer.
+    pub commands_pending: usize,
+}
+
+/// What the mission uses to talk to a running daemon. Cheap to clone.
+#[derive(Clone)]
+pub struct DaemonHandle {
+    requests: mpsc::Sender<Request>,
+    notices: broadcast::Sender<StationNotice>,
+}
+
+impl DaemonHandle {
+    /// Notices from now on.
+    pub fn subscribe(&self) -> broadcast::Receiver<StationNotice> {
+        self.notices.subscribe()
+    }
+
+    /// Queues a telecommand; returns its anti-replay counter once it is sent.
+    pub async fn send(&self, telecommand: Telecommand) -> Result<u32, DaemonError> {
+        let (tx, rx) = oneshot::channel();
+        self.requests
+            .send(Request::Send(telecommand, tx))
+            .await
+            .map_err(|_| DaemonError::Stopped)?;
+        Ok(rx.await.map_err(|_| DaemonError::Stopped)??)
+    }
+
+    /// Sends a telecommand and waits for the lander's first answer (`Accepted` or `Rejected`);
+    /// `None` if every attempt went unanswered.
+    pub async fn command(
+        &self,
+        telecommand: Telecommand,
+    ) -> Result<Option<AckStatus>, DaemonError> {
+        let mut notices = self.subscribe();
+        let counter = self.send(telecommand).await?;
+        wait_for_answer(&mut notices, counter, false).await
+    }
+
+    /// Sends a long-running telecommand (survey, path) and waits until the lander reports it
+    /// `Completed`; returns the first non-`Accepted` answer, or `None` if unanswered.
+    pub async fn run_to_completion(
+        &self,
+        telecommand: Telecommand,
+    ) -> Result<Option<AckStatus>, DaemonError> {
+        let mut notices = self.subscribe();
+        let counter = self.send(telecommand).await?;
+        wait_for_answer(&mut notices, counter, true).await
+    }
+
+    /// The station's counters now.
+    pub async fn snapshot(&self) -> Result<Snapshot, DaemonError> {
+        let (tx, rx) = oneshot::channel();
+        self.requests
+            .send(Request::Snapshot(tx))
+            .await
+            .map_err(|_| DaemonError::Stopped)?;
+        rx.await.map_err(|_| DaemonError::Stopped)
+    }
+
+    /// Asks the daemon to stop after writing what it has queued.
+    pub async fn shutdown(&self) {
+        let _ = self.requests.send(Request::Shutdown).await;
+    }
+}
+
+async fn wait_for_answer(
+    notices: &mut broadcast::Receiver<StationNotice>,
+    counter: u32,
+    to_completion: bool,
+) -> Result<Option<AckStatus>, DaemonError> {
+    loop {
+        match notices.recv().await {
+            Ok(StationNotice::CommandAnswered {
+                counter: c, status, ..
+            }) if c == counter => {
+                if to_completion && status == AckStatus::Accepted {
+                    continue;
+                }
+                return Ok(Some(status));
+            }
+            Ok(StationNotice::CommandTimedOut { counter: c, .. }) if c == counter => {
+                return Ok(None);
+            }
+            Ok(_) | Err(broadcast::error::RecvError::Lagged(_)) => {}
+            Err(broadcast::error::RecvError::Closed) => return Err(DaemonError::Stopped),
+        }
+    }
+}
+
+type LinkHalves = (
+    Box<dyn AsyncRead + Unpin + Send>,
+    Box<dyn AsyncWrite + Unpin + Send>,
+);
+
+async fn open_link(link: &LinkSpec) -> Result<LinkHalves, DaemonError> {
+    let err = |source| DaemonError::Link {
+        link: format!("{link:?}"),
+        source,
+    };
+    match link {
+        LinkSpec::Tcp(addr) => {
+            let stream = tokio::net::TcpStream::connect(addr).await.map_err(err)?;
+            stream.set_nodelay(true).map_err(err)?;
+            let (r, w) = stream.into_split();
+            Ok((Box::new(r), Box::new(w)))
+        }
+        LinkSpec::Serial(path) => {
+            // A tty opened twice: one handle reads, one writes, so neither waits on the other.
+            let r = tokio::fs::OpenOptions::new()
+                .read(true)
+                .open(path)
+                .await
+                .map_err(err)?;
+            let w = tokio::fs::OpenOptions::new()
+                .write(true)
+                .open(path)
+                .await
+                .map_err(err)?;
+            Ok((Box::new(r), Box::new(w)))
+        }
+    }
+}
+
+/// Starts the daemon on the current tokio runtime: the station on `link`. Returns the handle and
+/// the task, which ends with the final link counters after [`DaemonHandle::shutdown`].
+pub fn spawn(
+    link: LinkSpec,
+    station: GroundStation,
+    started: Instant,
+) -> (
+    DaemonHandle,
+    tokio::task::JoinHandle<Result<LinkStats, DaemonError>>,
+) {
+    let (req_tx, req_rx) = mpsc::channel(256);
+    let (notice_tx, _) = broadcast::channel(NOTICE_CAPACITY);
+    let handle = DaemonHandle {
+        requests: req_tx,
+        notices: notice_tx.clone(),
+    };
+    let task = tokio::spawn(run(link, station, started, req_rx, notice_tx));
+    (handle, task)
+}
+
+async fn run(
+    link: LinkSpec,
+    mut station: GroundStation,
+    started: Instant,
+    mut requests: mpsc::Receiver<Request>,
+    notices: broadcast::Sender<StationNotice>,
+) -> Result<LinkStats, DaemonError> {
+    let mut buf = vec![0u8; READ_BUFFER];
+    let mut tick = tokio::time::interval(TICK);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    loop {
+        let (mut reader, mut writer) = loop {
+            match open_link(&link).await {
+                Ok(halves) => break halves,
+                Err(error) => {
+                    tracing::debug!(%error, "link not up; retrying");
+                    tokio::select! {
+                        _ = tokio::time::sleep(RECONNECT_DELAY) => {}
+                        req = requests.recv() => match req {
+                            None | Some(Request::Shutdown) => return Ok(station.stats()),
+                            Some(other) => serve_request(&mut station, other, started)?,
+                        },
+                    }
+                }
+            }
+        };
+        tracing::info!(?link, "link up");
+        let mut shutdown = false;
+        loop {
+            let mut link_down = false;
+            tokio::select! {
+                read = reader.read(&mut buf) => match read {
+                    Ok(0) | Err(_) => link_down = true,
+                    Ok(n) => station.receive(&buf[..n], started.elapsed())?,
+                },
+                req = requests.recv() => match req {
+                    None | Some(Request::Shutdown) => shutdown = true,
+                    Some(other) => serve_request(&mut station, other, started)?,
+                },
+                _ = tick.tick() => station.tick(started.elapsed())?,
+            }
+            let out = station.take_outgoing();
+            if !out.is_empty() && writer.write_all(&out).await.is_err() {
+                link_down = true;
+            }
+            while let Some(notice) = station.next_notice() {
+                let _ = notices.send(notice);
+            }
+            if shutdown {
+                let _ = writer.flush().await;
+                tracing::info!(stats = ?station.stats(), "daemon stopped");
+                return Ok(station.stats());
+            }
+            if link_down {
+                tracing::warn!("link down; reconnecting");
+                break;
+            }
+        }
+    }
+}
+
+fn serve_request(
+    station: &mut GroundStation,
+    request: Request,
+    started: Instant,
+) -> Result<(), DaemonError> {
+    match request {
+        Request::Send(tc, reply) => {
+            let result = station.send(tc, started.elapsed());
+            let _ = reply.send(result);
+        }
+        Request::Snapshot(reply) => {
+            let _ = reply.send(Snapshot {
+                stats: station.stats(),
+                transfers_in_progress: station.transfers_in_progress(),
+                commands_pending: station.commands_pending(),
+            });
+        }
+        Request::Shutdown => {}
+    }
+    Ok(())
+}

@@ -1,0 +1,806 @@
+//! The ground station's link logic, sans-IO: bytes from the link in, framed telecommands out,
+//! time passed in. The tokio shell ([`super::serve`]) only moves bytes and ticks the clock, so
+//! every behaviour here is tested synchronously against a lander.
+//!
+//! What it does with each downlinked packet: deframe, parse and verify (CRC, header, version),
+//! archive it raw with what it decoded to, count per-APID sequence gaps, and then by message:
+//! telemetry and events into the archive and out as [`StationNotice`]s; image manifests and
+//! chunks into the archive's image index, with selective-repeat requests for the gaps
+//! ([`super::reassembly`]) and an acknowledgement once the whole-image CRC-32 matches;
+//! command acknowledgements close the telecommands waiting for them.
+//!
+//! Telecommands: each takes a fresh anti-replay counter from the archive (durably, before it is
+//! sent), is archived as sent, and is re-sent byte for byte (same counter) until the lander
+//! answers or the attempts run out. A retry answered "replayed" means an earlier attempt got
+//! through and only its answer was lost.
+
+use std::collections::{BTreeMap, HashMap, VecDeque};
+use std::time::Duration;
+
+use protocol::{
+    AuthKey, CommandStatus as AckStatus, DeframeEvent, Deframer, Event, Housekeeping,
+    IMAGE_CHUNK_LEN, ImageChunk, ImageManifest, MAX_FRAME_LEN, MTU, MissionTime, PathProgress,
+    PoseFix, RejectReason, RetransmissionRequest, Telecommand, Telemetry, TelemetryHeader, apid,
+    encode_telecommand, frame_packet, parse_telemetry,
+};
+
+use super::reassembly::{Transfer, missing_ranges};
+use crate::archive::{
+    Archive, ArchiveError, ChunkOutcome, CommandStatus, CompletionOutcome, Direction,
+    ImageManifestRecord, ImageState, PacketRecord,
+};
+
+/// Timing and retry policy of the station.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StationConfig {
+    /// How long to wait for a telecommand's acknowledgement before sending it again.
+    pub command_timeout: Duration,
+    /// Times a telecommand is sent before the station gives up on it.
+    pub command_attempts: u32,
+    /// How long an image transfer may go without a chunk before its gaps are requested again.
+    pub nak_idle: Duration,
+    /// Chunks of images not yet announced that are held in memory until their manifest comes.
+    pub max_orphan_chunks: usize,
+}
+
+impl Default for StationConfig {
+    fn default() -> Self {
+        Self {
+            command_timeout: Duration::from_secs(3),
+            command_attempts: 5,
+            nak_idle: Duration::from_secs(2),
+            max_orphan_chunks: 4096,
+        }
+    }
+}
+
+/// Why the station could not go on.
+#[derive(Debug, thiserror::Error)]
+pub enum StationError {
+    /// The archive failed; nothing more can be acknowledged safely.
+    #[error(transparent)]
+    Archive(#[from] ArchiveError),
+    /// A telecommand could not be encoded (a bug in the caller: too large for the MTU).
+    #[error("telecommand {kind} cannot be encoded: {source}")]
+    Encode {
+        /// The message name.
+        kind: &'static str,
+        /// What the encoder said.
+        source: protocol::Error,
+    },
+}
+
+/// What the station tells its user (the mission orchestration) about.
+#[derive(Clone, Debug, PartialEq)]
+pub enum StationNotice {
+    /// The lander answered telecommand `counter`.
+    CommandAnswered {
+        /// Its anti-replay counter.
+        counter: u32,
+        /// The message name.
+        kind: &'static str,
+        /// The answer. A long command answers `Accepted` first and `Completed` later.
+        status: AckStatus,
+    },
+    /// Telecommand `counter` went unanswered after every attempt.
+    CommandTimedOut {
+        /// Its anti-replay counter.
+        counter: u32,
+        /// The message name.
+        kind: &'static str,
+    },
+    /// An image arrived whole with a matching CRC-32 and is in the archive.
+    ImageComplete {
+        /// The image id.
+        image_id: u32,
+        /// Its stereo pair.
+        pair_id: u32,
+    },
+    /// A rover pose fix.
+    PoseFix(MissionTime, PoseFix),
+    /// Path progress.
+    PathProgress(MissionTime, PathProgress),
+    /// A lander event.
+    Event(MissionTime, Event),
+    /// Housekeeping.
+    Housekeeping(MissionTime, Housekeeping),
+}
+
+/// Byte and packet counts of the link, as the ground saw them.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct LinkStats {
+    /// Bytes received from the link.
+    pub bytes_down: u64,
+    /// Bytes sent to the link.
+    pub bytes_up: u64,
+    /// Telemetry packets that parsed.
+    pub packets_down: u64,
+    /// Frames or packets that were dropped (deframing, CRC, header, payload).
+    pub packets_rejected: u64,
+    /// Telecommand packets sent (retries included).
+    pub packets_up: u64,
+    /// Image bytes carried by new chunks (each byte counted once).
+    pub image_payload_bytes: u64,
+    /// Payload bytes of telemetry other than image chunks (manifests, acks, housekeeping, ...).
+    pub telemetry_payload_bytes: u64,
+    /// Image chunks received again (duplicates, or retransmissions of chunks already held).
+    pub duplicate_chunks: u64,
+    /// Retransmission requests sent.
+    pub retransmission_requests: u64,
+    /// Chunks asked for again.
+    pub chunks_requested: u64,
+    /// Telecommand re-sends after a timeout.
+    pub command_retries: u64,
+    /// Images that failed their CRC-32 after reassembly.
+    pub image_crc_failures: u64,
+    /// Packets the per-APID sequence counts say were lost.
+    pub sequence_gaps: u64,
+}
+
+struct PendingCommand {
+    kind: &'static str,
+    telecommand: Telecommand,
+    raw: Vec<u8>,
+    sequence_count: u16,
+    sent_at: Duration,
+    attempts: u32,
+    max_attempts: u32,
+}
+
+/// The ground side of the link.
+pub struct GroundStation {
+    archive: Archive,
+    key: AuthKey,
+    config: StationConfig,
+    deframer: Box<Deframer<MTU>>,
+    tc_sequence: u16,
+    outgoing: Vec<u8>,
+    pending: BTreeMap<u32, PendingCommand>,
+    /// Commands still waiting for their `Completed` answer, by counter.
+    long_running: HashMap<u32, &'static str>,
+    transfers: BTreeMap<u32, Transfer>,
+    orphans: HashMap<u32, Vec<ImageChunk>>,
+    orphan_count: usize,
+    notices: VecDeque<StationNotice>,
+    last_time: Option<(MissionTime, Duration)>,
+    stats: LinkStats,
+}
+
+fn to_json<T: serde::Serialize>(value: &T) -> serde_json::Value {
+    serde_json::to_value(value).unwrap_or(serde_json::Value::Null)
+}
+
+fn manifest_record(m: &ImageManifest) -> ImageManifestRecord {
+    let survey = |v: u8| (v != u8::MAX).then_some(u32::from(v));
+    ImageManifestRecord {
+        image_id: m.image_id,
+        pair_id: m.pair_id,
+        camera: match m.camera {
+            protocol::Camera::Left => "left".into(),
+            protocol::Camera::Right => "right".into(),
+        },
+        ring: survey(m.ring),
+        segment: survey(m.segment),
+        pan_rad: f64::from(m.encoder.pan),
+        tilt_rad: f64::from(m.encoder.tilt),
+        pan_commanded_rad: f64::from(m.commanded.pan),
+        tilt_commanded_rad: f64::from(m.commanded.tilt),
+        mission_time_s: m.captured_at.as_secs_f64(),
+        width: u32::from(m.width),
+        height: u32::from(m.height),
+        bits: m.bits_per_pixel,
+        codec: format!("{:?}", m.codec),
+        byte_len: m.byte_len,
+        crc32: m.crc32,
+        chunk_count: m.byte_len.div_ceil(IMAGE_CHUNK_LEN as u32),
+        chunk_len: IMAGE_CHUNK_LEN as u32,
+        manifest: to_json(m),
+    }
+}
+
+impl GroundStation {
+    /// A station on `archive`, resuming what the archive holds: unfinished transfers get their
+    /// gaps requested once the link is quiet, complete images not yet acknowledged are
+    /// acknowledged again.
+    pub fn new(
+        archive: Archive,
+        key: AuthKey,
+        config: StationConfig,
+        now: Duration,
+    ) -> Result<Self, StationError> {
+        let mut station = Self {
+            archive,
+            key,
+            config,
+            deframer: Box::new(Deframer::new()),
+            tc_sequence: 0,
+            outgoing: Vec::new(),
+            pending: BTreeMap::new(),
+            long_running: HashMap::new(),
+            transfers: BTreeMap::new(),
+            orphans: HashMap::new(),
+            orphan_count: 0,
+            notices: VecDeque::new(),
+            last_time: None,
+            stats: LinkStats::default(),
+        };
+        for record in station.archive.unfinished_images()? {
+            let id = record.manifest.image_id;
+            match record.state {
+                ImageState::Receiving { .. } => {
+                    let count = u16::try_from(record.manifest.chunk_count).unwrap_or(u16::MAX);
+                    let mut transfer = Transfer::new(count, now);
+                    // Nothing is in flight after a restart: ask as soon as the link is quiet.
+                    transfer.closing_index = None;
+                    station.transfers.insert(id, transfer);
+                }
+                ImageState::Complete => {
+                    station.send(Telecommand::AcknowledgeImage { image_id: id }, now)?;
+                }
+                ImageState::Acknowledged => {}
+            }
+        }
+        tracing::info!(
+            resumed_transfers = station.transfers.len(),
+            "ground station ready"
+        );
+        Ok(station)
+    }
+
+    /// The archive (for reports and exports).
+    pub fn archive(&self) -> &Archive {
+        &self.archive
+    }
+
+    /// Link counters so far.
+    pub fn stats(&self) -> LinkStats {
+        self.stats
+    }
+
+    /// Images still arriving.
+    pub fn transfers_in_progress(&self) -> usize {
+        self.transfers.len()
+    }
+
+    /// Telecommands waiting for an answer.
+    pub fn commands_pending(&self) -> usize {
+        self.pending.len()
+    }
+
+    /// The next notice for the user, oldest first.
+    pub fn next_notice(&mut self) -> Option<StationNotice> {
+        self.notices.pop_front()
+    }
+
+    /// The framed bytes to write to the link now (and forgets them).
+    pub fn take_outgoing(&mut self) -> Vec<u8> {
+        std::mem::take(&mut self.outgoing)
+    }
+
+    /// The ground's estimate of mission time: the last telemetry time plus what passed since.
+    pub fn mission_time(&self, now: Duration) -> MissionTime {
+        self.last_time.map_or(MissionTime::default(), |(t, at)| {
+            let since = now.saturating_sub(at).as_micros();
+            MissionTime::from_micros(t.micros.saturating_add(since as u64))
+        })
+    }
+
+    /// Sends a telecommand (retried until answered) and returns its anti-replay counter.
+    pub fn send(&mut self, telecommand: Telecommand, now: Duration) -> Result<u32, StationError> {
+        let attempts = match telecommand {
+            // A request is re-sent by the reassembly policy with fresh contents, not verbatim.
+            Telecommand::RequestRetransmission(_) => 1,
+            _ => self.config.command_attempts,
+        };
+        self.send_with_attempts(telecommand, attempts, now)
+    }
+
+    fn send_with_attempts(
+        &mut self,
+        telecommand: Telecommand,
+        max_attempts: u32,
+        now: Duration,
+    ) -> Result<u32, StationError> {
+        let kind = telecommand.name();
+        let counter = self.archive.next_command_counter()?;
+        let mut packet = [0u8; MTU];
+        let sequence_count = self.tc_sequence;
+        let len = encode_telecommand(
+            sequence_count,
+            self.mission_time(now),
+            counter,
+            &telecommand,
+            &self.key,
+            &mut packet,
+        )
+        .map_err(|source| StationError::Encode { kind, source })?;
+        self.tc_sequence = (self.tc_sequence + 1) & protocol::space_packet::MAX_SEQUENCE_COUNT;
+        let raw = packet[..len].to_vec();
+        self.archive
+            .record_command_sent(counter, kind, &to_json(&telecommand), &raw)?;
+        self.archive.record_packet(&PacketRecord {
+            direction: Direction::Uplink,
+            apid: Some(apid::TELECOMMAND),
+            sequence_count: Some(sequence_count),
+            kind,
+            mission_time_s: Some(self.mission_time(now).as_secs_f64()),
+            raw: &raw,
+            error: None,
+        })?;
+        self.transmit(&raw);
+        tracing::debug!(counter, kind, "telecommand sent");
+        self.pending.insert(
+            counter,
+            PendingCommand {
+                kind,
+                telecommand,
+                raw,
+                sequence_count,
+                sent_at: now,
+                attempts: 1,
+                max_attempts,
+            },
+        );
+        Ok(counter)
+    }
+
+    fn transmit(&mut self, packet: &[u8]) {
+        let mut frame = [0u8; MAX_FRAME_LEN];
+        if let Ok(n) = frame_packet(packet, &mut frame) {
+            self.outgoing.extend_from_slice(&frame[..n]);
+            self.stats.bytes_up += n as u64;
+            self.stats.packets_up += 1;
+        }
+    }
+
+    /// Handles bytes that arrived from the link.
+    pub fn receive(&mut self, bytes: &[u8], now: Duration) -> Result<(), StationError> {
+        self.stats.bytes_down += bytes.len() as u64;
+        let mut frames: Vec<Result<Vec<u8>, protocol::FrameDrop>> = Vec::new();
+        self.deframer.feed(bytes, |event| match event {
+            DeframeEvent::Frame(f) => frames.push(Ok(f.to_vec())),
+            DeframeEvent::Dropped(why) => frames.push(Err(why)),
+        });
+        for frame in frames {
+            match frame {
+                Ok(packet) => self.on_packet(&packet, now)?,
+                Err(why) => {
+                    self.stats.packets_rejected += 1;
+                    tracing::debug!(?why, "frame dropped");
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn on_packet(&mut self, packet: &[u8], now: Duration) -> Result<(), StationError> {
+        let (header, telemetry) = match parse_telemetry(packet) {
+            Ok(parsed) => parsed,
+            Err(error) => {
+                self.stats.packets_rejected += 1;
+                let reader = protocol::SpacePacketReader::new_checked(packet).ok();
+                let text = error.to_string();
+                self.archive.record_packet(&PacketRecord {
+                    direction: Direction::Downlink,
+                    apid: reader.as_ref().map(|r| r.apid()),
+                    sequence_count: reader.as_ref().map(|r| r.sequence_count()),
+                    kind: "rejected",
+                    mission_time_s: None,
+                    raw: packet,
+                    error: Some(&text),
+                })?;
+                tracing::debug!(%error, "telemetry packet rejected");
+                return Ok(());
+            }
+        };
+        self.stats.packets_down += 1;
+        self.last_time = Some((header.time, now));
+        let apid = header.primary.apid;
+        let lost = self
+            .archive
+            .note_sequence(apid, header.primary.sequence_count)?;
+        if lost > 0 {
+            self.stats.sequence_gaps += u64::from(lost);
+            tracing::debug!(apid, lost, "sequence gap");
+        }
+        let packet_id = self.archive.record_packet(&PacketRecord {
+            direction: Direction::Downlink,
+            apid: Some(apid),
+            sequence_count: Some(header.primary.sequence_count),
+            kind: telemetry.name(),
+            mission_time_s: Some(header.time.as_secs_f64()),
+            raw: packet,
+            error: None,
+        })?;
+        self.on_telemetry(header, telemetry, packet_id, packet.len(), now)
+    }
+
+    fn on_telemetry(
+        &mut self,
+        header: TelemetryHeader,
+        telemetry: Telemetry,
+        packet_id: i64,
+        packet_len: usize,
+        now: Duration,
+    ) -> Result<(), StationError> {
+        let time = header.time;
+        let time_s = Some(time.as_secs_f64());
+        let payload_len = packet_len.saturating_sub(protocol::packet::TM_OVERHEAD) as u64;
+        if !matches!(telemetry, Telemetry::ImageChunk(_)) {
+            self.stats.telemetry_payload_bytes += payload_len;
+        }
+        match telemetry {
+            Telemetry::ImageChunk(chunk) => self.on_chunk(chunk, now)?,
+            Telemetry::ImageManifest(manifest) => {
+                self.archive.record_telemetry(
+                    packet_id,
+                    "ImageManifest",
+                    time_s,
+                    &to_json(&manifest),
+                )?;
+                self.on_manifest(&manifest, now)?;
+            }
+            Telemetry::CommandAck(ack) => {
+                self.archive
+                    .record_telemetry(packet_id, "CommandAck", time_s, &to_json(&ack))?;
+                self.on_ack(ack.counter, ack.sequence_count, ack.status, now)?;
+            }
+            Telemetry::Event(event) => {
+                self.archive.record_event(
+                    Some(packet_id),
+                    time_s,
+                    &format!("{:?}", event.severity),
+                    &format!("{:?}", event.code),
+                    &to_json(&event.values),
+                )?;
+                tracing::info!(severity = ?event.severity, code = ?event.code, values = ?event.values, "lander event");
+                self.notices.push_back(StationNotice::Event(time, event));
+            }
+            Telemetry::Housekeeping(hk) => {
+                self.archive
+                    .record_telemetry(packet_id, "Housekeeping", time_s, &to_json(&hk))?;
+                self.notices
+                    .push_back(StationNotice::Housekeeping(time, hk));
+            }
+            Telemetry::PoseFix(fix) => {
+                self.archive
+                    .record_telemetry(packet_id, "PoseFix", time_s, &to_json(&fix))?;
+                self.notices.push_back(StationNotice::PoseFix(time, fix));
+            }
+            Telemetry::PathProgress(progress) => {
+                self.archive.record_telemetry(
+                    packet_id,
+                    "PathProgress",
+                    time_s,
+                    &to_json(&progress),
+                )?;
+                self.notices
+                    .push_back(StationNotice::PathProgress(time, progress));
+            }
+            Telemetry::Pong { token } => {
+                self.archive.record_telemetry(
+                    packet_id,
+                    "Pong",
+                    time_s,
+                    &serde_json::json!({ "token": token }),
+                )?;
+            }
+        }
+        Ok(())
+    }
+
+    fn on_manifest(&mut self, manifest: &ImageManifest, now: Duration) -> Result<(), StationError> {
+        let record = manifest_record(manifest);
+        let id = manifest.image_id;
+        let state = match self.archive.begin_image(&record) {
+            Ok(state) => state,
+            Err(ArchiveError::ManifestConflict { what, .. }) => {
+                tracing::warn!(image_id = id, what, "manifest conflicts with the archive");
+                self.archive.record_event(
+                    None,
+                    Some(manifest.captured_at.as_secs_f64()),
+                    "Warning",
+                    "ManifestConflict",
+                    &serde_json::json!({ "image_id": id, "field": what }),
+                )?;
+                return Ok(());
+            }
+            Err(ArchiveError::BadChunk { why, .. }) => {
+                tracing::warn!(image_id = id, why, "manifest rejected");
+                return Ok(());
+            }
+            Err(e) => return Err(e.into()),
+        };
+        match state {
+            ImageState::Receiving { .. } => {
+                let count = u16::try_from(record.chunk_count).unwrap_or(u16::MAX);
+                self.transfers
+                    .entry(id)
+                    .or_insert_with(|| Transfer::new(count, now));
+                if let Some(orphans) = self.orphans.remove(&id) {
+                    self.orphan_count -= orphans.len();
+                    for chunk in orphans {
+                        self.on_chunk(chunk, now)?;
+                    }
+                }
+            }
+            // The lander announces again an image the ground holds: its acknowledgement was lost.
+            ImageState::Complete | ImageState::Acknowledged => self.acknowledge_image(id, now)?,
+        }
+        Ok(())
+    }
+
+    fn acknowledge_image(&mut self, image_id: u32, now: Duration) -> Result<(), StationError> {
+        let already = self.pending.values().any(|p| {
+            matches!(p.telecommand, Telecommand::AcknowledgeImage { image_id: i } if i == image_id)
+        });
+        if !already {
+            self.send(Telecommand::AcknowledgeImage { image_id }, now)?;
+        }
+        Ok(())
+    }
+
+    fn on_chunk(&mut self, chunk: ImageChunk, now: Duration) -> Result<(), StationError> {
+        let id = chunk.image_id;
+        let index = chunk.chunk_index;
+        let outcome = match self.archive.store_chunk(id, u32::from(index), &chunk.data) {
+            Ok(outcome) => outcome,
+            Err(ArchiveError::UnknownImage(_)) => {
+                // Its manifest was lost or is late: keep the chunk until it comes.
+                if self.orphan_count < self.config.max_orphan_chunks {
+                    self.orphans.entry(id).or_default().push(chunk);
+                    self.orphan_count += 1;
+                }
+                return Ok(());
+            }
+            Err(ArchiveError::BadChunk { why, .. }) => {
+                tracing::warn!(image_id = id, index, why, "chunk rejected");
+                self.stats.packets_rejected += 1;
+                return Ok(());
+            }
+            Err(e) => return Err(e.into()),
+        };
+        match outcome {
+            ChunkOutcome::Duplicate | ChunkOutcome::AlreadyComplete => {
+                self.stats.duplicate_chunks += 1;
+                if let Some(t) = self.transfers.get_mut(&id) {
+                    if t.on_chunk(index, now) {
+                        self.request_missing(id, now)?;
+                    }
+                }
+            }
+            ChunkOutcome::Stored { received, total } => {
+                self.stats.image_payload_bytes += chunk.data.len() as u64;
+                if received == total {
+                    self.finish_image(id, now)?;
+                } else if let Some(t) = self.transfers.get_mut(&id) {
+                    if t.on_chunk(index, now) {
+                        self.request_missing(id, now)?;
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn finish_image(&mut self, image_id: u32, now: Duration) -> Result<(), StationError> {
+        match self.archive.complete_image(image_id)? {
+            CompletionOutcome::Complete(_) => {
+                self.transfers.remove(&image_id);
+                let pair_id = self
+                    .archive
+                    .image(image_id)?
+                    .map_or(0, |r| r.manifest.pair_id);
+                tracing::info!(image_id, pair_id, "image complete");
+                self.notices
+                    .push_back(StationNotice::ImageComplete { image_id, pair_id });
+                self.acknowledge_image(image_id, now)?;
+            }
+            CompletionOutcome::Missing(_) => self.request_missing(image_id, now)?,
+            CompletionOutcome::CrcMismatch { expected, computed } => {
+                self.stats.image_crc_failures += 1;
+                tracing::warn!(
+                    image_id,
+                    expected,
+                    computed,
+                    "image CRC mismatch: all chunks again"
+                );
+                self.archive.record_event(
+                    None,
+                    None,
+                    "Warning",
+                    "ImageCrcMismatch",
+                    &serde_json::json!({ "image_id": image_id, "expected": expected, "computed": computed }),
+                )?;
+                self.request_missing(image_id, now)?;
+            }
+        }
+        Ok(())
+    }
+
+    fn request_missing(&mut self, image_id: u32, now: Duration) -> Result<(), StationError> {
+        let missing = self.archive.missing_chunks(image_id)?;
+        let ranges = missing_ranges(&missing);
+        if ranges.is_empty() {
+            return Ok(());
+        }
+        let chunks: u64 = ranges.iter().map(|r| u64::from(r.count)).sum();
+        let mut list = heapless::Vec::new();
+        for r in &ranges {
+            // `missing_ranges` caps the list at the request's capacity.
+            let _ = list.push(*r);
+        }
+        self.send(
+            Telecommand::RequestRetransmission(RetransmissionRequest {
+                image_id,
+                missing: list,
+            }),
+            now,
+        )?;
+        self.stats.retransmission_requests += 1;
+        self.stats.chunks_requested += chunks;
+        if let Some(t) = self.transfers.get_mut(&image_id) {
+            t.on_request(&ranges, now);
+        }
+        tracing::debug!(image_id, chunks, "retransmission requested");
+        Ok(())
+    }
+
+    fn on_ack(
+        &mut self,
+        counter: u32,
+        sequence_count: u16,
+        status: AckStatus,
+        now: Duration,
+    ) -> Result<(), StationError> {
+        // A packet rejected before its counter was read is named by its sequence count.
+        let counter = if counter == 0 {
+            match self
+                .pending
+                .iter()
+                .find(|(_, p)| p.sequence_count == sequence_count)
+            {
+                Some((c, _)) => *c,
+                None => return Ok(()),
+            }
+        } else {
+            counter
+        };
+        if let AckStatus::Completed = status {
+            if let Some(kind) = self.long_running.remove(&counter) {
+                self.notices.push_back(StationNotice::CommandAnswered {
+                    counter,
+                    kind,
+                    status,
+                });
+            }
+            return Ok(());
+        }
+        let Some(pending) = self.pending.get(&counter) else {
+            return Ok(());
+        };
+        let kind = pending.kind;
+        let (status, reason) = match status {
+            AckStatus::Rejected(
+                RejectReason::BadCrc | RejectReason::BadLength | RejectReason::TruncatedTag,
+            ) => {
+                // Damaged on the way up: send it again at once.
+                self.resend(counter, now)?;
+                return Ok(());
+            }
+            AckStatus::Rejected(RejectReason::Replayed) if pending.attempts > 1 => (
+                AckStatus::Accepted,
+                Some("an earlier attempt was accepted; its answer was lost".to_string()),
+            ),
+            AckStatus::Rejected(reason) => (status, Some(format!("{reason:?}"))),
+            other => (other, None),
+        };
+        let Some(pending) = self.pending.remove(&counter) else {
+            return Ok(());
+        };
+        let archived = match status {
+            AckStatus::Rejected(_) => CommandStatus::Rejected,
+            _ => CommandStatus::Accepted,
+        };
+        self.archive
+            .record_command_outcome(counter, archived, reason.as_deref())?;
+        match (&pending.telecommand, status) {
+            (Telecommand::AcknowledgeImage { image_id }, AckStatus::Accepted)
+            | (
+                Telecommand::AcknowledgeImage { image_id },
+                AckStatus::Rejected(RejectReason::UnknownImage),
+            ) => {
+                // Accepted, or the lander had already deleted it after an earlier ack.
+                self.archive.mark_image_acknowledged(*image_id)?;
+            }
+            (
+                Telecommand::RequestRetransmission(r),
+                AckStatus::Rejected(RejectReason::UnknownImage),
+            ) => {
+                tracing::warn!(image_id = r.image_id, "lander no longer holds the image");
+                self.transfers.remove(&r.image_id);
+            }
+            (
+                Telecommand::SurveyPlan(_)
+                | Telecommand::ExecutePath { .. }
+                | Telecommand::CaptureAt(_)
+                | Telecommand::LocaliseRover { .. },
+                AckStatus::Accepted,
+            ) => {
+                self.long_running.insert(counter, kind);
+            }
+            _ => {}
+        }
+        if let AckStatus::Rejected(reason) = status {
+            tracing::warn!(counter, kind, ?reason, "telecommand rejected");
+        }
+        self.notices.push_back(StationNotice::CommandAnswered {
+            counter,
+            kind,
+            status,
+        });
+        Ok(())
+    }
+
+    fn resend(&mut self, counter: u32, now: Duration) -> Result<(), StationError> {
+        let Some(p) = self.pending.get_mut(&counter) else {
+            return Ok(());
+        };
+        p.attempts += 1;
+        p.sent_at = now;
+        let raw = p.raw.clone();
+        self.stats.command_retries += 1;
+        self.archive.record_command_retry(counter)?;
+        self.transmit(&raw);
+        Ok(())
+    }
+
+    /// Advances the timers: re-sends unanswered telecommands, gives up on those out of
+    /// attempts, and requests the gaps of image transfers that went quiet.
+    pub fn tick(&mut self, now: Duration) -> Result<(), StationError> {
+        let timeout = self.config.command_timeout;
+        let due: Vec<(u32, bool)> = self
+            .pending
+            .iter()
+            .filter(|(_, p)| now.saturating_sub(p.sent_at) >= timeout)
+            .map(|(c, p)| (*c, p.attempts >= p.max_attempts))
+            .collect();
+        for (counter, exhausted) in due {
+            if !exhausted {
+                tracing::debug!(counter, "telecommand unanswered: sending again");
+                self.resend(counter, now)?;
+                continue;
+            }
+            if let Some(p) = self.pending.remove(&counter) {
+                self.archive.record_command_outcome(
+                    counter,
+                    CommandStatus::TimedOut,
+                    Some("no answer"),
+                )?;
+                if p.max_attempts > 1 {
+                    tracing::warn!(
+                        counter,
+                        kind = p.kind,
+                        attempts = p.attempts,
+                        "telecommand timed out"
+                    );
+                }
+                self.notices.push_back(StationNotice::CommandTimedOut {
+                    counter,
+                    kind: p.kind,
+                });
+            }
+        }
+        let idle = self.config.nak_idle;
+        let quiet: Vec<u32> = self
+            .transfers
+            .iter()
+            .filter(|(_, t)| t.is_idle(now, idle))
+            .map(|(id, _)| *id)
+            .collect();
+        for id in quiet {
+            self.finish_image(id, now)?;
+        }
+        Ok(())
+    }
+}
