@@ -32,12 +32,15 @@
 #![no_std]
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
-#![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used, clippy::panic))]
+#![cfg_attr(
+    not(test),
+    deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
+)]
 
 pub mod apid;
 pub mod auth;
-pub mod codec;
 pub mod cobs;
+pub mod codec;
 pub mod deframer;
 pub mod error;
 pub mod image_transfer;
