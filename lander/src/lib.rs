@@ -1,4 +1,7 @@
-//! ROBUST lander flight software (DESIGN section 5).
+//! ROBUST lander flight software (DESIGN section 5): survey, image downlink, LED rover
+//! localisation and path execution, generic over the `hal` traits and driven by
+//! [`Lander::poll`]. `no_std`, no allocation, no `unsafe`, no panics on any input; every limit is
+//! a named constant or a [`LanderConfig`] value.
 #![no_std]
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
@@ -7,6 +10,18 @@
     deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
 )]
 
+mod commands;
+pub mod config;
+pub mod downlink;
 pub mod head_model;
+mod lander;
 pub mod led_spots;
+pub mod localise;
+pub mod outbox;
+pub mod path;
 pub mod rover_fix;
+pub mod survey;
+
+pub use commands::head_from_calibration;
+pub use config::LanderConfig;
+pub use lander::{Lander, error_kind_code, localise_code, mode_code, stop_code};

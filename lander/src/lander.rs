@@ -1,0 +1,800 @@
+//! The lander: one object driven by [`Lander::poll`] (DESIGN section 5). Each poll handles what
+//! arrived on the link, advances the current activity by one bounded step, samples housekeeping
+//! when it is due, and hands the link as much telemetry as it takes, by priority.
+//!
+//! Modes: idle, surveying (or capturing), localising, driving, safe. Abort works from any mode;
+//! any hardware fault stops every mechanism and enters safe mode with an event saying which
+//! device failed and how. Telecommand handling is in [`crate::commands`].
+
+use hal::{
+    Hardware, Instant, Link, MassMemory, ObjectId, PanTilt, PanTiltUnit, RoverDrive, RoverLeds,
+    StereoCamera, Tether, TetherReading,
+};
+use heapless::Vec;
+use nalgebra::Point3;
+use protocol::{
+    CommandAck, CommandStatus, DeframeEvent, Deframer, Event, EventCode, EventValue, Housekeeping,
+    MAX_EVENT_VALUES, MTU, MissionTime, Mode, PathProgress, PathState, PlanarPose, PoseFix,
+    Severity, StopReason, TelecommandVerifier,
+};
+
+use crate::config::{LanderConfig, RX_BYTES_PER_POLL};
+use crate::downlink::{Downlink, DownlinkNotice};
+use crate::localise::{Device, HardwareFault, Localisation, LocaliseError, LocaliseOutcome};
+use crate::outbox::{Outbox, Queued};
+use crate::path::{PathRequest, PathRun};
+use crate::rover_fix::RoverFix;
+use crate::survey::{SurveyConfig, SurveyError, SurveyOutcome, SurveyRun};
+
+/// Attempts to find a free image id before a capture gives up.
+const IMAGE_ID_ATTEMPTS: usize = 16;
+
+/// What the lander is doing.
+#[allow(clippy::large_enum_variant)] // no heap: the biggest activity is the survey's encoder
+pub(crate) enum Activity {
+    None,
+    Survey(SurveyRun),
+    Localise(Localisation),
+    Path {
+        run: PathRun,
+        localisation: Option<Localisation>,
+    },
+}
+
+/// A path being uploaded in chunks.
+#[derive(Debug, Clone)]
+pub(crate) struct PathUpload {
+    pub(crate) path_id: u16,
+    pub(crate) total_chunks: u16,
+    pub(crate) next_chunk: u16,
+    pub(crate) poses: Vec<PlanarPose, { protocol::MAX_PATH_POSES }>,
+}
+
+impl PathUpload {
+    pub(crate) fn is_complete(&self) -> bool {
+        self.next_chunk >= self.total_chunks
+    }
+}
+
+/// The flight software.
+pub struct Lander<'s> {
+    pub(crate) config: LanderConfig,
+    pub(crate) scratch: &'s mut [u16],
+    pub(crate) verifier: TelecommandVerifier,
+    deframer: Deframer,
+    pub(crate) outbox: Outbox,
+    pub(crate) downlink: Downlink,
+    pub(crate) mode: Mode,
+    pub(crate) activity: Activity,
+    pub(crate) path: Option<PathUpload>,
+    pub(crate) accepted: u32,
+    pub(crate) rejected: u32,
+    next_housekeeping: Instant,
+    next_image_id: u32,
+    last_encoder: PanTilt,
+    pub(crate) last_tether: TetherReading,
+    last_fix: Option<RoverFix>,
+    safe_reason: Option<HardwareFault>,
+}
+
+impl<'s> Lander<'s> {
+    /// A lander in idle mode with `scratch` as its image buffer (one full frame at least for a
+    /// survey; a quarter of it is the largest localisation region).
+    pub fn new(config: LanderConfig, scratch: &'s mut [u16], now: Instant) -> Self {
+        let verifier = match config.last_counter {
+            Some(last) => TelecommandVerifier::resume(config.auth_key.clone(), last),
+            None => TelecommandVerifier::new(config.auth_key.clone()),
+        };
+        let mut lander = Self {
+            next_housekeeping: now,
+            config,
+            scratch,
+            verifier,
+            deframer: Deframer::new(),
+            outbox: Outbox::new(),
+            downlink: Downlink::new(),
+            mode: Mode::Idle,
+            activity: Activity::None,
+            path: None,
+            accepted: 0,
+            rejected: 0,
+            next_image_id: 1,
+            last_encoder: PanTilt::default(),
+            last_tether: TetherReading::default(),
+            last_fix: None,
+            safe_reason: None,
+        };
+        lander.event(Severity::Info, EventCode::Boot, &[]);
+        lander
+    }
+
+    /// The current mode.
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    /// Why the lander is in safe mode after a hardware fault, if it is.
+    pub fn safe_reason(&self) -> Option<HardwareFault> {
+        self.safe_reason
+    }
+
+    /// The last rover fix.
+    pub fn last_fix(&self) -> Option<RoverFix> {
+        self.last_fix
+    }
+
+    /// The head model in use.
+    pub fn head(&self) -> Option<&crate::head_model::HeadModel> {
+        self.config.head.as_ref()
+    }
+
+    /// The configuration in use (including limits changed by telecommand).
+    pub fn config(&self) -> &LanderConfig {
+        &self.config
+    }
+
+    /// Telecommands accepted and rejected so far.
+    pub fn command_counts(&self) -> (u32, u32) {
+        (self.accepted, self.rejected)
+    }
+
+    /// Number of images held in mass memory for downlink.
+    pub fn images_stored(&self) -> usize {
+        self.downlink.stored()
+    }
+
+    /// Whether all telemetry and image data has gone out.
+    pub fn downlink_idle(&self) -> bool {
+        self.outbox.is_idle() && self.downlink.is_drained()
+    }
+
+    /// One bounded step of everything.
+    pub fn poll<P, C, L, D, T, M, N>(
+        &mut self,
+        hw: &mut Hardware<P, C, L, D, T, M, N>,
+        now: Instant,
+    ) where
+        P: PanTiltUnit,
+        C: StereoCamera,
+        L: RoverLeds,
+        D: RoverDrive,
+        T: Tether,
+        M: MassMemory,
+        N: Link,
+    {
+        self.receive(hw, now);
+        self.step_activity(hw, now);
+        self.housekeeping(hw, now);
+        match self
+            .downlink
+            .tick(now, self.config.ack_timeout, self.config.max_announcements)
+        {
+            Some(DownlinkNotice::Announce(m)) => self.outbox.push(Queued::Manifest(m)),
+            Some(DownlinkNotice::GaveUp(id)) => self.event(
+                Severity::Warning,
+                EventCode::ImageDeleted,
+                &[EventValue::U32(id), EventValue::U32(0)],
+            ),
+            None => {}
+        }
+        let time = MissionTime::from_micros(now.micros);
+        let downlink = &mut self.downlink;
+        let memory = &mut hw.memory;
+        if let Err(e) = self
+            .outbox
+            .flush(&mut hw.link, time, || downlink.next_chunk(memory, now))
+        {
+            let fault = HardwareFault::of(Device::Link, &e);
+            self.enter_safe(hw, fault);
+        }
+    }
+
+    fn receive<P, C, L, D, T, M, N>(&mut self, hw: &mut Hardware<P, C, L, D, T, M, N>, now: Instant)
+    where
+        P: PanTiltUnit,
+        C: StereoCamera,
+        L: RoverLeds,
+        D: RoverDrive,
+        T: Tether,
+        M: MassMemory,
+        N: Link,
+    {
+        let mut bytes = [0u8; 256];
+        let mut packet = [0u8; MTU];
+        let mut budget = RX_BYTES_PER_POLL;
+        while budget > 0 {
+            let want = budget.min(bytes.len());
+            let n = match hw.link.read(bytes.get_mut(..want).unwrap_or_default()) {
+                Ok(n) => n.min(want),
+                Err(e) => {
+                    let fault = HardwareFault::of(Device::Link, &e);
+                    self.enter_safe(hw, fault);
+                    return;
+                }
+            };
+            if n == 0 {
+                break;
+            }
+            budget -= n;
+            for &byte in bytes.get(..n).unwrap_or_default() {
+                let mut len = None;
+                if let Some(DeframeEvent::Frame(frame)) = self.deframer.push(byte)
+                    && let Some(dst) = packet.get_mut(..frame.len())
+                {
+                    dst.copy_from_slice(frame);
+                    len = Some(frame.len());
+                }
+                if let Some(len) = len {
+                    self.handle_packet(packet.get(..len).unwrap_or_default(), hw, now);
+                }
+            }
+        }
+    }
+
+    fn handle_packet<P, C, L, D, T, M, N>(
+        &mut self,
+        bytes: &[u8],
+        hw: &mut Hardware<P, C, L, D, T, M, N>,
+        now: Instant,
+    ) where
+        P: PanTiltUnit,
+        C: StereoCamera,
+        L: RoverLeds,
+        D: RoverDrive,
+        T: Tether,
+        M: MassMemory,
+        N: Link,
+    {
+        let (sequence_count, counter, status) =
+            match protocol::parse_telecommand(bytes, &mut self.verifier) {
+                Ok((header, command)) => {
+                    let status = match self.execute(command, hw, now) {
+                        Ok(()) => CommandStatus::Accepted,
+                        Err(reason) => CommandStatus::Rejected(reason),
+                    };
+                    (header.primary.sequence_count, header.counter, status)
+                }
+                Err(error) => {
+                    // Unauthenticated: the header fields are echoed only to help the ground
+                    // match the NAK; nothing in the packet is acted on.
+                    let sequence = match (bytes.get(2), bytes.get(3)) {
+                        (Some(&a), Some(&b)) => u16::from_be_bytes([a & 0x3f, b]),
+                        _ => 0,
+                    };
+                    let counter = match bytes.get(15..19) {
+                        Some(&[a, b, c, d]) => u32::from_be_bytes([a, b, c, d]),
+                        _ => 0,
+                    };
+                    let reason = protocol::RejectReason::from(error);
+                    (sequence, counter, CommandStatus::Rejected(reason))
+                }
+            };
+        match status {
+            CommandStatus::Rejected(_) => self.rejected = self.rejected.saturating_add(1),
+            _ => self.accepted = self.accepted.saturating_add(1),
+        }
+        self.outbox.push(Queued::Ack(CommandAck {
+            sequence_count,
+            counter,
+            status,
+        }));
+    }
+
+    fn step_activity<P, C, L, D, T, M, N>(
+        &mut self,
+        hw: &mut Hardware<P, C, L, D, T, M, N>,
+        now: Instant,
+    ) where
+        P: PanTiltUnit,
+        C: StereoCamera,
+        L: RoverLeds,
+        D: RoverDrive,
+        T: Tether,
+        M: MassMemory,
+        N: Link,
+    {
+        match &mut self.activity {
+            Activity::None => {}
+            Activity::Survey(run) => {
+                let config = SurveyConfig {
+                    settle_timeout: self.config.settle_timeout,
+                    rows_per_poll: self.config.rows_per_poll,
+                };
+                let next_id = &mut self.next_image_id;
+                let room = self.downlink.has_room();
+                let outcome = run.poll(
+                    &config,
+                    &mut hw.pan_tilt,
+                    &mut hw.camera,
+                    &mut hw.memory,
+                    self.scratch,
+                    |memory: &mut M| allocate_image_id(next_id, memory, room),
+                    now,
+                );
+                let plan_id = u32::from(run.plan_id());
+                self.on_survey(outcome, plan_id, hw);
+            }
+            Activity::Localise(localisation) => {
+                let outcome = localisation.poll(
+                    self.config.head.as_ref(),
+                    &self.config.localise,
+                    &mut hw.pan_tilt,
+                    &mut hw.camera,
+                    &mut hw.leds,
+                    self.scratch,
+                    now,
+                );
+                match outcome {
+                    LocaliseOutcome::Busy => {}
+                    LocaliseOutcome::Fixed(fix, _) => {
+                        self.report_fix(&fix);
+                        self.finish_activity();
+                    }
+                    LocaliseOutcome::Failed(error) => {
+                        if let Some(fault) = hardware_of(error) {
+                            self.enter_safe(hw, fault);
+                        } else {
+                            self.fix_lost(error);
+                            self.finish_activity();
+                        }
+                    }
+                }
+            }
+            Activity::Path { run, localisation } => {
+                let limits = self.config.limits;
+                let timeout = self.config.drive_timeout;
+                let mut fixed: Option<RoverFix> = None;
+                let request = match localisation {
+                    Some(l) => match l.poll(
+                        self.config.head.as_ref(),
+                        &self.config.localise,
+                        &mut hw.pan_tilt,
+                        &mut hw.camera,
+                        &mut hw.leds,
+                        self.scratch,
+                        now,
+                    ) {
+                        LocaliseOutcome::Busy => None,
+                        LocaliseOutcome::Fixed(fix, _) => {
+                            fixed = Some(fix);
+                            *localisation = None;
+                            Some(run.on_fix(Some(&fix), &limits, &mut hw.drive, timeout, now))
+                        }
+                        LocaliseOutcome::Failed(error) => match hardware_of(error) {
+                            Some(fault) => Some(PathRequest::Fault(fault)),
+                            None => {
+                                *localisation = None;
+                                Some(run.on_fix(None, &limits, &mut hw.drive, timeout, now))
+                            }
+                        },
+                    },
+                    None => {
+                        Some(run.poll_motion(&limits, &mut hw.drive, &mut hw.tether, timeout, now))
+                    }
+                };
+                let progress = PathProgress {
+                    path_id: run.path_id(),
+                    pose_index: run.target_index(),
+                    total_poses: run.total_poses(),
+                    state: PathState::Running,
+                    deviation_m: run.deviation_m,
+                    tether_payout_m: self.last_tether.payout_m,
+                };
+                if let Some(fix) = fixed {
+                    self.report_fix(&fix);
+                    self.outbox.push(Queued::Progress(progress));
+                }
+                if let Some(request) = request {
+                    self.on_path_request(request, progress, hw);
+                }
+            }
+        }
+    }
+
+    fn on_survey<P, C, L, D, T, M, N>(
+        &mut self,
+        outcome: SurveyOutcome,
+        plan_id: u32,
+        hw: &mut Hardware<P, C, L, D, T, M, N>,
+    ) where
+        P: PanTiltUnit,
+        C: StereoCamera,
+        L: RoverLeds,
+        D: RoverDrive,
+        T: Tether,
+        M: MassMemory,
+        N: Link,
+    {
+        match outcome {
+            SurveyOutcome::Busy => {}
+            SurveyOutcome::Stored(manifest) => {
+                // Room was checked when the id was allocated.
+                let _ = self.downlink.add(manifest);
+                self.outbox.push(Queued::Manifest(manifest));
+                self.event(
+                    Severity::Info,
+                    EventCode::ImageStored,
+                    &[
+                        EventValue::U32(manifest.image_id),
+                        EventValue::U32(manifest.byte_len),
+                    ],
+                );
+            }
+            SurveyOutcome::Done => {
+                self.event(
+                    Severity::Info,
+                    EventCode::SurveyCompleted,
+                    &[EventValue::U32(plan_id)],
+                );
+                self.finish_activity();
+            }
+            SurveyOutcome::Failed(SurveyError::SettleTimeout) => {
+                let fault = HardwareFault {
+                    device: Device::PanTilt,
+                    kind: hal::ErrorKind::Timeout,
+                };
+                self.enter_safe(hw, fault);
+            }
+            SurveyOutcome::Failed(error) => {
+                let code = match error {
+                    SurveyError::StorageFull | SurveyError::TooManyImages => EventCode::StorageFull,
+                    _ => EventCode::CaptureFailed,
+                };
+                self.event(
+                    Severity::Warning,
+                    code,
+                    &[EventValue::U32(plan_id), EventValue::U32(error as u32)],
+                );
+                self.finish_activity();
+            }
+            SurveyOutcome::Fault(fault) => self.enter_safe(hw, fault),
+        }
+    }
+
+    fn on_path_request<P, C, L, D, T, M, N>(
+        &mut self,
+        request: PathRequest,
+        mut progress: PathProgress,
+        hw: &mut Hardware<P, C, L, D, T, M, N>,
+    ) where
+        P: PanTiltUnit,
+        C: StereoCamera,
+        L: RoverLeds,
+        D: RoverDrive,
+        T: Tether,
+        M: MassMemory,
+        N: Link,
+    {
+        match request {
+            PathRequest::Moving => {}
+            PathRequest::Localise(pose) => {
+                let z = self.config.rover_ground_z_m + led_height(&self.config);
+                if let Activity::Path { localisation, .. } = &mut self.activity {
+                    *localisation = Some(Localisation::new(Point3::new(pose.x, pose.y, z)));
+                }
+            }
+            PathRequest::Completed => {
+                progress.state = PathState::Completed;
+                progress.pose_index = progress.total_poses;
+                self.outbox.push(Queued::Progress(progress));
+                self.event(
+                    Severity::Info,
+                    EventCode::PathCompleted,
+                    &[EventValue::U32(u32::from(progress.path_id))],
+                );
+                self.finish_activity();
+            }
+            PathRequest::Stop(reason) => {
+                let _ = hw.drive.stop();
+                progress.state = PathState::Stopped(reason);
+                self.outbox.push(Queued::Progress(progress));
+                self.event(
+                    Severity::Error,
+                    EventCode::PathStopped,
+                    &[
+                        EventValue::U32(u32::from(progress.path_id)),
+                        EventValue::U32(stop_code(reason)),
+                        EventValue::F32(progress.deviation_m),
+                    ],
+                );
+                self.activity = Activity::None;
+                self.set_mode(Mode::Safe);
+            }
+            PathRequest::Fault(fault) => self.enter_safe(hw, fault),
+        }
+    }
+
+    fn housekeeping<P, C, L, D, T, M, N>(
+        &mut self,
+        hw: &mut Hardware<P, C, L, D, T, M, N>,
+        now: Instant,
+    ) where
+        P: PanTiltUnit,
+        C: StereoCamera,
+        L: RoverLeds,
+        D: RoverDrive,
+        T: Tether,
+        M: MassMemory,
+        N: Link,
+    {
+        let period = self.config.housekeeping_period;
+        if period.micros == 0 || now < self.next_housekeeping {
+            return;
+        }
+        self.next_housekeeping = now + period;
+        match hw.pan_tilt.read_angles() {
+            Ok(a) => self.last_encoder = a,
+            Err(e) => {
+                let fault = HardwareFault::of(Device::PanTilt, &e);
+                self.enter_safe(hw, fault);
+            }
+        }
+        match hw.tether.read() {
+            Ok(t) => self.last_tether = t,
+            Err(e) => {
+                let fault = HardwareFault::of(Device::Tether, &e);
+                self.enter_safe(hw, fault);
+            }
+        }
+        if self.outbox.has_housekeeping() {
+            return;
+        }
+        let sample = Housekeeping {
+            mode: self.mode,
+            encoder: protocol::PanTilt {
+                pan: self.last_encoder.pan,
+                tilt: self.last_encoder.tilt,
+            },
+            tether_payout_m: self.last_tether.payout_m,
+            tether_tension_n: self.last_tether.tension_n,
+            free_memory_bytes: hw.memory.free_bytes(),
+            images_stored: self.downlink.stored().min(usize::from(u16::MAX)) as u16,
+            commands_accepted: self.accepted,
+            commands_rejected: self.rejected,
+            frames_dropped: self.deframer.stats().dropped(),
+            packets_sent: self.outbox.packets_sent,
+            last_command_counter: self.verifier.last_accepted().unwrap_or(0),
+        };
+        self.outbox.push(Queued::Housekeeping(sample));
+    }
+
+    /// Stops every mechanism, drops the activity and enters safe mode with an event.
+    pub(crate) fn enter_safe<P, C, L, D, T, M, N>(
+        &mut self,
+        hw: &mut Hardware<P, C, L, D, T, M, N>,
+        fault: HardwareFault,
+    ) where
+        P: PanTiltUnit,
+        C: StereoCamera,
+        L: RoverLeds,
+        D: RoverDrive,
+        T: Tether,
+        M: MassMemory,
+        N: Link,
+    {
+        self.stop_mechanisms(hw);
+        if let Activity::Path { run, .. } = &self.activity {
+            self.outbox.push(Queued::Progress(PathProgress {
+                path_id: run.path_id(),
+                pose_index: run.target_index(),
+                total_poses: run.total_poses(),
+                state: PathState::Stopped(StopReason::HardwareFault),
+                deviation_m: run.deviation_m,
+                tether_payout_m: self.last_tether.payout_m,
+            }));
+        }
+        let code = match fault.device {
+            Device::PanTilt => EventCode::PanTiltFault,
+            Device::Drive | Device::Tether => EventCode::DriveFault,
+            Device::Leds => EventCode::RoverFixLost,
+            Device::Memory if fault.kind == hal::ErrorKind::Full => EventCode::StorageFull,
+            Device::Camera | Device::Memory | Device::Link => EventCode::CaptureFailed,
+        };
+        self.event(
+            Severity::Critical,
+            code,
+            &[
+                EventValue::U32(fault.device as u32),
+                EventValue::U32(error_kind_code(fault.kind)),
+            ],
+        );
+        self.safe_reason = Some(fault);
+        self.activity = Activity::None;
+        self.set_mode(Mode::Safe);
+    }
+
+    /// Stops the drive and the pan-tilt and switches the LEDs off; errors are ignored (this is
+    /// what is done when something has already failed).
+    pub(crate) fn stop_mechanisms<P, C, L, D, T, M, N>(
+        &mut self,
+        hw: &mut Hardware<P, C, L, D, T, M, N>,
+    ) where
+        P: PanTiltUnit,
+        C: StereoCamera,
+        L: RoverLeds,
+        D: RoverDrive,
+        T: Tether,
+        M: MassMemory,
+        N: Link,
+    {
+        let _ = hw.drive.stop();
+        let _ = hw.pan_tilt.stop();
+        let _ = hw.leds.all_off();
+    }
+
+    pub(crate) fn finish_activity(&mut self) {
+        self.activity = Activity::None;
+        self.set_mode(Mode::Idle);
+    }
+
+    pub(crate) fn set_mode(&mut self, mode: Mode) {
+        if self.mode != mode {
+            self.mode = mode;
+            self.event(
+                Severity::Info,
+                EventCode::ModeChanged,
+                &[EventValue::U32(mode_code(mode))],
+            );
+        }
+        if mode != Mode::Safe {
+            self.safe_reason = None;
+        }
+    }
+
+    pub(crate) fn event(&mut self, severity: Severity, code: EventCode, values: &[EventValue]) {
+        let mut v: Vec<EventValue, MAX_EVENT_VALUES> = Vec::new();
+        for value in values.iter().take(MAX_EVENT_VALUES) {
+            let _ = v.push(*value);
+        }
+        self.outbox.push(Queued::Event(Event {
+            severity,
+            code,
+            values: v,
+        }));
+    }
+
+    fn report_fix(&mut self, fix: &RoverFix) {
+        self.last_fix = Some(*fix);
+        let sp = fix.sigma_position_m * fix.sigma_position_m;
+        let sh = fix.sigma_heading_rad * fix.sigma_heading_rad;
+        self.outbox.push(Queued::PoseFix(PoseFix {
+            pose: PlanarPose {
+                x: fix.position.x,
+                y: fix.position.y,
+                heading: fix.heading,
+            },
+            z_m: fix.position.z,
+            pitch: fix.pitch,
+            roll: fix.roll,
+            // Upper triangle of the (x, y, heading) covariance: xx, xy, xθ, yy, yθ, θθ.
+            covariance: [sp, 0.0, 0.0, sp, 0.0, sh],
+            leds_used: fix.leds_used,
+            residual_m: fix.residual_rms_m,
+        }));
+    }
+
+    fn fix_lost(&mut self, error: LocaliseError) {
+        self.event(
+            Severity::Warning,
+            EventCode::RoverFixLost,
+            &[EventValue::U32(localise_code(error))],
+        );
+    }
+
+    /// Starts a localisation for the rover predicted at `pose`.
+    pub(crate) fn start_localisation(&mut self, pose: PlanarPose) {
+        let z = self.config.rover_ground_z_m + led_height(&self.config);
+        self.activity = Activity::Localise(Localisation::new(Point3::new(pose.x, pose.y, z)));
+        self.set_mode(Mode::Localising);
+    }
+
+    /// Starts executing `run`.
+    pub(crate) fn start_path(&mut self, run: PathRun) {
+        let first = run.predicted();
+        let z = self.config.rover_ground_z_m + led_height(&self.config);
+        self.activity = Activity::Path {
+            run,
+            localisation: Some(Localisation::new(Point3::new(first.x, first.y, z))),
+        };
+        self.set_mode(Mode::Driving);
+    }
+
+    /// Deletes an acknowledged image from memory.
+    pub(crate) fn delete_image<M: MassMemory>(&mut self, memory: &mut M, image_id: u32) {
+        let _ = memory.delete(ObjectId(image_id));
+        self.event(
+            Severity::Info,
+            EventCode::ImageDeleted,
+            &[EventValue::U32(image_id)],
+        );
+    }
+}
+
+/// Mean LED height above the rover's ground point: what the head aims at.
+fn led_height(config: &LanderConfig) -> f32 {
+    let leds = &config.localise.layout.leds;
+    if leds.is_empty() {
+        return 0.0;
+    }
+    leds.iter().map(|p| p.z).sum::<f32>() / leds.len() as f32
+}
+
+fn allocate_image_id<M: MassMemory>(next: &mut u32, memory: &mut M, room: bool) -> Option<u32> {
+    if !room {
+        return None;
+    }
+    for _ in 0..IMAGE_ID_ATTEMPTS {
+        let id = (*next).max(1);
+        *next = id.wrapping_add(1);
+        if memory.len(ObjectId(id)).is_err() {
+            return Some(id);
+        }
+    }
+    None
+}
+
+fn hardware_of(error: LocaliseError) -> Option<HardwareFault> {
+    match error {
+        LocaliseError::Hardware(fault) => Some(fault),
+        LocaliseError::SettleTimeout => Some(HardwareFault {
+            device: Device::PanTilt,
+            kind: hal::ErrorKind::Timeout,
+        }),
+        _ => None,
+    }
+}
+
+/// Numeric mode for event values (index in [`Mode`]).
+pub fn mode_code(mode: Mode) -> u32 {
+    match mode {
+        Mode::Idle => 0,
+        Mode::Surveying => 1,
+        Mode::Capturing => 2,
+        Mode::Localising => 3,
+        Mode::Driving => 4,
+        Mode::Safe => 5,
+        _ => u32::MAX,
+    }
+}
+
+/// Numeric stop reason for event values (index in [`StopReason`]).
+pub fn stop_code(reason: StopReason) -> u32 {
+    match reason {
+        StopReason::Aborted => 0,
+        StopReason::Deviation => 1,
+        StopReason::Heading => 2,
+        StopReason::TetherPayout => 3,
+        StopReason::TetherTension => 4,
+        StopReason::LostFix => 5,
+        StopReason::DriveFault => 6,
+        StopReason::HardwareFault => 7,
+        _ => u32::MAX,
+    }
+}
+
+/// Numeric device error kind for event values.
+pub fn error_kind_code(kind: hal::ErrorKind) -> u32 {
+    match kind {
+        hal::ErrorKind::Timeout => 0,
+        hal::ErrorKind::Busy => 1,
+        hal::ErrorKind::OutOfRange => 2,
+        hal::ErrorKind::Stalled => 3,
+        hal::ErrorKind::SensorFault => 4,
+        hal::ErrorKind::Full => 5,
+        hal::ErrorKind::NotFound => 6,
+        _ => 7,
+    }
+}
+
+/// Numeric localisation failure for event values.
+pub fn localise_code(error: LocaliseError) -> u32 {
+    match error {
+        LocaliseError::NotCalibrated => 0,
+        LocaliseError::NotInView => 1,
+        LocaliseError::ScratchTooSmall => 2,
+        LocaliseError::Spots(_) => 3,
+        LocaliseError::Fit(_) => 4,
+        LocaliseError::SettleTimeout => 5,
+        LocaliseError::Hardware(_) => 6,
+    }
+}

@@ -1,0 +1,325 @@
+//! Path execution (paper section 1.2, DESIGN section 5.3): follow the uplinked list of poses by
+//! turn-then-drive steps, re-localise the rover from its LEDs after each step, correct the next
+//! step from the measured pose, and stop when a safety limit is passed: cross-track or heading
+//! deviation, tether payout or tension, repeated lost fixes, a drive fault or a drive that does
+//! not move the rover.
+//!
+//! A step drives at most `max_drive_step_m`, so a long segment is several steps, each corrected
+//! from a fresh fix; a pose counts as reached within [`ARRIVAL_TOLERANCE_M`]; at the last pose the
+//! rover also turns to the pose's heading.
+
+use hal::Error as _;
+use hal::{DriveStatus, Duration, Instant, RoverDrive, Tether};
+use heapless::Vec;
+use protocol::{MAX_PATH_POSES, PlanarPose, SafetyLimits, StopReason};
+
+use crate::localise::{Device, HardwareFault};
+use crate::rover_fix::RoverFix;
+
+/// A pose counts as reached when the rover is this close, metres.
+pub const ARRIVAL_TOLERANCE_M: f32 = 0.02;
+/// The final heading counts as reached within this, radians (≈ 2°).
+pub const ARRIVAL_HEADING_TOLERANCE_RAD: f32 = 0.035;
+/// Smaller turns than this are skipped, radians.
+pub const MIN_TURN_RAD: f32 = 0.01;
+/// Most turn-drive-fix steps spent on one pose before the path stops.
+pub const MAX_STEPS_PER_POSE: u8 = 12;
+/// A drive that moves the rover less than this fraction of what was commanded is a stall.
+pub const MIN_PROGRESS_FRACTION: f32 = 0.2;
+/// Drives shorter than this are not checked for progress, metres.
+pub const PROGRESS_CHECK_MIN_M: f32 = 0.05;
+
+/// What the executor wants next.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PathRequest {
+    /// Localise the rover; it is expected near this pose.
+    Localise(PlanarPose),
+    /// A motion is under way or just started; poll again.
+    Moving,
+    /// The path is done.
+    Completed,
+    /// Stop the path for this reason.
+    Stop(StopReason),
+    /// A device failed.
+    Fault(HardwareFault),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Motion {
+    Turn { then_drive: f32 },
+    Drive { commanded: f32 },
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Phase {
+    NeedFix,
+    Moving { motion: Motion, deadline: Instant },
+}
+
+/// A path being executed.
+#[derive(Debug, Clone)]
+pub struct PathRun {
+    path_id: u16,
+    poses: Vec<PlanarPose, MAX_PATH_POSES>,
+    /// Index of the pose being driven to.
+    target: usize,
+    phase: Phase,
+    predicted: PlanarPose,
+    /// Pose at the start of the last motion (the last fix).
+    last_fix: Option<PlanarPose>,
+    /// Heading the last motion should have left the rover in.
+    expected_heading: Option<f32>,
+    /// Start of the segment being driven, for the cross-track deviation.
+    segment_start: PlanarPose,
+    lost_fixes: u8,
+    steps_on_pose: u8,
+    /// Cross-track deviation at the last fix, metres.
+    pub deviation_m: f32,
+}
+
+/// Angle wrapped to (−π, π].
+pub fn wrap_angle(a: f32) -> f32 {
+    libm::remainderf(a, core::f32::consts::TAU)
+}
+
+impl PathRun {
+    /// Starts a run over `poses` (the first is where the rover is expected to start).
+    pub fn new(path_id: u16, poses: Vec<PlanarPose, MAX_PATH_POSES>) -> Self {
+        let first = poses.first().copied().unwrap_or_default();
+        Self {
+            path_id,
+            poses,
+            target: 1,
+            phase: Phase::NeedFix,
+            predicted: first,
+            last_fix: None,
+            expected_heading: None,
+            segment_start: first,
+            lost_fixes: 0,
+            steps_on_pose: 0,
+            deviation_m: 0.0,
+        }
+    }
+
+    /// The path identifier.
+    pub fn path_id(&self) -> u16 {
+        self.path_id
+    }
+
+    /// Index of the pose being driven to.
+    pub fn target_index(&self) -> u16 {
+        self.target.min(usize::from(u16::MAX)) as u16
+    }
+
+    /// Number of poses.
+    pub fn total_poses(&self) -> u16 {
+        self.poses.len().min(usize::from(u16::MAX)) as u16
+    }
+
+    /// Where the rover should be now.
+    pub fn predicted(&self) -> PlanarPose {
+        self.predicted
+    }
+
+    /// Advances a motion in progress, checking the tether and the drive; call every poll while
+    /// the last request was [`PathRequest::Moving`].
+    pub fn poll_motion<D: RoverDrive, T: Tether>(
+        &mut self,
+        limits: &SafetyLimits,
+        drive: &mut D,
+        tether: &mut T,
+        drive_timeout: Duration,
+        now: Instant,
+    ) -> PathRequest {
+        let Phase::Moving { motion, deadline } = self.phase else {
+            return PathRequest::Localise(self.predicted);
+        };
+        match tether.read() {
+            Ok(t) if t.payout_m > limits.max_tether_payout_m => {
+                return PathRequest::Stop(StopReason::TetherPayout);
+            }
+            Ok(t) if t.tension_n > limits.max_tether_tension_n => {
+                return PathRequest::Stop(StopReason::TetherTension);
+            }
+            Ok(_) => {}
+            Err(e) => return fault(Device::Tether, e.kind()),
+        }
+        let status = match drive.status() {
+            Ok(s) => s,
+            Err(e) => return fault(Device::Drive, e.kind()),
+        };
+        match status {
+            DriveStatus::Faulted(_) => PathRequest::Stop(StopReason::DriveFault),
+            DriveStatus::Moving { .. } if now >= deadline => {
+                PathRequest::Stop(StopReason::DriveFault)
+            }
+            DriveStatus::Moving { .. } => PathRequest::Moving,
+            DriveStatus::Idle => match motion {
+                Motion::Turn { then_drive } if then_drive > 0.0 => {
+                    if let Err(e) = drive.start_drive(then_drive) {
+                        return fault(Device::Drive, e.kind());
+                    }
+                    let (s, c) = libm::sincosf(self.predicted.heading);
+                    self.predicted.x += c * then_drive;
+                    self.predicted.y += s * then_drive;
+                    self.phase = Phase::Moving {
+                        motion: Motion::Drive {
+                            commanded: then_drive,
+                        },
+                        deadline: now + drive_timeout,
+                    };
+                    PathRequest::Moving
+                }
+                _ => {
+                    self.phase = Phase::NeedFix;
+                    PathRequest::Localise(self.predicted)
+                }
+            },
+        }
+    }
+
+    /// Takes a fresh fix (or the failure to get one) and decides the next motion.
+    pub fn on_fix<D: RoverDrive>(
+        &mut self,
+        fix: Option<&RoverFix>,
+        limits: &SafetyLimits,
+        drive: &mut D,
+        drive_timeout: Duration,
+        now: Instant,
+    ) -> PathRequest {
+        let Some(fix) = fix else {
+            self.lost_fixes = self.lost_fixes.saturating_add(1);
+            if self.lost_fixes > limits.max_lost_fixes {
+                return PathRequest::Stop(StopReason::LostFix);
+            }
+            return PathRequest::Localise(self.predicted);
+        };
+        self.lost_fixes = 0;
+        let measured = PlanarPose {
+            x: fix.position.x,
+            y: fix.position.y,
+            heading: fix.heading,
+        };
+        // Limits against the plan: cross-track distance from the segment, heading against what
+        // the last motion commanded.
+        let Some(&target) = self.poses.get(self.target) else {
+            return PathRequest::Completed;
+        };
+        self.deviation_m = cross_track(&self.segment_start, &target, &measured);
+        if self.deviation_m > limits.max_deviation_m {
+            return PathRequest::Stop(StopReason::Deviation);
+        }
+        if let Some(expected) = self.expected_heading
+            && libm::fabsf(wrap_angle(measured.heading - expected)) > limits.max_heading_error_rad
+        {
+            return PathRequest::Stop(StopReason::Heading);
+        }
+        if let (Some(before), Phase::NeedFix) = (self.last_fix, self.phase) {
+            let commanded = distance(&before, &self.predicted);
+            let moved = distance(&before, &measured);
+            if commanded > PROGRESS_CHECK_MIN_M && moved < MIN_PROGRESS_FRACTION * commanded {
+                return PathRequest::Stop(StopReason::DriveFault);
+            }
+        }
+        self.last_fix = Some(measured);
+        self.predicted = measured;
+        self.next_motion(measured, limits, drive, drive_timeout, now)
+    }
+
+    fn next_motion<D: RoverDrive>(
+        &mut self,
+        measured: PlanarPose,
+        limits: &SafetyLimits,
+        drive: &mut D,
+        drive_timeout: Duration,
+        now: Instant,
+    ) -> PathRequest {
+        // Bounded: each pass either starts a motion or advances to the next pose.
+        for _ in 0..self.poses.len().saturating_add(1) {
+            let Some(&target) = self.poses.get(self.target) else {
+                return PathRequest::Completed;
+            };
+            let last = self.target + 1 >= self.poses.len();
+            let dist = distance(&measured, &target);
+            if dist <= ARRIVAL_TOLERANCE_M {
+                let heading_error = wrap_angle(target.heading - measured.heading);
+                if last && libm::fabsf(heading_error) > ARRIVAL_HEADING_TOLERANCE_RAD {
+                    return self.start(heading_error, 0.0, limits, drive, drive_timeout, now);
+                }
+                self.segment_start = target;
+                self.target += 1;
+                self.steps_on_pose = 0;
+                continue;
+            }
+            self.steps_on_pose = self.steps_on_pose.saturating_add(1);
+            if self.steps_on_pose > MAX_STEPS_PER_POSE {
+                return PathRequest::Stop(StopReason::Deviation);
+            }
+            let bearing = libm::atan2f(target.y - measured.y, target.x - measured.x);
+            let turn = wrap_angle(bearing - measured.heading);
+            let step = dist.min(limits.max_drive_step_m.max(ARRIVAL_TOLERANCE_M));
+            return self.start(turn, step, limits, drive, drive_timeout, now);
+        }
+        PathRequest::Completed
+    }
+
+    fn start<D: RoverDrive>(
+        &mut self,
+        turn: f32,
+        drive_m: f32,
+        _limits: &SafetyLimits,
+        drive: &mut D,
+        drive_timeout: Duration,
+        now: Instant,
+    ) -> PathRequest {
+        self.predicted.heading = wrap_angle(self.predicted.heading + turn);
+        self.expected_heading = Some(self.predicted.heading);
+        let deadline = now + drive_timeout;
+        if libm::fabsf(turn) >= MIN_TURN_RAD {
+            if let Err(e) = drive.start_turn(turn) {
+                return fault(Device::Drive, e.kind());
+            }
+            self.phase = Phase::Moving {
+                motion: Motion::Turn {
+                    then_drive: drive_m,
+                },
+                deadline,
+            };
+        } else if drive_m > 0.0 {
+            if let Err(e) = drive.start_drive(drive_m) {
+                return fault(Device::Drive, e.kind());
+            }
+            let (s, c) = libm::sincosf(self.predicted.heading);
+            self.predicted.x += c * drive_m;
+            self.predicted.y += s * drive_m;
+            self.phase = Phase::Moving {
+                motion: Motion::Drive { commanded: drive_m },
+                deadline,
+            };
+        } else {
+            self.phase = Phase::NeedFix;
+            return PathRequest::Localise(self.predicted);
+        }
+        PathRequest::Moving
+    }
+}
+
+fn distance(a: &PlanarPose, b: &PlanarPose) -> f32 {
+    libm::hypotf(b.x - a.x, b.y - a.y)
+}
+
+/// Distance of `p` from the segment `a`–`b` (to the nearer end past either end).
+pub fn cross_track(a: &PlanarPose, b: &PlanarPose, p: &PlanarPose) -> f32 {
+    let (dx, dy) = (b.x - a.x, b.y - a.y);
+    let len2 = dx * dx + dy * dy;
+    let t = if len2 > 0.0 {
+        (((p.x - a.x) * dx + (p.y - a.y) * dy) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    libm::hypotf(p.x - (a.x + t * dx), p.y - (a.y + t * dy))
+}
+
+fn fault(device: Device, kind: hal::ErrorKind) -> PathRequest {
+    PathRequest::Fault(HardwareFault { device, kind })
+}
