@@ -9,3 +9,4 @@ pub mod geotiff;
 pub mod image;
 pub mod survey;
 pub mod head;
+pub mod calib;

@@ -1,0 +1,358 @@
+//! Harris corners with sub-pixel refinement, spread over the image (paper, section 2.1.1).
+//!
+//! The response is the classic `det M − k · trace² M` of the Gaussian-smoothed structure tensor
+//! [Harris and Stephens 1988]. Corners are 3 × 3 local maxima of the response; to spread them over
+//! the image (a well-conditioned epipolar estimate needs matches everywhere, not only on the most
+//! textured rock) the image is cut into a grid and each cell keeps only its strongest corners.
+//! The position is refined to sub-pixel precision by fitting a quadratic to the 3 × 3 response.
+
+use rayon::prelude::*;
+
+/// Settings of the detector.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HarrisConfig {
+    /// Harris `k` (sensitivity to edges); 0.04 is the usual value.
+    pub k: f32,
+    /// Standard deviation of the Gaussian that integrates the structure tensor, pixels.
+    pub sigma: f32,
+    /// Side of a grid cell, pixels; each cell keeps at most `per_cell` corners.
+    pub cell_px: usize,
+    /// Corners kept per grid cell.
+    pub per_cell: usize,
+    /// A corner's response must exceed this fraction of the image's strongest response.
+    pub relative_threshold: f32,
+    /// Distance from the image border inside which no corner is reported, pixels (leave room
+    /// for the correlation window).
+    pub border_px: usize,
+}
+
+impl Default for HarrisConfig {
+    fn default() -> Self {
+        HarrisConfig {
+            k: 0.04,
+            sigma: 1.2,
+            cell_px: 32,
+            per_cell: 4,
+            relative_threshold: 1e-4,
+            border_px: 10,
+        }
+    }
+}
+
+/// One corner: sub-pixel position and Harris response.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Corner {
+    /// Column, pixels (0 = centre of the first pixel).
+    pub u: f64,
+    /// Row, pixels.
+    pub v: f64,
+    /// Harris response at the integer maximum.
+    pub response: f32,
+}
+
+/// Detects Harris corners in a row-major grey image of `width × height` samples.
+///
+/// Returns corners sorted by row then column; an image smaller than the border yields none.
+pub fn detect_corners(
+    pixels: &[f32],
+    width: usize,
+    height: usize,
+    config: &HarrisConfig,
+) -> Vec<Corner> {
+    let border = config.border_px.max(2);
+    if width <= 2 * border || height <= 2 * border || pixels.len() != width * height {
+        return Vec::new();
+    }
+    let response = harris_response(pixels, width, height, config);
+    let max_response = response.par_iter().cloned().reduce(|| 0.0, f32::max);
+    if max_response <= 0.0 {
+        return Vec::new();
+    }
+    let threshold = config.relative_threshold * max_response;
+
+    // Local maxima per row, in parallel.
+    let maxima: Vec<(usize, usize, f32)> = (border..height - border)
+        .into_par_iter()
+        .flat_map_iter(|y| {
+            let response = &response;
+            (border..width - border).filter_map(move |x| {
+                let r = response[y * width + x];
+                if r <= threshold {
+                    return None;
+                }
+                for dy in [-1isize, 0, 1] {
+                    for dx in [-1isize, 0, 1] {
+                        if dx == 0 && dy == 0 {
+                            continue;
+                        }
+                        let n = response
+                            [(y as isize + dy) as usize * width + (x as isize + dx) as usize];
+                        // Ties go to the earlier pixel so a plateau yields one corner.
+                        if n > r || (n == r && (dy < 0 || (dy == 0 && dx < 0))) {
+                            return None;
+                        }
+                    }
+                }
+                Some((x, y, r))
+            })
+        })
+        .collect();
+
+    // Spread: keep the strongest `per_cell` in each grid cell.
+    let cell = config.cell_px.max(1);
+    let cells_x = width.div_ceil(cell);
+    let cells_y = height.div_ceil(cell);
+    let mut buckets: Vec<Vec<(usize, usize, f32)>> = vec![Vec::new(); cells_x * cells_y];
+    for m in maxima {
+        buckets[(m.1 / cell) * cells_x + m.0 / cell].push(m);
+    }
+    let mut corners: Vec<Corner> = buckets
+        .into_par_iter()
+        .flat_map_iter(|mut bucket| {
+            bucket.sort_by(|a, b| b.2.total_cmp(&a.2));
+            bucket.truncate(config.per_cell);
+            let response = &response;
+            bucket.into_iter().map(move |(x, y, r)| {
+                let (du, dv) = gradient_offset(pixels, width, height, x, y)
+                    .unwrap_or_else(|| subpixel_offset(response, width, x, y));
+                Corner {
+                    u: x as f64 + du,
+                    v: y as f64 + dv,
+                    response: r,
+                }
+            })
+        })
+        .collect();
+    corners.sort_by(|a, b| a.v.total_cmp(&b.v).then(a.u.total_cmp(&b.u)));
+    corners
+}
+
+/// The Harris response image.
+fn harris_response(pixels: &[f32], width: usize, height: usize, config: &HarrisConfig) -> Vec<f32> {
+    // Gradient products with central differences (zero on the border rows/columns).
+    let mut products = vec![[0.0f32; 3]; width * height];
+    products
+        .par_chunks_mut(width)
+        .enumerate()
+        .for_each(|(y, row)| {
+            if y == 0 || y + 1 >= height {
+                return;
+            }
+            for x in 1..width - 1 {
+                let i = y * width + x;
+                let gx = 0.5 * (pixels[i + 1] - pixels[i - 1]);
+                let gy = 0.5 * (pixels[i + width] - pixels[i - width]);
+                row[x] = [gx * gx, gx * gy, gy * gy];
+            }
+        });
+    let kernel = gaussian_kernel(config.sigma);
+    let smoothed = blur3(&products, width, height, &kernel);
+    smoothed
+        .par_iter()
+        .map(|&[a, b, c]| {
+            let det = a * c - b * b;
+            let trace = a + c;
+            det - config.k * trace * trace
+        })
+        .collect()
+}
+
+fn gaussian_kernel(sigma: f32) -> Vec<f32> {
+    let radius = (3.0 * sigma).ceil().max(1.0) as isize;
+    let mut kernel: Vec<f32> = (-radius..=radius)
+        .map(|i| (-(i * i) as f32 / (2.0 * sigma * sigma)).exp())
+        .collect();
+    let sum: f32 = kernel.iter().sum();
+    kernel.iter_mut().for_each(|w| *w /= sum);
+    kernel
+}
+
+/// Separable blur of a three-channel image, clamping at the borders.
+fn blur3(input: &[[f32; 3]], width: usize, height: usize, kernel: &[f32]) -> Vec<[f32; 3]> {
+    let radius = (kernel.len() / 2) as isize;
+    let mut horizontal = vec![[0.0f32; 3]; width * height];
+    horizontal
+        .par_chunks_mut(width)
+        .enumerate()
+        .for_each(|(y, row)| {
+            let src = &input[y * width..(y + 1) * width];
+            for (x, out) in row.iter_mut().enumerate() {
+                let mut acc = [0.0f32; 3];
+                for (j, w) in kernel.iter().enumerate() {
+                    let xx =
+                        (x as isize + j as isize - radius).clamp(0, width as isize - 1) as usize;
+                    let s = src[xx];
+                    acc[0] += w * s[0];
+                    acc[1] += w * s[1];
+                    acc[2] += w * s[2];
+                }
+                *out = acc;
+            }
+        });
+    let mut out = vec![[0.0f32; 3]; width * height];
+    out.par_chunks_mut(width).enumerate().for_each(|(y, row)| {
+        for (j, w) in kernel.iter().enumerate() {
+            let yy = (y as isize + j as isize - radius).clamp(0, height as isize - 1) as usize;
+            let src = &horizontal[yy * width..(yy + 1) * width];
+            for (o, s) in row.iter_mut().zip(src) {
+                o[0] += w * s[0];
+                o[1] += w * s[1];
+                o[2] += w * s[2];
+            }
+        }
+    });
+    out
+}
+
+/// Half size of the window of the gradient-based refinement.
+const REFINE_RADIUS: isize = 4;
+
+/// Re-weighting rounds of the gradient-based refinement.
+const REFINE_ITERATIONS: usize = 4;
+
+/// Sub-pixel corner by the gradient-orthogonality condition (Förstner 1987; OpenCV's
+/// `cornerSubPix`): the corner q is the point to which every image gradient g at p in the window
+/// is orthogonal, `gᵀ (p − q) = 0`, solved in least squares with Gaussian weights. Exact for ideal
+/// L and X junctions, where the quadratic fit of the response is biased. `None` when the system is
+/// ill-conditioned or the answer is more than a pixel away.
+fn gradient_offset(
+    pixels: &[f32],
+    width: usize,
+    height: usize,
+    x: usize,
+    y: usize,
+) -> Option<(f64, f64)> {
+    let r = REFINE_RADIUS;
+    if (x as isize) < r + 1
+        || (y as isize) < r + 1
+        || x as isize + r + 1 >= width as isize
+        || y as isize + r + 1 >= height as isize
+    {
+        return None;
+    }
+    let sigma2 = (0.5 * r as f64).powi(2);
+    let (mut du, mut dv) = (0.0f64, 0.0f64);
+    // Re-centre the weights on the estimate: the fixed point is the junction's centre of symmetry.
+    for _ in 0..REFINE_ITERATIONS {
+        let (mut a11, mut a12, mut a22, mut b1, mut b2) = (0.0f64, 0.0, 0.0, 0.0, 0.0);
+        for dy in -r..=r {
+            for dx in -r..=r {
+                let i = (y as isize + dy) as usize * width + (x as isize + dx) as usize;
+                let gx = 0.5 * f64::from(pixels[i + 1] - pixels[i - 1]);
+                let gy = 0.5 * f64::from(pixels[i + width] - pixels[i - width]);
+                let (ex, ey) = (dx as f64 - du, dy as f64 - dv);
+                let w = (-(ex * ex + ey * ey) / (2.0 * sigma2)).exp();
+                let (pxx, pxy, pyy) = (w * gx * gx, w * gx * gy, w * gy * gy);
+                a11 += pxx;
+                a12 += pxy;
+                a22 += pyy;
+                b1 += pxx * dx as f64 + pxy * dy as f64;
+                b2 += pxy * dx as f64 + pyy * dy as f64;
+            }
+        }
+        let det = a11 * a22 - a12 * a12;
+        let trace = a11 + a22;
+        if det <= 1e-6 * trace * trace || trace <= 0.0 {
+            return None;
+        }
+        du = (a22 * b1 - a12 * b2) / det;
+        dv = (a11 * b2 - a12 * b1) / det;
+        if du.abs() > 1.0 || dv.abs() > 1.0 {
+            return None;
+        }
+    }
+    (du.abs() <= 1.0 && dv.abs() <= 1.0).then_some((du, dv))
+}
+
+/// Offset of the maximum of the quadratic through the 3 × 3 response around (x, y), clamped to
+/// half a pixel; falls back to per-axis parabolas when the 2-D fit is not a maximum.
+fn subpixel_offset(response: &[f32], width: usize, x: usize, y: usize) -> (f64, f64) {
+    let r = |dx: isize, dy: isize| {
+        f64::from(response[(y as isize + dy) as usize * width + (x as isize + dx) as usize])
+    };
+    let c = r(0, 0);
+    let gx = 0.5 * (r(1, 0) - r(-1, 0));
+    let gy = 0.5 * (r(0, 1) - r(0, -1));
+    let hxx = r(1, 0) - 2.0 * c + r(-1, 0);
+    let hyy = r(0, 1) - 2.0 * c + r(0, -1);
+    let hxy = 0.25 * (r(1, 1) - r(1, -1) - r(-1, 1) + r(-1, -1));
+    let det = hxx * hyy - hxy * hxy;
+    let (du, dv) = if hxx < 0.0 && det > 0.0 {
+        ((-hyy * gx + hxy * gy) / det, (hxy * gx - hxx * gy) / det)
+    } else {
+        let du = if hxx < 0.0 { -gx / hxx } else { 0.0 };
+        let dv = if hyy < 0.0 { -gy / hyy } else { 0.0 };
+        (du, dv)
+    };
+    (du.clamp(-0.5, 0.5), dv.clamp(-0.5, 0.5))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Smooth saddle points (X junctions, as on a checkerboard) at known sub-pixel positions:
+    /// symmetric, so the Harris maximum is exactly at the junction.
+    fn saddles(width: usize, height: usize, centres: &[(f64, f64)]) -> Vec<f32> {
+        let mut img = vec![0.0f32; width * height];
+        for y in 0..height {
+            for x in 0..width {
+                let mut v = 0.0;
+                for &(cu, cv) in centres {
+                    let (du, dv) = (x as f64 - cu, y as f64 - cv);
+                    v += (du / 1.5).tanh()
+                        * (dv / 1.5).tanh()
+                        * (-(du * du + dv * dv) / 128.0).exp();
+                }
+                img[y * width + x] = v as f32;
+            }
+        }
+        img
+    }
+
+    #[test]
+    fn finds_junctions_within_a_twentieth_of_a_pixel() {
+        let centres = [(20.3, 30.7), (60.55, 25.2), (40.0, 70.45), (80.8, 80.1)];
+        let img = saddles(100, 100, &centres);
+        let corners = detect_corners(&img, 100, 100, &HarrisConfig::default());
+        for &(cu, cv) in &centres {
+            let best = corners
+                .iter()
+                .map(|c| ((c.u - cu).powi(2) + (c.v - cv).powi(2)).sqrt())
+                .fold(f64::INFINITY, f64::min);
+            assert!(best < 0.05, "junction at ({cu}, {cv}) found {best} px away");
+        }
+    }
+
+    #[test]
+    fn spreads_corners_over_the_grid() {
+        // Random texture: every 32 × 32 cell must hold at most `per_cell` corners and most cells
+        // must hold some.
+        let (w, h) = (256, 256);
+        let mut state = 12345u64;
+        let noise: Vec<f32> = (0..w * h)
+            .map(|_| {
+                state = state
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                (state >> 40) as f32 / (1u64 << 24) as f32
+            })
+            .collect();
+        let config = HarrisConfig::default();
+        let corners = detect_corners(&noise, w, h, &config);
+        let mut counts = vec![0usize; 64];
+        for c in &corners {
+            counts[(c.v as usize / 32).min(7) * 8 + (c.u as usize / 32).min(7)] += 1;
+        }
+        // Sub-pixel refinement may move a corner half a pixel into the next cell.
+        assert!(corners.len() <= 64 * config.per_cell);
+        assert!(
+            counts.iter().all(|&n| n <= config.per_cell + 2),
+            "{counts:?}"
+        );
+        assert!(
+            counts.iter().filter(|&&n| n > 0).count() >= 60,
+            "{counts:?}"
+        );
+    }
+}
