@@ -12,11 +12,13 @@
 mod reassembly;
 pub mod serve;
 mod station;
+mod uplink;
 
 use std::path::{Path, PathBuf};
 
 pub use serve::{DaemonError, DaemonHandle, LinkSpec, spawn};
 pub use station::{GroundStation, LinkStats, StationConfig, StationError, StationNotice};
+pub use uplink::CommandTicket;
 
 /// Why a key file cannot be used. Never carries any of the file's bytes.
 #[derive(Debug, thiserror::Error)]

@@ -12,6 +12,7 @@ use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 use tokio::sync::{broadcast, mpsc, oneshot};
 
 use super::station::{GroundStation, LinkStats, StationError, StationNotice};
+use super::uplink::CommandTicket;
 
 /// Period of the station's timer tick.
 const TICK: Duration = Duration::from_millis(20);
@@ -76,7 +77,10 @@ pub enum DaemonError {
 }
 
 enum Request {
-    Send(Telecommand, oneshot::Sender<Result<u32, StationError>>),
+    Send(
+        Telecommand,
+        oneshot::Sender<Result<CommandTicket, StationError>>,
+    ),
     Snapshot(oneshot::Sender<Snapshot>),
     Shutdown,
 }
@@ -105,8 +109,8 @@ impl DaemonHandle {
         self.notices.subscribe()
     }
 
-    /// Queues a telecommand; returns its anti-replay counter once it is sent.
-    pub async fn send(&self, telecommand: Telecommand) -> Result<u32, DaemonError> {
+    /// Submits a telecommand; returns its ticket.
+    pub async fn send(&self, telecommand: Telecommand) -> Result<CommandTicket, DaemonError> {
         let (tx, rx) = oneshot::channel();
         self.requests
             .send(Request::Send(telecommand, tx))
@@ -122,8 +126,8 @@ impl DaemonHandle {
         telecommand: Telecommand,
     ) -> Result<Option<AckStatus>, DaemonError> {
         let mut notices = self.subscribe();
-        let counter = self.send(telecommand).await?;
-        wait_for_answer(&mut notices, counter, false).await
+        let ticket = self.send(telecommand).await?;
+        wait_for_answer(&mut notices, ticket, false).await
     }
 
     /// Sends a long-running telecommand (survey, path) and waits until the lander reports it
@@ -133,8 +137,8 @@ impl DaemonHandle {
         telecommand: Telecommand,
     ) -> Result<Option<AckStatus>, DaemonError> {
         let mut notices = self.subscribe();
-        let counter = self.send(telecommand).await?;
-        wait_for_answer(&mut notices, counter, true).await
+        let ticket = self.send(telecommand).await?;
+        wait_for_answer(&mut notices, ticket, true).await
     }
 
     /// The station's counters now.
@@ -155,20 +159,20 @@ impl DaemonHandle {
 
 async fn wait_for_answer(
     notices: &mut broadcast::Receiver<StationNotice>,
-    counter: u32,
+    ticket: CommandTicket,
     to_completion: bool,
 ) -> Result<Option<AckStatus>, DaemonError> {
     loop {
         match notices.recv().await {
             Ok(StationNotice::CommandAnswered {
-                counter: c, status, ..
-            }) if c == counter => {
+                ticket: t, status, ..
+            }) if t == ticket => {
                 if to_completion && status == AckStatus::Accepted {
                     continue;
                 }
                 return Ok(Some(status));
             }
-            Ok(StationNotice::CommandTimedOut { counter: c, .. }) if c == counter => {
+            Ok(StationNotice::CommandTimedOut { ticket: t, .. }) if t == ticket => {
                 return Ok(None);
             }
             Ok(_) | Err(broadcast::error::RecvError::Lagged(_)) => {}

@@ -19,15 +19,15 @@ use std::time::Duration;
 
 use protocol::{
     AuthKey, CommandStatus as AckStatus, DeframeEvent, Deframer, Event, Housekeeping,
-    IMAGE_CHUNK_LEN, ImageChunk, ImageManifest, MAX_FRAME_LEN, MTU, MissionTime, PathProgress,
-    PoseFix, RejectReason, RetransmissionRequest, Telecommand, Telemetry, TelemetryHeader, apid,
-    encode_telecommand, frame_packet, parse_telemetry,
+    IMAGE_CHUNK_LEN, ImageChunk, ImageManifest, MTU, MissionTime, PathProgress, PoseFix,
+    RejectReason, RetransmissionRequest, Telecommand, Telemetry, TelemetryHeader, parse_telemetry,
 };
 
 use super::reassembly::{Transfer, missing_ranges};
+use super::uplink::{Answer, CommandTicket, Outbox, Uplink};
 use crate::archive::{
-    Archive, ArchiveError, ChunkOutcome, CommandStatus, CompletionOutcome, Direction,
-    ImageManifestRecord, ImageState, PacketRecord,
+    Archive, ArchiveError, ChunkOutcome, CompletionOutcome, Direction, ImageManifestRecord,
+    ImageState, PacketRecord,
 };
 
 /// Timing and retry policy of the station.
@@ -75,7 +75,9 @@ pub enum StationError {
 pub enum StationNotice {
     /// The lander answered telecommand `counter`.
     CommandAnswered {
-        /// Its anti-replay counter.
+        /// The ticket [`GroundStation::send`] returned.
+        ticket: CommandTicket,
+        /// The anti-replay counter of the copy answered.
         counter: u32,
         /// The message name.
         kind: &'static str,
@@ -84,7 +86,9 @@ pub enum StationNotice {
     },
     /// Telecommand `counter` went unanswered after every attempt.
     CommandTimedOut {
-        /// Its anti-replay counter.
+        /// The ticket [`GroundStation::send`] returned.
+        ticket: CommandTicket,
+        /// The anti-replay counter of the last copy.
         counter: u32,
         /// The message name.
         kind: &'static str,
@@ -137,27 +141,13 @@ pub struct LinkStats {
     pub sequence_gaps: u64,
 }
 
-struct PendingCommand {
-    kind: &'static str,
-    telecommand: Telecommand,
-    raw: Vec<u8>,
-    sequence_count: u16,
-    sent_at: Duration,
-    attempts: u32,
-    max_attempts: u32,
-}
-
 /// The ground side of the link.
 pub struct GroundStation {
     archive: Archive,
-    key: AuthKey,
     config: StationConfig,
     deframer: Box<Deframer<MTU>>,
-    tc_sequence: u16,
+    uplink: Uplink,
     outgoing: Vec<u8>,
-    pending: BTreeMap<u32, PendingCommand>,
-    /// Commands still waiting for their `Completed` answer, by counter.
-    long_running: HashMap<u32, &'static str>,
     transfers: BTreeMap<u32, Transfer>,
     orphans: HashMap<u32, Vec<ImageChunk>>,
     orphan_count: usize,
@@ -166,7 +156,7 @@ pub struct GroundStation {
     stats: LinkStats,
 }
 
-fn to_json<T: serde::Serialize>(value: &T) -> serde_json::Value {
+pub(crate) fn to_json<T: serde::Serialize>(value: &T) -> serde_json::Value {
     serde_json::to_value(value).unwrap_or(serde_json::Value::Null)
 }
 
@@ -210,13 +200,10 @@ impl GroundStation {
     ) -> Result<Self, StationError> {
         let mut station = Self {
             archive,
-            key,
             config,
             deframer: Box::new(Deframer::new()),
-            tc_sequence: 0,
+            uplink: Uplink::new(key, config.command_timeout),
             outgoing: Vec::new(),
-            pending: BTreeMap::new(),
-            long_running: HashMap::new(),
             transfers: BTreeMap::new(),
             orphans: HashMap::new(),
             orphan_count: 0,
@@ -264,7 +251,7 @@ impl GroundStation {
 
     /// Telecommands waiting for an answer.
     pub fn commands_pending(&self) -> usize {
-        self.pending.len()
+        self.uplink.outstanding()
     }
 
     /// The next notice for the user, oldest first.
@@ -285,72 +272,31 @@ impl GroundStation {
         })
     }
 
-    /// Sends a telecommand (retried until answered) and returns its anti-replay counter.
-    pub fn send(&mut self, telecommand: Telecommand, now: Duration) -> Result<u32, StationError> {
+    /// Submits a telecommand: sent now or, while an activity command waits for its answer,
+    /// as soon as that is answered; retried until answered (see [`super::uplink`]).
+    pub fn send(
+        &mut self,
+        telecommand: Telecommand,
+        now: Duration,
+    ) -> Result<CommandTicket, StationError> {
         let attempts = match telecommand {
-            // A request is re-sent by the reassembly policy with fresh contents, not verbatim.
+            // A request is renewed by the reassembly policy with fresh contents, not re-sent.
             Telecommand::RequestRetransmission(_) => 1,
             _ => self.config.command_attempts,
         };
-        self.send_with_attempts(telecommand, attempts, now)
-    }
-
-    fn send_with_attempts(
-        &mut self,
-        telecommand: Telecommand,
-        max_attempts: u32,
-        now: Duration,
-    ) -> Result<u32, StationError> {
-        let kind = telecommand.name();
-        let counter = self.archive.next_command_counter()?;
-        let mut packet = [0u8; MTU];
-        let sequence_count = self.tc_sequence;
-        let len = encode_telecommand(
-            sequence_count,
-            self.mission_time(now),
-            counter,
-            &telecommand,
-            &self.key,
-            &mut packet,
+        let time = self.mission_time(now);
+        let mut out = Outbox {
+            bytes: &mut self.outgoing,
+            stats: &mut self.stats,
+        };
+        self.uplink.submit(
+            &mut self.archive,
+            telecommand,
+            attempts,
+            now,
+            time,
+            &mut out,
         )
-        .map_err(|source| StationError::Encode { kind, source })?;
-        self.tc_sequence = (self.tc_sequence + 1) & protocol::space_packet::MAX_SEQUENCE_COUNT;
-        let raw = packet[..len].to_vec();
-        self.archive
-            .record_command_sent(counter, kind, &to_json(&telecommand), &raw)?;
-        self.archive.record_packet(&PacketRecord {
-            direction: Direction::Uplink,
-            apid: Some(apid::TELECOMMAND),
-            sequence_count: Some(sequence_count),
-            kind,
-            mission_time_s: Some(self.mission_time(now).as_secs_f64()),
-            raw: &raw,
-            error: None,
-        })?;
-        self.transmit(&raw);
-        tracing::debug!(counter, kind, "telecommand sent");
-        self.pending.insert(
-            counter,
-            PendingCommand {
-                kind,
-                telecommand,
-                raw,
-                sequence_count,
-                sent_at: now,
-                attempts: 1,
-                max_attempts,
-            },
-        );
-        Ok(counter)
-    }
-
-    fn transmit(&mut self, packet: &[u8]) {
-        let mut frame = [0u8; MAX_FRAME_LEN];
-        if let Ok(n) = frame_packet(packet, &mut frame) {
-            self.outgoing.extend_from_slice(&frame[..n]);
-            self.stats.bytes_up += n as u64;
-            self.stats.packets_up += 1;
-        }
     }
 
     /// Handles bytes that arrived from the link.
@@ -443,7 +389,23 @@ impl GroundStation {
             Telemetry::CommandAck(ack) => {
                 self.archive
                     .record_telemetry(packet_id, "CommandAck", time_s, &to_json(&ack))?;
-                self.on_ack(ack.counter, ack.sequence_count, ack.status, now)?;
+                let time = self.mission_time(now);
+                let mut out = Outbox {
+                    bytes: &mut self.outgoing,
+                    stats: &mut self.stats,
+                };
+                let answer = self.uplink.on_ack(
+                    &mut self.archive,
+                    ack.counter,
+                    ack.sequence_count,
+                    ack.status,
+                    now,
+                    time,
+                    &mut out,
+                )?;
+                if let Some(answer) = answer {
+                    self.on_answer(answer)?;
+                }
             }
             Telemetry::Event(event) => {
                 self.archive.record_event(
@@ -514,9 +476,12 @@ impl GroundStation {
         match state {
             ImageState::Receiving { .. } => {
                 let count = u16::try_from(record.chunk_count).unwrap_or(u16::MAX);
-                self.transfers
-                    .entry(id)
-                    .or_insert_with(|| Transfer::new(count, now));
+                if self.transfers.contains_key(&id) {
+                    // Announced again: the lander has sent what it had and waits for the ground.
+                    self.request_missing(id, now)?;
+                } else {
+                    self.transfers.insert(id, Transfer::new(count, now));
+                }
                 if let Some(orphans) = self.orphans.remove(&id) {
                     self.orphan_count -= orphans.len();
                     for chunk in orphans {
@@ -531,9 +496,9 @@ impl GroundStation {
     }
 
     fn acknowledge_image(&mut self, image_id: u32, now: Duration) -> Result<(), StationError> {
-        let already = self.pending.values().any(|p| {
-            matches!(p.telecommand, Telecommand::AcknowledgeImage { image_id: i } if i == image_id)
-        });
+        let already = self.uplink.has(
+            |tc| matches!(tc, Telecommand::AcknowledgeImage { image_id: i } if *i == image_id),
+        );
         if !already {
             self.send(Telecommand::AcknowledgeImage { image_id }, now)?;
         }
@@ -646,71 +611,14 @@ impl GroundStation {
         Ok(())
     }
 
-    fn on_ack(
-        &mut self,
-        counter: u32,
-        sequence_count: u16,
-        status: AckStatus,
-        now: Duration,
-    ) -> Result<(), StationError> {
-        // A packet rejected before its counter was read is named by its sequence count.
-        let counter = if counter == 0 {
-            match self
-                .pending
-                .iter()
-                .find(|(_, p)| p.sequence_count == sequence_count)
-            {
-                Some((c, _)) => *c,
-                None => return Ok(()),
-            }
-        } else {
-            counter
-        };
-        if let AckStatus::Completed = status {
-            if let Some(kind) = self.long_running.remove(&counter) {
-                self.notices.push_back(StationNotice::CommandAnswered {
-                    counter,
-                    kind,
-                    status,
-                });
-            }
-            return Ok(());
-        }
-        let Some(pending) = self.pending.get(&counter) else {
-            return Ok(());
-        };
-        let kind = pending.kind;
-        let (status, reason) = match status {
-            AckStatus::Rejected(
-                RejectReason::BadCrc | RejectReason::BadLength | RejectReason::TruncatedTag,
-            ) => {
-                // Damaged on the way up: send it again at once.
-                self.resend(counter, now)?;
-                return Ok(());
-            }
-            AckStatus::Rejected(RejectReason::Replayed) if pending.attempts > 1 => (
-                AckStatus::Accepted,
-                Some("an earlier attempt was accepted; its answer was lost".to_string()),
-            ),
-            AckStatus::Rejected(reason) => (status, Some(format!("{reason:?}"))),
-            other => (other, None),
-        };
-        let Some(pending) = self.pending.remove(&counter) else {
-            return Ok(());
-        };
-        let archived = match status {
-            AckStatus::Rejected(_) => CommandStatus::Rejected,
-            _ => CommandStatus::Accepted,
-        };
-        self.archive
-            .record_command_outcome(counter, archived, reason.as_deref())?;
-        match (&pending.telecommand, status) {
+    fn on_answer(&mut self, answer: Answer) -> Result<(), StationError> {
+        match (&answer.telecommand, answer.status) {
             (Telecommand::AcknowledgeImage { image_id }, AckStatus::Accepted)
             | (
                 Telecommand::AcknowledgeImage { image_id },
                 AckStatus::Rejected(RejectReason::UnknownImage),
             ) => {
-                // Accepted, or the lander had already deleted it after an earlier ack.
+                // Accepted, or the lander had already deleted it after an earlier copy.
                 self.archive.mark_image_acknowledged(*image_id)?;
             }
             (
@@ -720,76 +628,32 @@ impl GroundStation {
                 tracing::warn!(image_id = r.image_id, "lander no longer holds the image");
                 self.transfers.remove(&r.image_id);
             }
-            (
-                Telecommand::SurveyPlan(_)
-                | Telecommand::ExecutePath { .. }
-                | Telecommand::CaptureAt(_)
-                | Telecommand::LocaliseRover { .. },
-                AckStatus::Accepted,
-            ) => {
-                self.long_running.insert(counter, kind);
-            }
             _ => {}
         }
-        if let AckStatus::Rejected(reason) = status {
-            tracing::warn!(counter, kind, ?reason, "telecommand rejected");
-        }
         self.notices.push_back(StationNotice::CommandAnswered {
-            counter,
-            kind,
-            status,
+            ticket: answer.ticket,
+            counter: answer.counter,
+            kind: answer.kind,
+            status: answer.status,
         });
-        Ok(())
-    }
-
-    fn resend(&mut self, counter: u32, now: Duration) -> Result<(), StationError> {
-        let Some(p) = self.pending.get_mut(&counter) else {
-            return Ok(());
-        };
-        p.attempts += 1;
-        p.sent_at = now;
-        let raw = p.raw.clone();
-        self.stats.command_retries += 1;
-        self.archive.record_command_retry(counter)?;
-        self.transmit(&raw);
         Ok(())
     }
 
     /// Advances the timers: re-sends unanswered telecommands, gives up on those out of
     /// attempts, and requests the gaps of image transfers that went quiet.
     pub fn tick(&mut self, now: Duration) -> Result<(), StationError> {
-        let timeout = self.config.command_timeout;
-        let due: Vec<(u32, bool)> = self
-            .pending
-            .iter()
-            .filter(|(_, p)| now.saturating_sub(p.sent_at) >= timeout)
-            .map(|(c, p)| (*c, p.attempts >= p.max_attempts))
-            .collect();
-        for (counter, exhausted) in due {
-            if !exhausted {
-                tracing::debug!(counter, "telecommand unanswered: sending again");
-                self.resend(counter, now)?;
-                continue;
-            }
-            if let Some(p) = self.pending.remove(&counter) {
-                self.archive.record_command_outcome(
-                    counter,
-                    CommandStatus::TimedOut,
-                    Some("no answer"),
-                )?;
-                if p.max_attempts > 1 {
-                    tracing::warn!(
-                        counter,
-                        kind = p.kind,
-                        attempts = p.attempts,
-                        "telecommand timed out"
-                    );
-                }
-                self.notices.push_back(StationNotice::CommandTimedOut {
-                    counter,
-                    kind: p.kind,
-                });
-            }
+        let time = self.mission_time(now);
+        let mut out = Outbox {
+            bytes: &mut self.outgoing,
+            stats: &mut self.stats,
+        };
+        let given_up = self.uplink.tick(&mut self.archive, now, time, &mut out)?;
+        for (ticket, counter, kind) in given_up {
+            self.notices.push_back(StationNotice::CommandTimedOut {
+                ticket,
+                counter,
+                kind,
+            });
         }
         let idle = self.config.nak_idle;
         let quiet: Vec<u32> = self
