@@ -30,8 +30,14 @@ pub(crate) trait BitSink {
         let escape = limit - qbpp - 1;
         let high = mapped >> k;
         if high < escape {
-            self.put_zeros(high);
-            self.put_bits((1 << k) | (mapped & ((1 << k) - 1)), k + 1);
+            let code = (1 << k) | (mapped & ((1 << k) - 1));
+            if high + k < 32 {
+                // Most codes: the unary zeros are just leading zeros of one field.
+                self.put_bits(code, high + k + 1);
+            } else {
+                self.put_zeros(high);
+                self.put_bits(code, k + 1);
+            }
         } else {
             self.put_zeros(escape);
             self.put_bits(

@@ -155,27 +155,24 @@ fn decode_coded_row<S: Sample>(
     let params = model.params;
     let mut x = 0;
     let mut ra = i32::from(line[1]);
+    let (mut rc, mut rb) = (i32::from(line[0]), i32::from(line[1]));
     while x < w {
-        let rc = i32::from(line[x]);
-        let rb = i32::from(line[x + 1]);
         let rd = i32::from(line[x + 2]);
         match model.context(ra, rb, rc, rd) {
             Some(ctx) => {
-                let px = model.predict(ctx, ra, rb, rc);
-                let k = model.golomb_k(ctx);
+                let stats = model.stats(ctx);
+                let px = stats.predict(ctx, ra, rb, rc, params.maxval);
+                let k = stats.golomb_k();
                 let mapped = reader.get_golomb(k, params.limit, params.qbpp).ok_or(())?;
                 if mapped >= params.range as u32 {
                     return Err(());
                 }
-                let errval = model.unmap_error(ctx, k, mapped);
-                model.update(ctx, errval);
-                let ix = params.wrap(if ctx.negative {
-                    px - errval
-                } else {
-                    px + errval
-                });
+                let errval = stats.unmap_error(k, mapped);
+                stats.update(errval);
+                let ix = params.wrap(px + ctx.apply_sign(errval));
                 row[x] = S::from_u16(ix as u16);
                 ra = ix;
+                (rc, rb) = (rb, rd);
                 x += 1;
             }
             None => {
@@ -201,7 +198,7 @@ fn decode_coded_row<S: Sample>(
                 }
                 row[x..x + remaining].fill(fill);
                 x += remaining;
-                let rb = i32::from(line[x + 1]);
+                rb = i32::from(line[x + 1]);
                 let ri_type = usize::from(run_value == rb);
                 let k = model.interruption_k(ri_type);
                 let mapped = reader
@@ -221,6 +218,7 @@ fn decode_coded_row<S: Sample>(
                 let ix = params.wrap(if flip { px - errval } else { px + errval });
                 row[x] = S::from_u16(ix as u16);
                 ra = ix;
+                (rc, rb) = (rb, i32::from(line[x + 2]));
                 x += 1;
             }
         }

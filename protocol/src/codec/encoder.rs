@@ -181,17 +181,17 @@ pub(crate) fn code_row<S: Sample, W: BitSink>(
         return;
     }
     let mut x = 0;
-    // Ra of the first sample is the sample above it.
+    // Ra of the first sample is the sample above it; Rc the one above that.
     let mut ra = i32::from(line[1]);
+    let (mut rc, mut rb) = (i32::from(line[0]), i32::from(line[1]));
     while x < w {
-        let rc = i32::from(line[x]);
-        let rb = i32::from(line[x + 1]);
         let rd = i32::from(line[x + 2]);
         let ix = i32::from(row[x].to_u16());
         match model.context(ra, rb, rc, rd) {
             Some(ctx) => {
                 code_regular(model, ctx, ix, ra, rb, rc, sink);
                 ra = ix;
+                (rc, rb) = (rb, rd);
                 x += 1;
             }
             None => {
@@ -218,10 +218,11 @@ pub(crate) fn code_row<S: Sample, W: BitSink>(
                 sink.put_bits(remaining as u32, order + 1);
                 // The interruption sample: Ra is the run value, Rb the sample above.
                 let ix = i32::from(row[x].to_u16());
-                let rb = i32::from(line[x + 1]);
+                rb = i32::from(line[x + 1]);
                 code_interruption(model, ix, run_value, rb, sink);
                 model.shrink_run();
                 ra = ix;
+                (rc, rb) = (rb, i32::from(line[x + 2]));
                 x += 1;
             }
         }
@@ -239,13 +240,13 @@ fn code_regular<W: BitSink>(
     sink: &mut W,
 ) {
     let params = model.params;
-    let px = model.predict(ctx, ra, rb, rc);
-    let signed = if ctx.negative { px - ix } else { ix - px };
-    let errval = params.reduce(signed);
-    let k = model.golomb_k(ctx);
-    let mapped = model.map_error(ctx, k, errval);
+    let stats = model.stats(ctx);
+    let px = stats.predict(ctx, ra, rb, rc, params.maxval);
+    let errval = params.reduce(ctx.apply_sign(ix - px));
+    let k = stats.golomb_k();
+    let mapped = stats.map_error(k, errval);
+    stats.update(errval);
     sink.put_golomb(mapped, k, params.limit, params.qbpp);
-    model.update(ctx, errval);
 }
 
 /// Codes the sample that ends a run (T.87 A.7.2).

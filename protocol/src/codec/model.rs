@@ -104,26 +104,16 @@ impl CodingParams {
 
     /// Brings a prediction error into [−range/2, range/2) (T.87 A.4.5, modulo reduction).
     #[inline(always)]
-    pub(crate) fn reduce(&self, mut errval: i32) -> i32 {
-        if errval < 0 {
-            errval += self.range;
-        }
-        if errval >= (self.range + 1) / 2 {
-            errval -= self.range;
-        }
-        errval
+    pub(crate) fn reduce(&self, errval: i32) -> i32 {
+        // range is a power of two, so this is (errval + range/2) mod range − range/2.
+        let half = self.range >> 1;
+        ((errval + half) & (self.range - 1)) - half
     }
 
-    /// Adds a reduced error to a prediction modulo the range: the decoder's reconstruction.
+    /// A prediction plus an error, modulo the range: the decoder's reconstruction.
     #[inline(always)]
     pub(crate) fn wrap(&self, value: i32) -> i32 {
-        if value < 0 {
-            value + self.range
-        } else if value > self.maxval {
-            value - self.range
-        } else {
-            value
-        }
+        value & self.maxval
     }
 }
 
@@ -149,126 +139,68 @@ pub(crate) struct Context {
     pub negative: bool,
 }
 
-/// The adaptive state of one image: per-context error statistics and the run index.
-#[derive(Debug, Clone)]
-pub(crate) struct ContextModel {
-    pub params: CodingParams,
-    /// Sum of |error| per context (A).
-    a: [u32; REGULAR_CONTEXTS],
-    /// Sum of errors per context, kept in (−N, 0] (B).
-    b: [i32; REGULAR_CONTEXTS],
-    /// Bias correction added to the prediction (C).
-    c: [i16; REGULAR_CONTEXTS],
-    /// Samples seen per context (N).
-    n: [u16; REGULAR_CONTEXTS],
-    run_a: [u32; RUN_CONTEXTS],
-    run_n: [u16; RUN_CONTEXTS],
-    /// Negative errors seen per run-interruption context (Nn).
-    run_nn: [u16; RUN_CONTEXTS],
-    run_index: usize,
+impl Context {
+    /// `v`, negated in a negative context.
+    #[inline(always)]
+    pub(crate) fn apply_sign(self, v: i32) -> i32 {
+        let mask = -i32::from(self.negative);
+        (v ^ mask) - mask
+    }
 }
 
-impl ContextModel {
-    /// The initial state of T.87 A.2.1.
-    pub(crate) fn new(bits: u8) -> Self {
-        let params = CodingParams::new(bits);
-        let a_init = max(2, (params.range + 32) >> 6) as u32;
-        Self {
-            params,
-            a: [a_init; REGULAR_CONTEXTS],
-            b: [0; REGULAR_CONTEXTS],
-            c: [0; REGULAR_CONTEXTS],
-            n: [1; REGULAR_CONTEXTS],
-            run_a: [a_init; RUN_CONTEXTS],
-            run_n: [1; RUN_CONTEXTS],
-            run_nn: [0; RUN_CONTEXTS],
-            run_index: 0,
-        }
+/// Statistics of one regular context (T.87 A.2.1), kept together for locality.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct RegularStats {
+    /// Sum of |error| (A).
+    a: u32,
+    /// Sum of errors, kept in (−N, 0] (B).
+    b: i32,
+    /// Bias correction added to the prediction (C).
+    c: i16,
+    /// Samples seen (N).
+    n: u16,
+}
+
+impl RegularStats {
+    /// Golomb–Rice parameter k (T.87 A.5.1).
+    #[inline(always)]
+    pub(crate) fn golomb_k(&self) -> u32 {
+        golomb_k(u32::from(self.n), self.a)
     }
 
-    /// The context of a sample from its neighbours (a left, b above, c above-left, d
-    /// above-right); `None` means all gradients are zero and the coder enters run mode.
+    /// MED prediction corrected by the bias and clamped to the sample range (T.87 A.4.1, A.4.2).
     #[inline(always)]
-    pub(crate) fn context(&self, ra: i32, rb: i32, rc: i32, rd: i32) -> Option<Context> {
-        let p = &self.params;
-        let q = 81 * p.quantize(rd - rb) + 9 * p.quantize(rb - rc) + p.quantize(rc - ra);
-        if q == 0 {
-            None
-        } else {
-            Some(Context {
-                index: q.unsigned_abs() as usize,
-                negative: q < 0,
-            })
-        }
+    pub(crate) fn predict(&self, ctx: Context, ra: i32, rb: i32, rc: i32, maxval: i32) -> i32 {
+        // MED is the median of a, b and a + b − c (T.87 A.4.1), written without branches.
+        let planar = ra + rb - rc;
+        let med = ra.min(rb).max(ra.max(rb).min(planar));
+        (med + ctx.apply_sign(i32::from(self.c))).clamp(0, maxval)
     }
 
-    /// MED prediction corrected by the context's bias and clamped to the sample range (T.87
-    /// A.4.1 and A.4.2).
+    /// Whether the inverted error mapping of T.87 A.5.2 applies (k = 0 and a negative bias),
+    /// which puts the more likely sign first.
     #[inline(always)]
-    pub(crate) fn predict(&self, ctx: Context, ra: i32, rb: i32, rc: i32) -> i32 {
-        let med = if rc >= ra.max(rb) {
-            ra.min(rb)
-        } else if rc <= ra.min(rb) {
-            ra.max(rb)
-        } else {
-            ra + rb - rc
-        };
-        let correction = i32::from(self.c.get(ctx.index).copied().unwrap_or(0));
-        let px = if ctx.negative {
-            med - correction
-        } else {
-            med + correction
-        };
-        px.clamp(0, self.params.maxval)
-    }
-
-    /// Golomb–Rice parameter k of a regular context (T.87 A.5.1).
-    #[inline(always)]
-    pub(crate) fn golomb_k(&self, ctx: Context) -> u32 {
-        let a = self.a.get(ctx.index).copied().unwrap_or(0);
-        let n = u32::from(self.n.get(ctx.index).copied().unwrap_or(1));
-        golomb_k(n, a)
-    }
-
-    /// Whether the context uses the inverted error mapping of T.87 A.5.2 (k = 0 and a negative
-    /// bias), which puts the more likely sign first.
-    #[inline(always)]
-    fn inverted_mapping(&self, ctx: Context, k: u32) -> bool {
-        let b = self.b.get(ctx.index).copied().unwrap_or(0);
-        let n = i32::from(self.n.get(ctx.index).copied().unwrap_or(1));
-        k == 0 && 2 * b <= -n
+    fn inverted_mapping(&self, k: u32) -> bool {
+        k == 0 && 2 * self.b <= -i32::from(self.n)
     }
 
     /// Maps a reduced error to a non-negative code value (T.87 A.5.2).
     #[inline(always)]
-    pub(crate) fn map_error(&self, ctx: Context, k: u32, errval: i32) -> u32 {
-        if self.inverted_mapping(ctx, k) {
-            map(-errval - 1)
-        } else {
-            map(errval)
-        }
+    pub(crate) fn map_error(&self, k: u32, errval: i32) -> u32 {
+        // −e − 1 is !e.
+        map(errval ^ -i32::from(self.inverted_mapping(k)))
     }
 
     /// Inverse of [`Self::map_error`]; `mapped` must be below `range`.
     #[inline(always)]
-    pub(crate) fn unmap_error(&self, ctx: Context, k: u32, mapped: u32) -> i32 {
-        if self.inverted_mapping(ctx, k) {
-            -unmap(mapped) - 1
-        } else {
-            unmap(mapped)
-        }
+    pub(crate) fn unmap_error(&self, k: u32, mapped: u32) -> i32 {
+        unmap(mapped) ^ -i32::from(self.inverted_mapping(k))
     }
 
-    /// Updates the context's statistics and bias correction with a coded error (T.87 A.6).
+    /// Takes in a coded error: statistics and bias correction (T.87 A.6).
     #[inline(always)]
-    pub(crate) fn update(&mut self, ctx: Context, errval: i32) {
-        let i = ctx.index;
-        let (Some(a), Some(b), Some(c), Some(n)) =
-            (self.a.get(i), self.b.get(i), self.c.get(i), self.n.get(i))
-        else {
-            return;
-        };
-        let (mut a, mut b, mut c, mut n) = (*a, *b, i32::from(*c), u32::from(*n));
+    pub(crate) fn update(&mut self, errval: i32) {
+        let (mut a, mut b, mut c, mut n) = (self.a, self.b, i32::from(self.c), u32::from(self.n));
         b += errval;
         a += errval.unsigned_abs();
         if n == RESET {
@@ -296,10 +228,86 @@ impl ContextModel {
             }
         }
         // The bounds above keep every value in its field's range: n ≤ RESET, |c| ≤ 128.
-        self.a[i] = a;
-        self.b[i] = b;
-        self.c[i] = c as i16;
-        self.n[i] = n as u16;
+        *self = Self {
+            a,
+            b,
+            c: c as i16,
+            n: n as u16,
+        };
+    }
+}
+
+/// Gradients at or beyond this magnitude all quantise to ±4 at every bit depth (the largest
+/// default T3, 276, is for 12 bits and above), so the quantiser table stops here.
+const QUANT_REACH: i32 = 512;
+const QUANT_TABLE_LEN: usize = 2 * QUANT_REACH as usize + 1;
+
+/// The adaptive state of one image: per-context error statistics and the run index.
+#[derive(Debug, Clone)]
+pub(crate) struct ContextModel {
+    pub params: CodingParams,
+    /// Quantised gradient for d + QUANT_REACH, d clamped to ±QUANT_REACH.
+    quant: [i8; QUANT_TABLE_LEN],
+    regular: [RegularStats; REGULAR_CONTEXTS],
+    run_a: [u32; RUN_CONTEXTS],
+    run_n: [u16; RUN_CONTEXTS],
+    /// Negative errors seen per run-interruption context (Nn).
+    run_nn: [u16; RUN_CONTEXTS],
+    run_index: usize,
+}
+
+impl ContextModel {
+    /// The initial state of T.87 A.2.1.
+    pub(crate) fn new(bits: u8) -> Self {
+        let params = CodingParams::new(bits);
+        let a_init = max(2, (params.range + 32) >> 6) as u32;
+        let mut quant = [0i8; QUANT_TABLE_LEN];
+        for (i, q) in quant.iter_mut().enumerate() {
+            *q = params.quantize(i as i32 - QUANT_REACH) as i8;
+        }
+        Self {
+            params,
+            quant,
+            regular: [RegularStats {
+                a: a_init,
+                b: 0,
+                c: 0,
+                n: 1,
+            }; REGULAR_CONTEXTS],
+            run_a: [a_init; RUN_CONTEXTS],
+            run_n: [1; RUN_CONTEXTS],
+            run_nn: [0; RUN_CONTEXTS],
+            run_index: 0,
+        }
+    }
+
+    #[inline(always)]
+    fn quantize(&self, d: i32) -> i32 {
+        let i = (d.clamp(-QUANT_REACH, QUANT_REACH) + QUANT_REACH) as usize;
+        i32::from(self.quant.get(i).copied().unwrap_or(0))
+    }
+
+    /// The context of a sample from its neighbours (a left, b above, c above-left, d
+    /// above-right); `None` means all gradients are zero and the coder enters run mode.
+    #[inline(always)]
+    pub(crate) fn context(&self, ra: i32, rb: i32, rc: i32, rd: i32) -> Option<Context> {
+        let q = 81 * self.quantize(rd - rb) + 9 * self.quantize(rb - rc) + self.quantize(rc - ra);
+        if q == 0 {
+            None
+        } else {
+            // |q| ≤ 364; the min only lets the compiler drop the bounds check.
+            let index = (q.unsigned_abs() as usize).min(REGULAR_CONTEXTS - 1);
+            Some(Context {
+                index,
+                negative: q < 0,
+            })
+        }
+    }
+
+    /// The statistics of a regular context.
+    #[inline(always)]
+    pub(crate) fn stats(&mut self, ctx: Context) -> &mut RegularStats {
+        &mut self.regular[ctx.index.min(REGULAR_CONTEXTS - 1)]
     }
 
     /// Samples in the next full run-length block (2^J[run index]).
@@ -407,38 +415,57 @@ impl ContextModel {
     }
 }
 
-/// Smallest k with n · 2^k ≥ a, at most [`MAX_GOLOMB_K`].
+/// Smallest k with n · 2^k ≥ a, at most [`MAX_GOLOMB_K`]; n ≥ 1.
 #[inline(always)]
 fn golomb_k(n: u32, a: u32) -> u32 {
-    let mut k = 0;
-    while (n << k) < a && k < MAX_GOLOMB_K {
-        k += 1;
+    if a <= n {
+        return 0;
     }
-    k
+    // Line the top bits up, then one more if that still falls short.
+    let k = n.leading_zeros() - a.leading_zeros();
+    let k = k + u32::from((n << k) < a);
+    k.min(MAX_GOLOMB_K)
 }
 
 /// Interleaves signs: 0, −1, 1, −2, 2, … → 0, 1, 2, 3, 4, …
 #[inline(always)]
 fn map(errval: i32) -> u32 {
-    if errval >= 0 {
-        2 * errval as u32
-    } else {
-        2 * errval.unsigned_abs() - 1
-    }
+    ((errval << 1) ^ (errval >> 31)) as u32
 }
 
 #[inline(always)]
 fn unmap(mapped: u32) -> i32 {
-    if mapped & 1 == 0 {
-        (mapped >> 1) as i32
-    } else {
-        -(((mapped + 1) >> 1) as i32)
-    }
+    ((mapped >> 1) as i32) ^ -((mapped & 1) as i32)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn golomb_k_is_the_smallest_k_with_n_shifted_at_least_a() {
+        for n in 1..=64u32 {
+            for a in 0..5000u32 {
+                let k = golomb_k(n, a);
+                assert!(n << k >= a, "n {n} a {a} k {k}");
+                assert!(k == 0 || n << (k - 1) < a, "n {n} a {a} k {k}");
+            }
+        }
+    }
+
+    #[test]
+    fn quantiser_table_matches_the_threshold_comparisons() {
+        for bits in 2..=16 {
+            let model = ContextModel::new(bits);
+            for d in -70000..70000 {
+                assert_eq!(
+                    model.quantize(d),
+                    model.params.quantize(d),
+                    "bits {bits} d {d}"
+                );
+            }
+        }
+    }
 
     #[test]
     fn default_thresholds_match_t87_for_8_and_12_bits() {
@@ -452,16 +479,17 @@ mod tests {
 
     #[test]
     fn error_mappings_invert_over_the_whole_range() {
-        let model = ContextModel::new(4);
+        let mut model = ContextModel::new(4);
         let ctx = Context {
             index: 1,
             negative: false,
         };
         for errval in -8..8 {
             for k in 0..3 {
-                let m = model.map_error(ctx, k, errval);
+                let stats = *model.stats(ctx);
+                let m = stats.map_error(k, errval);
                 assert!(m < 16);
-                assert_eq!(model.unmap_error(ctx, k, m), errval);
+                assert_eq!(stats.unmap_error(k, m), errval);
                 for ri_type in 0..2 {
                     if ri_type == 1 && errval == 0 {
                         continue; // an interruption with Ra = Rb never has a zero error
