@@ -35,13 +35,13 @@
 )]
 
 pub mod geotiff;
-// pub mod hardware;
+pub mod hardware;
 pub mod head;
 pub mod heightfield;
 pub mod link;
 pub mod noise;
 pub mod pan_tilt;
-// pub mod relay;
+pub mod relay;
 pub mod render;
 pub mod rover;
 pub mod scene;
@@ -59,7 +59,7 @@ pub use head::{HeadModel, Intrinsics, Side, TiltAxis};
 pub use heightfield::Heightfield;
 pub use link::{LinkChannel, LinkEmulator, LinkStats};
 pub use pan_tilt::PanTiltSim;
-pub use render::{GreyImage, RenderOptions, render};
+pub use render::{GreyImage, PixelRect, RenderOptions, render, render_region};
 pub use rover::{RoverPose, RoverSim};
 pub use scene::Scene;
 pub use survey::{SurveyPlan, SurveyPosition, write_survey};

@@ -72,6 +72,19 @@ struct Frame<'w> {
     pixel_angle: f64,
 }
 
+/// A rectangle of pixels: columns `x..x + width`, rows `y..y + height`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PixelRect {
+    /// Left column.
+    pub x: u32,
+    /// Top row.
+    pub y: u32,
+    /// Width, pixels.
+    pub width: u32,
+    /// Height, pixels.
+    pub height: u32,
+}
+
 /// Renders one camera of the head at true angles (pan, tilt), radians.
 pub fn render(
     world: &World,
@@ -79,6 +92,26 @@ pub fn render(
     pan: f64,
     tilt: f64,
     options: &RenderOptions,
+) -> GreyImage {
+    let k = world.head.camera;
+    let full = PixelRect {
+        x: 0,
+        y: 0,
+        width: k.width,
+        height: k.height,
+    };
+    render_region(world, side, pan, tilt, options, full)
+}
+
+/// Renders only `region` of one camera (clipped to the sensor): the same pixel values as the
+/// corresponding part of [`render`], in an image of the region's size.
+pub fn render_region(
+    world: &World,
+    side: Side,
+    pan: f64,
+    tilt: f64,
+    options: &RenderOptions,
+    region: PixelRect,
 ) -> GreyImage {
     let head = &world.head;
     let k = head.camera;
@@ -112,8 +145,14 @@ pub fn render(
         Side::Right => 0x7161u64,
     };
     let width = k.width as usize;
-    let render_row = |v: usize, row: &mut [u16]| {
-        for (u, out) in row.iter_mut().enumerate() {
+    let x0 = region.x.min(k.width) as usize;
+    let y0 = region.y.min(k.height) as usize;
+    let region_w = (region.width as usize).min(width - x0);
+    let region_h = (region.height as usize).min(k.height as usize - y0);
+    let render_row = |row_index: usize, row: &mut [u16]| {
+        let v = y0 + row_index;
+        for (col, out) in row.iter_mut().enumerate() {
+            let u = x0 + col;
             let mut sum = 0.0;
             for sj in 0..n {
                 for si in 0..n {
@@ -136,21 +175,23 @@ pub fn render(
             *out = (signal * full_scale).round().clamp(0.0, full_scale) as u16;
         }
     };
-    let mut pixels = vec![0u16; width * k.height as usize];
-    if options.parallel {
+    let mut pixels = vec![0u16; region_w * region_h];
+    if region_w == 0 {
+        // Nothing to render.
+    } else if options.parallel {
         pixels
-            .par_chunks_mut(width)
+            .par_chunks_mut(region_w)
             .enumerate()
             .for_each(|(v, row)| render_row(v, row));
     } else {
         pixels
-            .chunks_mut(width)
+            .chunks_mut(region_w)
             .enumerate()
             .for_each(|(v, row)| render_row(v, row));
     }
     GreyImage {
-        width: k.width,
-        height: k.height,
+        width: region_w as u32,
+        height: region_h as u32,
         bits: scene.camera.bits,
         pixels,
     }
@@ -253,6 +294,28 @@ mod tests {
             },
         );
         assert_eq!(a, b);
+    }
+
+    #[test]
+    fn a_region_renders_the_same_pixels_as_the_full_frame() {
+        let w = small_flat();
+        let o = RenderOptions {
+            noise_key: Some(5),
+            parallel: true,
+        };
+        let full = render(&w, Side::Right, 0.0, 0.5, &o);
+        let rect = PixelRect {
+            x: 10,
+            y: 20,
+            width: 7,
+            height: 5,
+        };
+        let part = render_region(&w, Side::Right, 0.0, 0.5, &o, rect);
+        for v in 0..5 {
+            for u in 0..7 {
+                assert_eq!(part.get(u, v), full.get(10 + u, 20 + v));
+            }
+        }
     }
 
     #[test]
