@@ -14,9 +14,18 @@ struct Cli {
 }
 
 #[derive(Subcommand)]
-enum Command {}
+enum Command {
+    /// The link daemon: archive every packet, reassemble images, send telecommands.
+    Serve(ground::daemon::command::ServeArgs),
+}
 
 fn main() -> Result<()> {
     let cli = Cli::parse();
-    match cli.command {}
+    match cli.command {
+        Command::Serve(args) => {
+            let stats = args.run()?;
+            eprintln!("{stats:?}");
+        }
+    }
+    Ok(())
 }

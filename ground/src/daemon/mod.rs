@@ -9,6 +9,7 @@
 //! The telecommand key comes from a file ([`load_key`]); it is held in memory only, never
 //! logged (the key type's `Debug` hides it) and never archived.
 
+pub mod command;
 mod reassembly;
 pub mod serve;
 mod station;
@@ -44,6 +45,17 @@ pub enum KeyFileError {
         /// Its length in bytes.
         found: usize,
     },
+}
+
+/// Sets up `tracing` output on stderr for the daemon's commands (`RUST_LOG` overrides the
+/// default level, info); a no-op if a subscriber is already set.
+pub fn init_logging() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init();
 }
 
 /// Reads the pre-shared telecommand key from `path`: exactly 32 raw bytes, or 64 hexadecimal

@@ -46,10 +46,8 @@ impl FromStr for LinkSpec {
             }
             return Err(format!("link {s:?}: expected tcp://HOST:PORT"));
         }
-        if let Some(path) = s.strip_prefix("serial:") {
-            if !path.is_empty() {
-                return Ok(LinkSpec::Serial(PathBuf::from(path)));
-            }
+        if let Some(path) = s.strip_prefix("serial:").filter(|p| !p.is_empty()) {
+            return Ok(LinkSpec::Serial(PathBuf::from(path)));
         }
         Err(format!(
             "link {s:?}: expected tcp://HOST:PORT or serial:/dev/PATH"
@@ -66,6 +64,15 @@ pub enum DaemonError {
     /// The daemon is no longer running.
     #[error("the daemon has stopped")]
     Stopped,
+    /// The telecommand key file is unusable.
+    #[error(transparent)]
+    Key(#[from] super::KeyFileError),
+    /// The archive could not be opened.
+    #[error(transparent)]
+    Archive(#[from] crate::archive::ArchiveError),
+    /// A setting is out of range.
+    #[error("{0}")]
+    Config(String),
     /// The link could not be opened.
     #[error("link {link}: {source}")]
     Link {
@@ -78,7 +85,7 @@ pub enum DaemonError {
 
 enum Request {
     Send(
-        Telecommand,
+        Box<Telecommand>,
         oneshot::Sender<Result<CommandTicket, StationError>>,
     ),
     Snapshot(oneshot::Sender<Snapshot>),
@@ -113,7 +120,7 @@ impl DaemonHandle {
     pub async fn send(&self, telecommand: Telecommand) -> Result<CommandTicket, DaemonError> {
         let (tx, rx) = oneshot::channel();
         self.requests
-            .send(Request::Send(telecommand, tx))
+            .send(Request::Send(Box::new(telecommand), tx))
             .await
             .map_err(|_| DaemonError::Stopped)?;
         Ok(rx.await.map_err(|_| DaemonError::Stopped)??)
@@ -303,7 +310,7 @@ fn serve_request(
 ) -> Result<(), DaemonError> {
     match request {
         Request::Send(tc, reply) => {
-            let result = station.send(tc, started.elapsed());
+            let result = station.send(*tc, started.elapsed());
             let _ = reply.send(result);
         }
         Request::Snapshot(reply) => {

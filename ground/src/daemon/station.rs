@@ -476,11 +476,11 @@ impl GroundStation {
         match state {
             ImageState::Receiving { .. } => {
                 let count = u16::try_from(record.chunk_count).unwrap_or(u16::MAX);
-                if self.transfers.contains_key(&id) {
+                if let std::collections::btree_map::Entry::Vacant(e) = self.transfers.entry(id) {
+                    e.insert(Transfer::new(count, now));
+                } else {
                     // Announced again: the lander has sent what it had and waits for the ground.
                     self.request_missing(id, now)?;
-                } else {
-                    self.transfers.insert(id, Transfer::new(count, now));
                 }
                 if let Some(orphans) = self.orphans.remove(&id) {
                     self.orphan_count -= orphans.len();
@@ -528,20 +528,24 @@ impl GroundStation {
         match outcome {
             ChunkOutcome::Duplicate | ChunkOutcome::AlreadyComplete => {
                 self.stats.duplicate_chunks += 1;
-                if let Some(t) = self.transfers.get_mut(&id) {
-                    if t.on_chunk(index, now) {
-                        self.request_missing(id, now)?;
-                    }
+                if self
+                    .transfers
+                    .get_mut(&id)
+                    .is_some_and(|t| t.on_chunk(index, now))
+                {
+                    self.request_missing(id, now)?;
                 }
             }
             ChunkOutcome::Stored { received, total } => {
                 self.stats.image_payload_bytes += chunk.data.len() as u64;
                 if received == total {
                     self.finish_image(id, now)?;
-                } else if let Some(t) = self.transfers.get_mut(&id) {
-                    if t.on_chunk(index, now) {
-                        self.request_missing(id, now)?;
-                    }
+                } else if self
+                    .transfers
+                    .get_mut(&id)
+                    .is_some_and(|t| t.on_chunk(index, now))
+                {
+                    self.request_missing(id, now)?;
                 }
             }
         }
