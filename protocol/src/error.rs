@@ -150,12 +150,16 @@ pub enum PayloadFault {
     BadVarint,
     /// A boolean byte is neither 0 nor 1.
     BadBool,
-    /// An enum discriminant inside the message is out of range.
+    /// An enum encoding postcard itself rejects.
     BadEnum,
     /// An option tag is neither 0 nor 1.
     BadOption,
-    /// A bounded list is longer than its capacity, or another value is out of range.
+    /// A value out of its range: an enum variant index inside the message that does not exist,
+    /// or a bounded list longer than its capacity.
     OutOfRange,
+    /// The payload decodes but is not the encoding this protocol writes (an overlong varint):
+    /// rejected so that every message has exactly one wire form.
+    NonCanonical,
     /// Any other encoding fault.
     BadEncoding,
 }

@@ -426,7 +426,10 @@ fn read_u32(bytes: &[u8], at: usize) -> u32 {
 }
 
 /// Decodes a postcard payload whose first varint is the message type.
-fn decode_payload<T: DeserializeOwned>(payload: &[u8], message_types: u32) -> Result<T, Error> {
+fn decode_payload<T: DeserializeOwned + Serialize>(
+    payload: &[u8],
+    message_types: u32,
+) -> Result<T, Error> {
     if payload.is_empty() {
         return Err(Error::EmptyPayload);
     }
@@ -439,7 +442,54 @@ fn decode_payload<T: DeserializeOwned>(payload: &[u8], message_types: u32) -> Re
     if !rest.is_empty() {
         return Err(Error::TrailingPayloadBytes { extra: rest.len() });
     }
+    // postcard also reads overlong varints (0x80 0x00 for 0); accept only the one encoding the
+    // encoder writes, so every message has exactly one byte string on the wire.
+    let canonical =
+        postcard::serialize_with_flavor(&value, CanonicalCheck::new(payload)).unwrap_or(false);
+    if !canonical {
+        return Err(Error::MalformedPayload(PayloadFault::NonCanonical));
+    }
     Ok(value)
+}
+
+/// A postcard output flavor that compares what would be written with the received payload,
+/// without a buffer; `finalize` says whether they are identical.
+struct CanonicalCheck<'a> {
+    expected: &'a [u8],
+    matches: bool,
+}
+
+impl<'a> CanonicalCheck<'a> {
+    const fn new(expected: &'a [u8]) -> Self {
+        Self {
+            expected,
+            matches: true,
+        }
+    }
+}
+
+impl postcard::ser_flavors::Flavor for CanonicalCheck<'_> {
+    type Output = bool;
+
+    fn try_extend(&mut self, data: &[u8]) -> postcard::Result<()> {
+        match self.expected.split_at_checked(data.len()) {
+            Some((head, tail)) if head == data => self.expected = tail,
+            _ => self.matches = false,
+        }
+        if self.matches {
+            Ok(())
+        } else {
+            Err(postcard::Error::SerializeBufferFull)
+        }
+    }
+
+    fn try_push(&mut self, data: u8) -> postcard::Result<()> {
+        self.try_extend(&[data])
+    }
+
+    fn finalize(self) -> postcard::Result<bool> {
+        Ok(self.matches && self.expected.is_empty())
+    }
 }
 
 /// The unsigned LEB128 varint (postcard's u32 encoding) at the start of `bytes`.

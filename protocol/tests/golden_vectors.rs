@@ -192,7 +192,7 @@ fn regenerate() {
     fs::create_dir_all(&dir).unwrap();
     let key = AuthKey::test_key();
     let mut buf = vec![0u8; MTU];
-    let mut write = |stem: &str, packet: &[u8], tc: bool| {
+    let write = |stem: &str, packet: &[u8], tc: bool| {
         for (name, framed) in [(stem.to_string(), false), (format!("{stem}_framed"), true)] {
             if framed && !FRAMED.contains(&stem) {
                 continue;

@@ -63,7 +63,7 @@ pub fn manifest() -> ImageManifest {
             tilt: 0.35,
         },
         commanded: PanTilt {
-            pan: 0.7854,
+            pan: std::f32::consts::FRAC_PI_4,
             tilt: 0.35,
         },
         captured_at: MissionTime::from_micros(123_456_789),
@@ -151,7 +151,7 @@ pub fn sample_telecommands() -> Vec<(&'static str, Telecommand)> {
                 predicted: PlanarPose {
                     x: 4.0,
                     y: -1.5,
-                    heading: 1.5707964,
+                    heading: std::f32::consts::FRAC_PI_2,
                 },
             },
         ),
