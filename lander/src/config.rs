@@ -26,8 +26,9 @@ pub const DEFAULT_ACK_TIMEOUT: Duration = Duration::from_secs(30);
 pub const DEFAULT_MAX_ANNOUNCEMENTS: u8 = 5;
 /// Default image rows compressed per poll.
 pub const DEFAULT_ROWS_PER_POLL: usize = 32;
-/// Default radius of the site within which path poses must lie, metres (the survey's 20 m).
-pub const DEFAULT_SITE_RADIUS_M: f32 = 20.0;
+/// Default radius of the site within which path poses and predicted rover positions must lie,
+/// metres: the survey's 20 m from the cameras plus a margin for a rover near its edge.
+pub const DEFAULT_SITE_RADIUS_M: f32 = 25.0;
 
 /// Default safety limits for path execution (by telecommand: `SetLimits`).
 pub const DEFAULT_LIMITS: SafetyLimits = SafetyLimits {

@@ -121,8 +121,8 @@ impl Downlink {
         for range in &request.missing {
             let _ = self.resend.push_back((request.image_id, *range));
         }
-        // The ground is talking about this image: it is not lost, restart its clock.
-        image.waiting_since = None;
+        // The ground is talking about this image: it is not lost; its clock restarts as the
+        // requested chunks go out.
         image.abandoned = false;
         image.announcements = 1;
         Ok(())
@@ -170,7 +170,7 @@ impl Downlink {
                 .iter_mut()
                 .find(|i| i.manifest.image_id == image_id)
             {
-                if image.waiting_since.is_some() {
+                if image.next_chunk >= image.chunks {
                     image.waiting_since = Some(now);
                 }
                 return Some((image_id, index));

@@ -204,11 +204,19 @@ pub fn locate_rover(
             let z = p_left.z;
             let sigma_d = libm::sqrtf(l.sigma_px * l.sigma_px + r.sigma_px * r.sigma_px);
             let sigma_m = z * z * sigma_d / (f * baseline);
+            let sigma_lateral_m = z * l.sigma_px.max(r.sigma_px) / f;
+            let site = site_from_left * p_left;
+            let camera_site = site_from_left.translation.vector;
+            let line_of_sight = (site.coords - camera_site)
+                .try_normalize(1e-6)
+                .unwrap_or_else(nalgebra::Vector3::x);
             let candidate = Candidate {
-                site: site_from_left * p_left,
+                site,
                 left_spot: i as u8,
                 right_spot: j as u8,
                 sigma_m,
+                sigma_lateral_m,
+                line_of_sight,
             };
             if candidates.push(candidate).is_err() {
                 break;

@@ -10,7 +10,7 @@
 //! [`MAX_LEDS`]² hypotheses, each checked in `MAX_LEDS × MAX_CANDIDATES` steps.
 
 use heapless::Vec;
-use nalgebra::{Matrix3, Point3, Rotation3, Vector3};
+use nalgebra::{Matrix3, Matrix6, Point3, Rotation3, Vector3, Vector6};
 
 /// Most LEDs on the rover (the `hal` LED mask is 8 bits).
 pub const MAX_LEDS: usize = 8;
@@ -74,8 +74,12 @@ pub struct Candidate {
     pub left_spot: u8,
     /// Index of its right spot.
     pub right_spot: u8,
-    /// Standard deviation of the position, metres (largest axis: along the line of sight).
+    /// Standard deviation of the position along the line of sight (the depth), metres.
     pub sigma_m: f32,
+    /// Standard deviation across the line of sight, metres.
+    pub sigma_lateral_m: f32,
+    /// Unit line of sight from the camera to the point, in S.
+    pub line_of_sight: Vector3<f32>,
 }
 
 /// Tolerances of the fit.
@@ -330,6 +334,17 @@ fn refine(
             }
         }
         let sigma_heading = point_sigma / libm::sqrtf(spread2.max(1e-6));
+        // Stereo points are far more precise across the line of sight than along it: weight
+        // the fit by each point's inverse covariance.
+        let (rotation, translation, covariance) =
+            weighted_refine(layout, candidates, &assignment, rotation, translation);
+        let (sigma_position, sigma_heading) = match covariance {
+            Some(c) => (
+                libm::sqrtf(c[(3, 3)].max(c[(4, 4)]).max(0.0)).max(residual_rms / libm::sqrtf(nf)),
+                libm::sqrtf(c[(2, 2)].max(0.0)),
+            ),
+            None => (sigma_position, sigma_heading),
+        };
         let m = rotation.matrix();
         let heading = libm::atan2f(m[(1, 0)], m[(0, 0)]);
         let pitch = -libm::asinf(m[(2, 0)].clamp(-1.0, 1.0));
@@ -346,6 +361,62 @@ fn refine(
         });
     }
     Err(FixError::Degenerate)
+}
+
+/// Gauss–Newton iterations of the weighted fit.
+const WEIGHTED_ITERATIONS: usize = 6;
+
+/// Refines a rigid fit by minimising Σ rᵢᵀ Wᵢ rᵢ with Wᵢ the inverse covariance of candidate i
+/// (σ_depth along its line of sight, σ_lateral across); returns the pose and the 6 × 6
+/// covariance of (rotation about x, y, z of S; translation), if the problem is well posed.
+fn weighted_refine(
+    layout: &LedLayout,
+    candidates: &[Candidate],
+    assignment: &Assignment,
+    mut rotation: Rotation3<f32>,
+    mut translation: Vector3<f32>,
+) -> (Rotation3<f32>, Vector3<f32>, Option<Matrix6<f32>>) {
+    let mut covariance = None;
+    for _ in 0..WEIGHTED_ITERATIONS {
+        let mut h = Matrix6::<f32>::zeros();
+        let mut g = Vector6::<f32>::zeros();
+        for (led, slot) in assignment.iter().enumerate() {
+            let (Some(k), Some(p)) = (slot, layout.leds.get(led)) else {
+                continue;
+            };
+            let Some(c) = candidates.get(usize::from(*k)) else {
+                continue;
+            };
+            let lateral = c.sigma_lateral_m.max(1e-5);
+            let depth = c.sigma_m.max(lateral);
+            let d = c.line_of_sight;
+            let w = Matrix3::identity() / (lateral * lateral)
+                + d * d.transpose() * (1.0 / (depth * depth) - 1.0 / (lateral * lateral));
+            let q = rotation * p.coords;
+            let r = q + translation - c.site.coords;
+            // d(residual)/d(ω) = −[q]×, d(residual)/d(τ) = I.
+            let mut j = nalgebra::Matrix3x6::<f32>::zeros();
+            j.fixed_view_mut::<3, 3>(0, 0)
+                .copy_from(&(-q.cross_matrix()));
+            j.fixed_view_mut::<3, 3>(0, 3)
+                .copy_from(&Matrix3::identity());
+            let jt_w = j.transpose() * w;
+            h += jt_w * j;
+            g += jt_w * r;
+        }
+        let Some(chol) = h.cholesky() else {
+            return (rotation, translation, None);
+        };
+        let step = chol.solve(&g);
+        if !step.iter().all(|v| v.is_finite()) {
+            return (rotation, translation, None);
+        }
+        let omega = Vector3::new(-step[0], -step[1], -step[2]);
+        rotation = Rotation3::new(omega) * rotation;
+        translation -= Vector3::new(step[3], step[4], step[5]);
+        covariance = Some(chol.inverse());
+    }
+    (rotation, translation, covariance)
 }
 
 /// Residual statistics of a rigid fit over the assigned LEDs.
@@ -469,6 +540,8 @@ mod tests {
                 left_spot: i as u8,
                 right_spot: i as u8,
                 sigma_m: 0.002,
+                sigma_lateral_m: 0.001,
+                line_of_sight: Vector3::x(),
             })
             .collect()
     }
@@ -503,12 +576,16 @@ mod tests {
             left_spot: 5,
             right_spot: 5,
             sigma_m: 0.002,
+            sigma_lateral_m: 0.001,
+            line_of_sight: Vector3::x(),
         };
         let rock = Candidate {
             site: Point3::new(7.0, 1.5, 0.05),
             left_spot: 6,
             right_spot: 6,
             sigma_m: 0.002,
+            sigma_lateral_m: 0.001,
+            line_of_sight: Vector3::x(),
         };
         c.insert(0, reflection);
         c.push(rock);
