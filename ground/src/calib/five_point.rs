@@ -103,6 +103,7 @@ fn monomial_index(e: (usize, usize, usize)) -> Option<usize> {
 
 /// Essential matrices consistent with five correspondences in normalised coordinates
 /// (`xlᵀ E xr = 0`); up to ten.
+#[allow(clippy::needless_range_loop)] // matrix indices read clearer than iterators here
 pub fn five_point(left: &[Vector3<f64>; 5], right: &[Vector3<f64>; 5]) -> Vec<Matrix3<f64>> {
     // Null space of the 5 × 9 constraint matrix (padded to 9 × 9 for a full SVD).
     let mut q = SMatrix::<f64, 9, 9>::zeros();

@@ -128,6 +128,7 @@ pub fn detect_corners(
 }
 
 /// The Harris response image.
+#[allow(clippy::needless_range_loop)] // x indexes the row and the image alike
 fn harris_response(pixels: &[f32], width: usize, height: usize, config: &HarrisConfig) -> Vec<f32> {
     // Gradient products with central differences (zero on the border rows/columns).
     let mut products = vec![[0.0f32; 3]; width * height];

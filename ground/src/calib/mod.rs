@@ -6,9 +6,86 @@
 //! essential-matrix route); the tilt and pan axes from 3-D/3-D alignment and pose estimation
 //! between neighbouring views ([`axes`]); and a joint robust refinement of the whole kinematic
 //! chain on every correspondence ([`bundle`]).
+pub mod axes;
+pub mod bundle;
 pub mod epipolar;
 pub mod five_point;
 pub mod harris;
 pub mod image_features;
 pub mod lm;
 pub mod ncc;
+pub mod pipeline;
+pub mod report;
+pub mod rigid;
+pub mod views;
+
+use crate::survey::SurveyError;
+
+/// The stages of the calibration, in order.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stage {
+    /// Loading the survey's images.
+    Load,
+    /// Harris corners in every image.
+    Features,
+    /// Stereo matching and the pooled relative pose (both routes).
+    Relative,
+    /// Matching between neighbouring views.
+    ViewMatching,
+    /// The paper's pan and tilt axes.
+    Axes,
+    /// Joint refinement of the whole chain.
+    Joint,
+}
+
+impl Stage {
+    /// A short name for progress and reports.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Stage::Load => "load images",
+            Stage::Features => "Harris corners",
+            Stage::Relative => "stereo matching + relative pose",
+            Stage::ViewMatching => "matching between views",
+            Stage::Axes => "pan/tilt axes (paper)",
+            Stage::Joint => "joint refinement",
+        }
+    }
+}
+
+/// Why a survey could not be calibrated.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum CalibrationError {
+    /// The survey directory could not be read.
+    #[error(transparent)]
+    Survey(#[from] SurveyError),
+    /// The input is unusable as given.
+    #[error("calibration input: {0}")]
+    Input(String),
+    /// An image has too little texture.
+    #[error("{image} has {found} usable corners, the calibration needs at least {needed}")]
+    TooFewFeatures {
+        /// Which image.
+        image: String,
+        /// Corners found.
+        found: usize,
+        /// Corners needed.
+        needed: usize,
+    },
+    /// The stereo pairs do not match well enough.
+    #[error(
+        "only {found} stereo matches over all pairs, the relative calibration needs at least {needed}"
+    )]
+    TooFewStereoMatches {
+        /// Matches found.
+        found: usize,
+        /// Matches needed.
+        needed: usize,
+    },
+    /// The relative pose could not be estimated.
+    #[error("relative calibration failed: {0}")]
+    RelativePose(String),
+    /// The views do not overlap enough for the axes.
+    #[error("too little overlap between views: {0}")]
+    NoOverlap(String),
+}

@@ -1,0 +1,111 @@
+//! Benchmark of the calibration (issue 5, item 5): the paper's synthetic experiment (section 2.3)
+//! on the `sim-hw` calibration preset (flat ground with planetary texture, nine pairs as three
+//! rings × three segments, 1024 × 1024, 10° relative rotation about y), and the same on the
+//! default rocky terrain, each compared with the truth in the paper's metrics, with the time per
+//! stage.
+//!
+//! `cargo bench -p ground --bench calib` (optionally `-- SIZE` for another image size, or
+//! `-- --dir SURVEY_DIR` to calibrate an existing survey against its truth.json).
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use ground::calib::pipeline::{CalibrationConfig, CalibrationInput, calibrate};
+use ground::calib::report::{compare, summary};
+use ground::head::HeadModel;
+use ground::survey::Survey;
+use sim_hw::{Scene, SurveyPlan, World, write_survey};
+
+/// The paper's figures (section 2.3), degrees.
+const PAPER: [f64; 4] = [0.0252, 0.093, 0.138, 0.618];
+
+fn render(scene: &Scene, dir: &Path) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir)?;
+    let world = World::new(scene)?;
+    let plan = SurveyPlan::from_scene(scene);
+    write_survey(dir, &world, &plan, 0.5)?;
+    Ok(())
+}
+
+fn run(name: &str, dir: &Path) -> anyhow::Result<()> {
+    let t0 = Instant::now();
+    let survey = Survey::load(dir)?;
+    let input = CalibrationInput::from_survey(&survey)?;
+    let load_s = t0.elapsed().as_secs_f64();
+    let t1 = Instant::now();
+    let calibration = calibrate(&input, &CalibrationConfig::default(), &|_| {})?;
+    let calib_s = t1.elapsed().as_secs_f64();
+    let truth = HeadModel::load(&dir.join("truth.json"))?;
+    println!("== {name}: {}", dir.display());
+    print!("{}", summary(&calibration));
+    println!("load {load_s:.2} s, calibrate {calib_s:.2} s");
+    println!(
+        "| method | rotation axis (°) | rotation angle (°) | tilt axis (°) | pan axis (°) | baseline dir (°) |"
+    );
+    println!("|---|---|---|---|---|---|");
+    println!(
+        "| paper (2.3) | {} | {} | {} | {} | – |",
+        PAPER[0], PAPER[1], PAPER[2], PAPER[3]
+    );
+    for (label, model) in [
+        ("ours, paper's method", &calibration.paper),
+        ("ours, joint refinement", &calibration.joint),
+    ] {
+        let e = compare(model, &truth);
+        println!(
+            "| {label} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} |",
+            e.rotation_axis_deg,
+            e.rotation_angle_deg,
+            e.tilt_axis_deg,
+            e.pan_axis_deg,
+            e.baseline_direction_deg
+        );
+    }
+    for r in [&calibration.relative_paper, &calibration.relative_direct] {
+        let as_model = HeadModel {
+            left_from_right: r.left_from_right,
+            ..truth.clone()
+        };
+        let e = compare(&as_model, &truth);
+        println!(
+            "| relative only: {} | {:.4} | {:.4} | – | – | {:.4} |",
+            r.method, e.rotation_axis_deg, e.rotation_angle_deg, e.baseline_direction_deg
+        );
+    }
+    Ok(())
+}
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| a != "--bench")
+        .collect();
+    if let Some(i) = args.iter().position(|a| a == "--dir") {
+        let dir = PathBuf::from(
+            args.get(i + 1)
+                .ok_or_else(|| anyhow::anyhow!("--dir needs a path"))?,
+        );
+        return run("given survey", &dir);
+    }
+    let size: u32 = args.first().map(|s| s.parse()).transpose()?.unwrap_or(1024);
+    let root = std::env::temp_dir().join(format!("ground-calib-bench-{size}"));
+    for (name, scene) in [
+        (
+            "calibration preset (flat, paper 2.3)",
+            Scene::preset("calibration")?.with_image_size(size),
+        ),
+        (
+            "default rocky terrain",
+            Scene::default().with_image_size(size),
+        ),
+    ] {
+        let dir = root.join(name.split_whitespace().next().unwrap_or("survey"));
+        if !dir.join("survey.json").exists() {
+            let t = Instant::now();
+            render(&scene, &dir)?;
+            println!("rendered {name} in {:.1} s", t.elapsed().as_secs_f64());
+        }
+        run(name, &dir)?;
+    }
+    Ok(())
+}

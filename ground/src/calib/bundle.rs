@@ -1,0 +1,404 @@
+//! Joint refinement of the whole kinematic chain (issue 5, item 3): one robust nonlinear least
+//! squares over the relative pose of the cameras, the pan axis and the tilt axis (as lines in the
+//! left camera frame at encoder zero, L0, where the chain has no gauge) and every feature's 3-D
+//! point, minimising the reprojection error of every observation of every view.
+//!
+//! 13 chain parameters (3 rotation + 2 baseline direction, the baseline length fixed; 4 per axis
+//! line) against thousands of points: Levenberg–Marquardt on the normal equations with the points
+//! eliminated by the Schur complement (each point's 3 × 3 block is inverted on its own), a Huber
+//! loss by reweighting, chain derivatives by central differences, point derivatives analytic.
+
+use nalgebra::{
+    DMatrix, DVector, Isometry3, Matrix2x3, Matrix3, Point2, Point3, SMatrix, Unit, Vector2,
+    Vector3,
+};
+use rayon::prelude::*;
+
+use super::epipolar::{perturb_relative_pose, tangent_basis};
+use super::lm::{huber_loss, huber_weight};
+use super::views::{AxesInLeftFrame, Side};
+use crate::head::CameraIntrinsics;
+
+/// Number of chain parameters.
+const CHAIN: usize = 13;
+
+/// One observation: a track's point seen in one camera of one view.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Observation {
+    /// Track (point) index.
+    pub track: usize,
+    /// View index.
+    pub view: usize,
+    /// Camera.
+    pub side: Side,
+    /// Measured pixel.
+    pub pixel: Point2<f64>,
+}
+
+/// The chain being refined.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Chain {
+    /// `left_from_right`, its translation length fixed.
+    pub left_from_right: Isometry3<f64>,
+    /// Pan and tilt axes in L0.
+    pub axes: AxesInLeftFrame,
+}
+
+/// Settings of the refinement.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BundleConfig {
+    /// Huber scale on the reprojection error, pixels.
+    pub huber_px: f64,
+    /// Iteration limit.
+    pub max_iterations: usize,
+}
+
+impl Default for BundleConfig {
+    fn default() -> Self {
+        BundleConfig {
+            huber_px: 1.0,
+            max_iterations: 30,
+        }
+    }
+}
+
+/// Outcome of the refinement.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BundleOutcome {
+    /// The refined chain.
+    pub chain: Chain,
+    /// The refined points in L0.
+    pub points: Vec<Point3<f64>>,
+    /// RMS reprojection error before, pixels.
+    pub initial_rms_px: f64,
+    /// Median reprojection error after, pixels.
+    pub median_px: f64,
+    /// RMS reprojection error after over observations within 3 Huber scales, pixels.
+    pub inlier_rms_px: f64,
+    /// Observations within 3 Huber scales after.
+    pub inliers: usize,
+    /// Iterations done.
+    pub iterations: usize,
+}
+
+fn perturb_line(
+    direction: &Unit<Vector3<f64>>,
+    point: &Point3<f64>,
+    p: &[f64],
+) -> (Unit<Vector3<f64>>, Point3<f64>) {
+    let (e1, e2) = tangent_basis(direction);
+    let d = Unit::new_normalize(direction.into_inner() + e1 * p[0] + e2 * p[1]);
+    (d, point + e1 * p[2] + e2 * p[3])
+}
+
+impl Chain {
+    /// The chain after a 13-parameter step in its local chart.
+    fn perturbed(&self, p: &[f64]) -> Chain {
+        let left_from_right =
+            perturb_relative_pose(&self.left_from_right, &DVector::from_column_slice(&p[0..5]));
+        let (tilt_direction, tilt_point) =
+            perturb_line(&self.axes.tilt_direction, &self.axes.tilt_point, &p[5..9]);
+        let (pan_direction, pan_point) =
+            perturb_line(&self.axes.pan_direction, &self.axes.pan_point, &p[9..13]);
+        Chain {
+            left_from_right,
+            axes: AxesInLeftFrame {
+                pan_direction,
+                pan_point,
+                tilt_direction,
+                tilt_point,
+            },
+        }
+    }
+
+    /// Camera-from-L0 transforms for every view and side.
+    fn camera_from_l0(&self, views: &[(f64, f64)]) -> Vec<[Isometry3<f64>; 2]> {
+        let right_from_left = self.left_from_right.inverse();
+        views
+            .iter()
+            .map(|&(pan, tilt)| {
+                let left_from_l0 = self.axes.l0_from_left(pan, tilt).inverse();
+                [left_from_l0, right_from_left * left_from_l0]
+            })
+            .collect()
+    }
+}
+
+fn side_index(side: Side) -> usize {
+    match side {
+        Side::Left => 0,
+        Side::Right => 1,
+    }
+}
+
+/// Residual (projection − measurement) and the derivative of the projection with respect to the
+/// point in L0.
+fn project(
+    camera: &CameraIntrinsics,
+    camera_from_l0: &Isometry3<f64>,
+    point: &Point3<f64>,
+    pixel: &Point2<f64>,
+) -> Option<(Vector2<f64>, Matrix2x3<f64>)> {
+    let pc = camera_from_l0 * point;
+    if pc.z <= 1e-6 {
+        return None;
+    }
+    let inv_z = 1.0 / pc.z;
+    let u = camera.fx * pc.x * inv_z + camera.cx;
+    let v = camera.fy * pc.y * inv_z + camera.cy;
+    let jp = Matrix2x3::new(
+        camera.fx * inv_z,
+        0.0,
+        -camera.fx * pc.x * inv_z * inv_z,
+        0.0,
+        camera.fy * inv_z,
+        -camera.fy * pc.y * inv_z * inv_z,
+    );
+    let r = camera_from_l0.rotation.to_rotation_matrix().into_inner();
+    Some((Vector2::new(u - pixel.x, v - pixel.y), jp * r))
+}
+
+/// Penalty residual for an observation that falls behind its camera.
+const BEHIND_PX: f64 = 1e3;
+
+fn total_cost(
+    camera: &CameraIntrinsics,
+    transforms: &[[Isometry3<f64>; 2]],
+    points: &[Point3<f64>],
+    observations: &[Observation],
+    huber: f64,
+) -> f64 {
+    observations
+        .par_iter()
+        .map(|o| {
+            let t = &transforms[o.view][side_index(o.side)];
+            match project(camera, t, &points[o.track], &o.pixel) {
+                Some((r, _)) => huber_loss(r.norm(), huber),
+                None => huber_loss(BEHIND_PX, huber),
+            }
+        })
+        .sum()
+}
+
+/// Refines the chain and the points. `views` holds each view's encoder (pan, tilt).
+#[allow(clippy::needless_range_loop)] // k indexes the parameter and its Jacobian column alike
+pub fn refine_chain(
+    camera: &CameraIntrinsics,
+    views: &[(f64, f64)],
+    start: &Chain,
+    start_points: &[Point3<f64>],
+    observations: &[Observation],
+    config: &BundleConfig,
+) -> BundleOutcome {
+    let mut chain = *start;
+    let mut points = start_points.to_vec();
+    let n_points = points.len();
+    let huber = config.huber_px;
+    let errors = |chain: &Chain, points: &[Point3<f64>]| -> Vec<f64> {
+        let transforms = chain.camera_from_l0(views);
+        observations
+            .par_iter()
+            .map(|o| {
+                project(
+                    camera,
+                    &transforms[o.view][side_index(o.side)],
+                    &points[o.track],
+                    &o.pixel,
+                )
+                .map_or(BEHIND_PX, |(r, _)| r.norm())
+            })
+            .collect()
+    };
+    let initial_errors = errors(&chain, &points);
+    let initial_rms_px = (initial_errors.iter().map(|e| e * e).sum::<f64>()
+        / initial_errors.len().max(1) as f64)
+        .sqrt();
+    let mut cost = total_cost(
+        camera,
+        &chain.camera_from_l0(views),
+        &points,
+        observations,
+        huber,
+    );
+    let mut lambda = 1e-3;
+    let mut iterations = 0;
+    const STEP: f64 = 1e-6;
+
+    // Observations grouped by track for the Schur complement.
+    let mut by_track: Vec<Vec<usize>> = vec![Vec::new(); n_points];
+    for (i, o) in observations.iter().enumerate() {
+        by_track[o.track].push(i);
+    }
+
+    for _ in 0..config.max_iterations {
+        iterations += 1;
+        let base = chain.camera_from_l0(views);
+        let plus_minus: Vec<[Vec<[Isometry3<f64>; 2]>; 2]> = (0..CHAIN)
+            .map(|k| {
+                let mut p = [0.0; CHAIN];
+                p[k] = STEP;
+                let plus = chain.perturbed(&p).camera_from_l0(views);
+                p[k] = -STEP;
+                let minus = chain.perturbed(&p).camera_from_l0(views);
+                [plus, minus]
+            })
+            .collect();
+
+        // Per track: V (3×3), W (13×3), g_x (3); and the track's share of U and g_θ.
+        struct TrackBlock {
+            v: Matrix3<f64>,
+            w: SMatrix<f64, CHAIN, 3>,
+            gx: Vector3<f64>,
+            u: SMatrix<f64, CHAIN, CHAIN>,
+            gt: SMatrix<f64, CHAIN, 1>,
+        }
+        let blocks: Vec<TrackBlock> = by_track
+            .par_iter()
+            .enumerate()
+            .map(|(track, obs)| {
+                let mut b = TrackBlock {
+                    v: Matrix3::zeros(),
+                    w: SMatrix::zeros(),
+                    gx: Vector3::zeros(),
+                    u: SMatrix::zeros(),
+                    gt: SMatrix::zeros(),
+                };
+                for &i in obs {
+                    let o = &observations[i];
+                    let s = side_index(o.side);
+                    let Some((r, jp)) = project(camera, &base[o.view][s], &points[track], &o.pixel)
+                    else {
+                        continue;
+                    };
+                    let mut jt = SMatrix::<f64, 2, CHAIN>::zeros();
+                    for k in 0..CHAIN {
+                        let (Some((rp, _)), Some((rm, _))) = (
+                            project(
+                                camera,
+                                &plus_minus[k][0][o.view][s],
+                                &points[track],
+                                &o.pixel,
+                            ),
+                            project(
+                                camera,
+                                &plus_minus[k][1][o.view][s],
+                                &points[track],
+                                &o.pixel,
+                            ),
+                        ) else {
+                            continue;
+                        };
+                        jt.set_column(k, &((rp - rm) / (2.0 * STEP)));
+                    }
+                    let w = huber_weight(r.norm(), huber);
+                    b.v += w * jp.transpose() * jp;
+                    b.w += w * jt.transpose() * jp;
+                    b.gx += w * jp.transpose() * r;
+                    b.u += w * jt.transpose() * jt;
+                    b.gt += w * jt.transpose() * r;
+                }
+                b
+            })
+            .collect();
+        let u: SMatrix<f64, CHAIN, CHAIN> = blocks.iter().map(|b| b.u).sum();
+        let gt: SMatrix<f64, CHAIN, 1> = blocks.iter().map(|b| b.gt).sum();
+
+        let mut accepted = false;
+        for _ in 0..8 {
+            let mut s = u;
+            for k in 0..CHAIN {
+                s[(k, k)] += lambda * u[(k, k)].max(1e-9);
+            }
+            let mut rhs = -gt;
+            let mut v_inv: Vec<Option<Matrix3<f64>>> = Vec::with_capacity(n_points);
+            for b in &blocks {
+                let mut v = b.v;
+                for k in 0..3 {
+                    v[(k, k)] += lambda * v[(k, k)].max(1e-9);
+                }
+                let inv = v.try_inverse();
+                if let Some(vi) = inv {
+                    s -= b.w * vi * b.w.transpose();
+                    rhs += b.w * vi * b.gx;
+                }
+                v_inv.push(inv);
+            }
+            let Some(dt) = DMatrix::from_column_slice(CHAIN, CHAIN, s.as_slice())
+                .cholesky()
+                .map(|c| c.solve(&DVector::from_column_slice(rhs.as_slice())))
+            else {
+                lambda *= 10.0;
+                continue;
+            };
+            let dt_s = SMatrix::<f64, CHAIN, 1>::from_column_slice(dt.as_slice());
+            let candidate_chain = chain.perturbed(dt.as_slice());
+            let candidate_points: Vec<Point3<f64>> = points
+                .iter()
+                .zip(blocks.iter().zip(&v_inv))
+                .map(|(p, (b, vi))| match vi {
+                    Some(vi) => p + vi * (-b.gx - b.w.transpose() * dt_s),
+                    None => *p,
+                })
+                .collect();
+            let new_cost = total_cost(
+                camera,
+                &candidate_chain.camera_from_l0(views),
+                &candidate_points,
+                observations,
+                huber,
+            );
+            if new_cost < cost {
+                let decrease = (cost - new_cost) / cost.max(1e-300);
+                chain = candidate_chain;
+                points = candidate_points;
+                cost = new_cost;
+                lambda = (lambda * 0.3).max(1e-9);
+                accepted = true;
+                if decrease < 1e-9 {
+                    return finish(chain, points, initial_rms_px, iterations, &errors, huber);
+                }
+                break;
+            }
+            lambda *= 10.0;
+        }
+        if !accepted {
+            break;
+        }
+    }
+    finish(chain, points, initial_rms_px, iterations, &errors, huber)
+}
+
+/// Per-observation reprojection errors of a chain and its points.
+type ErrorsOf<'a> = dyn Fn(&Chain, &[Point3<f64>]) -> Vec<f64> + 'a;
+
+fn finish(
+    chain: Chain,
+    points: Vec<Point3<f64>>,
+    initial_rms_px: f64,
+    iterations: usize,
+    errors: &ErrorsOf<'_>,
+    huber: f64,
+) -> BundleOutcome {
+    let mut e = errors(&chain, &points);
+    let inlying: Vec<f64> = e.iter().copied().filter(|x| *x <= 3.0 * huber).collect();
+    let inlier_rms_px =
+        (inlying.iter().map(|x| x * x).sum::<f64>() / inlying.len().max(1) as f64).sqrt();
+    e.sort_by(f64::total_cmp);
+    let median_px = e.get(e.len() / 2).copied().unwrap_or(f64::NAN);
+    // Keep the axis points canonical: the foot of the perpendicular from the L0 origin.
+    let mut chain = chain;
+    let foot = |d: &Unit<Vector3<f64>>, p: &Point3<f64>| {
+        Point3::from(p.coords - d.into_inner() * p.coords.dot(d))
+    };
+    chain.axes.tilt_point = foot(&chain.axes.tilt_direction, &chain.axes.tilt_point);
+    chain.axes.pan_point = foot(&chain.axes.pan_direction, &chain.axes.pan_point);
+    BundleOutcome {
+        chain,
+        points,
+        initial_rms_px,
+        median_px,
+        inlier_rms_px,
+        inliers: inlying.len(),
+        iterations,
+    }
+}
