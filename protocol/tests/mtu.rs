@@ -94,3 +94,20 @@ fn overfull_chunk_is_refused_not_truncated() {
     // One byte more than a chunk holds cannot even be built.
     assert!(ImageChunk::new(0, 0, &[0u8; IMAGE_CHUNK_LEN + 1]).is_err());
 }
+
+#[test]
+fn framing_overhead_of_a_full_chunk_is_under_3_percent() {
+    // Worst case for COBS: a packet without a single zero byte.
+    let worst = max_framed_len(MTU) - MTU;
+    let framing = worst as f64 / MTU as f64;
+    assert!(framing < 0.03, "COBS + delimiter {:.2} %", 100.0 * framing);
+    // Everything the link adds to a chunk's image bytes: headers, CRC, postcard, COBS.
+    let total = (max_framed_len(MTU) - IMAGE_CHUNK_LEN) as f64 / IMAGE_CHUNK_LEN as f64;
+    assert!(total < 0.03, "link overhead {:.2} %", 100.0 * total);
+    let chunk = Telemetry::ImageChunk(ImageChunk::new(1, 1, &[0xA5; IMAGE_CHUNK_LEN]).unwrap());
+    let mut packet = [0u8; MTU];
+    let len = encode_telemetry(1, MissionTime::default(), &chunk, &mut packet).unwrap();
+    let mut framed = [0u8; MAX_FRAME_LEN];
+    let flen = frame_packet(&packet[..len], &mut framed).unwrap();
+    assert!(flen <= max_framed_len(len));
+}
