@@ -4,9 +4,12 @@
 #![warn(missing_docs)]
 pub mod archive;
 pub mod daemon;
+#[cfg(feature = "sim")]
+pub mod demo;
 pub mod dem_raster;
 pub mod geotiff;
 pub mod image;
+pub mod mission;
 pub mod survey;
 pub mod head;
 pub mod calib;

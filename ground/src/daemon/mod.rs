@@ -9,6 +9,7 @@
 //! The telecommand key comes from a file ([`load_key`]); it is held in memory only, never
 //! logged (the key type's `Debug` hides it) and never archived.
 
+pub mod blocking;
 pub mod command;
 mod reassembly;
 pub mod serve;
@@ -17,7 +18,8 @@ mod uplink;
 
 use std::path::{Path, PathBuf};
 
-pub use serve::{DaemonError, DaemonHandle, LinkSpec, spawn};
+pub use blocking::RunningDaemon;
+pub use serve::{DaemonError, DaemonHandle, LinkSpec, Snapshot, spawn};
 pub use station::{GroundStation, LinkStats, StationConfig, StationError, StationNotice};
 pub use uplink::CommandTicket;
 

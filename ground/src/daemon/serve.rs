@@ -101,6 +101,10 @@ pub struct Snapshot {
     pub transfers_in_progress: usize,
     /// Telecommands waiting for an answer.
     pub commands_pending: usize,
+    /// Images in the archive, complete (acknowledged or not).
+    pub images_complete: usize,
+    /// Images in the archive whose acknowledgement the lander accepted.
+    pub images_acknowledged: usize,
 }
 
 /// What the mission uses to talk to a running daemon. Cheap to clone.
@@ -314,10 +318,19 @@ fn serve_request(
             let _ = reply.send(result);
         }
         Request::Snapshot(reply) => {
+            let images = station.archive().images()?;
+            let complete = |i: &&crate::archive::ImageRecord| {
+                !matches!(i.state, crate::archive::ImageState::Receiving { .. })
+            };
             let _ = reply.send(Snapshot {
                 stats: station.stats(),
                 transfers_in_progress: station.transfers_in_progress(),
                 commands_pending: station.commands_pending(),
+                images_complete: images.iter().filter(complete).count(),
+                images_acknowledged: images
+                    .iter()
+                    .filter(|i| i.state == crate::archive::ImageState::Acknowledged)
+                    .count(),
             });
         }
         Request::Shutdown => {}

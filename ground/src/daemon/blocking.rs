@@ -1,0 +1,124 @@
+//! A daemon on its own tokio runtime, driven from plain threads: what the mission orchestration,
+//! the demo and the hardware-in-the-loop tests use, so that tokio stays inside this module.
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use protocol::{CommandStatus as AckStatus, Telecommand};
+use tokio::sync::broadcast;
+
+use super::serve::{DaemonError, DaemonHandle, LinkSpec, Snapshot, spawn};
+use super::station::{GroundStation, LinkStats, StationConfig, StationNotice};
+use super::uplink::CommandTicket;
+use crate::archive::Archive;
+
+/// A running daemon.
+pub struct RunningDaemon {
+    runtime: tokio::runtime::Runtime,
+    handle: DaemonHandle,
+    task: Option<tokio::task::JoinHandle<Result<LinkStats, DaemonError>>>,
+    notices: broadcast::Receiver<StationNotice>,
+}
+
+impl RunningDaemon {
+    /// Opens the archive in `archive_dir` (resuming it) and starts the daemon on `link`.
+    pub fn start(
+        link: LinkSpec,
+        archive_dir: &Path,
+        key: protocol::AuthKey,
+        config: StationConfig,
+    ) -> Result<Self, DaemonError> {
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .enable_all()
+            .build()
+            .map_err(|source| DaemonError::Link {
+                link: "tokio runtime".into(),
+                source,
+            })?;
+        let archive = Archive::open(archive_dir)?;
+        let started = Instant::now();
+        let station = GroundStation::new(archive, key, config, started.elapsed())?;
+        let (handle, task, notices) = {
+            let _guard = runtime.enter();
+            let (handle, task) = spawn(link, station, started);
+            let notices = handle.subscribe();
+            (handle, task, notices)
+        };
+        Ok(Self {
+            runtime,
+            handle,
+            task: Some(task),
+            notices,
+        })
+    }
+
+    /// Submits a telecommand.
+    pub fn send(&self, telecommand: Telecommand) -> Result<CommandTicket, DaemonError> {
+        self.runtime.block_on(self.handle.send(telecommand))
+    }
+
+    /// Sends a telecommand and waits for its first answer (`None`: unanswered after every
+    /// attempt).
+    pub fn command(&self, telecommand: Telecommand) -> Result<Option<AckStatus>, DaemonError> {
+        self.runtime.block_on(self.handle.command(telecommand))
+    }
+
+    /// The station's counters now.
+    pub fn snapshot(&self) -> Result<Snapshot, DaemonError> {
+        self.runtime.block_on(self.handle.snapshot())
+    }
+
+    /// Notices that arrived since the last call, oldest first (without waiting).
+    pub fn drain_notices(&mut self) -> Vec<StationNotice> {
+        let mut out = Vec::new();
+        loop {
+            match self.notices.try_recv() {
+                Ok(n) => out.push(n),
+                Err(broadcast::error::TryRecvError::Lagged(_)) => continue,
+                Err(_) => break,
+            }
+        }
+        out
+    }
+
+    /// Waits up to `timeout` for a notice that `pred` accepts; the notices passed over are
+    /// handed to `seen` as well.
+    pub fn wait_for(
+        &mut self,
+        timeout: Duration,
+        mut pred: impl FnMut(&StationNotice) -> bool,
+    ) -> Option<StationNotice> {
+        let deadline = tokio::time::Instant::now() + timeout;
+        let notices = &mut self.notices;
+        self.runtime.block_on(async {
+            loop {
+                match tokio::time::timeout_at(deadline, notices.recv()).await {
+                    Ok(Ok(n)) if pred(&n) => return Some(n),
+                    Ok(Ok(_)) | Ok(Err(broadcast::error::RecvError::Lagged(_))) => {}
+                    Ok(Err(_)) | Err(_) => return None,
+                }
+            }
+        })
+    }
+
+    /// Stops the daemon cleanly and returns its link counters.
+    pub fn stop(mut self) -> Result<LinkStats, DaemonError> {
+        self.runtime.block_on(self.handle.shutdown());
+        match self.task.take() {
+            Some(task) => self
+                .runtime
+                .block_on(task)
+                .map_err(|_| DaemonError::Stopped)?,
+            None => Err(DaemonError::Stopped),
+        }
+    }
+
+    /// Kills the daemon without any shutdown step (its task is aborted wherever it is waiting
+    /// and the runtime dropped), as `kill -9` would; the archive is what it had committed.
+    pub fn kill(mut self) {
+        if let Some(task) = self.task.take() {
+            task.abort();
+        }
+    }
+}
