@@ -15,6 +15,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Dense stereo on a rectified grey pair: float32 TIFF disparity, NaN where invalid.
+    Stereo(ground::stereo::command::StereoArgs),
     /// The link daemon: archive every packet, reassemble images, send telecommands.
     Serve(ground::daemon::command::ServeArgs),
 }
@@ -22,6 +24,7 @@ enum Command {
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
+        Command::Stereo(args) => args.run()?,
         Command::Serve(args) => {
             let stats = args.run()?;
             eprintln!("{stats:?}");
