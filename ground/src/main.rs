@@ -19,6 +19,8 @@ enum Command {
     Stereo(ground::stereo::command::StereoArgs),
     /// The link daemon: archive every packet, reassemble images, send telecommands.
     Serve(ground::daemon::command::ServeArgs),
+    /// Calibrate the stereo head and its pan-tilt axes from a survey's terrain images.
+    Calibrate(ground::calib::command::CalibrateArgs),
 }
 
 fn main() -> Result<()> {
@@ -29,6 +31,7 @@ fn main() -> Result<()> {
             let stats = args.run()?;
             eprintln!("{stats:?}");
         }
+        Command::Calibrate(args) => args.run()?,
     }
     Ok(())
 }

@@ -89,3 +89,4 @@ pub enum CalibrationError {
     #[error("too little overlap between views: {0}")]
     NoOverlap(String),
 }
+pub mod command;
