@@ -344,6 +344,7 @@ impl<'s> Lander<'s> {
                 let limits = self.config.limits;
                 let timeout = self.config.drive_timeout;
                 let mut fixed: Option<RoverFix> = None;
+                let mut lost: Option<LocaliseError> = None;
                 let request = match localisation {
                     Some(l) => match l.poll(
                         self.config.head.as_ref(),
@@ -364,6 +365,7 @@ impl<'s> Lander<'s> {
                             Some(fault) => Some(PathRequest::Fault(fault)),
                             None => {
                                 *localisation = None;
+                                lost = Some(error);
                                 Some(run.on_fix(None, &limits, &mut hw.drive, timeout, now))
                             }
                         },
@@ -383,6 +385,9 @@ impl<'s> Lander<'s> {
                 if let Some(fix) = fixed {
                     self.report_fix(&fix);
                     self.outbox.push(Queued::Progress(progress));
+                }
+                if let Some(error) = lost {
+                    self.fix_lost(error);
                 }
                 if let Some(request) = request {
                     self.on_path_request(request, progress, hw);
