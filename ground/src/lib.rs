@@ -10,6 +10,7 @@ pub mod dem_raster;
 pub mod geotiff;
 pub mod image;
 pub mod mission;
+pub mod plan;
 pub mod stereo;
 pub mod survey;
 pub mod head;

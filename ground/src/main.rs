@@ -19,8 +19,8 @@ enum Command {
     Stereo(ground::stereo::command::StereoArgs),
     /// The link daemon: archive every packet, reassemble images, send telecommands.
     Serve(ground::daemon::command::ServeArgs),
-    /// Calibrate the stereo head and its pan-tilt axes from a survey's terrain images.
-    Calibrate(ground::calib::command::CalibrateArgs),
+    /// Plan a rover path on a DEM (hierarchical A*), simulate it, write robust-path/1 and PNGs.
+    Plan(ground::plan::command::PlanArgs),
 }
 
 fn main() -> Result<()> {
@@ -31,7 +31,7 @@ fn main() -> Result<()> {
             let stats = args.run()?;
             eprintln!("{stats:?}");
         }
-        Command::Calibrate(args) => args.run()?,
+        Command::Plan(args) => println!("{}", ground::plan::command::run(&args)?),
     }
     Ok(())
 }
