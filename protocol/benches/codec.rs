@@ -62,17 +62,28 @@ fn thread_cpu_seconds() -> Option<f64> {
     Some(ns as f64 * 1e-9)
 }
 
-/// Median seconds of `runs` calls of `f`: thread CPU time where the OS reports it, else wall.
+/// Shortest timed sample: the scheduler's CPU clock advances in ticks of a few milliseconds.
+const MIN_SAMPLE_S: f64 = 0.25;
+
+/// Median seconds per call of `f` over `runs` samples, each sample repeating `f` enough times
+/// to last [`MIN_SAMPLE_S`]: thread CPU time where the OS reports it, else wall time.
 fn time_runs(runs: usize, mut f: impl FnMut()) -> f64 {
+    let probe = Instant::now();
+    f();
+    let once = probe.elapsed().as_secs_f64().max(1e-6);
+    let reps = (MIN_SAMPLE_S / once).ceil().max(1.0) as usize;
     median(
         (0..runs)
             .map(|_| {
                 let (cpu, wall) = (thread_cpu_seconds(), Instant::now());
-                f();
-                match (cpu, thread_cpu_seconds()) {
+                for _ in 0..reps {
+                    f();
+                }
+                let seconds = match (cpu, thread_cpu_seconds()) {
                     (Some(start), Some(end)) => end - start,
                     _ => wall.elapsed().as_secs_f64(),
-                }
+                };
+                seconds / reps as f64
             })
             .collect(),
     )

@@ -91,13 +91,18 @@ pub const fn line_buffer_len(width: usize) -> usize {
 
 /// Longest coded row, in bytes: a flag bit plus the raw samples, rounded up to a byte.
 pub const fn max_row_len(width: usize, bits: u8) -> usize {
-    (1 + width * bits as usize).div_ceil(8)
+    width
+        .saturating_mul(bits as usize)
+        .saturating_add(1)
+        .div_ceil(8)
 }
 
 /// Longest stream for an image of this shape, header included: the worst case (noise) expands
 /// the raw size by at most one byte per row plus the header.
 pub const fn max_encoded_len(width: usize, height: usize, bits: u8) -> usize {
-    HEADER_LEN + height * max_row_len(width, bits)
+    height
+        .saturating_mul(max_row_len(width, bits))
+        .saturating_add(HEADER_LEN)
 }
 
 /// A grey sample type the codec reads and writes: `u8` (up to 8-bit images) or `u16`.

@@ -59,13 +59,11 @@ impl BitSink for NullSink {
 /// Writes bits into a byte slice; counts, but drops, what does not fit.
 pub(crate) struct BitWriter<'a> {
     out: &'a mut [u8],
-    /// Bytes written to `out`.
+    /// Bytes emitted, including those dropped past the end of `out`.
     pos: usize,
     /// Pending bits in the low `pending` bits.
     acc: u64,
     pending: u32,
-    /// Every bit asked for, written or not.
-    total_bits: usize,
 }
 
 impl<'a> BitWriter<'a> {
@@ -75,19 +73,17 @@ impl<'a> BitWriter<'a> {
             pos: 0,
             acc: 0,
             pending: 0,
-            total_bits: 0,
         }
     }
 
-    /// Bits asked for so far.
-    #[cfg(test)]
+    /// Bits asked for so far, written or not (`pos` counts dropped bytes too).
     pub(crate) fn total_bits(&self) -> usize {
-        self.total_bits
+        self.pos * 8 + self.pending as usize
     }
 
     /// Length in bytes once padded to a byte boundary.
     pub(crate) fn padded_len(&self) -> usize {
-        self.total_bits.div_ceil(8)
+        self.total_bits().div_ceil(8)
     }
 
     /// Whether every byte so far fitted.
@@ -97,7 +93,7 @@ impl<'a> BitWriter<'a> {
 
     /// Pads with zeros to a byte boundary, flushes, and returns the padded length.
     pub(crate) fn finish(mut self) -> usize {
-        let pad = (8 - (self.total_bits % 8) as u32) % 8;
+        let pad = (8 - self.pending % 8) % 8;
         self.put_bits(0, pad);
         while self.pending >= 8 {
             self.pending -= 8;
@@ -121,7 +117,6 @@ impl BitSink for BitWriter<'_> {
         // pending < 32 on entry, so pending + count ≤ 63 fits the accumulator.
         self.acc = (self.acc << count) | u64::from(value);
         self.pending += count;
-        self.total_bits += count as usize;
         if self.pending >= 32 {
             self.pending -= 32;
             let word = ((self.acc >> self.pending) as u32).to_be_bytes();

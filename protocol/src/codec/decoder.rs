@@ -5,7 +5,7 @@
 
 use super::bits::{BitReader, NullSink};
 use super::encoder::{ROW_RAW, code_row, shift_line};
-use super::model::ContextModel;
+use super::model::{ContextModel, NARROW_MAXVAL};
 use super::{CodecError, ImageHeader, Sample, line_buffer_len};
 
 /// Streaming decoder of one image.
@@ -148,6 +148,20 @@ fn decode_coded_row<S: Sample>(
     reader: &mut BitReader<'_>,
     row: &mut [S],
 ) -> Result<(), ()> {
+    if model.params.maxval > NARROW_MAXVAL {
+        decode_coded_row_with::<S, true>(model, line, reader, row)
+    } else {
+        decode_coded_row_with::<S, false>(model, line, reader, row)
+    }
+}
+
+/// [`decode_coded_row`] for one gradient width (see `ContextModel::context`).
+fn decode_coded_row_with<S: Sample, const WIDE: bool>(
+    model: &mut ContextModel,
+    line: &[u16],
+    reader: &mut BitReader<'_>,
+    row: &mut [S],
+) -> Result<(), ()> {
     let w = row.len();
     if line.len() < w + 2 {
         return Err(());
@@ -158,7 +172,7 @@ fn decode_coded_row<S: Sample>(
     let (mut rc, mut rb) = (i32::from(line[0]), i32::from(line[1]));
     while x < w {
         let rd = i32::from(line[x + 2]);
-        match model.context(ra, rb, rc, rd) {
+        match model.context::<WIDE>(ra, rb, rc, rd) {
             Some(ctx) => {
                 let stats = model.stats(ctx);
                 let px = stats.predict(ctx, ra, rb, rc, params.maxval);

@@ -6,7 +6,7 @@
 //! whatever the input; the context model is updated the same way in both cases.
 
 use super::bits::{BitSink, BitWriter};
-use super::model::{Context, ContextModel};
+use super::model::{Context, ContextModel, NARROW_MAXVAL};
 use super::{CodecError, ImageHeader, Sample, line_buffer_len};
 
 /// Flag bit that opens a row of LOCO-I codes.
@@ -176,6 +176,20 @@ pub(crate) fn code_row<S: Sample, W: BitSink>(
     row: &[S],
     sink: &mut W,
 ) {
+    if model.params.maxval > NARROW_MAXVAL {
+        code_row_with::<S, W, true>(model, line, row, sink);
+    } else {
+        code_row_with::<S, W, false>(model, line, row, sink);
+    }
+}
+
+/// [`code_row`] for one gradient width (see `ContextModel::context`).
+fn code_row_with<S: Sample, W: BitSink, const WIDE: bool>(
+    model: &mut ContextModel,
+    line: &[u16],
+    row: &[S],
+    sink: &mut W,
+) {
     let w = row.len();
     if line.len() < w + 2 {
         return;
@@ -187,7 +201,7 @@ pub(crate) fn code_row<S: Sample, W: BitSink>(
     while x < w {
         let rd = i32::from(line[x + 2]);
         let ix = i32::from(row[x].to_u16());
-        match model.context(ra, rb, rc, rd) {
+        match model.context::<WIDE>(ra, rb, rc, rd) {
             Some(ctx) => {
                 code_regular(model, ctx, ix, ra, rb, rc, sink);
                 ra = ix;

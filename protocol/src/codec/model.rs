@@ -209,24 +209,18 @@ impl RegularStats {
             n >>= 1;
         }
         n += 1;
+        // Bias correction, written as selects: the branches are unpredictable.
         let ni = n as i32;
-        if b <= -ni {
-            b += ni;
-            if c > MIN_C {
-                c -= 1;
-            }
-            if b <= -ni {
-                b = -ni + 1;
-            }
-        } else if b > 0 {
-            b -= ni;
-            if c < MAX_C {
-                c += 1;
-            }
-            if b > 0 {
-                b = 0;
-            }
-        }
+        let low = b <= -ni;
+        let high = b > 0;
+        c += i32::from(high && c < MAX_C) - i32::from(low && c > MIN_C);
+        b = if low {
+            (b + ni).max(-ni + 1)
+        } else if high {
+            (b - ni).min(0)
+        } else {
+            b
+        };
         // The bounds above keep every value in its field's range: n ≤ RESET, |c| ≤ 128.
         *self = Self {
             a,
@@ -240,13 +234,15 @@ impl RegularStats {
 /// Gradients at or beyond this magnitude all quantise to ±4 at every bit depth (the largest
 /// default T3, 276, is for 12 bits and above), so the quantiser table stops here.
 const QUANT_REACH: i32 = 512;
-const QUANT_TABLE_LEN: usize = 2 * QUANT_REACH as usize + 1;
+const QUANT_TABLE_LEN: usize = 2 * QUANT_REACH as usize;
+/// Samples up to this value have gradients within the table without clamping (9 bits).
+pub(crate) const NARROW_MAXVAL: i32 = QUANT_REACH - 1;
 
 /// The adaptive state of one image: per-context error statistics and the run index.
 #[derive(Debug, Clone)]
 pub(crate) struct ContextModel {
     pub params: CodingParams,
-    /// Quantised gradient for d + QUANT_REACH, d clamped to ±QUANT_REACH.
+    /// Quantised gradient for d + QUANT_REACH, d clamped to −QUANT_REACH..QUANT_REACH.
     quant: [i8; QUANT_TABLE_LEN],
     regular: [RegularStats; REGULAR_CONTEXTS],
     run_a: [u32; RUN_CONTEXTS],
@@ -281,17 +277,34 @@ impl ContextModel {
         }
     }
 
+    /// Table quantiser. `WIDE` is false when the samples are at most [`NARROW_MAXVAL`]: their
+    /// gradients are already inside the table and the clamp is skipped (the mask then only
+    /// proves the index in bounds).
     #[inline(always)]
-    fn quantize(&self, d: i32) -> i32 {
-        let i = (d.clamp(-QUANT_REACH, QUANT_REACH) + QUANT_REACH) as usize;
-        i32::from(self.quant.get(i).copied().unwrap_or(0))
+    fn quantize<const WIDE: bool>(&self, d: i32) -> i32 {
+        let d = if WIDE {
+            d.clamp(-QUANT_REACH, QUANT_REACH - 1)
+        } else {
+            d
+        };
+        let i = ((d + QUANT_REACH) as usize) & (QUANT_TABLE_LEN - 1);
+        i32::from(self.quant[i])
     }
 
     /// The context of a sample from its neighbours (a left, b above, c above-left, d
     /// above-right); `None` means all gradients are zero and the coder enters run mode.
+    /// `WIDE` must be true when `params.maxval` exceeds [`NARROW_MAXVAL`].
     #[inline(always)]
-    pub(crate) fn context(&self, ra: i32, rb: i32, rc: i32, rd: i32) -> Option<Context> {
-        let q = 81 * self.quantize(rd - rb) + 9 * self.quantize(rb - rc) + self.quantize(rc - ra);
+    pub(crate) fn context<const WIDE: bool>(
+        &self,
+        ra: i32,
+        rb: i32,
+        rc: i32,
+        rd: i32,
+    ) -> Option<Context> {
+        let q = 81 * self.quantize::<WIDE>(rd - rb)
+            + 9 * self.quantize::<WIDE>(rb - rc)
+            + self.quantize::<WIDE>(rc - ra);
         if q == 0 {
             None
         } else {
@@ -458,11 +471,11 @@ mod tests {
         for bits in 2..=16 {
             let model = ContextModel::new(bits);
             for d in -70000..70000 {
-                assert_eq!(
-                    model.quantize(d),
-                    model.params.quantize(d),
-                    "bits {bits} d {d}"
-                );
+                let expected = model.params.quantize(d);
+                assert_eq!(model.quantize::<true>(d), expected, "bits {bits} d {d}");
+                if d.abs() <= NARROW_MAXVAL {
+                    assert_eq!(model.quantize::<false>(d), expected, "bits {bits} d {d}");
+                }
             }
         }
     }
