@@ -2,7 +2,7 @@
 //! selective repeat, whole-image checksum).
 //!
 //! The lander announces a stored, compressed image with an
-//! [`ImageManifest`](crate::ImageManifest), then sends it as chunks of [`IMAGE_CHUNK_LEN`]
+//! [`ImageManifest`], then sends it as chunks of [`IMAGE_CHUNK_LEN`]
 //! bytes (the last one shorter): chunk `i` carries bytes `i * IMAGE_CHUNK_LEN ..`. The ground
 //! records arrivals in a [`ChunkBitmap`] (via [`ImageReception`]), asks for what is missing with a
 //! [`RetransmissionRequest`], and accepts the image only when its CRC-32/ISO-HDLC matches the

@@ -166,6 +166,7 @@ pub struct SpacePacketReader<'a> {
     header: &'a [u8; PRIMARY_HEADER_LEN],
     packet: &'a [u8],
     data_field: &'a [u8],
+    remainder: &'a [u8],
 }
 
 impl<'a> SpacePacketReader<'a> {
@@ -186,10 +187,12 @@ impl<'a> SpacePacketReader<'a> {
             got: buf.len(),
         })?;
         let data_field = packet.get(PRIMARY_HEADER_LEN..).unwrap_or_default();
+        let remainder = buf.get(len..).unwrap_or_default();
         Ok(Self {
             header,
             packet,
             data_field,
+            remainder,
         })
     }
 
@@ -242,6 +245,11 @@ impl<'a> SpacePacketReader<'a> {
     pub const fn data_field(&self) -> &'a [u8] {
         self.data_field
     }
+
+    /// The bytes of `buf` after this packet (the next packet of a concatenated stream).
+    pub const fn remainder(&self) -> &'a [u8] {
+        self.remainder
+    }
 }
 
 #[cfg(test)]
@@ -281,6 +289,13 @@ mod tests {
         assert_eq!(r.data_length(), 2);
         assert_eq!(r.data_field().len(), 3);
         assert_eq!(r.header(), h);
+        assert!(r.remainder().is_empty());
+        let mut two = [0u8; 12];
+        two[..9].copy_from_slice(&buf);
+        two[9..].copy_from_slice(&[7, 8, 9]);
+        let r = SpacePacketReader::new_checked(&two).unwrap();
+        assert_eq!(r.packet(), &buf[..]);
+        assert_eq!(r.remainder(), &[7, 8, 9]);
     }
 
     #[test]
