@@ -19,6 +19,9 @@ enum Command {
     Stereo(ground::stereo::command::StereoArgs),
     /// The link daemon: archive every packet, reassemble images, send telecommands.
     Serve(ground::daemon::command::ServeArgs),
+    /// The whole mission against a simulated lander: products and report.json/report.md in --out.
+    #[cfg(feature = "sim")]
+    Demo(ground::demo::DemoArgs),
     /// Plan a rover path on a DEM (hierarchical A*), simulate it, write robust-path/1 and PNGs.
     Plan(ground::plan::command::PlanArgs),
 }
@@ -30,6 +33,11 @@ fn main() -> Result<()> {
         Command::Serve(args) => {
             let stats = args.run()?;
             eprintln!("{stats:?}");
+        }
+        #[cfg(feature = "sim")]
+        Command::Demo(args) => {
+            let report = args.run()?;
+            println!("{}", report.markdown());
         }
         Command::Plan(args) => println!("{}", ground::plan::command::run(&args)?),
     }

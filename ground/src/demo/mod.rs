@@ -1,3 +1,10 @@
-//! `ground demo` (issue 8): the whole mission against a simulated lander, end to end.
+//! `ground demo` (issue 8): the whole mission against a simulated lander, end to end. The
+//! simulated lander ([`sim_lander`]) stands where the real one would; the daemon, archive and
+//! ground stages are exactly those used against real hardware.
 
+pub mod report;
+pub mod run;
 pub mod sim_lander;
+
+pub use report::DemoReport;
+pub use run::{DemoArgs, DemoError};

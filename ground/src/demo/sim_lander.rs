@@ -61,6 +61,7 @@ pub struct SimLander {
     changes: mpsc::Sender<WorldChange>,
     view: Arc<Mutex<LanderView>>,
     stored: Arc<Mutex<BTreeMap<u32, Vec<u8>>>>,
+    truth: serde_json::Value,
     thread: Option<std::thread::JoinHandle<()>>,
 }
 
@@ -82,6 +83,7 @@ impl SimLander {
     /// Starts the lander on `scene` with telecommand key `key`, its link on a loopback port.
     pub fn start(scene: &Scene, key: AuthKey, speedup: f64) -> Result<Self, SimLanderError> {
         let world = World::new(scene)?;
+        let truth = world.head.calibration_json();
         let listener = TcpListener::bind("127.0.0.1:0").map_err(SimLanderError::Listen)?;
         listener
             .set_nonblocking(true)
@@ -111,8 +113,14 @@ impl SimLander {
             changes,
             view,
             stored,
+            truth,
             thread: Some(thread),
         })
+    }
+
+    /// The true head calibration (`robust-calibration/1` fields), to judge the ground's estimate.
+    pub fn truth_calibration(&self) -> &serde_json::Value {
+        &self.truth
     }
 
     /// The address the ground daemon connects to (`tcp://ADDR`).

@@ -1,0 +1,403 @@
+//! The demo's orchestration: each stage of the mission in order against the simulated lander,
+//! each logged with tracing and shown with a progress bar, timed in wall and mission time.
+//!
+//! Wired: survey (uplinked plan) → downlink → archive → export survey directory → calibrate →
+//! uplink calibration. The later stages (DEM, plan, path uplink and execution, pose following,
+//! executed-vs-planned comparison) are listed in the report as not run.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use indicatif::{ProgressBar, ProgressStyle};
+use protocol::{CommandStatus, EventCode, Telecommand};
+
+use super::report::{CalibrationErrorRecord, DemoReport, LinkRecord, StageRecord};
+use super::sim_lander::SimLander;
+use crate::archive::{Archive, SurveyGeometry, export_survey};
+use crate::calib::pipeline::{CalibrationConfig, CalibrationInput, calibrate};
+use crate::daemon::{LinkSpec, RunningDaemon, StationConfig, StationNotice, write_random_key};
+use crate::head::{CalibrationFile, HeadModel};
+use crate::mission::{MISSION_FORMAT, MissionFile, SurveyPositionSpec, SurveySpec};
+use crate::survey::Survey;
+
+/// Longest wall time any one stage may take before the demo gives up on it.
+const STAGE_TIMEOUT: Duration = Duration::from_secs(1200);
+
+/// Arguments of `ground demo`.
+#[derive(Clone, Debug, clap::Args)]
+pub struct DemoArgs {
+    /// Directory for the archive, the products and the report.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Image size in pixels (square); the paper's is 1024.
+    #[arg(long, default_value_t = 1024, hide = true)]
+    pub image_size: u32,
+    /// Simulated seconds per wall second, at most.
+    #[arg(long, default_value_t = 200.0, hide = true)]
+    pub speedup: f64,
+    /// Use only the first N survey positions.
+    #[arg(long, hide = true)]
+    pub max_pairs: Option<usize>,
+}
+
+/// Why the demo stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum DemoError {
+    /// The simulated lander could not start.
+    #[error(transparent)]
+    Sim(#[from] super::sim_lander::SimLanderError),
+    /// The daemon failed.
+    #[error(transparent)]
+    Daemon(#[from] crate::daemon::DaemonError),
+    /// The archive failed.
+    #[error(transparent)]
+    Archive(#[from] crate::archive::ArchiveError),
+    /// The key file could not be written.
+    #[error(transparent)]
+    Key(#[from] crate::daemon::KeyFileError),
+    /// Calibration failed.
+    #[error(transparent)]
+    Calibration(#[from] crate::calib::CalibrationError),
+    /// A file could not be written or read.
+    #[error("{0}")]
+    Files(String),
+    /// A stage did not finish.
+    #[error("stage {stage}: {why}")]
+    Stage {
+        /// The stage.
+        stage: &'static str,
+        /// What happened.
+        why: String,
+    },
+}
+
+struct Stages {
+    records: Vec<StageRecord>,
+    bar: Option<ProgressBar>,
+    wall: Instant,
+    mission: f64,
+}
+
+impl Stages {
+    fn begin(&mut self, name: &'static str, total: u64, mission_now: f64) -> ProgressBar {
+        tracing::info!(stage = name, "stage started");
+        let bar = if total > 0 {
+            ProgressBar::new(total)
+        } else {
+            ProgressBar::new_spinner()
+        };
+        let style = ProgressStyle::with_template(
+            "{prefix:>12} [{elapsed_precise}] {bar:30} {pos}/{len} {msg}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar());
+        bar.set_style(style);
+        bar.set_prefix(name);
+        bar.enable_steady_tick(Duration::from_millis(200));
+        self.bar = Some(bar.clone());
+        self.wall = Instant::now();
+        self.mission = mission_now;
+        bar
+    }
+
+    fn end(&mut self, name: &str, mission_now: f64, outcome: String) {
+        if let Some(bar) = self.bar.take() {
+            bar.finish_with_message(outcome.clone());
+        }
+        let record = StageRecord {
+            name: name.to_string(),
+            wall_s: self.wall.elapsed().as_secs_f64(),
+            mission_s: mission_now - self.mission,
+            outcome,
+        };
+        tracing::info!(
+            stage = name,
+            wall_s = record.wall_s,
+            mission_s = record.mission_s,
+            outcome = record.outcome,
+            "stage done"
+        );
+        self.records.push(record);
+    }
+}
+
+fn files(e: impl std::fmt::Display) -> DemoError {
+    DemoError::Files(e.to_string())
+}
+
+/// The demo's mission: the scene's survey plan; no PORs are visited in this build.
+fn demo_mission(scene: &sim_hw::Scene, max_pairs: Option<usize>) -> MissionFile {
+    let plan = sim_hw::SurveyPlan::from_scene(scene);
+    let positions = plan
+        .positions
+        .iter()
+        .take(
+            max_pairs
+                .unwrap_or(usize::MAX)
+                .min(protocol::MAX_SURVEY_POSITIONS),
+        )
+        .map(|p| SurveyPositionSpec {
+            ring: p.ring as u8,
+            segment: p.segment as u8,
+            pan_deg: p.pan.to_degrees(),
+            tilt_deg: p.tilt.to_degrees(),
+        })
+        .collect();
+    MissionFile {
+        format: MISSION_FORMAT.into(),
+        survey: SurveySpec {
+            plan_id: 1,
+            positions,
+        },
+        pors: Vec::new(),
+        limits: Default::default(),
+        daemon: crate::mission::DaemonSpec {
+            command_timeout_s: 3.0,
+            command_attempts: 6,
+            nak_idle_s: 4.0,
+        },
+    }
+}
+
+/// The ground's calibration in the uplink's form (f32, DESIGN section 8 fields).
+pub fn uplink_calibration(model: &HeadModel) -> protocol::Calibration {
+    let transform = |iso: &nalgebra::Isometry3<f64>| {
+        let r = iso.rotation.to_rotation_matrix();
+        let m = r.matrix();
+        let t = iso.translation.vector;
+        protocol::RigidTransform {
+            rotation: [
+                [m[(0, 0)] as f32, m[(0, 1)] as f32, m[(0, 2)] as f32],
+                [m[(1, 0)] as f32, m[(1, 1)] as f32, m[(1, 2)] as f32],
+                [m[(2, 0)] as f32, m[(2, 1)] as f32, m[(2, 2)] as f32],
+            ],
+            translation_m: [t.x as f32, t.y as f32, t.z as f32],
+        }
+    };
+    let c = model.camera;
+    let d = model.tilt_axis.direction;
+    let p = model.tilt_axis.point;
+    protocol::Calibration {
+        camera: protocol::CameraIntrinsics {
+            width: c.width.min(u32::from(u16::MAX)) as u16,
+            height: c.height.min(u32::from(u16::MAX)) as u16,
+            fx: c.fx as f32,
+            fy: c.fy as f32,
+            cx: c.cx as f32,
+            cy: c.cy as f32,
+        },
+        left_from_right: transform(&model.left_from_right),
+        site_from_left_at_zero: transform(&model.site_from_left_at_zero),
+        tilt_axis: protocol::TiltAxis {
+            direction: [d.x as f32, d.y as f32, d.z as f32],
+            point_m: [p.x as f32, p.y as f32, p.z as f32],
+        },
+    }
+}
+
+impl DemoArgs {
+    /// Runs the demo and writes its products and report into `--out`.
+    pub fn run(&self) -> Result<DemoReport, DemoError> {
+        crate::daemon::init_logging();
+        let started = Instant::now();
+        let out = &self.out;
+        std::fs::create_dir_all(out).map_err(files)?;
+        let scene = sim_hw::Scene::default().with_image_size(self.image_size);
+        let mission = demo_mission(&scene, self.max_pairs);
+        let mission_text = toml::to_string_pretty(&mission).map_err(files)?;
+        std::fs::write(out.join("mission.toml"), mission_text).map_err(files)?;
+        // A fresh key for this run, outside the output directory, removed at the end.
+        let key_path = std::env::temp_dir().join(format!("robust-demo-{}.key", std::process::id()));
+        let key = write_random_key(&key_path)?;
+        let result = self.run_mission(&scene, &mission, key, started);
+        let _ = std::fs::remove_file(&key_path);
+        let report = result?;
+        report.write(out).map_err(files)?;
+        Ok(report)
+    }
+
+    fn run_mission(
+        &self,
+        scene: &sim_hw::Scene,
+        mission: &MissionFile,
+        key: protocol::AuthKey,
+        started: Instant,
+    ) -> Result<DemoReport, DemoError> {
+        let out = &self.out;
+        let archive_dir = out.join("archive");
+        let lander = SimLander::start(scene, key.clone(), self.speedup)?;
+        let config: StationConfig = mission.station_config();
+        let mut daemon = RunningDaemon::start(
+            LinkSpec::Tcp(lander.addr().to_string()),
+            &archive_dir,
+            key,
+            config,
+        )?;
+        let mut stages = Stages {
+            records: Vec::new(),
+            bar: None,
+            wall: Instant::now(),
+            mission: 0.0,
+        };
+        let now = || lander.view().now_s;
+        let pairs = mission.survey.positions.len();
+        let images = 2 * pairs;
+
+        // Survey and downlink: the plan goes up, pairs come down as the head moves on.
+        let bar = stages.begin("survey", images as u64, now());
+        let answer = daemon.command(mission.survey_telecommand())?;
+        if answer != Some(CommandStatus::Accepted) {
+            return Err(DemoError::Stage {
+                stage: "survey",
+                why: format!("the lander answered {answer:?} to the survey plan"),
+            });
+        }
+        let deadline = Instant::now() + STAGE_TIMEOUT;
+        let mut survey_done = false;
+        loop {
+            for n in daemon.drain_notices() {
+                if let StationNotice::Event(_, e) = &n {
+                    survey_done |= e.code == EventCode::SurveyCompleted;
+                }
+            }
+            let s = daemon.snapshot()?;
+            bar.set_position(s.images_acknowledged as u64);
+            bar.set_message(format!(
+                "{} KiB down, {} NAKs",
+                s.stats.bytes_down / 1024,
+                s.stats.retransmission_requests
+            ));
+            let view = lander.view();
+            if survey_done && s.images_acknowledged >= images && view.images_stored == 0 {
+                break;
+            }
+            if Instant::now() > deadline {
+                return Err(DemoError::Stage {
+                    stage: "survey",
+                    why: format!("not finished after {STAGE_TIMEOUT:?}: {s:?}, lander {view:?}"),
+                });
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        stages.end(
+            "survey+downlink",
+            now(),
+            format!("{pairs} pairs captured, {images} images archived and acknowledged"),
+        );
+        let mission_end = now();
+
+        // Archive check and export (a second connection to the archive: WAL lets it read while
+        // the daemon keeps writing housekeeping).
+        let bar = stages.begin("export", 0, mission_end);
+        let archive = Archive::open(&archive_dir)?;
+        let stored = lander.stored_images();
+        let mut identical = stored.len() == images;
+        let mut compressed = 0u64;
+        for (id, bytes) in &stored {
+            compressed += bytes.len() as u64;
+            identical &= archive.image_bytes(*id).ok().as_ref() == Some(bytes);
+        }
+        bar.set_message("decoding and writing PNGs");
+        let truth_file =
+            CalibrationFile::from_json(&lander.truth_calibration().to_string()).map_err(files)?;
+        let geometry = SurveyGeometry {
+            camera: truth_file.camera,
+            baseline_m: truth_file.baseline_m,
+            head_height_m: truth_file.head_height_m,
+        };
+        let survey_dir = out.join("survey");
+        export_survey(&archive, &geometry, &survey_dir)?;
+        drop(archive);
+        std::fs::write(
+            out.join("truth.json"),
+            serde_json::to_string_pretty(lander.truth_calibration()).map_err(files)?,
+        )
+        .map_err(files)?;
+        stages.end(
+            "export",
+            now(),
+            format!("survey directory with {pairs} pairs, PNGs decoded from the archive"),
+        );
+
+        // Calibration from the downlinked images alone.
+        let bar = stages.begin("calibrate", 0, now());
+        let survey = Survey::load(&survey_dir).map_err(files)?;
+        let input = CalibrationInput::from_survey(&survey)?;
+        let progress_bar = bar.clone();
+        let calibration = calibrate(&input, &CalibrationConfig::default(), &move |stage| {
+            progress_bar.set_message(stage.name().to_string());
+        });
+        let (joint, paper, cal_outcome, estimate) = match calibration {
+            Ok(c) => {
+                let truth = truth_file.to_model().map_err(files)?;
+                let joint =
+                    CalibrationErrorRecord::from(crate::calib::report::compare(&c.joint, &truth));
+                let paper =
+                    CalibrationErrorRecord::from(crate::calib::report::compare(&c.paper, &truth));
+                let file =
+                    CalibrationFile::from_model(&c.joint, crate::calib::report::residuals(&c));
+                file.save(&out.join("calibration.json")).map_err(files)?;
+                let outcome = format!(
+                    "tilt axis {:.3}°, pan axis {:.3}°, baseline direction {:.3}° from truth",
+                    joint.tilt_axis_deg, joint.pan_axis_deg, joint.baseline_direction_deg
+                );
+                (Some(joint), Some(paper), outcome, Some(c.joint))
+            }
+            Err(e) => (None, None, format!("failed: {e}"), None),
+        };
+        stages.end("calibrate", now(), cal_outcome);
+
+        // The calibration goes up for the lander's LED localisation.
+        if let Some(model) = &estimate {
+            stages.begin("uplink-calibration", 0, now());
+            let answer = daemon.command(Telecommand::SetCalibration(uplink_calibration(model)))?;
+            stages.end(
+                "uplink-calibration",
+                now(),
+                format!("lander answered {answer:?}"),
+            );
+        }
+
+        let snapshot = daemon.snapshot()?;
+        let view = lander.view();
+        let stats = daemon.stop()?;
+        lander.stop();
+        let useful = snapshot.stats.image_payload_bytes + snapshot.stats.telemetry_payload_bytes;
+        let sent = view.downlink_sent_bytes.max(1);
+        let useful_share = useful as f64 / sent as f64;
+        let not_run = [
+            ("DEM", "no DEM stage (ground::dem) in this build"),
+            ("plan", "needs the DEM"),
+            ("uplink path + execute", "needs a planned path"),
+            ("follow pose telemetry", "needs path execution"),
+            ("compare executed vs planned", "needs path execution"),
+        ];
+        Ok(DemoReport {
+            image_size: self.image_size,
+            pairs,
+            images: stored.len(),
+            compressed_bytes: compressed,
+            raw_bytes: 2 * u64::from(self.image_size) * u64::from(self.image_size) * images as u64,
+            images_byte_identical: identical,
+            stages: stages.records,
+            stages_not_run: not_run
+                .iter()
+                .map(|(a, b)| (a.to_string(), b.to_string()))
+                .collect(),
+            calibration_joint: joint,
+            calibration_paper: paper,
+            link: LinkRecord {
+                downlink_bytes_sent: view.downlink_sent_bytes,
+                uplink_bytes_sent: view.uplink_sent_bytes,
+                useful_bytes: useful,
+                useful_share,
+                overhead_share: 1.0 - useful_share,
+                downlink_frames_lost: view.downlink_lost,
+                downlink_frames_corrupted: view.downlink_corrupted,
+                daemon: stats,
+            },
+            mission_time_s: view.now_s,
+            wall_time_s: started.elapsed().as_secs_f64(),
+            speedup: self.speedup,
+        })
+    }
+}
