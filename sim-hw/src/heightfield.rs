@@ -15,6 +15,9 @@ use crate::noise::fast_floor;
 
 /// Upper bound on traversal steps of one ray; a ray that needs more is reported as a miss.
 const MAX_TRAVERSAL_STEPS: usize = 1 << 16;
+/// Padding of the bounding box in z, metres: a flat field has zero height range, and a ray must
+/// still enter it before it meets the surface.
+const Z_PAD_M: f64 = 1e-6;
 
 /// Heights on a grid of vertices `(x0 + i·cell, y0 + j·cell)`, row-major by j.
 #[derive(Debug, Clone)]
@@ -224,7 +227,7 @@ impl Heightfield {
         for (o, d, lo, hi) in [
             (ox, dx, 0.0, cw),
             (oy, dy, 0.0, ch),
-            (oz, dz, self.z_min, self.z_max),
+            (oz, dz, self.z_min - Z_PAD_M, self.z_max + Z_PAD_M),
         ] {
             if d.abs() < 1e-300 {
                 if o < lo || o > hi {

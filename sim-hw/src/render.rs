@@ -18,6 +18,8 @@ const MAX_RAY_M: f64 = 1000.0;
 const SHADOW_OFFSET_M: f64 = 1e-3;
 /// Optical blur of a point source, pixels (one sigma); keeps tiny LEDs visible.
 const PSF_SIGMA_PX: f64 = 0.6;
+/// Most texture samples along a grazing pixel footprint.
+const MAX_TEXTURE_TAPS: usize = 6;
 /// Glows are evaluated out to this many sigmas.
 const GLOW_REACH_SIGMAS: f64 = 4.0;
 
@@ -225,10 +227,27 @@ impl Frame<'_> {
                 cos_sun > 0.0
             };
             let albedo = body_albedo.unwrap_or_else(|| {
-                let cos_view = normal.dot(&dir).abs().max(0.05);
-                let footprint =
-                    t * self.pixel_angle / f64::from(samples_per_axis) / cos_view.sqrt();
-                world.albedo.at(p.x, p.y, footprint)
+                // Anisotropic filtering: the pixel's footprint on the ground is `minor` across
+                // the view and `minor / cos` along it; average a few samples along the long axis,
+                // each band-limited to the short one, so grazing ground neither aliases nor blurs.
+                let cos_view = normal.dot(&dir).abs().max(0.02);
+                let minor = t * self.pixel_angle / f64::from(samples_per_axis);
+                let along = dir - normal * normal.dot(&dir);
+                let along_len = along.norm();
+                let n = ((1.0 / cos_view).round() as usize).clamp(1, MAX_TEXTURE_TAPS);
+                if n == 1 || along_len < 1e-12 {
+                    world.albedo.at(p.x, p.y, minor / cos_view.sqrt())
+                } else {
+                    let step = along / along_len * (minor / cos_view / n as f64);
+                    let footprint = minor.max(minor / cos_view / n as f64);
+                    (0..n)
+                        .map(|k| {
+                            let q = p + step * (k as f64 - 0.5 * (n - 1) as f64);
+                            world.albedo.at(q.x, q.y, footprint)
+                        })
+                        .sum::<f64>()
+                        / n as f64
+                }
             });
             let irradiance = if lit { cos_sun } else { 0.0 } + sun.ambient;
             signal = world.scene.sensor.exposure * albedo * irradiance;

@@ -294,6 +294,9 @@ pub struct TextureConfig {
     pub image_path: Option<PathBuf>,
     /// Ground size of one image pixel, metres (default 0.02).
     pub image_m_per_px: f64,
+    /// Albedo where the image is black, as a fraction of the mean, 0..1 (default 0.5); the
+    /// procedural noise modulates the image too, so its shadows still carry texture.
+    pub image_floor: f64,
     /// Mean albedo, 0..1 (default 0.25).
     pub mean_albedo: f64,
     /// Relative albedo variation, 0..1 (default 0.35).
@@ -308,6 +311,7 @@ impl Default for TextureConfig {
             kind: TextureKind::Procedural,
             image_path: None,
             image_m_per_px: 0.02,
+            image_floor: 0.5,
             mean_albedo: 0.25,
             contrast: 0.35,
             feature_m: 2.0,
@@ -774,6 +778,7 @@ impl Scene {
         let x = &self.texture;
         check_range("texture.image_m_per_px", x.image_m_per_px, 1e-4, 10.0)?;
         check_range("texture.mean_albedo", x.mean_albedo, 0.0, 1.0)?;
+        check_range("texture.image_floor", x.image_floor, 0.0, 1.0)?;
         check_range("texture.contrast", x.contrast, 0.0, 1.0)?;
         check_range("texture.feature_m", x.feature_m, 0.01, 1000.0)?;
         let s = &self.sun;

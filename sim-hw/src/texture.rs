@@ -28,8 +28,19 @@ pub enum Albedo {
         /// Longest wavelength, metres.
         longest_m: f64,
     },
-    /// A mip pyramid of a grey image, scaled so its mean is `mean`.
+    /// A mip pyramid of a grey image, scaled so its mean is `mean`, lifted by a floor and
+    /// modulated by the procedural noise (so its black shadows still carry texture).
     Image {
+        /// Mean albedo.
+        mean: f64,
+        /// Fraction of the mean albedo where the image is black.
+        floor: f64,
+        /// Procedural modulation seed.
+        seed: u64,
+        /// Procedural modulation depth.
+        contrast: f64,
+        /// Longest procedural wavelength, metres.
+        longest_m: f64,
         /// Level 0 is the image; each next level halves it.
         levels: Vec<MipImage>,
         /// Metres per level-0 pixel on the ground.
@@ -128,6 +139,11 @@ impl Albedo {
                     levels.push(next);
                 }
                 Ok(Albedo::Image {
+                    mean: t.mean_albedo,
+                    floor: t.image_floor,
+                    seed: scene.seed.wrapping_mul(0x9E37_79B9) ^ 0xA1BE,
+                    contrast: t.contrast,
+                    longest_m: t.feature_m,
                     levels,
                     m_per_px: t.image_m_per_px,
                     gain: t.mean_albedo / mean,
@@ -144,12 +160,13 @@ impl Albedo {
                 mean,
                 contrast,
                 longest_m,
-            } => {
-                let n = fractal(*seed, x, y, *longest_m, 0.003, 0.82, footprint_m);
-                // fBm values concentrate near zero; ×3 brings them to about ±1.
-                (mean * (1.0 + contrast * (3.0 * n).clamp(-1.0, 1.0))).max(0.0)
-            }
+            } => (mean * modulation(*seed, x, y, *longest_m, *contrast, footprint_m)).max(0.0),
             Albedo::Image {
+                mean,
+                floor,
+                seed,
+                contrast,
+                longest_m,
                 levels,
                 m_per_px,
                 gain,
@@ -167,10 +184,37 @@ impl Albedo {
                     levels[l].bilinear(x / s, -y / s)
                 };
                 let v = sample(l0) * (1.0 - frac) + sample(l1) * frac;
-                gain * v
+                let lifted = floor * mean + (1.0 - floor) * gain * v;
+                (lifted * modulation(*seed, x, y, *longest_m, *contrast, footprint_m)).max(0.0)
             }
         }
     }
+}
+
+/// Longest wavelength of the fine regolith grain, metres.
+const GRAIN_LONGEST_M: f64 = 0.25;
+/// Shortest wavelength of any procedural texture, metres.
+const GRAIN_SHORTEST_M: f64 = 0.003;
+/// Depth of the grain modulation.
+const GRAIN_DEPTH: f64 = 0.35;
+
+/// The procedural albedo factor around 1: large patches (fBm from `longest_m`, depth
+/// `contrast`) times a fine grain of equal-amplitude octaves from 25 cm to 3 mm, so stereo
+/// matching finds texture at every range; both band-limited by the footprint.
+fn modulation(seed: u64, x: f64, y: f64, longest_m: f64, contrast: f64, footprint_m: f64) -> f64 {
+    let patches = fractal(seed, x, y, longest_m, GRAIN_LONGEST_M, 0.7, footprint_m);
+    let grain = fractal(
+        seed ^ 0x6A09_E667,
+        x,
+        y,
+        GRAIN_LONGEST_M,
+        GRAIN_SHORTEST_M,
+        1.0,
+        footprint_m,
+    );
+    // fBm values concentrate near zero; the gains bring them to about ±1.
+    (1.0 + contrast * (3.0 * patches).clamp(-1.0, 1.0))
+        * (1.0 + GRAIN_DEPTH * (3.0 * grain).clamp(-1.0, 1.0))
 }
 
 fn load_grey(path: &Path) -> Result<image::ImageBuffer<image::Luma<f32>, Vec<f32>>, SimError> {
