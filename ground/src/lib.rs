@@ -3,15 +3,15 @@
 //! module with typed inputs and outputs, usable from the CLI on files and from the daemon.
 #![warn(missing_docs)]
 pub mod archive;
+pub mod calib;
 pub mod daemon;
+pub mod dem_raster;
 #[cfg(feature = "sim")]
 pub mod demo;
-pub mod dem_raster;
 pub mod geotiff;
+pub mod head;
 pub mod image;
 pub mod mission;
 pub mod plan;
 pub mod stereo;
 pub mod survey;
-pub mod head;
-pub mod calib;
