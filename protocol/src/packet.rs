@@ -185,7 +185,7 @@ pub fn parse_telecommand(
         .checked_sub(TAG_LEN)
         .ok_or(Error::TruncatedTag { len: body.len() })?;
     let (payload, tag) = body.split_at_checked(payload_len).ok_or(Error::BadTag)?;
-    let tag_start = bytes.len() - CRC_LEN - TAG_LEN;
+    let tag_start = bytes.len().saturating_sub(CRC_LEN + TAG_LEN);
     let signed = bytes.get(..tag_start).ok_or(Error::BadTag)?;
     verifier.key().verify(signed, tag)?;
     let counter = read_u32(bytes, field::COUNTER.start);
