@@ -233,6 +233,7 @@ fn config() -> StationConfig {
         command_timeout: Duration::from_millis(200),
         command_attempts: 5,
         nak_idle: Duration::from_millis(150),
+        nak_grace: Duration::from_millis(20),
         max_orphan_chunks: 1024,
     }
 }

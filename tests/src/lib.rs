@@ -24,6 +24,7 @@ pub fn test_station_config() -> StationConfig {
         command_timeout: Duration::from_millis(1500),
         command_attempts: 6,
         nak_idle: Duration::from_millis(2000),
+        nak_grace: Duration::from_millis(40),
         max_orphan_chunks: 4096,
     }
 }

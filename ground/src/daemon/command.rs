@@ -25,6 +25,9 @@ pub struct ServeArgs {
     /// Seconds an image transfer may go without a chunk before its gaps are requested again.
     #[arg(long, default_value_t = 4.0)]
     pub nak_idle_s: f64,
+    /// Seconds to wait after a request trigger for chunks the link only delayed.
+    #[arg(long, default_value_t = 1.0)]
+    pub nak_grace_s: f64,
 }
 
 impl ServeArgs {
@@ -45,6 +48,7 @@ impl ServeArgs {
         let config = StationConfig {
             command_timeout: positive("--command-timeout-s", self.command_timeout_s)?,
             nak_idle: positive("--nak-idle-s", self.nak_idle_s)?,
+            nak_grace: positive("--nak-grace-s", self.nak_grace_s)?,
             ..StationConfig::default()
         };
         let runtime = tokio::runtime::Builder::new_multi_thread()

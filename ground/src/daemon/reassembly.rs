@@ -23,6 +23,9 @@ pub(crate) struct Transfer {
     pub closing_index: Option<u16>,
     /// Requests sent for it.
     pub naks_sent: u32,
+    /// A request is due at this time (a short grace after its trigger, so that a chunk the
+    /// link merely delayed is not asked for again).
+    pub nak_due: Option<Duration>,
 }
 
 impl Transfer {
@@ -32,6 +35,7 @@ impl Transfer {
             last_progress: now,
             closing_index: chunk_count.checked_sub(1),
             naks_sent: 0,
+            nak_due: None,
         }
     }
 
@@ -41,15 +45,23 @@ impl Transfer {
         self.closing_index == Some(index)
     }
 
-    /// Whether the transfer has gone quiet long enough to ask again.
+    /// Whether the transfer has gone quiet long enough to ask again, or a request is due.
     pub fn is_idle(&self, now: Duration, nak_idle: Duration) -> bool {
         now.saturating_sub(self.last_progress) >= nak_idle
+            || self.nak_due.is_some_and(|due| now >= due)
+    }
+
+    /// Schedules a request `grace` from now (keeping an earlier one).
+    pub fn schedule_request(&mut self, now: Duration, grace: Duration) {
+        let due = now + grace;
+        self.nak_due = Some(self.nak_due.map_or(due, |d| d.min(due)));
     }
 
     /// Records that a request for `ranges` went out now.
     pub fn on_request(&mut self, ranges: &[ChunkRange], now: Duration) {
         self.last_progress = now;
         self.naks_sent += 1;
+        self.nak_due = None;
         self.closing_index = ranges
             .last()
             .map(|r| r.first.saturating_add(r.count.saturating_sub(1)));

@@ -39,6 +39,9 @@ pub struct StationConfig {
     pub command_attempts: u32,
     /// How long an image transfer may go without a chunk before its gaps are requested again.
     pub nak_idle: Duration,
+    /// How long after a trigger (the image's last chunk, the chunk closing a request, a
+    /// re-announcement) its gaps are requested: a chunk the link reordered arrives meanwhile.
+    pub nak_grace: Duration,
     /// Chunks of images not yet announced that are held in memory until their manifest comes.
     pub max_orphan_chunks: usize,
 }
@@ -49,6 +52,7 @@ impl Default for StationConfig {
             command_timeout: Duration::from_secs(3),
             command_attempts: 5,
             nak_idle: Duration::from_secs(2),
+            nak_grace: Duration::from_secs(1),
             max_orphan_chunks: 4096,
         }
     }
@@ -476,12 +480,12 @@ impl GroundStation {
         match state {
             ImageState::Receiving { .. } => {
                 let count = u16::try_from(record.chunk_count).unwrap_or(u16::MAX);
-                if let std::collections::btree_map::Entry::Vacant(e) = self.transfers.entry(id) {
-                    e.insert(Transfer::new(count, now));
-                } else {
-                    // Announced again: the lander has sent what it had and waits for the ground.
-                    self.request_missing(id, now)?;
-                }
+                // A transfer already under way is not asked for again on a re-announcement: its
+                // missing chunks may still be in flight (a full downlink queue is seconds long),
+                // and the closing chunk or the idle timer asks soon enough.
+                self.transfers
+                    .entry(id)
+                    .or_insert_with(|| Transfer::new(count, now));
                 if let Some(orphans) = self.orphans.remove(&id) {
                     self.orphan_count -= orphans.len();
                     for chunk in orphans {
@@ -528,24 +532,24 @@ impl GroundStation {
         match outcome {
             ChunkOutcome::Duplicate | ChunkOutcome::AlreadyComplete => {
                 self.stats.duplicate_chunks += 1;
-                if self
-                    .transfers
-                    .get_mut(&id)
-                    .is_some_and(|t| t.on_chunk(index, now))
-                {
-                    self.request_missing(id, now)?;
+                let grace = self.config.nak_grace;
+                if let Some(t) = self.transfers.get_mut(&id) {
+                    if t.on_chunk(index, now) {
+                        t.schedule_request(now, grace);
+                    }
                 }
             }
             ChunkOutcome::Stored { received, total } => {
                 self.stats.image_payload_bytes += chunk.data.len() as u64;
                 if received == total {
                     self.finish_image(id, now)?;
-                } else if self
-                    .transfers
-                    .get_mut(&id)
-                    .is_some_and(|t| t.on_chunk(index, now))
-                {
-                    self.request_missing(id, now)?;
+                } else {
+                    let grace = self.config.nak_grace;
+                    if let Some(t) = self.transfers.get_mut(&id) {
+                        if t.on_chunk(index, now) {
+                            t.schedule_request(now, grace);
+                        }
+                    }
                 }
             }
         }

@@ -154,6 +154,8 @@ fn demo_mission(scene: &sim_hw::Scene, max_pairs: Option<usize>) -> MissionFile 
             command_timeout_s: 3.0,
             command_attempts: 6,
             nak_idle_s: 4.0,
+            // The link runs `speedup` times faster: its 0.5 s reorder delay is a few ms here.
+            nak_grace_s: 0.05,
         },
     }
 }

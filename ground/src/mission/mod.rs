@@ -140,6 +140,8 @@ pub struct DaemonSpec {
     pub command_attempts: u32,
     /// Quiet time of an image transfer before its gaps are requested again, seconds.
     pub nak_idle_s: f64,
+    /// Wait after a request trigger for chunks the link reordered, seconds.
+    pub nak_grace_s: f64,
 }
 
 impl Default for DaemonSpec {
@@ -148,6 +150,7 @@ impl Default for DaemonSpec {
             command_timeout_s: 6.0,
             command_attempts: 5,
             nak_idle_s: 4.0,
+            nak_grace_s: 1.0,
         }
     }
 }
@@ -243,6 +246,7 @@ impl MissionFile {
         for (name, v) in [
             ("daemon.command_timeout_s", d.command_timeout_s),
             ("daemon.nak_idle_s", d.nak_idle_s),
+            ("daemon.nak_grace_s", d.nak_grace_s),
         ] {
             range(
                 name.into(),
@@ -266,6 +270,7 @@ impl MissionFile {
             command_timeout: Duration::from_secs_f64(self.daemon.command_timeout_s),
             command_attempts: self.daemon.command_attempts,
             nak_idle: Duration::from_secs_f64(self.daemon.nak_idle_s),
+            nak_grace: Duration::from_secs_f64(self.daemon.nak_grace_s),
             ..StationConfig::default()
         }
     }
