@@ -532,28 +532,30 @@ impl GroundStation {
         match outcome {
             ChunkOutcome::Duplicate | ChunkOutcome::AlreadyComplete => {
                 self.stats.duplicate_chunks += 1;
-                let grace = self.config.nak_grace;
-                if let Some(t) = self.transfers.get_mut(&id) {
-                    if t.on_chunk(index, now) {
-                        t.schedule_request(now, grace);
-                    }
-                }
+                self.note_chunk(id, index, now);
             }
             ChunkOutcome::Stored { received, total } => {
                 self.stats.image_payload_bytes += chunk.data.len() as u64;
                 if received == total {
                     self.finish_image(id, now)?;
                 } else {
-                    let grace = self.config.nak_grace;
-                    if let Some(t) = self.transfers.get_mut(&id) {
-                        if t.on_chunk(index, now) {
-                            t.schedule_request(now, grace);
-                        }
-                    }
+                    self.note_chunk(id, index, now);
                 }
             }
         }
         Ok(())
+    }
+
+    /// Notes a chunk's arrival on its transfer; schedules a request if it closes a pass.
+    fn note_chunk(&mut self, image_id: u32, index: u16, now: Duration) {
+        let grace = self.config.nak_grace;
+        if let Some(t) = self
+            .transfers
+            .get_mut(&image_id)
+            .and_then(|t| t.on_chunk(index, now).then_some(t))
+        {
+            t.schedule_request(now, grace);
+        }
     }
 
     fn finish_image(&mut self, image_id: u32, now: Duration) -> Result<(), StationError> {
