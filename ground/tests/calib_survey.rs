@@ -68,7 +68,7 @@ fn survey_with_a_missing_image_names_the_file() {
             .unwrap();
     let name = survey["pairs"][1]["left"].as_str().unwrap().to_owned();
     std::fs::remove_file(dir.path().join(&name)).unwrap();
-    let message = run(dir.path()).err().expect("must fail").to_string();
+    let message = run(dir.path()).expect_err("must fail").to_string();
     assert!(message.contains(&name), "{message}");
 }
 

@@ -51,6 +51,9 @@ pub struct BundleConfig {
     pub huber_px: f64,
     /// Iteration limit.
     pub max_iterations: usize,
+    /// Refine the relative pose of the cameras too (else it is held at its start value and only
+    /// the axes and the points move).
+    pub refine_relative: bool,
 }
 
 impl Default for BundleConfig {
@@ -58,9 +61,13 @@ impl Default for BundleConfig {
         BundleConfig {
             huber_px: 1.0,
             max_iterations: 30,
+            refine_relative: false,
         }
     }
 }
+
+/// Chain parameters of the relative pose (the first five).
+const RELATIVE: usize = 5;
 
 /// Outcome of the refinement.
 #[derive(Clone, Debug, PartialEq)]
@@ -310,6 +317,7 @@ pub fn refine_chain(
                 s[(k, k)] += lambda * u[(k, k)].max(1e-9);
             }
             let mut rhs = -gt;
+            let held = if config.refine_relative { 0 } else { RELATIVE };
             let mut v_inv: Vec<Option<Matrix3<f64>>> = Vec::with_capacity(n_points);
             for b in &blocks {
                 let mut v = b.v;
@@ -322,6 +330,15 @@ pub fn refine_chain(
                     rhs += b.w * vi * b.gx;
                 }
                 v_inv.push(inv);
+            }
+            // A held parameter: its row and column become the identity with a zero right side.
+            for k in 0..held {
+                for j in 0..CHAIN {
+                    s[(k, j)] = 0.0;
+                    s[(j, k)] = 0.0;
+                }
+                s[(k, k)] = 1.0;
+                rhs[k] = 0.0;
             }
             let Some(dt) = DMatrix::from_column_slice(CHAIN, CHAIN, s.as_slice())
                 .cholesky()
@@ -400,5 +417,135 @@ fn finish(
         inlier_rms_px,
         inliers: inlying.len(),
         iterations,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::calib::axes::axes_of_model;
+    use crate::head::{HeadModel, TiltAxis};
+    use nalgebra::{Rotation3, Translation3, UnitQuaternion};
+    use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn recovers_the_chain_from_noisy_synthetic_views_within_a_hundredth_of_a_degree() {
+        let base = Rotation3::from_matrix_unchecked(Matrix3::new(
+            0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0,
+        ));
+        let camera = CameraIntrinsics {
+            width: 1024,
+            height: 1024,
+            fx: 2517.0,
+            fy: 2517.0,
+            cx: 511.5,
+            cy: 511.5,
+        };
+        let truth = HeadModel {
+            camera,
+            left_from_right: Isometry3::from_parts(
+                Translation3::new(0.498, 0.01, 0.04),
+                UnitQuaternion::from_scaled_axis(Vector3::new(0.001, -0.1745, 0.002)),
+            ),
+            site_from_left_at_zero: Isometry3::from_parts(
+                Translation3::new(0.15, 0.25, 1.6),
+                UnitQuaternion::from_scaled_axis(Vector3::new(0.003, 0.008, 0.0))
+                    * UnitQuaternion::from_rotation_matrix(&base),
+            ),
+            tilt_axis: TiltAxis {
+                direction: Unit::new_normalize(Vector3::new(0.004, 1.0, -0.006)),
+                point: Point3::new(0.05, 0.0, 1.5),
+            },
+            head_height_m: 1.5,
+        }
+        .in_canonical_site_frame()
+        .unwrap();
+        let axes = axes_of_model(&truth);
+        let views: Vec<(f64, f64)> = [0.25, 0.42]
+            .iter()
+            .flat_map(|&t| [-0.2, 0.0, 0.2].map(|p| (p, t)))
+            .collect();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut points = Vec::new();
+        let mut observations = Vec::new();
+        while points.len() < 1500 {
+            let p_site = Point3::new(
+                rng.gen_range(2.0..9.0),
+                rng.gen_range(-5.0..5.0),
+                rng.gen_range(-0.2..0.2),
+            );
+            let p_l0 = truth.site_from_left_at_zero.inverse() * p_site;
+            let track = points.len();
+            let mut obs = Vec::new();
+            for (vi, &(pan, tilt)) in views.iter().enumerate() {
+                for side in [Side::Left, Side::Right] {
+                    let m = match side {
+                        Side::Left => truth.project_left(pan, tilt, &p_site),
+                        Side::Right => truth.project_right(pan, tilt, &p_site),
+                    };
+                    if let Some(m) = m.filter(|m| camera.contains(m)) {
+                        let noisy = Point2::new(
+                            m.x + rng.gen_range(-0.2..0.2),
+                            m.y + rng.gen_range(-0.2..0.2),
+                        );
+                        obs.push(Observation {
+                            track,
+                            view: vi,
+                            side,
+                            pixel: noisy,
+                        });
+                    }
+                }
+            }
+            if obs.len() >= 3 {
+                points.push(p_l0 + Vector3::new(0.02, -0.01, 0.05));
+                observations.extend(obs);
+            }
+        }
+        let start = Chain {
+            left_from_right: perturb_relative_pose(
+                &truth.left_from_right,
+                &DVector::from_vec(vec![0.001, -0.002, 0.001, 0.01, -0.01]),
+            ),
+            axes: AxesInLeftFrame {
+                pan_direction: Unit::new_normalize(
+                    axes.pan_direction.into_inner() + Vector3::new(0.005, 0.0, -0.004),
+                ),
+                tilt_direction: Unit::new_normalize(
+                    axes.tilt_direction.into_inner() + Vector3::new(0.0, 0.006, 0.004),
+                ),
+                ..axes
+            },
+        };
+        let out = refine_chain(
+            &camera,
+            &views,
+            &start,
+            &points,
+            &observations,
+            &BundleConfig {
+                refine_relative: true,
+                ..BundleConfig::default()
+            },
+        );
+        let angle_err = (out.chain.left_from_right.rotation.angle()
+            - truth.left_from_right.rotation.angle())
+        .abs()
+        .to_degrees();
+        let tilt_err = out
+            .chain
+            .axes
+            .tilt_direction
+            .angle(&axes.tilt_direction)
+            .to_degrees();
+        let pan_err = out
+            .chain
+            .axes
+            .pan_direction
+            .angle(&axes.pan_direction)
+            .to_degrees();
+        assert!(angle_err < 0.01, "rotation angle off by {angle_err}°");
+        assert!(tilt_err < 0.01, "tilt axis off by {tilt_err}°");
+        assert!(pan_err < 0.01, "pan axis off by {pan_err}°");
     }
 }

@@ -328,7 +328,11 @@ const MAX_REFINEMENT_PX: f64 = 1.5;
 /// `Σ (a_i − gain · B(x_i + d) − bias)²` over the shift d and an affine brightness change (the
 /// least-squares form of maximising the NCC), started at B's corner. `None` if it leaves the image
 /// or wanders off the corner.
-fn refine_position(patch_a: &Patch, image_b: &Samples<'_>, b: &Point2<f64>) -> Option<Point2<f64>> {
+pub fn refine_position(
+    patch_a: &Patch,
+    image_b: &Samples<'_>,
+    b: &Point2<f64>,
+) -> Option<Point2<f64>> {
     let r = PATCH_RADIUS as f64;
     let (mut du, mut dv, mut gain, mut bias) = (0.0f64, 0.0f64, 1.0f64, 0.0f64);
     let mut first = true;

@@ -20,7 +20,7 @@ use super::epipolar::{
 use super::five_point::ransac_essential;
 use super::harris::HarrisConfig;
 use super::image_features::ImageFeatures;
-use super::ncc::{Match, MatchConfig};
+use super::ncc::{Match, MatchConfig, refine_position};
 use super::views::{
     AxesInLeftFrame, Side, StereoPoint, View, ViewMatches, match_between_views, triangulate_view,
 };
@@ -197,6 +197,12 @@ pub const MIN_STEREO_MATCHES: usize = 50;
 /// Margin added on each side of the disparity range of the unguided matches, fraction of the
 /// image width.
 const DISPARITY_MARGIN: f64 = 0.04;
+/// Views within this many fields of view in pan and in tilt (and in the same or neighbouring
+/// rings) are matched with each other.
+const NEIGHBOUR_SPAN: f64 = 1.0;
+/// A ring-to-ring pair measures a tilt motion when its pans differ by less than this many fields
+/// of view.
+const TILT_PAIR_PAN_SPAN: f64 = 0.3;
 /// Fewest corners an image must have.
 pub const MIN_CORNERS: usize = 30;
 
@@ -408,7 +414,9 @@ pub fn calibrate(
     let relative_direct = direct_rel.ok_or(CalibrationError::RelativePose(
         "the five-point route found no pose".into(),
     ))?;
-    let chosen = if relative_direct.cost <= relative_paper.cost {
+    // The direct route is the default: on the paper's experiment and the rocky survey it gives
+    // the smaller rotation error (BENCHMARKS.md, issue 5); the paper's route is reported beside it.
+    let chosen = if relative_direct.inliers >= relative_paper.inliers / 2 {
         &relative_direct
     } else {
         &relative_paper
@@ -441,12 +449,16 @@ pub fn calibrate(
     // 3. Matching between neighbouring views.
     progress(Stage::ViewMatching);
     let nominal = AxesInLeftFrame::nominal(&left_from_right);
+    // Neighbours by angle, not by index: rings can hold different numbers of segments, so
+    // segment j of one ring need not sit above segment j of the next.
+    let fov = 2.0 * (0.5 * w as f64 / camera.fx).atan();
     let mut neighbours = Vec::new();
     for a in 0..views.len() {
-        for b in 0..views.len() {
+        for b in a + 1..views.len() {
             let dr = views[a].ring.abs_diff(views[b].ring);
-            let ds = views[a].segment.abs_diff(views[b].segment);
-            if a < b && dr <= 1 && ds <= 1 && dr + ds > 0 {
+            let dpan = (views[a].pan - views[b].pan).abs();
+            let dtilt = (views[a].tilt - views[b].tilt).abs();
+            if dr <= 1 && dpan < NEIGHBOUR_SPAN * fov && dtilt < NEIGHBOUR_SPAN * fov {
                 neighbours.push((a, b));
             }
         }
@@ -486,10 +498,14 @@ pub fn calibrate(
 
     // 4. The paper's axes (section 2.2).
     progress(Stage::Axes);
+    // Tilt motions: neighbouring rings at nearly the same pan (the correction removes the rest).
     let tilt_pairs: Vec<(usize, usize)> = neighbours
         .iter()
         .copied()
-        .filter(|&(a, b)| views[a].segment == views[b].segment)
+        .filter(|&(a, b)| {
+            views[a].ring.abs_diff(views[b].ring) == 1
+                && (views[a].pan - views[b].pan).abs() < TILT_PAIR_PAN_SPAN * fov
+        })
         .collect();
     let pan_pairs: Vec<(usize, usize)> = neighbours
         .iter()
@@ -708,14 +724,9 @@ fn build_tracks(
         }
     }
     let mut stereo_of: std::collections::HashMap<(usize, usize), &StereoPoint> = Default::default();
-    // The right pixel of a stereo match is refined against the left corner: use it, so the two
-    // observations agree to the precision of the matcher rather than of two detections.
-    let mut refined_right: std::collections::HashMap<(usize, usize), nalgebra::Point2<f64>> =
-        Default::default();
     for (vi, points) in stereo.iter().enumerate() {
         for s in points {
             stereo_of.insert((vi, s.left), s);
-            refined_right.insert((vi, s.right), s.right_px);
         }
     }
     let mut roots: Vec<usize> = members.keys().copied().collect();
@@ -740,21 +751,34 @@ fn build_tracks(
             continue;
         };
         let (v, sp) = seed;
+        // Every observation is re-measured against the anchor's patch (the seed's left corner),
+        // so all of a track's pixels mark the same surface point to the matcher's precision
+        // instead of carrying each detection's own corner bias.
+        let anchor = &views[v].left.features.patches[sp.left];
         let track = points.len();
-        points.push(axes.l0_from_left(views[v].pan, views[v].tilt) * sp.point);
+        let mut track_obs = Vec::with_capacity(list.len());
         for &(vi, side, c) in list {
-            let pixel = match side {
-                Side::Right => refined_right.get(&(vi, c)).copied(),
-                Side::Left => None,
+            let image = views[vi].image(side);
+            let corner = image.features.points[c];
+            let pixel = if vi == v && side == Side::Left {
+                Some(corner)
+            } else {
+                refine_position(anchor, &image.samples(), &corner)
+            };
+            if let Some(pixel) = pixel {
+                track_obs.push(Observation {
+                    track,
+                    view: vi,
+                    side,
+                    pixel,
+                });
             }
-            .unwrap_or(views[vi].image(side).features.points[c]);
-            observations.push(Observation {
-                track,
-                view: vi,
-                side,
-                pixel,
-            });
         }
+        if track_obs.len() < 2 {
+            continue;
+        }
+        points.push(axes.l0_from_left(views[v].pan, views[v].tilt) * sp.point);
+        observations.extend(track_obs);
     }
     (points, observations)
 }
