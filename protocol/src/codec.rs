@@ -56,6 +56,15 @@
 //! # Ok::<(), protocol::codec::CodecError>(())
 //! ```
 //! [`Decoder`] decodes row by row the same way as [`Encoder`] encodes.
+//!
+//! # Limits and costs
+//! - Shapes: 1..=[`MAX_WIDTH`] × 1..=[`MAX_HEIGHT`], [`MIN_BITS`]..=[`MAX_BITS`] bits; samples
+//!   as `u8` (up to 8 bits) or `u16` ([`Sample`]).
+//! - Memory: an [`Encoder`] or [`Decoder`] holds about 5.5 KiB of model plus the caller's line
+//!   buffer of [`line_buffer_len`] `u16`s; the whole-image functions put both on the stack.
+//! - Output: at most [`max_encoded_len`] (raw size plus a byte a row plus the header); a row
+//!   never exceeds [`max_row_len`].
+//! - Measured ratio and speed against PNG: BENCHMARKS.md, "Lossless image codec (issue 4)".
 
 mod bits;
 mod decoder;

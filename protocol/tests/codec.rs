@@ -298,6 +298,13 @@ fn rejects_bad_shapes_samples_and_buffers_with_named_errors() {
     );
 }
 
+#[test]
+fn encoder_and_decoder_state_fit_in_6_kib() {
+    // The lander keeps these in static memory; the module doc promises about 5.5 KiB.
+    assert!(std::mem::size_of::<Encoder<&mut [u16]>>() < 6 * 1024);
+    assert!(std::mem::size_of::<Decoder<&mut [u16]>>() < 6 * 1024);
+}
+
 /// Decodes arbitrary bytes; must return an error or an image whose samples fit the bit depth.
 fn decode_anything(stream: &[u8]) {
     let Ok((header, _)) = ImageHeader::parse(stream) else {

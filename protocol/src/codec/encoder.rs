@@ -18,7 +18,7 @@ pub(crate) const ROW_RAW: u32 = 1;
 ///
 /// `L` is the line buffer that keeps the previous row: `&mut [u16]`, `[u16; N]` or anything
 /// else that derefs to a `[u16]` of at least [`line_buffer_len`]`(width)` samples. The
-/// encoder itself holds about 4.5 KiB of context statistics and never allocates.
+/// encoder itself holds about 5.5 KiB of context statistics and never allocates.
 ///
 /// Write the header first ([`ImageHeader::emit`]), then call [`Encoder::encode_row`] once per
 /// row, top to bottom; the concatenated outputs are the stream.
