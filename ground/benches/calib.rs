@@ -61,6 +61,19 @@ fn run(name: &str, dir: &Path) -> anyhow::Result<()> {
             e.baseline_direction_deg
         );
     }
+    // The joint refinement with the relative pose free as well (the whole chain).
+    let mut free = CalibrationConfig::default();
+    free.bundle.refine_relative = true;
+    let whole = calibrate(&input, &free, &|_| {})?;
+    let e = compare(&whole.joint, &truth);
+    println!(
+        "| ours, joint refinement, relative pose free | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} |",
+        e.rotation_axis_deg,
+        e.rotation_angle_deg,
+        e.tilt_axis_deg,
+        e.pan_axis_deg,
+        e.baseline_direction_deg
+    );
     for r in [&calibration.relative_paper, &calibration.relative_direct] {
         let as_model = HeadModel {
             left_from_right: r.left_from_right,
