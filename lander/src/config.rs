@@ -40,13 +40,15 @@ pub const DEFAULT_LIMITS: SafetyLimits = SafetyLimits {
     max_drive_step_m: 0.5,
 };
 
-/// The default LED layout: four LEDs on the Nanokhod's body corners, at two heights so that no
-/// turn of the rover maps the layout onto itself (metres, rover frame R).
+/// The default LED layout: four LEDs on the top corners of the Nanokhod's payload cab (metres,
+/// rover frame R), the same as sim-hw's default rover. The rectangle maps onto itself when
+/// turned by 180°, so the fit takes the heading nearest the predicted one (see
+/// [`crate::rover_fix::RESIDUAL_TIE_M`]).
 pub const DEFAULT_LED_LAYOUT: [[f32; 3]; 4] = [
-    [0.15, 0.10, 0.12],
-    [0.15, -0.10, 0.12],
-    [-0.15, 0.10, 0.16],
-    [-0.15, -0.10, 0.10],
+    [0.10, 0.07, 0.126],
+    [0.10, -0.07, 0.126],
+    [-0.10, 0.07, 0.126],
+    [-0.10, -0.07, 0.126],
 ];
 
 /// Everything the lander is configured with at boot.

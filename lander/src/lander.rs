@@ -475,7 +475,10 @@ impl<'s> Lander<'s> {
             PathRequest::Localise(pose) => {
                 let z = self.config.rover_ground_z_m + led_height(&self.config);
                 if let Activity::Path { localisation, .. } = &mut self.activity {
-                    *localisation = Some(Localisation::new(Point3::new(pose.x, pose.y, z)));
+                    *localisation = Some(Localisation::new(
+                        Point3::new(pose.x, pose.y, z),
+                        Some(pose.heading),
+                    ));
                 }
             }
             PathRequest::Completed => {
@@ -689,7 +692,10 @@ impl<'s> Lander<'s> {
     /// Starts a localisation for the rover predicted at `pose`.
     pub(crate) fn start_localisation(&mut self, pose: PlanarPose) {
         let z = self.config.rover_ground_z_m + led_height(&self.config);
-        self.activity = Activity::Localise(Localisation::new(Point3::new(pose.x, pose.y, z)));
+        self.activity = Activity::Localise(Localisation::new(
+            Point3::new(pose.x, pose.y, z),
+            Some(pose.heading),
+        ));
         self.set_mode(Mode::Localising);
     }
 
@@ -699,7 +705,10 @@ impl<'s> Lander<'s> {
         let z = self.config.rover_ground_z_m + led_height(&self.config);
         self.activity = Activity::Path {
             run,
-            localisation: Some(Localisation::new(Point3::new(first.x, first.y, z))),
+            localisation: Some(Localisation::new(
+                Point3::new(first.x, first.y, z),
+                Some(first.heading),
+            )),
         };
         self.set_mode(Mode::Driving);
     }

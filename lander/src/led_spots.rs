@@ -129,10 +129,19 @@ struct Moments {
     y: f32,
     xx: f32,
     yy: f32,
+    /// Bounding box, region pixels, inclusive: (x0, y0, x1, y1).
+    bbox: (u16, u16, u16, u16),
 }
 
 impl Moments {
     fn add(&mut self, x: f32, y: f32, w: f32) {
+        let (px, py) = (x as u16, y as u16);
+        self.bbox = if self.n == 0 {
+            (px, py, px, py)
+        } else {
+            let b = self.bbox;
+            (b.0.min(px), b.1.min(py), b.2.max(px), b.3.max(py))
+        };
         self.n = self.n.saturating_add(1);
         self.w += w;
         self.wx += w * x;
@@ -143,6 +152,14 @@ impl Moments {
         self.yy += y * y;
     }
     fn merge(&mut self, o: &Moments) {
+        if o.n > 0 {
+            self.bbox = if self.n == 0 {
+                o.bbox
+            } else {
+                let (a, b) = (self.bbox, o.bbox);
+                (a.0.min(b.0), a.1.min(b.1), a.2.max(b.2), a.3.max(b.3))
+            };
+        }
         self.n = self.n.saturating_add(o.n);
         self.w += o.w;
         self.wx += o.wx;
@@ -280,6 +297,26 @@ pub fn find_spots(
         if m.n < params.min_pixels || m.n > params.max_pixels || m.w <= 0.0 {
             continue;
         }
+        // Two LEDs seen nearly in line merge into one component: split it at its peaks.
+        let peaks = find_peaks(on, off, width, m.bbox, threshold);
+        if peaks.len() >= 2 {
+            for peak in &peaks {
+                if let Some(spot) = peak_spot(
+                    on,
+                    off,
+                    width,
+                    m.bbox,
+                    &peaks,
+                    peak,
+                    threshold,
+                    noise_sigma,
+                    roi,
+                ) {
+                    insert_strongest(&mut spots, spot);
+                }
+            }
+            continue;
+        }
         let cu = m.wx / m.w;
         let cv = m.wy / m.w;
         // Var(centroid) = σ² Σ (x − c)² / W², per axis; take the larger axis.
@@ -300,6 +337,192 @@ pub fn find_spots(
         spots,
         noise_sigma,
         threshold,
+    })
+}
+
+/// Smallest centroid standard deviation of a spot split from a merged pair, pixels (the
+/// crosstalk of two PSFs two or three pixels apart).
+pub const SPLIT_CENTROID_SIGMA_PX: f32 = 0.15;
+/// Width of the Gaussian window of a split spot's centroid, pixels (about the PSF's).
+pub const WINDOW_SIGMA_PX: f32 = 1.0;
+/// Iterations of the windowed centroid.
+const WINDOW_ITERATIONS: usize = 5;
+/// Most peaks looked for in one component.
+pub const MAX_PEAKS: usize = 6;
+/// Two maxima are separate LEDs when the difference dips below this fraction of the smaller
+/// peak on the line between them (a saturated plateau does not dip).
+pub const SADDLE_FRACTION: f32 = 0.9;
+
+/// The difference at a region pixel (0 outside).
+fn diff(on: &[u16], off: &[u16], width: usize, x: usize, y: usize) -> f32 {
+    let i = y * width + x;
+    match (on.get(i), off.get(i)) {
+        (Some(a), Some(b)) if x < width => (i32::from(*a) - i32::from(*b)) as f32,
+        _ => 0.0,
+    }
+}
+
+/// Separate local maxima of the difference inside `bbox` (region pixels, inclusive).
+fn find_peaks(
+    on: &[u16],
+    off: &[u16],
+    width: usize,
+    bbox: (u16, u16, u16, u16),
+    threshold: f32,
+) -> Vec<(u16, u16, f32), MAX_PEAKS> {
+    let mut peaks: Vec<(u16, u16, f32), MAX_PEAKS> = Vec::new();
+    let (x0, y0, x1, y1) = (
+        usize::from(bbox.0),
+        usize::from(bbox.1),
+        usize::from(bbox.2),
+        usize::from(bbox.3),
+    );
+    if x1 == x0 && y1 == y0 {
+        return peaks;
+    }
+    for y in y0..=y1 {
+        for x in x0..=x1 {
+            let d = diff(on, off, width, x, y);
+            if d <= threshold {
+                continue;
+            }
+            let mut is_max = true;
+            for (dx, dy) in [
+                (-1i32, -1i32),
+                (0, -1),
+                (1, -1),
+                (-1, 0),
+                (1, 0),
+                (-1, 1),
+                (0, 1),
+                (1, 1),
+            ] {
+                let (nx, ny) = (x as i32 + dx, y as i32 + dy);
+                if nx < 0 || ny < 0 {
+                    continue;
+                }
+                if diff(on, off, width, nx as usize, ny as usize) > d {
+                    is_max = false;
+                    break;
+                }
+            }
+            if !is_max {
+                continue;
+            }
+            let candidate = (x as u16, y as u16, d);
+            // A maximum joined to a known peak without a dip is part of it.
+            let joined = peaks
+                .iter()
+                .position(|p| !dips_between(on, off, width, p, &candidate));
+            match joined {
+                Some(i) => {
+                    if let Some(p) = peaks.get_mut(i)
+                        && candidate.2 > p.2
+                    {
+                        *p = candidate;
+                    }
+                }
+                None => {
+                    if peaks.push(candidate).is_err() {
+                        break;
+                    }
+                }
+            }
+        }
+    }
+    peaks
+}
+
+/// Whether the difference dips below [`SADDLE_FRACTION`] of the smaller peak on the line
+/// between two peaks.
+fn dips_between(
+    on: &[u16],
+    off: &[u16],
+    width: usize,
+    a: &(u16, u16, f32),
+    b: &(u16, u16, f32),
+) -> bool {
+    let (dx, dy) = (
+        f32::from(b.0) - f32::from(a.0),
+        f32::from(b.1) - f32::from(a.1),
+    );
+    let steps = libm::fabsf(dx).max(libm::fabsf(dy)) as usize;
+    if steps < 2 {
+        return false;
+    }
+    let floor = SADDLE_FRACTION * a.2.min(b.2);
+    (1..steps).any(|k| {
+        let t = k as f32 / steps as f32;
+        let x = libm::roundf(f32::from(a.0) + t * dx) as usize;
+        let y = libm::roundf(f32::from(a.1) + t * dy) as usize;
+        diff(on, off, width, x, y) < floor
+    })
+}
+
+/// The spot of one peak of a split component: the weighted centroid of the above-threshold
+/// pixels of the box nearer to this peak than to any other.
+#[allow(clippy::too_many_arguments)]
+fn peak_spot(
+    on: &[u16],
+    off: &[u16],
+    width: usize,
+    bbox: (u16, u16, u16, u16),
+    peaks: &[(u16, u16, f32)],
+    peak: &(u16, u16, f32),
+    threshold: f32,
+    noise_sigma: f32,
+    roi: Roi,
+) -> Option<Spot> {
+    let d2 = |p: &(u16, u16, f32), x: usize, y: usize| {
+        let (dx, dy) = (x as f32 - f32::from(p.0), y as f32 - f32::from(p.1));
+        dx * dx + dy * dy
+    };
+    // Gaussian-windowed centroid (iterated from the peak pixel) over the pixels nearer this
+    // peak than any other: the window suppresses the neighbour's tail.
+    let (mut cu, mut cv) = (f32::from(peak.0), f32::from(peak.1));
+    let mut m = Moments::default();
+    for _ in 0..WINDOW_ITERATIONS {
+        m = Moments::default();
+        let (mut wx, mut wy, mut w) = (0.0f32, 0.0f32, 0.0f32);
+        for y in usize::from(bbox.1)..=usize::from(bbox.3) {
+            for x in usize::from(bbox.0)..=usize::from(bbox.2) {
+                let d = diff(on, off, width, x, y);
+                if d <= threshold {
+                    continue;
+                }
+                let mine = d2(peak, x, y);
+                if !peaks.iter().all(|p| d2(p, x, y) >= mine) {
+                    continue;
+                }
+                let (dx, dy) = (x as f32 - cu, y as f32 - cv);
+                let g =
+                    libm::expf(-(dx * dx + dy * dy) / (2.0 * WINDOW_SIGMA_PX * WINDOW_SIGMA_PX));
+                wx += g * d * x as f32;
+                wy += g * d * y as f32;
+                w += g * d;
+                m.add(x as f32, y as f32, d);
+            }
+        }
+        if w <= 0.0 {
+            return None;
+        }
+        cu = wx / w;
+        cv = wy / w;
+    }
+    if m.w <= 0.0 {
+        return None;
+    }
+    let n = m.n as f32;
+    let sxx = (m.xx - 2.0 * cu * m.x + n * cu * cu).max(0.0);
+    let syy = (m.yy - 2.0 * cv * m.y + n * cv * cv).max(0.0);
+    let sigma = noise_sigma * libm::sqrtf(sxx.max(syy)) / m.w;
+    Some(Spot {
+        u: cu + f32::from(roi.x),
+        v: cv + f32::from(roi.y),
+        flux: m.w,
+        pixels: m.n,
+        // The neighbour's tail pulls a split centroid: say so in its uncertainty.
+        sigma_px: sigma.max(SPLIT_CENTROID_SIGMA_PX),
     })
 }
 
@@ -458,6 +681,48 @@ mod tests {
     }
 
     #[test]
+    fn two_leds_three_pixels_apart_are_split_at_their_peaks() {
+        let roi = Roi {
+            x: 0,
+            y: 0,
+            width: 40,
+            height: 20,
+        };
+        let truth = [(18.2, 9.6, 400.0), (21.6, 9.9, 380.0)];
+        let [on, off] = render(roi.width, roi.height, &truth, 11);
+        let found = find_spots(&on, &off, roi, &SpotParams::default()).unwrap();
+        assert_eq!(found.spots.len(), 2, "{found:?}");
+        let mut us: std::vec::Vec<f32> = found.spots.iter().map(|s| s.u).collect();
+        us.sort_by(f32::total_cmp);
+        assert!(
+            (us[0] - 18.2).abs() < 0.15 && (us[1] - 21.6).abs() < 0.15,
+            "{us:?}"
+        );
+    }
+
+    #[test]
+    fn a_saturated_plateau_is_one_spot() {
+        let roi = Roi {
+            x: 0,
+            y: 0,
+            width: 30,
+            height: 30,
+        };
+        let mut on = std::vec![100u16; 900];
+        let off = std::vec![100u16; 900];
+        for y in 0..30 {
+            for x in 0..30 {
+                let r2 = (x as f32 - 14.3f32).powi(2) + (y as f32 - 15.0f32).powi(2);
+                if r2 < 25.0 {
+                    on[y * 30 + x] = 4095;
+                }
+            }
+        }
+        let found = find_spots(&on, &off, roi, &SpotParams::default()).unwrap();
+        assert_eq!(found.spots.len(), 1, "{found:?}");
+    }
+
+    #[test]
     fn a_u_shaped_spot_merges_into_one_component() {
         let roi = Roi {
             x: 0,
@@ -465,12 +730,13 @@ mod tests {
             width: 8,
             height: 4,
         };
+        // Two arms, separate runs for three rows, joined by the bottom row (one peak there).
         #[rustfmt::skip]
         let on: [u16; 32] = [
+            0, 20, 0, 0, 0, 20, 0, 0,
+            0, 35, 0, 0, 0, 35, 0, 0,
             0, 50, 0, 0, 0, 50, 0, 0,
-            0, 50, 0, 0, 0, 50, 0, 0,
-            0, 50, 0, 0, 0, 50, 0, 0,
-            0, 0, 50, 50, 50, 0, 0, 0,
+            0, 0, 60, 70, 60, 0, 0, 0,
         ];
         let off = [0u16; 32];
         let found = find_spots(&on, &off, roi, &SpotParams::default()).unwrap();

@@ -181,6 +181,7 @@ pub fn locate_rover(
     rois: &RoiPair,
     images: &LedImages<'_>,
     config: &LocaliseConfig,
+    prior_heading: Option<f32>,
 ) -> Result<RoverFix, LocaliseError> {
     let left = find_spots(images.left_on, images.left_off, rois.left, &config.spots)
         .map_err(LocaliseError::Spots)?;
@@ -223,7 +224,7 @@ pub fn locate_rover(
             }
         }
     }
-    fit_rover(&config.layout, &candidates, &config.fit).map_err(LocaliseError::Fit)
+    fit_rover(&config.layout, &candidates, &config.fit, prior_heading).map_err(LocaliseError::Fit)
 }
 
 /// Where a localisation is.
@@ -249,15 +250,18 @@ pub enum LocaliseOutcome {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Localisation {
     target: Point3<f32>,
+    heading: Option<f32>,
     step: Step,
 }
 
 impl Localisation {
-    /// Starts a localisation of a rover expected at `predicted` (x, y in S; z the ground height
-    /// guess).
-    pub fn new(predicted: Point3<f32>) -> Self {
+    /// Starts a localisation of a rover expected at `predicted` (x, y in S; z the height the
+    /// head aims at) with the heading it is expected to have, if known (it decides between
+    /// fits a symmetric LED layout cannot tell apart).
+    pub fn new(predicted: Point3<f32>, heading: Option<f32>) -> Self {
         Self {
             target: predicted,
+            heading,
             step: Step::Aim,
         }
     }
@@ -352,7 +356,7 @@ impl Localisation {
                     right_on,
                     right_off,
                 };
-                match locate_rover(head, angles, &rois, &images, config) {
+                match locate_rover(head, angles, &rois, &images, config, self.heading) {
                     Ok(fix) => LocaliseOutcome::Fixed(fix, angles),
                     Err(e) => LocaliseOutcome::Failed(e),
                 }

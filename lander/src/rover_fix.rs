@@ -97,7 +97,7 @@ pub struct FitParams {
 impl Default for FitParams {
     fn default() -> Self {
         Self {
-            match_tolerance_m: 0.15,
+            match_tolerance_m: 0.08,
             outlier_limit_m: 0.02,
             outlier_k_sigma: 4.0,
         }
@@ -140,17 +140,25 @@ pub enum FixError {
 /// One LED-to-candidate assignment: `assignment[led] = Some(candidate index)`.
 type Assignment = [Option<u8>; MAX_LEDS];
 
-/// Fits the layout to the candidates.
+/// Two fits whose residuals differ by less than this are equally good, metres: a symmetric
+/// layout (a rectangle of LEDs at one height) fits as well turned by 180°, and only the
+/// predicted heading can tell which is right.
+pub const RESIDUAL_TIE_M: f32 = 0.003;
+
+/// Fits the layout to the candidates. Among equally good fits the one with the heading nearest
+/// `prior_heading` wins (the heading the rover is expected to have, if known).
 pub fn fit_rover(
     layout: &LedLayout,
     candidates: &[Candidate],
     params: &FitParams,
+    prior_heading: Option<f32>,
 ) -> Result<RoverFix, FixError> {
     let candidates = candidates
         .get(..candidates.len().min(MAX_CANDIDATES))
         .unwrap_or(&[]);
     // Distinct assignments proposed by the planar hypotheses, with how many LEDs each explains.
-    let mut proposals: Vec<(Assignment, usize), MAX_PROPOSALS> = Vec::new();
+    // (assignment, planar cost), the cheapest kept when there are more than fit.
+    let mut proposals: Vec<(Assignment, f32), MAX_PROPOSALS> = Vec::new();
     let mut best_count = 0usize;
     for (a, ca) in candidates.iter().enumerate() {
         for (b, cb) in candidates.iter().enumerate() {
@@ -173,7 +181,7 @@ pub fn fit_rover(
                     let (s, c) = libm::sincosf(heading);
                     let tx = ca.site.x - (c * li.x - s * li.y);
                     let ty = ca.site.y - (s * li.x + c * li.y);
-                    let (assignment, count) =
+                    let (assignment, count, cost) =
                         assign(layout, candidates, params, |p: &Point3<f32>| {
                             (c * p.x - s * p.y + tx, s * p.x + c * p.y + ty)
                         });
@@ -184,9 +192,22 @@ pub fn fit_rover(
                         proposals.clear();
                         best_count = count;
                     }
-                    if !proposals.iter().any(|(p, _)| *p == assignment) {
-                        // A full list keeps the first proposals; later twins add nothing new.
-                        let _ = proposals.push((assignment, count));
+                    if proposals.iter().any(|(p, _)| *p == assignment) {
+                        continue;
+                    }
+                    if let Err(entry) = proposals.push((assignment, cost)) {
+                        // Full: the new proposal replaces the costliest one if it is cheaper.
+                        let worst = proposals
+                            .iter()
+                            .enumerate()
+                            .max_by(|x, y| x.1.1.total_cmp(&y.1.1))
+                            .map(|(i, p)| (i, p.1));
+                        if let Some((i, worst_cost)) = worst
+                            && entry.1 < worst_cost
+                            && let Some(slot) = proposals.get_mut(i)
+                        {
+                            *slot = entry;
+                        }
                     }
                 }
             }
@@ -205,7 +226,18 @@ pub fn fit_rover(
         best = match (best, fix) {
             (Ok(b), Ok(f)) => {
                 let (nb, nf) = (b.leds_used.count_ones(), f.leds_used.count_ones());
-                if nf > nb || (nf == nb && f.residual_rms_m < b.residual_rms_m) {
+                let tie = libm::fabsf(f.residual_rms_m - b.residual_rms_m) < RESIDUAL_TIE_M;
+                let closer = |x: &RoverFix| {
+                    prior_heading.map_or(0.0, |h| {
+                        libm::fabsf(libm::remainderf(x.heading - h, core::f32::consts::TAU))
+                    })
+                };
+                let better = if tie && prior_heading.is_some() {
+                    closer(&f) < closer(&b)
+                } else {
+                    f.residual_rms_m < b.residual_rms_m
+                };
+                if nf > nb || (nf == nb && better) {
                     Ok(f)
                 } else {
                     Ok(b)
@@ -219,40 +251,53 @@ pub fn fit_rover(
 }
 
 /// Assigns each LED the nearest unused candidate (in the xy-plane) under a planar hypothesis;
-/// returns the assignment and how many LEDs it explains.
+/// returns the assignment, how many LEDs it explains and the sum of their squared distances.
 fn assign(
     layout: &LedLayout,
     candidates: &[Candidate],
     params: &FitParams,
     site_xy_from_rover: impl Fn(&Point3<f32>) -> (f32, f32),
-) -> (Assignment, usize) {
+) -> (Assignment, usize, f32) {
     let mut assignment: Assignment = [None; MAX_LEDS];
+    let mut predicted = [(0.0f32, 0.0f32); MAX_LEDS];
+    for (slot, p) in predicted.iter_mut().zip(layout.leds.iter()) {
+        *slot = site_xy_from_rover(p);
+    }
     let mut used_left = 0u32;
     let mut used_right = 0u32;
     let mut count = 0;
+    let mut cost = 0.0;
     let tol2 = params.match_tolerance_m * params.match_tolerance_m;
-    for (led, p) in layout.leds.iter().enumerate() {
-        let (x, y) = site_xy_from_rover(p);
-        let mut nearest: Option<(usize, f32)> = None;
-        for (k, c) in candidates.iter().enumerate() {
-            if used_left & bit(c.left_spot) != 0 || used_right & bit(c.right_spot) != 0 {
+    // Closest pair first over all (LED, candidate) pairs, so that an LED that is not seen does
+    // not take the candidate of a neighbour. At most MAX_LEDS rounds.
+    for _ in 0..layout.leds.len() {
+        let mut nearest: Option<(usize, usize, f32)> = None;
+        for (led, &(x, y)) in predicted.iter().enumerate().take(layout.leds.len()) {
+            if assignment.get(led).copied().flatten().is_some() {
                 continue;
             }
-            let d2 = (c.site.x - x) * (c.site.x - x) + (c.site.y - y) * (c.site.y - y);
-            if d2 < tol2 && nearest.is_none_or(|(_, best)| d2 < best) {
-                nearest = Some((k, d2));
+            for (k, c) in candidates.iter().enumerate() {
+                if used_left & bit(c.left_spot) != 0 || used_right & bit(c.right_spot) != 0 {
+                    continue;
+                }
+                let d2 = (c.site.x - x) * (c.site.x - x) + (c.site.y - y) * (c.site.y - y);
+                if d2 < tol2 && nearest.is_none_or(|(_, _, best)| d2 < best) {
+                    nearest = Some((led, k, d2));
+                }
             }
         }
-        if let (Some((k, _)), Some(slot)) = (nearest, assignment.get_mut(led)) {
+        let Some((led, k, d2)) = nearest else {
+            break;
+        };
+        if let (Some(slot), Some(c)) = (assignment.get_mut(led), candidates.get(k)) {
             *slot = Some(k as u8);
-            if let Some(c) = candidates.get(k) {
-                used_left |= bit(c.left_spot);
-                used_right |= bit(c.right_spot);
-            }
+            used_left |= bit(c.left_spot);
+            used_right |= bit(c.right_spot);
             count += 1;
+            cost += d2;
         }
     }
-    (assignment, count)
+    (assignment, count, cost)
 }
 
 fn bit(index: u8) -> u32 {
@@ -555,7 +600,8 @@ mod tests {
             let heading = -3.0 + k as f32 * 0.5;
             let rot = UnitQuaternion::from_euler_angles(0.08, -0.05, heading);
             let t = Vector3::new(4.0, -2.0, 0.1);
-            let fix = fit_rover(&l, &candidates_at(&l, rot, t), &FitParams::default()).unwrap();
+            let fix =
+                fit_rover(&l, &candidates_at(&l, rot, t), &FitParams::default(), None).unwrap();
             assert!((fix.position.coords - t).norm() < 1e-4, "{fix:?}");
             let dh = libm::remainderf(fix.heading - heading, core::f32::consts::TAU);
             assert!(dh.abs() < 1e-3, "heading {} vs {heading}", fix.heading);
@@ -589,7 +635,7 @@ mod tests {
         };
         c.insert(0, reflection);
         c.push(rock);
-        let fix = fit_rover(&l, &c, &FitParams::default()).unwrap();
+        let fix = fit_rover(&l, &c, &FitParams::default(), None).unwrap();
         assert!((fix.position.coords - t).norm() < 1e-3, "{fix:?}");
         assert!(fix.residual_rms_m < 1e-3);
     }
@@ -601,7 +647,7 @@ mod tests {
         let t = Vector3::new(3.0, 3.0, 0.0);
         let mut c = candidates_at(&l, rot, t);
         c[2].site.z += 0.09;
-        let fix = fit_rover(&l, &c, &FitParams::default()).unwrap();
+        let fix = fit_rover(&l, &c, &FitParams::default(), None).unwrap();
         assert_eq!(fix.leds_used, 0b1011);
         assert!((fix.position.coords - t).norm() < 1e-3);
     }
@@ -611,11 +657,11 @@ mod tests {
         let l = layout();
         let c = candidates_at(&l, UnitQuaternion::identity(), Vector3::new(5.0, 0.0, 0.0));
         assert!(matches!(
-            fit_rover(&l, &c[..2], &FitParams::default()),
+            fit_rover(&l, &c[..2], &FitParams::default(), None),
             Err(FixError::TooFewLeds { .. })
         ));
         assert!(matches!(
-            fit_rover(&l, &[], &FitParams::default()),
+            fit_rover(&l, &[], &FitParams::default(), None),
             Err(FixError::TooFewLeds { matched: 0 })
         ));
     }
@@ -630,4 +676,57 @@ mod tests {
         assert_eq!(LedLayout::new(&line), Err(LayoutError::Collinear));
         assert_eq!(LedLayout::new(&line[..2]), Err(LayoutError::TooFewLeds));
     }
+}
+
+#[cfg(test)]
+mod symmetric_tests {
+    use super::*;
+    use nalgebra::UnitQuaternion;
+
+    #[test]
+    fn the_prior_heading_decides_between_the_two_fits_of_a_rectangle() {
+        let layout = LedLayout::new(&[
+            Point3::new(0.10, 0.07, 0.126),
+            Point3::new(0.10, -0.07, 0.126),
+            Point3::new(-0.10, 0.07, 0.126),
+            Point3::new(-0.10, -0.07, 0.126),
+        ])
+        .unwrap();
+        for heading in [2.0f32, -1.0, 0.3] {
+            let rot = UnitQuaternion::from_euler_angles(0.03, -0.02, heading);
+            let t = Vector3::new(5.0, 1.0, 0.05);
+            for visible in [0b1111u8, 0b1011, 0b0111] {
+                let candidates: std::vec::Vec<Candidate> = layout
+                    .leds
+                    .iter()
+                    .enumerate()
+                    .filter(|(i, _)| visible & (1 << i) != 0)
+                    .map(|(i, p)| Candidate {
+                        site: Point3::from(rot * p.coords + t),
+                        left_spot: i as u8,
+                        right_spot: i as u8,
+                        sigma_m: 0.002,
+                        sigma_lateral_m: 0.001,
+                        line_of_sight: Vector3::x(),
+                    })
+                    .collect();
+                let fix = fit_rover(
+                    &layout,
+                    &candidates,
+                    &FitParams::default(),
+                    Some(heading + 0.5),
+                )
+                .unwrap();
+                let dh = libm::remainderf(fix.heading - heading, core::f32::consts::TAU);
+                assert!(
+                    dh.abs() < 1e-3,
+                    "visible {visible:#06b}: heading {} vs {heading}",
+                    fix.heading
+                );
+                assert_eq!(fix.leds_used, visible);
+            }
+        }
+    }
+
+    extern crate std;
 }

@@ -47,14 +47,15 @@ fn localise(range: f32, bearing: f32, heading: f32, faults: Faults) -> Option<Tr
         &Telecommand::SetCalibration(calibration_of(&head, SENSOR)),
         now,
     );
-    // The ground's prediction is 15 cm off and knows nothing of the heading.
+    // The ground's prediction is 15 cm and 30° off (the symmetric LED rectangle needs the
+    // heading to within ±90°).
     ground.send(
         &mut hw.link,
         &Telecommand::LocaliseRover {
             predicted: PlanarPose {
                 x: truth.x + 0.1,
                 y: truth.y - 0.11,
-                heading: 0.0,
+                heading: heading + 0.5,
             },
         },
         now,
@@ -150,7 +151,11 @@ fn one_dead_led_still_gives_a_fix_from_the_other_three() {
         ..Faults::default()
     };
     let trial = localise(5.0, -0.3, 2.0, faults).expect("a fix from three LEDs");
-    assert_eq!(trial.leds_used, 0b1011);
+    assert_eq!(
+        trial.leds_used, 0b1011,
+        "heading error {} position error {}",
+        trial.heading_error, trial.position_error
+    );
     assert!(trial.position_error < 0.01, "{}", trial.position_error);
     assert!(trial.heading_error.to_degrees() < 1.5);
 }
