@@ -13,5 +13,6 @@ pub mod head;
 pub mod image;
 pub mod mission;
 pub mod plan;
+pub mod rectify;
 pub mod stereo;
 pub mod survey;
