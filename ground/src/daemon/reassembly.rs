@@ -6,7 +6,13 @@
 //! * when the image's last chunk arrives on the first pass (everything below it that is missing
 //!   was lost, the link keeps order),
 //! * when the chunk that closed the previous request arrives (its retransmissions are through),
-//! * when nothing arrived for it for `nak_idle` (the last chunk or a whole request was lost).
+//! * when the lander announces it again (it has sent everything and waits for the ground),
+//! * when nothing arrived for it for `nak_idle` after its first chunk (the last chunk or a whole
+//!   request was lost). A transfer whose first chunk has not come yet is only waiting its turn
+//!   in the lander's queue: asking for it then would have it sent twice.
+//!
+//! Each trigger schedules the request a short grace later, so that a chunk the link merely
+//! reordered is not asked for.
 //!
 //! Time is passed in (`now`, time since the station started) so tests drive it directly.
 
@@ -26,6 +32,8 @@ pub(crate) struct Transfer {
     /// A request is due at this time (a short grace after its trigger, so that a chunk the
     /// link merely delayed is not asked for again).
     pub nak_due: Option<Duration>,
+    /// Whether a chunk of it arrived or a request went out (so quiet time means loss).
+    pub started: bool,
 }
 
 impl Transfer {
@@ -36,18 +44,20 @@ impl Transfer {
             closing_index: chunk_count.checked_sub(1),
             naks_sent: 0,
             nak_due: None,
+            started: false,
         }
     }
 
     /// Notes the arrival of chunk `index`; returns whether a request should go out now.
     pub fn on_chunk(&mut self, index: u16, now: Duration) -> bool {
         self.last_progress = now;
+        self.started = true;
         self.closing_index == Some(index)
     }
 
     /// Whether the transfer has gone quiet long enough to ask again, or a request is due.
     pub fn is_idle(&self, now: Duration, nak_idle: Duration) -> bool {
-        now.saturating_sub(self.last_progress) >= nak_idle
+        (self.started && now.saturating_sub(self.last_progress) >= nak_idle)
             || self.nak_due.is_some_and(|due| now >= due)
     }
 
@@ -62,6 +72,7 @@ impl Transfer {
         self.last_progress = now;
         self.naks_sent += 1;
         self.nak_due = None;
+        self.started = true;
         self.closing_index = ranges
             .last()
             .map(|r| r.first.saturating_add(r.count.saturating_sub(1)));
@@ -128,5 +139,14 @@ mod tests {
         let idle = Duration::from_millis(100);
         assert!(!t.is_idle(Duration::from_millis(50), idle));
         assert!(t.is_idle(Duration::from_millis(105), idle));
+    }
+
+    #[test]
+    fn transfer_waiting_for_its_first_chunk_is_never_idle() {
+        let t = Transfer::new(10, Duration::ZERO);
+        assert!(!t.is_idle(Duration::from_secs(3600), Duration::from_millis(100)));
+        let mut t = t;
+        t.schedule_request(Duration::from_secs(1), Duration::from_millis(10));
+        assert!(t.is_idle(Duration::from_millis(1010), Duration::from_millis(100)));
     }
 }

@@ -223,6 +223,7 @@ impl GroundStation {
                     let mut transfer = Transfer::new(count, now);
                     // Nothing is in flight after a restart: ask as soon as the link is quiet.
                     transfer.closing_index = None;
+                    transfer.started = true;
                     station.transfers.insert(id, transfer);
                 }
                 ImageState::Complete => {
@@ -480,12 +481,17 @@ impl GroundStation {
         match state {
             ImageState::Receiving { .. } => {
                 let count = u16::try_from(record.chunk_count).unwrap_or(u16::MAX);
-                // A transfer already under way is not asked for again on a re-announcement: its
-                // missing chunks may still be in flight (a full downlink queue is seconds long),
-                // and the closing chunk or the idle timer asks soon enough.
-                self.transfers
-                    .entry(id)
-                    .or_insert_with(|| Transfer::new(count, now));
+                // Announced again: the lander has sent all of it (its acknowledgement timeout is
+                // longer than its downlink queue) and waits for the ground.
+                let grace = self.config.nak_grace;
+                match self.transfers.entry(id) {
+                    std::collections::btree_map::Entry::Vacant(e) => {
+                        e.insert(Transfer::new(count, now));
+                    }
+                    std::collections::btree_map::Entry::Occupied(mut e) => {
+                        e.get_mut().schedule_request(now, grace);
+                    }
+                }
                 if let Some(orphans) = self.orphans.remove(&id) {
                     self.orphan_count -= orphans.len();
                     for chunk in orphans {
