@@ -246,7 +246,11 @@ impl Heightfield {
         let nudge = (1e-7 / dx.abs().max(dy.abs()).max(1e-300)).min(1e-6);
         let (inv_dx, inv_dy) = (1.0 / dx, 1.0 / dy);
         let top = self.mips.len() - 1;
-        let mut level = top;
+        // A ray that starts close above the surface (a shadow ray) would only descend from the
+        // top level to its first cell: start low instead and let the skips climb.
+        let start = origin + direction * t0;
+        let clearance = start.z - self.height(start.x, start.y);
+        let mut level = if clearance < 16.0 * self.cell { 0 } else { top };
         let mut t = t0;
         for _ in 0..MAX_TRAVERSAL_STEPS {
             if t > t1 {

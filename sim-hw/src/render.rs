@@ -19,7 +19,7 @@ const SHADOW_OFFSET_M: f64 = 1e-3;
 /// Optical blur of a point source, pixels (one sigma); keeps tiny LEDs visible.
 const PSF_SIGMA_PX: f64 = 0.6;
 /// Most texture samples along a grazing pixel footprint.
-const MAX_TEXTURE_TAPS: usize = 6;
+const MAX_TEXTURE_TAPS: usize = 3;
 /// Glows are evaluated out to this many sigmas.
 const GLOW_REACH_SIGMAS: f64 = 4.0;
 

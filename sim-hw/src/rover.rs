@@ -379,7 +379,7 @@ impl RoverSim {
             (
                 Vector3::new(0.0, 0.0, 0.55 * c.height_m),
                 Vector3::new(0.4 * c.length_m, cab_w, 0.45 * c.height_m),
-                0.55,
+                0.3,
             ),
         ]
     }

@@ -403,3 +403,77 @@ fn delivery_time_follows_bandwidth_and_latency() {
         Some(20.0 + 1.0 + 1.3)
     );
 }
+
+#[test]
+fn lit_leds_appear_where_the_true_chain_projects_them() {
+    use hal::{PanTilt, PanTiltUnit, RoverLeds, StereoCamera};
+    let mut scene = small_rocky(256);
+    scene.rover.start_x_m = 3.0;
+    scene.rover.start_y_m = 0.3;
+    scene.rover.dead_leds = vec![3];
+    let (mut hw, _clock, control) = sim_hw::hardware::SimHardware::build(&scene).unwrap();
+    // Point the head at the rover.
+    let (x, y, z) = control.with(|c| {
+        let p = c.world.rover.as_ref().unwrap().pose();
+        (p.x, p.y, p.z)
+    });
+    let tilt = ((1.6 - z) / (x * x + y * y).sqrt()).atan() as f32;
+    hw.pan_tilt
+        .command(PanTilt {
+            pan: y.atan2(x) as f32,
+            tilt,
+        })
+        .unwrap();
+    control.advance(20.0);
+    assert!(hw.pan_tilt.is_settled().unwrap());
+    let f = hw.camera.format();
+    let capture = |hw: &mut sim_hw::hardware::SimHal| {
+        let mut l = vec![0u16; f.pixels()];
+        hw.camera
+            .capture(hal::CameraSide::Left, f.full_frame(), &mut l)
+            .unwrap();
+        GreyImage {
+            width: u32::from(f.width),
+            height: u32::from(f.height),
+            bits: f.bits,
+            pixels: l,
+        }
+    };
+    hw.leds.all_off().unwrap();
+    let dark = capture(&mut hw);
+    hw.leds.all_on().unwrap();
+    let lit = capture(&mut hw);
+    let (leds, (pan, tilt)) = control.with(|c| {
+        (
+            c.world.rover.as_ref().unwrap().leds_in_site(),
+            c.pan_tilt.true_angles(c.now_s()),
+        )
+    });
+    let head = control.with(|c| c.world.head.clone());
+    for (i, p) in leds.iter().enumerate() {
+        let px = head.project(Side::Left, pan, tilt, p).unwrap();
+        let (cu, cv) = (px.x.round() as u32, px.y.round() as u32);
+        let gain = f64::from(lit.get(cu, cv)) - f64::from(dark.get(cu, cv));
+
+        if i == 3 {
+            assert!(
+                gain.abs() < 20.0,
+                "dead LED 3 must stay dark, brightened by {gain}"
+            );
+        } else {
+            assert!(
+                gain > 60.0,
+                "LED {i} at ({:.1}, {:.1}) brightened by only {gain}",
+                px.x,
+                px.y
+            );
+            let (u, v) = blob_centroid(&lit, &dark, (px.x, px.y), 3);
+            let err = ((u - px.x).powi(2) + (v - px.y).powi(2)).sqrt();
+            // Sensor noise differs between the two captures, so a looser bound than the marker's.
+            assert!(
+                err < 0.3,
+                "LED {i}: centroid {err:.3} px from its projection"
+            );
+        }
+    }
+}
