@@ -8,7 +8,8 @@
 //!
 //! PNG is the `png` crate at `Compression::Best` (zlib level 9) with each fixed filter and with
 //! adaptive filtering; the PNG peer in the summary is the filter with the best ratio on that
-//! image. Raw is the samples packed at their bit depth. Speeds are MB/s of the image in memory
+//! image. Raw is the samples packed at their bit depth. A CCSDS 121.0-style Rice coder is sized
+//! (not timed) as the alternative design the codec was chosen against. Speeds are MB/s of the image in memory
 //! (1 byte a sample up to 8 bits, 2 above), medians over repeated runs in this process, timed in
 //! thread CPU time (`/proc/thread-self/schedstat`) because the machine is shared.
 
@@ -204,6 +205,62 @@ fn load_grey(name: &str, path: &Path) -> Option<TestImage> {
     })
 }
 
+// ---- CCSDS 121.0-like reference (size only) ------------------------------------------------
+
+/// Samples per CCSDS 121.0 coding block (J).
+const CCSDS_BLOCK: usize = 16;
+
+/// Exact length in bytes of a CCSDS 121.0-style Rice coding of the image, as the alternative
+/// the codec was chosen against: unit-delay predictor (left neighbour; the sample above for the
+/// first column), the standard's prediction-error mapping, blocks of 16 samples each coded with
+/// the best of the split-sample options k = 0..bits−2, the second extension and no
+/// compression, plus the option identifier. Zero-block runs and reference samples are left out,
+/// which can only flatter it. Size only: no bitstream is written, so it is not timed.
+fn ccsds121_len(img: &TestImage) -> usize {
+    let n = u32::from(img.bits);
+    let id_bits: u64 = if n <= 8 { 3 } else { 4 };
+    let max = (1i64 << n) - 1;
+    let mut mapped = Vec::with_capacity(img.pixels.len());
+    for y in 0..img.height {
+        for x in 0..img.width {
+            let i = y * img.width + x;
+            let v = i64::from(img.pixels[i]);
+            let pred = match (x, y) {
+                (0, 0) => 0,
+                (0, _) => i64::from(img.pixels[i - img.width]),
+                _ => i64::from(img.pixels[i - 1]),
+            };
+            let delta = v - pred;
+            let theta = pred.min(max - pred);
+            let m = if (0..=theta).contains(&delta) {
+                2 * delta
+            } else if (-theta..0).contains(&delta) {
+                2 * delta.abs() - 1
+            } else {
+                theta + delta.abs()
+            };
+            mapped.push(m as u64);
+        }
+    }
+    let mut bits: u64 = 0;
+    for block in mapped.chunks(CCSDS_BLOCK) {
+        let mut best = u64::from(n) * block.len() as u64;
+        for k in 0..n.saturating_sub(1) {
+            let len: u64 = block.iter().map(|&m| (m >> k) + 1 + u64::from(k)).sum();
+            best = best.min(len);
+        }
+        let second: u64 = block
+            .chunks(2)
+            .map(|p| {
+                let (a, b) = (p[0], p.get(1).copied().unwrap_or(0));
+                (a + b) * (a + b + 1) / 2 + b + 1
+            })
+            .sum();
+        bits += id_bits + best.min(second);
+    }
+    bits.div_ceil(8) as usize
+}
+
 // ---- Synthetic planetary terrain ----------------------------------------------------------
 
 struct SplitMix(u64);
@@ -388,6 +445,15 @@ fn main() {
         };
         let ours = measure_codec(img, codec_runs);
         row(&ours);
+        let ccsds = ccsds121_len(img);
+        println!(
+            "| {} ({}×{}) | CCSDS 121.0-like Rice, unit delay (size only) | {} | {:.3} | – | – |",
+            img.name,
+            img.width,
+            img.height,
+            ccsds,
+            img.raw_bytes() / ccsds as f64
+        );
         let mut best: Option<Measurement> = None;
         for filter in filters.into_iter().filter(|_| !codec_only) {
             let m = measure_png(img, filter, png_runs);
