@@ -24,6 +24,8 @@ enum Command {
     Demo(ground::demo::DemoArgs),
     /// Plan a rover path on a DEM (hierarchical A*), simulate it, write robust-path/1 and PNGs.
     Plan(ground::plan::command::PlanArgs),
+    /// Calibrate the stereo head and its pan-tilt axes from a survey's terrain images.
+    Calibrate(ground::calib::command::CalibrateArgs),
 }
 
 fn main() -> Result<()> {
@@ -40,6 +42,7 @@ fn main() -> Result<()> {
             println!("{}", report.markdown());
         }
         Command::Plan(args) => println!("{}", ground::plan::command::run(&args)?),
+        Command::Calibrate(args) => args.run()?,
     }
     Ok(())
 }
