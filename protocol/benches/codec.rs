@@ -9,9 +9,10 @@
 //! PNG is the `png` crate at `Compression::Best` (zlib level 9) with each fixed filter and with
 //! adaptive filtering; the PNG peer in the summary is the filter with the best ratio on that
 //! image. Raw is the samples packed at their bit depth. A CCSDS 121.0-style Rice coder is sized
-//! (not timed) as the alternative design the codec was chosen against. Speeds are MB/s of the image in memory
-//! (1 byte a sample up to 8 bits, 2 above), medians over repeated runs in this process, timed in
-//! thread CPU time (`/proc/thread-self/schedstat`) because the machine is shared.
+//! (not timed) as the alternative design the codec was chosen against. Speeds are MB/s of the
+//! image in memory (1 byte a sample up to 8 bits, 2 above), medians over repeated runs in this
+//! process, timed in thread CPU time (`/proc/thread-self/schedstat`) because the machine is
+//! shared.
 
 use std::hint::black_box;
 use std::path::Path;

@@ -23,7 +23,7 @@ const MAX_C: i32 = 127;
 /// Upper bound on the Golomb parameter. `A` stays below 2 · RESET · 2^(MAX_BITS − 1) = 2^22 for
 /// 16-bit samples, so k never needs to pass 23; the bound keeps the loop provably finite.
 pub(crate) const MAX_GOLOMB_K: u32 = MAX_BITS as u32 + 8;
-/// Run-length code orders (T.87 table A.12): a run-length block at run index i holds 2^J[i] samples.
+/// Run-length code orders J (T.87 table A.12): a block at run index i holds 2^J[i] samples.
 pub(crate) const RUN_ORDER: [u32; 32] = [
     0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 2, 3, 3, 3, 3, 4, 4, 5, 5, 6, 6, 7, 7, 8, 9, 10, 11, 12, 13,
     14, 15,
