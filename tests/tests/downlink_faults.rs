@@ -123,9 +123,6 @@ fn pan_tilt_stall_puts_lander_in_safe_mode_with_reason_archived_and_keeps_acknow
         .into_iter()
         .filter(|i| i.state == ImageState::Acknowledged)
         .count();
-    assert!(
-        acknowledged >= 2 && acknowledged < 2 * POSITIONS,
-        "{acknowledged}"
-    );
+    assert!((2..16).contains(&acknowledged), "{acknowledged}");
     assert_eq!(hil.images_identical(), Ok(stored));
 }
