@@ -329,6 +329,60 @@ fn path_start(cost: &[i16], out: &mut [i16], sums: &mut [i16]) -> i16 {
     block_min(&mins)
 }
 
+/// Path costs of pixel `from` of the previous row, or the all-zero start of a path.
+#[inline(always)]
+fn predecessor<'a>(
+    prev: &'a [i16],
+    prev_min: &[i16],
+    from: Option<usize>,
+    zeros: &'a [i16],
+) -> (&'a [i16], i16) {
+    let stride = zeros.len();
+    match from {
+        Some(f) => (&prev[f * stride..(f + 1) * stride], prev_min[f]),
+        None => (zeros, 0),
+    }
+}
+
+/// Four paths at once for one pixel: the recurrence of [`path_step`] for each predecessor, with
+/// the four path costs summed straight into `sums` (overwritten, not added), so the cost and the
+/// sums of a disparity block are loaded and stored once for all four.
+#[inline(always)]
+fn fused_step(
+    cost: &[i16],
+    prev: [&[i16]; 4],
+    prev_min: [i16; 4],
+    p1: i16,
+    p2: [i16; 4],
+    out: [&mut [i16]; 4],
+    sums: &mut [i16],
+) -> [i16; 4] {
+    let n = cost.len();
+    let jump = [0, 1, 2, 3].map(|i| prev_min[i] + p2[i]);
+    let mut mins = [[i16::MAX; LANES]; 4];
+    let [o0, o1, o2, o3] = out;
+    let mut outs = [o0, o1, o2, o3];
+    let outs = &mut outs;
+    for start in (0..n).step_by(LANES) {
+        let c = &cost[start..start + LANES];
+        let mut s = [0i16; LANES];
+        for d in 0..4 {
+            let p = &prev[d][start..start + LANES + 2];
+            let o = &mut outs[d][start + 1..start + 1 + LANES];
+            let m = &mut mins[d];
+            for i in 0..LANES {
+                let best = p[i + 1].min(p[i].min(p[i + 2]) + p1).min(jump[d]);
+                let l = c[i] + best - prev_min[d];
+                o[i] = l;
+                s[i] += l;
+                m[i] = m[i].min(l);
+            }
+        }
+        sums[start..start + LANES].copy_from_slice(&s);
+    }
+    mins.map(|m| block_min(&m))
+}
+
 #[inline(always)]
 fn block_min(mins: &[i16; LANES]) -> i16 {
     mins.iter().copied().fold(i16::MAX, i16::min)
@@ -475,15 +529,69 @@ fn downward_sweep(
     let mut vertical = PathRows::new(w, stride);
     let mut diag_right = PathRows::new(w, stride);
     let mut horiz = [vec![BEYOND_RANGE; stride], vec![BEYOND_RANGE; stride]];
+    // A path's first pixel is a step from an all-zero predecessor: L = C.
+    let zeros = vec![0i16; stride];
     let mut p2 = RowPenalties::new(w);
     let p1 = ctx.params.p1;
     for v in warm..rows.end {
         ctx.cost_row(v, &mut cost);
-        sums.fill(0);
         let row = ctx.left.row(v);
         let before = (v > warm).then(|| ctx.left.row(v - 1));
         p2.compute(ctx, row, before);
-        horizontal_path(ctx, &p2.along_row, &cost, &mut sums, 0..w, &mut horiz);
+        // →, ↖, ↑, ↗ in one pass over the row (each cost and sum block is touched once), then ←.
+        let (mut h_prev, mut h_cur) = (horiz[0].clone(), horiz[1].clone());
+        let mut h_min = 0;
+        for u in 0..w {
+            let c = &cost[u * nd..(u + 1) * nd];
+            let has_before = before.is_some();
+            let (t, t_min) = predecessor(
+                &vertical.prev,
+                &vertical.prev_min,
+                Some(u).filter(|_| has_before),
+                &zeros,
+            );
+            let (tl, tl_min) = predecessor(
+                &diag_left.prev,
+                &diag_left.prev_min,
+                u.checked_sub(1).filter(|_| has_before),
+                &zeros,
+            );
+            let (tr, tr_min) = predecessor(
+                &diag_right.prev,
+                &diag_right.prev_min,
+                (u + 1 < w && has_before).then_some(u + 1),
+                &zeros,
+            );
+            let (h, h_min_prev) = if u == 0 {
+                (&zeros[..], 0)
+            } else {
+                (&h_prev[..], h_min)
+            };
+            let mins = fused_step(
+                c,
+                [h, t, tl, tr],
+                [h_min_prev, t_min, tl_min, tr_min],
+                p1,
+                [
+                    p2.along_row[u],
+                    p2.vertical[u],
+                    p2.diag_left[u],
+                    p2.diag_right[u],
+                ],
+                [
+                    &mut h_cur[..],
+                    &mut vertical.cur[u * stride..(u + 1) * stride],
+                    &mut diag_left.cur[u * stride..(u + 1) * stride],
+                    &mut diag_right.cur[u * stride..(u + 1) * stride],
+                ],
+                &mut sums[u * nd..(u + 1) * nd],
+            );
+            h_min = mins[0];
+            vertical.cur_min[u] = mins[1];
+            diag_left.cur_min[u] = mins[2];
+            diag_right.cur_min[u] = mins[3];
+            std::mem::swap(&mut h_prev, &mut h_cur);
+        }
         horizontal_path(
             ctx,
             &p2.along_row,
@@ -492,20 +600,6 @@ fn downward_sweep(
             (0..w).rev(),
             &mut horiz,
         );
-        for u in 0..w {
-            let c = &cost[u * nd..(u + 1) * nd];
-            let s = &mut sums[u * nd..(u + 1) * nd];
-            if before.is_none() {
-                vertical.extend(u, None, c, (p1, 0), s);
-                diag_left.extend(u, None, c, (p1, 0), s);
-                diag_right.extend(u, None, c, (p1, 0), s);
-            } else {
-                vertical.extend(u, Some(u), c, (p1, p2.vertical[u]), s);
-                diag_left.extend(u, u.checked_sub(1), c, (p1, p2.diag_left[u]), s);
-                let right = (u + 1 < w).then_some(u + 1);
-                diag_right.extend(u, right, c, (p1, p2.diag_right[u]), s);
-            }
-        }
         diag_left.advance();
         vertical.advance();
         diag_right.advance();
