@@ -400,19 +400,21 @@ fn main() {
     } else {
         (CODEC_RUNS, PNG_RUNS)
     };
-    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data");
+    // The in-repository copies of the real images, each with its provenance and licence beside it.
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let navcam = root.join("ground/tests/fixtures/msl_navcam");
     let mut images = Vec::new();
     images.extend(load_grey(
         "Kaguya (real, 8-bit PGM)",
-        &data.join("kaguya_moon/kaguya_intensity.pgm"),
+        &root.join("sim-hw/assets/kaguya_intensity.pgm"),
     ));
     images.extend(load_grey(
         "Navcam left (real, JPEG-decoded)",
-        &data.join("msl_navcam/NLB_524534514EDR_F0562034NCAM00280M_.jpeg"),
+        &navcam.join("NLB_524534514EDR_F0562034NCAM00280M_.jpeg"),
     ));
     images.extend(load_grey(
         "Navcam right (real, JPEG-decoded)",
-        &data.join("msl_navcam/NRB_524534514EDR_F0562034NCAM00280M_.jpeg"),
+        &navcam.join("NRB_524534514EDR_F0562034NCAM00280M_.jpeg"),
     ));
     images.push(synthetic_terrain(1024, 8));
     images.push(synthetic_terrain(1024, 12));

@@ -368,9 +368,10 @@ fn damaged_streams_never_panic_and_mostly_fail_cleanly() {
 
 #[test]
 fn round_trips_the_real_kaguya_image_exactly() {
+    // The in-repository copy, with its provenance and licence in sim-hw/assets/PROVENANCE.md.
     let path = concat!(
         env!("CARGO_MANIFEST_DIR"),
-        "/../../shared/data/kaguya_moon/kaguya_intensity.pgm"
+        "/../sim-hw/assets/kaguya_intensity.pgm"
     );
     let Ok(img) = image::open(path) else {
         panic!("missing real test image {path}");
