@@ -279,7 +279,8 @@ pub enum TextureKind {
     /// Seeded fractal noise.
     Procedural,
     /// A grey image (`image_path`, or the built-in Kaguya lunar image when absent), mirrored and
-    /// repeated over the ground.
+    /// repeated over the ground; its square root is used (a photograph is radiance under harsh
+    /// light, not albedo), lifted by `image_floor`.
     Image,
 }
 
@@ -611,6 +612,8 @@ impl Scene {
         s.rover.present = false;
         s.sun.cast_shadows = false;
         s.sun.elevation_deg = 50.0;
+        // The image's sparse bright points should not saturate.
+        s.sensor.exposure = 1.6;
         let mut pairs = Vec::new();
         for tilt in [14.0, 24.0, 34.0] {
             for pan in [-12.0, 0.0, 12.0] {

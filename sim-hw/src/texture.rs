@@ -120,7 +120,13 @@ impl Albedo {
                         .to_luma32f(),
                 };
                 let (w, h) = (img.width() as usize, img.height() as usize);
-                let values: Vec<f32> = img.into_raw();
+                // A planetary photograph is radiance under harsh light (black shadows, glints on
+                // sunlit rims); its square root is a tamer albedo map.
+                let values: Vec<f32> = img
+                    .into_raw()
+                    .into_iter()
+                    .map(|v| v.max(0.0).sqrt())
+                    .collect();
                 let mean =
                     values.iter().map(|&v| f64::from(v)).sum::<f64>() / values.len().max(1) as f64;
                 if mean.is_nan() || mean <= 0.0 {
