@@ -273,8 +273,10 @@ impl Uplink {
                 AckStatus::Accepted,
                 Some("an earlier copy was accepted; its answer was lost".to_string()),
             ),
+            // A retry after a newer command got through, or a copy the link reordered behind
+            // a newer one: a harmless command goes again with a fresh counter.
             AckStatus::Rejected(RejectReason::OldCounter)
-                if p.attempts > 1 && p.max_attempts > 1 && !starts_activity(&p.telecommand) =>
+                if p.max_attempts > 1 && !starts_activity(&p.telecommand) =>
             {
                 let Some(p) = self.pending.remove(&counter) else {
                     return Ok(None);
@@ -282,7 +284,7 @@ impl Uplink {
                 archive.record_command_outcome(
                     counter,
                     CommandStatus::Rejected,
-                    Some("OldCounter on a retry: issued again with a new counter"),
+                    Some("OldCounter: issued again with a new counter"),
                 )?;
                 self.queue
                     .push_front((p.ticket, p.telecommand, p.max_attempts));

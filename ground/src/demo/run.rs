@@ -269,7 +269,7 @@ impl DemoArgs {
                 s.stats.retransmission_requests
             ));
             let view = lander.view();
-            if survey_done && s.images_acknowledged >= images && view.images_stored == 0 {
+            if survey_done && s.images_complete >= images && view.images_stored == 0 {
                 break;
             }
             if Instant::now() > deadline {
