@@ -179,6 +179,12 @@ mod tests {
             c.mask[30 * 60 + 55],
             "the corridor must pass through the gap"
         );
-        assert!(!c.mask[30 * 60 + 20]);
+        // The low-resolution path crosses the wall's block row only in the gap (block col ≥ 12).
+        assert!(c.blocks.iter().any(|b| b.1 == 7));
+        assert!(
+            c.blocks.iter().filter(|b| b.1 == 7).all(|b| b.0 >= 12),
+            "{:?}",
+            c.blocks
+        );
     }
 }

@@ -8,8 +8,8 @@
 //!
 //! An operator's cost is evaluated at the rover's cost evaluation points — the footprint centre,
 //! the track centres, the front and rear and the four corners pushed out by the safety margin —
-//! placed at each sample of the move (every `sample_spacing_m` of translation, every heading step
-//! of rotation) and at its end: `Σ_points Σ_samples weight · cost(point) · (metres or swept
+//! placed at each sample of the move (every lattice unit of translation, every heading step of
+//! rotation) and at its end: `Σ_points Σ_samples weight · cost(point) · (metres or swept
 //! metres)` plus turning (per radian), energy (per metre, more in reverse) and tether (per metre
 //! away from the anchor) terms. Every sample of the footprint centre must be on a passable cell
 //! (the cost map's hard limits already hold the whole footprint around it).
@@ -81,8 +81,6 @@ pub struct LatticeConfig {
     pub turns_before_step: Vec<i32>,
     /// Turns in place without translation.
     pub turns_in_place: Vec<i32>,
-    /// Distance between cost samples along a translation, metres.
-    pub sample_spacing_m: f64,
     /// Energy cost per metre driven forward.
     pub energy_per_m: f64,
     /// Energy cost per metre driven in reverse (the rover drives blind backwards).
@@ -99,6 +97,9 @@ pub struct LatticeConfig {
     pub end_weight: f64,
     /// Weight of each of the four corners.
     pub corner_weight: f64,
+    /// Weight of the heuristic in the refinement A* (f = g + w·h): 1 is optimal over the lattice;
+    /// w > 1 expands fewer states and returns a path at most w times the optimum.
+    pub heuristic_weight: f64,
 }
 
 impl Default for LatticeConfig {
@@ -108,7 +109,6 @@ impl Default for LatticeConfig {
             reverse_steps_m: vec![0.05],
             turns_before_step: vec![-1, 0, 1],
             turns_in_place: vec![-4, -2, -1, 1, 2, 4],
-            sample_spacing_m: 0.05,
             energy_per_m: 1.0,
             reverse_energy_per_m: 2.0,
             turn_per_rad: 0.2,
@@ -117,6 +117,7 @@ impl Default for LatticeConfig {
             track_weight: 0.15,
             end_weight: 0.1,
             corner_weight: 0.05,
+            heuristic_weight: 1.0,
         }
     }
 }
@@ -136,8 +137,11 @@ pub struct Translation {
     pub length_m: f64,
     /// Cells (col, row offsets) of the footprint centre at every sample, which must be passable.
     pub centre_cells: Vec<(i32, i32)>,
-    /// Cost evaluation points over the move: (col, row offsets, weight per unit cost).
-    pub points: Vec<(i32, i32, f32)>,
+    /// Footprint-centre cells (offsets) of the cost samples along the move, its end included; the
+    /// rover's evaluation points at `heading` are scored around each.
+    pub samples: Vec<(i32, i32)>,
+    /// Metres of the move each sample stands for.
+    pub sample_m: f32,
     /// Cost independent of the terrain (energy).
     pub fixed_cost: f32,
 }
@@ -151,8 +155,9 @@ pub struct Rotation {
     pub to: usize,
     /// Angle turned (absolute), radians.
     pub angle_rad: f64,
-    /// Cost evaluation points swept by the turn.
-    pub points: Vec<(i32, i32, f32)>,
+    /// The headings passed through (after each heading step) and the swept metres of each step:
+    /// the terrain cost of the turn is `Σ swept · pose_cost(heading)`.
+    pub sweep: Vec<(usize, f32)>,
     /// Cost independent of the terrain (turning).
     pub fixed_cost: f32,
 }
@@ -177,6 +182,11 @@ pub struct StateLattice {
     pub rotations: Vec<Rotation>,
     /// Operators available from each heading.
     pub operators: [Vec<Operator>; HEADING_COUNT],
+    /// Indices in `translations` of the one-lattice-unit moves (forward, and reverse when the
+    /// operators reverse), used by the search's heuristic.
+    pub unit_moves: std::ops::Range<usize>,
+    /// The cost evaluation points of a rover standing at each heading (unit weights per point).
+    pub pose_points: [Vec<(i32, i32, f32)>; HEADING_COUNT],
     /// Cell side, metres.
     pub cell_m: f64,
     /// The weights used.
@@ -197,14 +207,22 @@ impl StateLattice {
                 .map(|s| (*s, false))
                 .chain(config.reverse_steps_m.iter().map(|s| (*s, true)));
             for (step_m, reverse) in steps {
-                translations.push(translation(
-                    heading, step_m, reverse, &points, config, cell_m,
-                ));
+                translations.push(translation(heading, step_m, reverse, config, cell_m));
             }
         }
         translations.dedup_by(|a, b| {
             a.heading == b.heading && a.reverse == b.reverse && a.dcol == b.dcol && a.drow == b.drow
         });
+        // The one-unit moves, which only the heuristic's relaxation uses: every operator's
+        // translation is a chain of them at exactly the same cost.
+        let units_start = translations.len();
+        for heading in 0..HEADING_COUNT {
+            translations.push(translation(heading, 0.0, false, config, cell_m));
+            if !config.reverse_steps_m.is_empty() {
+                translations.push(translation(heading, 0.0, true, config, cell_m));
+            }
+        }
+        let unit_moves = units_start..translations.len();
         let sweep_radius = rover.footprint_radius_m();
         let mut rotations = Vec::new();
         let mut turns: Vec<i32> = config
@@ -218,7 +236,7 @@ impl StateLattice {
         turns.dedup();
         for from in 0..HEADING_COUNT {
             for &t in &turns {
-                rotations.push(rotation(from, t, &points, config, cell_m, sweep_radius));
+                rotations.push(rotation(from, t, config, sweep_radius));
             }
         }
         let operators = std::array::from_fn(|from| {
@@ -239,7 +257,7 @@ impl StateLattice {
             }
             for &t in &config.turns_before_step {
                 let to = turn_heading(from, t);
-                for (i, tr) in translations.iter().enumerate() {
+                for (i, tr) in translations[..units_start].iter().enumerate() {
                     if tr.heading == to {
                         ops.push(Operator {
                             rotation: if t == 0 { None } else { rot_index(t) },
@@ -251,32 +269,36 @@ impl StateLattice {
             }
             ops
         });
-        let mut reach = (0, 0, 0, 0);
-        let all = translations
-            .iter()
-            .flat_map(|t| {
-                t.points
-                    .iter()
-                    .map(|p| (p.0, p.1))
-                    .chain(t.centre_cells.iter().copied())
+        let pose_points: [Vec<(i32, i32, f32)>; HEADING_COUNT] = std::array::from_fn(|k| {
+            let mut v = Vec::new();
+            for &(px, py, w) in &points {
+                add_point(&mut v, point_cells(px, py, heading_angle(k), cell_m), w);
+            }
+            v
+        });
+        let extent = |cells: &mut dyn Iterator<Item = (i32, i32)>| {
+            cells.fold((0, 0, 0, 0), |e: (i32, i32, i32, i32), (c, r)| {
+                (e.0.min(c), e.1.max(c), e.2.min(r), e.3.max(r))
             })
-            .chain(
-                rotations
-                    .iter()
-                    .flat_map(|r| r.points.iter().map(|p| (p.0, p.1))),
-            );
-        for (c, r) in all {
-            reach = (
-                reach.0.min(c),
-                reach.1.max(c),
-                reach.2.min(r),
-                reach.3.max(r),
-            );
-        }
+        };
+        let moves = extent(
+            &mut translations
+                .iter()
+                .flat_map(|t| t.samples.iter().chain(&t.centre_cells).copied()),
+        );
+        let body = extent(&mut pose_points.iter().flatten().map(|p| (p.0, p.1)));
+        let reach = (
+            moves.0 + body.0,
+            moves.1 + body.1,
+            moves.2 + body.2,
+            moves.3 + body.3,
+        );
         Self {
             translations,
             rotations,
             operators,
+            unit_moves,
+            pose_points,
             cell_m,
             config: config.clone(),
             reach,
@@ -323,7 +345,23 @@ impl StateLattice {
                 return None;
             }
         }
-        Some(t.fixed_cost + Self::points_cost(map, g.width, at, &t.points))
+        let points = &self.pose_points[t.heading];
+        Some(Self::translation_cost_from(t, |(dc, dr)| {
+            let i = (at as isize + dr as isize * g.width as isize + dc as isize) as usize;
+            Self::points_cost(map, g.width, i, points)
+        }))
+    }
+
+    /// Cost of translation `t` given the cost of the rover standing at each sample (the one
+    /// formula both [`Self::translation_cost`] and the search's cost cache use).
+    #[inline]
+    pub fn translation_cost_from(
+        t: &Translation,
+        mut pose_cost: impl FnMut((i32, i32)) -> f32,
+    ) -> f32 {
+        t.samples
+            .iter()
+            .fold(t.fixed_cost, |acc, &s| acc + t.sample_m * pose_cost(s))
     }
 
     /// Cost of rotation `r` at cell `(col, row)`, or `None` if it would sweep off the map.
@@ -338,7 +376,19 @@ impl StateLattice {
         if !self.inside(g.width, g.height, col, row) {
             return None;
         }
-        Some(r.fixed_cost + Self::points_cost(map, g.width, row * g.width + col, &r.points))
+        let at = row * g.width + col;
+        Some(self.rotation_cost_from(r, |k| {
+            Self::points_cost(map, g.width, at, &self.pose_points[k])
+        }))
+    }
+
+    /// Cost of rotation `r` given the cost of the rover standing at each heading (the one formula
+    /// both [`Self::rotation_cost`] and the search's cost cache use).
+    #[inline]
+    pub fn rotation_cost_from(&self, r: &Rotation, mut pose_cost: impl FnMut(usize) -> f32) -> f32 {
+        r.sweep
+            .iter()
+            .fold(r.fixed_cost, |acc, &(k, swept)| acc + swept * pose_cost(k))
     }
 
     /// True when every operator from `(col, row)` stays on a `width × height` map.
@@ -396,7 +446,6 @@ fn translation(
     heading: usize,
     step_m: f64,
     reverse: bool,
-    eval: &[(f64, f64, f64)],
     config: &LatticeConfig,
     cell_m: f64,
 ) -> Translation {
@@ -406,30 +455,23 @@ fn translation(
     let sign = if reverse { -1 } else { 1 };
     let (dcol, drow) = (sign * m * vx, -sign * m * vy);
     let length_m = f64::from(m) * unit_m;
-    let n = ((length_m / config.sample_spacing_m.max(cell_m)).ceil() as usize).max(1);
-    let theta = heading_angle(heading);
-    // Every cell the centre passes over (a digital line), so a thin obstacle cannot slip between
-    // two cost samples.
-    let cells_along = dcol.abs().max(drow.abs());
-    let centre_cells: Vec<(i32, i32)> = (1..=cells_along)
-        .map(|j| {
-            let f = f64::from(j) / f64::from(cells_along);
-            (
-                (f * f64::from(dcol)).round() as i32,
-                (f * f64::from(drow)).round() as i32,
-            )
-        })
-        .collect();
-    let mut points = Vec::new();
-    for i in 1..=n {
-        let f = i as f64 / n as f64;
-        let (cc, cr) = (
-            (f * f64::from(dcol)).round() as i32,
-            (f * f64::from(drow)).round() as i32,
-        );
-        for &(px, py, w) in eval {
-            let (pc, pr) = point_cells(px, py, theta, cell_m);
-            add_point(&mut points, (cc + pc, cr + pr), w * length_m / n as f64);
+    let (ux, uy) = (sign * vx, -sign * vy);
+    // A cost sample at every lattice unit, and every cell the centre passes over (the digital
+    // line of each unit), so that an m-unit move costs exactly its m unit moves (the heuristic's
+    // relaxation rests on that) and a thin obstacle cannot slip between two samples.
+    let samples: Vec<(i32, i32)> = (1..=m).map(|j| (j * ux, j * uy)).collect();
+    let per_unit = ux.abs().max(uy.abs());
+    let mut centre_cells = Vec::new();
+    for j in 0..m {
+        for i in 1..=per_unit {
+            let f = f64::from(i) / f64::from(per_unit);
+            let c = (
+                j * ux + (f * f64::from(ux)).round() as i32,
+                j * uy + (f * f64::from(uy)).round() as i32,
+            );
+            if !centre_cells.contains(&c) {
+                centre_cells.push(c);
+            }
         }
     }
     let per_m = if reverse {
@@ -444,21 +486,15 @@ fn translation(
         drow,
         length_m,
         centre_cells,
-        points,
-        fixed_cost: (per_m * length_m) as f32,
+        samples,
+        sample_m: unit_m as f32,
+        fixed_cost: (per_m * unit_m) as f32 * m as f32,
     }
 }
 
-fn rotation(
-    from: usize,
-    turn: i32,
-    eval: &[(f64, f64, f64)],
-    config: &LatticeConfig,
-    cell_m: f64,
-    sweep_radius_m: f64,
-) -> Rotation {
+fn rotation(from: usize, turn: i32, config: &LatticeConfig, sweep_radius_m: f64) -> Rotation {
     let to = turn_heading(from, turn);
-    let mut points = Vec::new();
+    let mut sweep = Vec::new();
     let mut angle = 0.0;
     let dir = turn.signum();
     let mut k = from;
@@ -466,21 +502,14 @@ fn rotation(
         let next = turn_heading(k, dir);
         let step = wrap_angle(heading_angle(next) - heading_angle(k)).abs();
         angle += step;
-        let theta = heading_angle(next);
-        for &(px, py, w) in eval {
-            add_point(
-                &mut points,
-                point_cells(px, py, theta, cell_m),
-                w * step * sweep_radius_m,
-            );
-        }
+        sweep.push((next, (step * sweep_radius_m) as f32));
         k = next;
     }
     Rotation {
         from,
         to,
         angle_rad: angle,
-        points,
+        sweep,
         fixed_cost: (config.turn_per_rad * angle) as f32,
     }
 }

@@ -2,7 +2,8 @@
 //! cost map (the corridor, or the whole map for the full-resolution search).
 //!
 //! The heuristic is the exact cost-to-go of a relaxed problem: a Dijkstra search backwards from
-//! the goal over cells only, whose moves are the lattice's translations at their full cost
+//! the goal over cells only, whose moves are the lattice's one-unit translations (every operator's
+//! translation is a chain of them at exactly the same cost) at their full cost
 //! (evaluation points, energy, passability) and which ignores heading, turning and the tether. Every
 //! lattice operator projects onto one such move (or none, for a turn in place) at no more cost, so
 //! the heuristic is admissible and consistent and A* returns a cheapest path of the lattice; the
@@ -18,7 +19,7 @@ use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
 use super::cost_map::TravelCostMap;
-use super::lattice::{HEADING_COUNT, Operator, StateLattice};
+use super::lattice::{HEADING_COUNT, Operator, StateLattice, heading_angle, wrap_angle};
 
 /// A lattice state: a cell of the cost map and a heading index.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -156,6 +157,13 @@ pub enum SearchFailure {
 
 const NO_PARENT: u32 = u32::MAX;
 
+/// Open-list key: smallest f first and, among equal f, the largest g (the deepest state), which
+/// keeps A* from widening over the plateaus of equal f. Non-negative floats order as their bits.
+#[inline]
+fn heap_key(f: f32, g: f32) -> u64 {
+    (u64::from(f.to_bits()) << 32) | u64::from(u32::MAX - g.to_bits())
+}
+
 /// A* from `start` to `goal` inside `region` (paper section 4.2.2).
 pub fn lattice_a_star(
     map: &TravelCostMap,
@@ -184,7 +192,8 @@ pub fn lattice_a_star(
             as f32
     };
     let r_goal = radius(goal.col, goal.row);
-    let h2d = relaxed_cost_to_go(map, lattice, region, goal);
+    let mut cache = CostCache::new(map, lattice, region);
+    let h2d = relaxed_cost_to_go(&mut cache, region, goal);
     let n_states = region.width * region.height * HEADING_COUNT;
     let mut g = vec![f32::INFINITY; n_states];
     let mut len = vec![0f32; n_states];
@@ -194,8 +203,14 @@ pub fn lattice_a_star(
     let state_index = |cell: usize, heading: usize| cell * HEADING_COUNT + heading;
     let s0 = state_index(sc, start.heading);
     let goal_index = state_index(gc, goal.heading);
-    let h = |cell: usize, col: usize, row: usize| {
-        h2d[cell] + tether_w * (r_goal - radius(col, row)).max(0.0)
+    // Any path turns at least the net angle to the goal heading, at no less than turn_per_rad.
+    let turn_w = lattice.config.turn_per_rad as f32;
+    let goal_theta = heading_angle(goal.heading);
+    let turn_lb: [f32; HEADING_COUNT] =
+        std::array::from_fn(|k| turn_w * wrap_angle(goal_theta - heading_angle(k)).abs() as f32);
+    let weight = lattice.config.heuristic_weight.max(1.0) as f32;
+    let h = |cell: usize, col: usize, row: usize, k: usize| {
+        weight * (h2d[cell] + turn_lb[k] + tether_w * (r_goal - radius(col, row)).max(0.0))
     };
     if !h2d[sc].is_finite() {
         return Err(SearchFailure::Unreachable);
@@ -207,7 +222,7 @@ pub fn lattice_a_star(
     g[s0] = 0.0;
     let mut open = BinaryHeap::new();
     open.push(Reverse((
-        (h(sc, start.col, start.row)).to_bits(),
+        heap_key(h(sc, start.col, start.row, start.heading), 0.0),
         s0 as u32,
     )));
     let mut expanded = 0usize;
@@ -232,18 +247,15 @@ pub fn lattice_a_star(
         for (oi, op) in lattice.operators[heading].iter().enumerate() {
             let (mut cost, mut dcol, mut drow, mut dlen) = (0f32, 0i32, 0i32, 0f32);
             if let Some(ri) = op.rotation {
-                match lattice.rotation_cost(map, &lattice.rotations[ri], col, row) {
-                    Some(c) => cost += c,
-                    None => continue,
-                }
+                cost += cache.rotation(col, row, ri);
             }
             if let Some(ti) = op.translation {
                 let t = &lattice.translations[ti];
-                match lattice.translation_cost(map, t, col, row) {
-                    Some(c) => cost += c,
-                    None => continue,
-                }
+                cost += cache.translation(cell, col, row, ti);
                 (dcol, drow, dlen) = (t.dcol, t.drow, t.length_m as f32);
+            }
+            if !cost.is_finite() {
+                continue;
             }
             let (nc, nr) = (col as i64 + i64::from(dcol), row as i64 + i64::from(drow));
             let Some(ncell) = region.cell(nc, nr) else {
@@ -264,7 +276,7 @@ pub fn lattice_a_star(
             }
             let ng = g[s] + cost + tether_w * (radius(nc, nr) - r_here).max(0.0);
             if ng < g[ns] {
-                let hn = h(ncell, nc, nr);
+                let hn = h(ncell, nc, nr, op.to_heading);
                 if !hn.is_finite() {
                     continue;
                 }
@@ -272,7 +284,7 @@ pub fn lattice_a_star(
                 len[ns] = nlen;
                 parent[ns] = s as u32;
                 parent_op[ns] = oi as u8;
-                open.push(Reverse(((ng + hn).to_bits(), ns as u32)));
+                open.push(Reverse((heap_key(ng + hn, ng), ns as u32)));
             }
         }
     }
@@ -332,14 +344,109 @@ fn reconstruct(
     }
 }
 
+/// Operator costs over a region, computed on first use and kept: the heuristic's Dijkstra and
+/// the A* evaluate the same moves from the same cells, and every move is scored from the cost of
+/// the rover standing at its samples, which neighbouring moves share.
+struct CostCache<'a> {
+    map: &'a TravelCostMap,
+    lattice: &'a StateLattice,
+    /// The pose-cost window: the region grown by the lattice's reach, clipped to the map.
+    col0: usize,
+    row0: usize,
+    width: usize,
+    /// Pose-window cells × headings: cost of the rover standing there (NaN = not computed).
+    pose: Vec<f32>,
+    /// Region cells × translations: cost (NaN = not computed, infinite = impassable).
+    trans: Vec<f32>,
+}
+
+impl<'a> CostCache<'a> {
+    fn new(map: &'a TravelCostMap, lattice: &'a StateLattice, region: &SearchRegion) -> Self {
+        let g = map.grid();
+        let (rc0, rc1, rr0, rr1) = lattice.reach;
+        let col0 = (region.col0 as i64 + i64::from(rc0)).max(0) as usize;
+        let row0 = (region.row0 as i64 + i64::from(rr0)).max(0) as usize;
+        let col1 =
+            ((region.col0 + region.width) as i64 + i64::from(rc1)).min(g.width as i64) as usize;
+        let row1 =
+            ((region.row0 + region.height) as i64 + i64::from(rr1)).min(g.height as i64) as usize;
+        let width = col1 - col0;
+        Self {
+            map,
+            lattice,
+            col0,
+            row0,
+            width,
+            pose: vec![f32::NAN; width * (row1 - row0) * HEADING_COUNT],
+            trans: vec![f32::NAN; region.width * region.height * lattice.translations.len()],
+        }
+    }
+
+    /// Cost of the rover standing at map cell (col, row) with heading k; the caller guarantees
+    /// the cell is at least the rover's reach inside the map (hence inside the pose window).
+    #[inline]
+    fn pose_cost(&mut self, col: usize, row: usize, k: usize) -> f32 {
+        let i = ((row - self.row0) * self.width + (col - self.col0)) * HEADING_COUNT + k;
+        let c = self.pose[i];
+        if !c.is_nan() {
+            return c;
+        }
+        let w = self.map.grid().width;
+        let c = StateLattice::points_cost(self.map, w, row * w + col, &self.lattice.pose_points[k]);
+        self.pose[i] = c;
+        c
+    }
+
+    #[inline]
+    fn translation(&mut self, cell: usize, col: usize, row: usize, t: usize) -> f32 {
+        let i = cell * self.lattice.translations.len() + t;
+        let c = self.trans[i];
+        if !c.is_nan() {
+            return c;
+        }
+        let lattice = self.lattice;
+        let tr = &lattice.translations[t];
+        let g = self.map.grid();
+        let passable = lattice.inside(g.width, g.height, col, row)
+            && tr.centre_cells.iter().all(|&(dc, dr)| {
+                let j = (row as i64 + i64::from(dr)) as usize * g.width
+                    + (col as i64 + i64::from(dc)) as usize;
+                self.map.blocked()[j] == 0
+            });
+        let c = if passable {
+            StateLattice::translation_cost_from(tr, |(dc, dr)| {
+                self.pose_cost(
+                    (col as i64 + i64::from(dc)) as usize,
+                    (row as i64 + i64::from(dr)) as usize,
+                    tr.heading,
+                )
+            })
+        } else {
+            f32::INFINITY
+        };
+        self.trans[i] = c;
+        c
+    }
+
+    #[inline]
+    fn rotation(&mut self, col: usize, row: usize, r: usize) -> f32 {
+        let g = self.map.grid();
+        if !self.lattice.inside(g.width, g.height, col, row) {
+            return f32::INFINITY;
+        }
+        let lattice = self.lattice;
+        lattice.rotation_cost_from(&lattice.rotations[r], |k| self.pose_cost(col, row, k))
+    }
+}
+
 /// Cost-to-go from every region cell to the goal cell over the translations alone (the relaxed
 /// problem of the heuristic); infinite where the goal cannot be reached.
-pub fn relaxed_cost_to_go(
-    map: &TravelCostMap,
-    lattice: &StateLattice,
+fn relaxed_cost_to_go(
+    cache: &mut CostCache<'_>,
     region: &SearchRegion,
     goal: LatticeState,
 ) -> Vec<f32> {
+    let lattice = cache.lattice;
     let mut d = vec![f32::INFINITY; region.width * region.height];
     let Some(gc) = region.cell(goal.col as i64, goal.row as i64) else {
         return d;
@@ -355,15 +462,13 @@ pub fn relaxed_cost_to_go(
         }
         let bc = (region.col0 + b % region.width) as i64;
         let br = (region.row0 + b / region.width) as i64;
-        for t in &lattice.translations {
+        for ti in lattice.unit_moves.clone() {
+            let t = &lattice.translations[ti];
             let (ac, ar) = (bc - i64::from(t.dcol), br - i64::from(t.drow));
             let Some(a) = region.cell(ac, ar) else {
                 continue;
             };
-            let Some(c) = lattice.translation_cost(map, t, ac as usize, ar as usize) else {
-                continue;
-            };
-            let da = db + c;
+            let da = db + cache.translation(a, ac as usize, ar as usize, ti);
             if da < d[a] {
                 d[a] = da;
                 open.push(Reverse((da.to_bits(), a as u32)));
