@@ -5,6 +5,7 @@
 pub mod archive;
 pub mod calib;
 pub mod daemon;
+pub mod dem;
 pub mod dem_raster;
 #[cfg(feature = "sim")]
 pub mod demo;
@@ -13,6 +14,7 @@ pub mod head;
 pub mod image;
 pub mod mission;
 pub mod plan;
+pub mod products;
 pub mod rectify;
 pub mod stereo;
 pub mod survey;
