@@ -90,3 +90,4 @@ pub enum CalibrationError {
     NoOverlap(String),
 }
 pub mod command;
+pub mod tracks;
