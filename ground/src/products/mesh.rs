@@ -101,10 +101,7 @@ pub fn glb_mesh(
     while nodes_at(grid.width, grid.height, stride, heights) > options.max_vertices {
         stride += 1;
     }
-    let (nw, nh) = (
-        (grid.width + stride - 1) / stride,
-        (grid.height + stride - 1) / stride,
-    );
+    let (nw, nh) = (grid.width.div_ceil(stride), grid.height.div_ceil(stride));
     let node_cell = |i: usize, j: usize| (i * stride, j * stride);
     let node_ok = |i: usize, j: usize| {
         let (c, r) = node_cell(i, j);
@@ -211,7 +208,7 @@ fn push_f32(bin: &mut Vec<u8>, values: &[f32]) {
 }
 
 fn pad_to_4(bytes: &mut Vec<u8>, fill: u8) {
-    while bytes.len() % 4 != 0 {
+    while !bytes.len().is_multiple_of(4) {
         bytes.push(fill);
     }
 }

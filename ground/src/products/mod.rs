@@ -100,21 +100,12 @@ pub enum ProductError {
 }
 
 /// Options of [`write_products`].
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct ProductOptions {
     /// Sun of the hillshade.
     pub sun: Sun,
     /// Mesh options (decimation).
     pub mesh: MeshOptions,
-}
-
-impl Default for ProductOptions {
-    fn default() -> Self {
-        Self {
-            sun: Sun::default(),
-            mesh: MeshOptions::default(),
-        }
-    }
 }
 
 /// The files [`write_products`] wrote.
