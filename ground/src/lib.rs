@@ -5,6 +5,7 @@
 pub mod archive;
 pub mod calib;
 pub mod daemon;
+pub mod dem;
 pub mod dem_raster;
 #[cfg(feature = "sim")]
 pub mod demo;
