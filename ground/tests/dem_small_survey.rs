@@ -139,6 +139,14 @@ fn dem_at_384_px_meets_scaled_rmse_completeness_and_3_sigma_per_range_band() {
         survey.pairs().len(),
         result.pairs
     );
+    // Every pair looks forward (pan within ±12°), so nothing behind the head is seen.
+    let grid = *result.dem.grid();
+    let behind_filled = (0..grid.height)
+        .flat_map(|row| (0..grid.width).map(move |col| (col, row)))
+        .filter(|&(col, row)| grid.cell_centre(col, row).0 < -1.0)
+        .filter(|&(col, row)| result.dem.height(col, row).is_some_and(f32::is_finite))
+        .count();
+    assert_eq!(behind_filled, 0, "cells behind the head are filled");
     let figures = figures(&result, &truth, &model, &survey);
     for f in &figures {
         eprintln!("{f:?}");
@@ -161,4 +169,25 @@ fn dem_at_384_px_meets_scaled_rmse_completeness_and_3_sigma_per_range_band() {
         );
         assert!(f.median_sigma_m > 0.0, "{f:?}");
     }
+}
+
+#[test]
+fn dem_parameters_with_a_non_positive_cell_are_rejected_naming_the_cell() {
+    let message = DemParams::around_head(10.0, 0.0)
+        .expect_err("zero cell")
+        .to_string();
+    assert!(message.contains("cell 0 m"), "{message}");
+    let mut params = DemParams::around_head(10.0, 0.05).unwrap();
+    params.relief_m = (0.5, -0.5);
+    let dir = tempfile::tempdir().unwrap();
+    let mut scene = Scene::preset("default").unwrap().with_image_size(64);
+    scene.survey.pairs_deg = Some(vec![[0.0, 20.0]]);
+    let world = World::new(&scene).expect("world");
+    write_survey(dir.path(), &world, &SurveyPlan::from_scene(&scene), 0.5).expect("survey");
+    let survey = Survey::load(dir.path()).unwrap();
+    let model = HeadModel::load(&dir.path().join("truth.json")).unwrap();
+    let message = build_dem(&survey, &model, &params)
+        .expect_err("inverted relief band")
+        .to_string();
+    assert!(message.contains("relief (0.5, -0.5)"), "{message}");
 }
