@@ -27,6 +27,11 @@ fn render(dir: &Path) {
     let mut scene = Scene::preset("default").unwrap().with_image_size(SIZE);
     scene.survey.pan_min_deg = -12.0;
     scene.survey.pan_max_deg = 12.0;
+    render_scene(&scene, dir);
+}
+
+fn render_scene(scene: &Scene, dir: &Path) {
+    let scene = scene.clone();
     let world = World::new(&scene).expect("world");
     write_survey(dir, &world, &SurveyPlan::from_scene(&scene), 0.025).expect("survey");
 }
@@ -190,4 +195,35 @@ fn dem_parameters_with_a_non_positive_cell_are_rejected_naming_the_cell() {
         .expect_err("inverted relief band")
         .to_string();
     assert!(message.contains("relief (0.5, -0.5)"), "{message}");
+}
+
+/// The full-size default survey (1024², every ring and segment): figures and time of the whole
+/// DEM, against the targets. Heavy (minutes on the shared 2-core machine): run by hand,
+/// `cargo test --release -p ground --test dem_small_survey -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn dem_of_the_full_size_default_survey_figures_and_time() {
+    let dir = tempfile::tempdir().unwrap();
+    let t0 = std::time::Instant::now();
+    render_scene(&Scene::preset("default").unwrap(), dir.path());
+    let t_render = t0.elapsed();
+    let survey = Survey::load(dir.path()).unwrap();
+    let model = HeadModel::load(&dir.path().join("truth.json")).unwrap();
+    let truth = read_dem(&dir.path().join("truth_dem.tif")).unwrap();
+    let params = DemParams::around_head(HALF_EXTENT_M, CELL_M).unwrap();
+    let t1 = std::time::Instant::now();
+    let result = build_dem(&survey, &model, &params).expect("dem");
+    let t_dem = t1.elapsed();
+    eprintln!(
+        "{} pairs, render {t_render:?}, DEM {t_dem:?}",
+        survey.pairs().len()
+    );
+    let figures = figures(&result, &truth, &model, &survey);
+    for f in &figures {
+        eprintln!("{f:?}");
+    }
+    for (f, rmse) in figures.iter().zip([0.01, 0.03, 0.10]) {
+        assert!(f.rmse_m <= rmse && f.completeness >= 0.95, "{f:?}");
+    }
+    assert!(t_dem.as_secs_f64() < 60.0, "DEM took {t_dem:?}");
 }
