@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use indicatif::{ProgressBar, ProgressStyle};
-use protocol::{CommandStatus, EventCode, Telecommand};
+use protocol::{CommandStatus, EventCode, Mode, Telecommand};
 
 use super::report::{CalibrationErrorRecord, DemoReport, LinkRecord, StageRecord};
 use super::sim_lander::SimLander;
@@ -254,11 +254,22 @@ impl DemoArgs {
             });
         }
         let deadline = Instant::now() + STAGE_TIMEOUT;
+        // The survey is over when the lander says so: its SurveyCompleted event, or, since a
+        // lossy link may drop that one event, periodic housekeeping that shows the lander back
+        // in Idle after it was seen surveying.
         let mut survey_done = false;
+        let mut seen_surveying = false;
         loop {
             for n in daemon.drain_notices() {
-                if let StationNotice::Event(_, e) = &n {
-                    survey_done |= e.code == EventCode::SurveyCompleted;
+                match &n {
+                    StationNotice::Event(_, e) => {
+                        survey_done |= e.code == EventCode::SurveyCompleted;
+                    }
+                    StationNotice::Housekeeping(_, hk) => {
+                        seen_surveying |= hk.mode == Mode::Surveying;
+                        survey_done |= seen_surveying && hk.mode == Mode::Idle;
+                    }
+                    _ => {}
                 }
             }
             let s = daemon.snapshot()?;
