@@ -24,6 +24,8 @@ enum Command {
     Demo(ground::demo::DemoArgs),
     /// Plan a rover path on a DEM (hierarchical A*), simulate it, write robust-path/1 and PNGs.
     Plan(ground::plan::command::PlanArgs),
+    /// Build the DEM and its products (GeoTIFF, hillshade, orthophoto, glTF mesh) from a survey.
+    Dem(ground::dem::command::DemArgs),
     /// Calibrate the stereo head and its pan-tilt axes from a survey's terrain images.
     Calibrate(ground::calib::command::CalibrateArgs),
 }
@@ -43,6 +45,7 @@ fn main() -> Result<()> {
         }
         Command::Plan(args) => println!("{}", ground::plan::command::run(&args)?),
         Command::Calibrate(args) => args.run()?,
+        Command::Dem(args) => println!("{}", args.run()?),
     }
     Ok(())
 }

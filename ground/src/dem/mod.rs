@@ -18,6 +18,7 @@
 //! cell adds the spread of that pair's heights inside the cell (relief finer than the cell).
 
 pub mod combine;
+pub mod command;
 pub mod pair_points;
 
 use rayon::prelude::*;

@@ -1,0 +1,73 @@
+//! `ground dem` end to end on a small rendered survey: every product is written, the DEM reads
+//! back from its GeoTIFF with the grid asked for, and its heights agree with the simulator's true
+//! terrain.
+
+use ground::dem::command::DemArgs;
+use ground::geotiff::read_dem;
+use sim_hw::{Scene, SurveyPlan, World, write_survey};
+
+#[test]
+fn dem_command_writes_every_product_and_matches_truth_within_5_cm() {
+    let survey_dir = tempfile::tempdir().unwrap();
+    let mut scene = Scene::preset("default").unwrap().with_image_size(256);
+    scene.survey.pan_min_deg = -12.0;
+    scene.survey.pan_max_deg = 12.0;
+    let world = World::new(&scene).expect("world");
+    write_survey(
+        survey_dir.path(),
+        &world,
+        &SurveyPlan::from_scene(&scene),
+        0.025,
+    )
+    .expect("survey");
+
+    let out = tempfile::tempdir().unwrap();
+    let args = DemArgs {
+        survey: survey_dir.path().to_path_buf(),
+        calib: survey_dir.path().join("truth.json"),
+        cell: 0.1,
+        half_extent: 12.0,
+        out: out.path().to_path_buf(),
+    };
+    let summary = args.run().expect("ground dem runs");
+    for file in [
+        "dem.tif",
+        "dem.json",
+        "sigma.tif",
+        "hillshade.png",
+        "ortho.png",
+        "mesh.glb",
+    ] {
+        assert!(out.path().join(file).is_file(), "{file} missing: {summary}");
+    }
+    let glb = std::fs::read(out.path().join("mesh.glb")).unwrap();
+    assert_eq!(&glb[..4], b"glTF");
+
+    let dem = read_dem(&out.path().join("dem.tif")).expect("dem.tif reads back");
+    let grid = dem.grid();
+    assert_eq!((grid.width, grid.height), (240, 240));
+    assert!((grid.cell_m - 0.1).abs() < 1e-9 && (grid.x_min + 12.0).abs() < 1e-9);
+
+    // Heights against the true terrain at the cell centres, over the filled cells 2–12 m out.
+    let truth = read_dem(&survey_dir.path().join("truth_dem.tif")).expect("truth DEM");
+    let (mut sum_sq, mut n) = (0.0f64, 0usize);
+    for row in 0..grid.height {
+        for col in 0..grid.width {
+            let (x, y) = grid.cell_centre(col, row);
+            let range = x.hypot(y);
+            let Some(h) = dem.height(col, row).filter(|h| h.is_finite()) else {
+                continue;
+            };
+            let t = truth.height_bilinear(x, y);
+            if !(2.0..12.0).contains(&range) || !t.is_finite() {
+                continue;
+            }
+            sum_sq += (f64::from(h) - t).powi(2);
+            n += 1;
+        }
+    }
+    assert!(n > 2000, "only {n} filled cells 2–12 m out: {summary}");
+    let rmse = (sum_sq / n as f64).sqrt();
+    println!("ground dem at 256 px, 10 cm cells: {n} cells 2–12 m, RMSE {rmse:.4} m; {summary}");
+    assert!(rmse < 0.05, "RMSE {rmse:.3} m over {n} cells");
+}
