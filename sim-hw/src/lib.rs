@@ -48,6 +48,7 @@ pub mod scene;
 pub mod survey;
 pub mod terrain;
 pub mod texture;
+pub mod visibility;
 pub mod world;
 
 use std::path::PathBuf;
