@@ -61,19 +61,28 @@ fn run(name: &str, dir: &Path) -> anyhow::Result<()> {
             e.baseline_direction_deg
         );
     }
-    // The joint refinement with the relative pose free as well (the whole chain).
-    let mut free = CalibrationConfig::default();
-    free.bundle.refine_relative = true;
-    let whole = calibrate(&input, &free, &|_| {})?;
-    let e = compare(&whole.joint, &truth);
-    println!(
-        "| ours, joint refinement, relative pose free | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} |",
-        e.rotation_axis_deg,
-        e.rotation_angle_deg,
-        e.tilt_axis_deg,
-        e.pan_axis_deg,
-        e.baseline_direction_deg
-    );
+    encoder_check(&input, &calibration, dir)?;
+    // The joint refinement with the relative pose held, and with the encoder readings taken as
+    // exact (the defect of session 1), beside the default.
+    for (label, refine_relative, refine_encoders) in [
+        ("joint, relative pose held", false, true),
+        ("joint, encoders as read, relative held", false, false),
+        ("joint, encoders as read, relative free", true, false),
+    ] {
+        let mut variant = CalibrationConfig::default();
+        variant.bundle.refine_relative = refine_relative;
+        variant.bundle.refine_encoders = refine_encoders;
+        let other = calibrate(&input, &variant, &|_| {})?;
+        let e = compare(&other.joint, &truth);
+        println!(
+            "| ours, {label} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} |",
+            e.rotation_axis_deg,
+            e.rotation_angle_deg,
+            e.tilt_axis_deg,
+            e.pan_axis_deg,
+            e.baseline_direction_deg
+        );
+    }
     for r in [&calibration.relative_paper, &calibration.relative_direct] {
         let as_model = HeadModel {
             left_from_right: r.left_from_right,
@@ -83,6 +92,47 @@ fn run(name: &str, dir: &Path) -> anyhow::Result<()> {
         println!(
             "| relative only: {} | {:.4} | {:.4} | – | – | {:.4} |",
             r.method, e.rotation_axis_deg, e.rotation_angle_deg, e.baseline_direction_deg
+        );
+    }
+    Ok(())
+}
+
+/// The joint refinement's encoder corrections against the true angles the images were taken at
+/// (`truth.json`, `pairs_true`): RMS of reading − truth before and after.
+fn encoder_check(
+    input: &CalibrationInput,
+    calibration: &ground::calib::pipeline::Calibration,
+    dir: &Path,
+) -> anyhow::Result<()> {
+    let truth: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("truth.json"))?)?;
+    let Some(pairs_true) = truth["pairs_true"].as_array() else {
+        return Ok(());
+    };
+    let true_of = |id: &str| {
+        pairs_true
+            .iter()
+            .find(|p| p["id"].to_string().trim_matches('"') == id)
+            .and_then(|p| Some((p["pan_rad"].as_f64()?, p["tilt_rad"].as_f64()?)))
+    };
+    let kept = input
+        .pairs
+        .iter()
+        .filter(|p| !calibration.skipped_pairs.contains(&p.id));
+    let (mut before, mut after, mut n) = (0.0, 0.0, 0usize);
+    for (pair, corrected) in kept.zip(&calibration.bundle.encoders) {
+        let Some((pan, tilt)) = true_of(&pair.id) else {
+            continue;
+        };
+        before += (pair.pan - pan).powi(2) + (pair.tilt - tilt).powi(2);
+        after += (corrected.0 - pan).powi(2) + (corrected.1 - tilt).powi(2);
+        n += 2;
+    }
+    if n > 0 {
+        println!(
+            "encoder readings vs the true angles: RMS {:.4}° as read, {:.4}° corrected",
+            (before / n as f64).sqrt().to_degrees(),
+            (after / n as f64).sqrt().to_degrees()
         );
     }
     Ok(())

@@ -1,26 +1,46 @@
 //! Joint refinement of the whole kinematic chain (issue 5, item 3): one robust nonlinear least
 //! squares over the relative pose of the cameras, the pan axis and the tilt axis (as lines in the
-//! left camera frame at encoder zero, L0, where the chain has no gauge) and every feature's 3-D
-//! point, minimising the reprojection error of every observation of every view.
+//! left camera frame at encoder zero, L0), a correction of every view's encoder readings, and
+//! every feature's 3-D point, minimising the reprojection error of every observation of every
+//! view.
 //!
 //! 13 chain parameters (3 rotation + 2 baseline direction, the baseline length fixed; 4 per axis
-//! line) against thousands of points: Levenberg–Marquardt on the normal equations with the points
-//! eliminated by the Schur complement (each point's 3 × 3 block is inverted on its own), a Huber
-//! loss by reweighting, chain derivatives by central differences, point derivatives analytic.
+//! line) and 2 per view (pan and tilt reading corrections, with a zero-mean prior of the encoder's
+//! uncertainty) against thousands of points: Levenberg–Marquardt on the normal equations with the
+//! points eliminated by the Schur complement (each point's 3 × 3 block is inverted on its own), a
+//! Huber loss by reweighting, chain and encoder derivatives by central differences, point
+//! derivatives analytic.
+//!
+//! Why the encoder corrections: the images are taken at the true angles and only the encoders
+//! say where the head was. A reading off by a few thousandths of a degree moves a view by a
+//! tenth of a pixel, and with the readings held exact the refinement bends the relative pose and
+//! the axes to absorb it (on the calibration preset the relative rotation axis went from 0.005°
+//! to 0.034° when it was freed). With the corrections free the only thing the images cannot
+//! see is the encoders' common zero, which the prior pins, and, to first order, a tilt (pan)
+//! correction linear in pan (tilt), which is the same as tilting the pan (tilt) axis towards the
+//! other axis: those the prior and the second-order terms of the motion decide.
 
-use nalgebra::{
-    DMatrix, DVector, Isometry3, Matrix2x3, Matrix3, Point2, Point3, SMatrix, Unit, Vector2,
-    Vector3,
-};
+use nalgebra::{DVector, Isometry3, Matrix2x3, Matrix3, Point2, Point3, Unit, Vector2, Vector3};
 use rayon::prelude::*;
 
 use super::epipolar::{perturb_relative_pose, tangent_basis};
-use super::lm::{huber_loss, huber_weight};
+use super::lm::huber_loss;
+use super::normal_equations::{
+    TrackBlock, assemble, eliminate_points, perturbed_transforms, track_block,
+};
 use super::views::{AxesInLeftFrame, Side};
 use crate::head::CameraIntrinsics;
 
 /// Number of chain parameters.
-const CHAIN: usize = 13;
+pub(super) const CHAIN: usize = 13;
+/// Parameters per view when its encoder readings are corrected (pan, tilt).
+pub(super) const PER_VIEW: usize = 2;
+/// Columns of one observation's Jacobian: the chain and its own view's corrections.
+pub(super) const LOCAL: usize = CHAIN + PER_VIEW;
+/// Central-difference step of the chain and encoder derivatives.
+pub(super) const STEP: f64 = 1e-6;
+/// Damping trials per iteration before giving up.
+const DAMPING_TRIALS: usize = 8;
 
 /// One observation: a track's point seen in one camera of one view.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -52,8 +72,15 @@ pub struct BundleConfig {
     /// Iteration limit.
     pub max_iterations: usize,
     /// Refine the relative pose of the cameras too (else it is held at its start value and only
-    /// the axes and the points move).
+    /// the axes, the encoder corrections and the points move).
     pub refine_relative: bool,
+    /// Estimate a correction of each view's pan and tilt readings (else the readings are taken
+    /// as exact).
+    pub refine_encoders: bool,
+    /// Standard deviation of an encoder reading, radians: the prior on its correction.
+    pub encoder_sigma_rad: f64,
+    /// Standard deviation of a feature position, pixels: weighs the prior against the images.
+    pub pixel_sigma_px: f64,
 }
 
 impl Default for BundleConfig {
@@ -61,7 +88,10 @@ impl Default for BundleConfig {
         BundleConfig {
             huber_px: 1.0,
             max_iterations: 30,
-            refine_relative: false,
+            refine_relative: true,
+            refine_encoders: true,
+            encoder_sigma_rad: 0.01_f64.to_radians(),
+            pixel_sigma_px: 0.2,
         }
     }
 }
@@ -76,6 +106,11 @@ pub struct BundleOutcome {
     pub chain: Chain,
     /// The refined points in L0.
     pub points: Vec<Point3<f64>>,
+    /// Each view's corrected (pan, tilt) readings, radians (the readings given when they are not
+    /// refined).
+    pub encoders: Vec<(f64, f64)>,
+    /// RMS of the encoder corrections, radians.
+    pub encoder_correction_rms_rad: f64,
     /// RMS reprojection error before, pixels.
     pub initial_rms_px: f64,
     /// Median reprojection error after, pixels.
@@ -100,7 +135,7 @@ fn perturb_line(
 
 impl Chain {
     /// The chain after a 13-parameter step in its local chart.
-    fn perturbed(&self, p: &[f64]) -> Chain {
+    pub(super) fn perturbed(&self, p: &[f64]) -> Chain {
         let left_from_right =
             perturb_relative_pose(&self.left_from_right, &DVector::from_column_slice(&p[0..5]));
         let (tilt_direction, tilt_point) =
@@ -118,20 +153,22 @@ impl Chain {
         }
     }
 
+    /// Camera-from-L0 transforms of both cameras of one view at encoder angles (pan, tilt).
+    pub(super) fn view_from_l0(&self, pan: f64, tilt: f64) -> [Isometry3<f64>; 2] {
+        let left_from_l0 = self.axes.l0_from_left(pan, tilt).inverse();
+        [left_from_l0, self.left_from_right.inverse() * left_from_l0]
+    }
+
     /// Camera-from-L0 transforms for every view and side.
-    fn camera_from_l0(&self, views: &[(f64, f64)]) -> Vec<[Isometry3<f64>; 2]> {
-        let right_from_left = self.left_from_right.inverse();
-        views
+    pub(super) fn camera_from_l0(&self, encoders: &[(f64, f64)]) -> Vec<[Isometry3<f64>; 2]> {
+        encoders
             .iter()
-            .map(|&(pan, tilt)| {
-                let left_from_l0 = self.axes.l0_from_left(pan, tilt).inverse();
-                [left_from_l0, right_from_left * left_from_l0]
-            })
+            .map(|&(pan, tilt)| self.view_from_l0(pan, tilt))
             .collect()
     }
 }
 
-fn side_index(side: Side) -> usize {
+pub(super) fn side_index(side: Side) -> usize {
     match side {
         Side::Left => 0,
         Side::Right => 1,
@@ -140,7 +177,7 @@ fn side_index(side: Side) -> usize {
 
 /// Residual (projection − measurement) and the derivative of the projection with respect to the
 /// point in L0.
-fn project(
+pub(super) fn project(
     camera: &CameraIntrinsics,
     camera_from_l0: &Isometry3<f64>,
     point: &Point3<f64>,
@@ -168,14 +205,30 @@ fn project(
 /// Penalty residual for an observation that falls behind its camera.
 const BEHIND_PX: f64 = 1e3;
 
+/// The encoder angles with their corrections applied.
+fn corrected(encoders: &[(f64, f64)], corrections: &[f64]) -> Vec<(f64, f64)> {
+    encoders
+        .iter()
+        .enumerate()
+        .map(|(v, &(pan, tilt))| {
+            let c = |j: usize| corrections.get(PER_VIEW * v + j).copied().unwrap_or(0.0);
+            (pan + c(0), tilt + c(1))
+        })
+        .collect()
+}
+
+/// Robust reprojection cost plus the prior on the encoder corrections (`prior` pixels per
+/// radian of correction).
 fn total_cost(
     camera: &CameraIntrinsics,
     transforms: &[[Isometry3<f64>; 2]],
     points: &[Point3<f64>],
     observations: &[Observation],
     huber: f64,
+    corrections: &[f64],
+    prior: f64,
 ) -> f64 {
-    observations
+    let images: f64 = observations
         .par_iter()
         .map(|o| {
             let t = &transforms[o.view][side_index(o.side)];
@@ -184,14 +237,19 @@ fn total_cost(
                 None => huber_loss(BEHIND_PX, huber),
             }
         })
-        .sum()
+        .sum();
+    images
+        + corrections
+            .iter()
+            .map(|c| 0.5 * (prior * c).powi(2))
+            .sum::<f64>()
 }
 
-/// Refines the chain and the points. `views` holds each view's encoder (pan, tilt).
-#[allow(clippy::needless_range_loop)] // k indexes the parameter and its Jacobian column alike
+/// Refines the chain, the encoder corrections and the points. `encoders` holds each view's
+/// (pan, tilt) readings.
 pub fn refine_chain(
     camera: &CameraIntrinsics,
-    views: &[(f64, f64)],
+    encoders: &[(f64, f64)],
     start: &Chain,
     start_points: &[Point3<f64>],
     observations: &[Observation],
@@ -201,8 +259,16 @@ pub fn refine_chain(
     let mut points = start_points.to_vec();
     let n_points = points.len();
     let huber = config.huber_px;
-    let errors = |chain: &Chain, points: &[Point3<f64>]| -> Vec<f64> {
-        let transforms = chain.camera_from_l0(views);
+    let n_encoder = if config.refine_encoders {
+        PER_VIEW * encoders.len()
+    } else {
+        0
+    };
+    let n = CHAIN + n_encoder;
+    let prior = config.pixel_sigma_px / config.encoder_sigma_rad.max(1e-12);
+    let mut corrections = vec![0.0; n_encoder];
+    let errors = |chain: &Chain, points: &[Point3<f64>], corrections: &[f64]| -> Vec<f64> {
+        let transforms = chain.camera_from_l0(&corrected(encoders, corrections));
         observations
             .par_iter()
             .map(|o| {
@@ -216,163 +282,132 @@ pub fn refine_chain(
             })
             .collect()
     };
-    let initial_errors = errors(&chain, &points);
+    let initial_errors = errors(&chain, &points, &corrections);
     let initial_rms_px = (initial_errors.iter().map(|e| e * e).sum::<f64>()
         / initial_errors.len().max(1) as f64)
         .sqrt();
-    let mut cost = total_cost(
-        camera,
-        &chain.camera_from_l0(views),
-        &points,
-        observations,
-        huber,
-    );
+    let cost_of = |chain: &Chain, points: &[Point3<f64>], corrections: &[f64]| {
+        total_cost(
+            camera,
+            &chain.camera_from_l0(&corrected(encoders, corrections)),
+            points,
+            observations,
+            huber,
+            corrections,
+            prior,
+        )
+    };
+    let mut cost = cost_of(&chain, &points, &corrections);
     let mut lambda = 1e-3;
     let mut iterations = 0;
-    const STEP: f64 = 1e-6;
+    let held = if config.refine_relative { 0 } else { RELATIVE };
 
     // Observations grouped by track for the Schur complement.
     let mut by_track: Vec<Vec<usize>> = vec![Vec::new(); n_points];
     for (i, o) in observations.iter().enumerate() {
-        by_track[o.track].push(i);
+        if let Some(list) = by_track.get_mut(o.track) {
+            list.push(i);
+        }
     }
 
     for _ in 0..config.max_iterations {
         iterations += 1;
-        let base = chain.camera_from_l0(views);
-        let plus_minus: Vec<[Vec<[Isometry3<f64>; 2]>; 2]> = (0..CHAIN)
-            .map(|k| {
-                let mut p = [0.0; CHAIN];
-                p[k] = STEP;
-                let plus = chain.perturbed(&p).camera_from_l0(views);
-                p[k] = -STEP;
-                let minus = chain.perturbed(&p).camera_from_l0(views);
-                [plus, minus]
-            })
-            .collect();
-
-        // Per track: V (3×3), W (13×3), g_x (3); and the track's share of U and g_θ.
-        struct TrackBlock {
-            v: Matrix3<f64>,
-            w: SMatrix<f64, CHAIN, 3>,
-            gx: Vector3<f64>,
-            u: SMatrix<f64, CHAIN, CHAIN>,
-            gt: SMatrix<f64, CHAIN, 1>,
-        }
+        let now = corrected(encoders, &corrections);
+        let base = chain.camera_from_l0(&now);
+        let perturbed = perturbed_transforms(&chain, &now);
         let blocks: Vec<TrackBlock> = by_track
             .par_iter()
             .enumerate()
             .map(|(track, obs)| {
-                let mut b = TrackBlock {
-                    v: Matrix3::zeros(),
-                    w: SMatrix::zeros(),
-                    gx: Vector3::zeros(),
-                    u: SMatrix::zeros(),
-                    gt: SMatrix::zeros(),
-                };
-                for &i in obs {
-                    let o = &observations[i];
-                    let s = side_index(o.side);
-                    let Some((r, jp)) = project(camera, &base[o.view][s], &points[track], &o.pixel)
-                    else {
-                        continue;
-                    };
-                    let mut jt = SMatrix::<f64, 2, CHAIN>::zeros();
-                    for k in 0..CHAIN {
-                        let (Some((rp, _)), Some((rm, _))) = (
-                            project(
-                                camera,
-                                &plus_minus[k][0][o.view][s],
-                                &points[track],
-                                &o.pixel,
-                            ),
-                            project(
-                                camera,
-                                &plus_minus[k][1][o.view][s],
-                                &points[track],
-                                &o.pixel,
-                            ),
-                        ) else {
-                            continue;
-                        };
-                        jt.set_column(k, &((rp - rm) / (2.0 * STEP)));
-                    }
-                    let w = huber_weight(r.norm(), huber);
-                    b.v += w * jp.transpose() * jp;
-                    b.w += w * jt.transpose() * jp;
-                    b.gx += w * jp.transpose() * r;
-                    b.u += w * jt.transpose() * jt;
-                    b.gt += w * jt.transpose() * r;
-                }
-                b
+                track_block(
+                    camera,
+                    observations,
+                    obs,
+                    &points[track],
+                    &base,
+                    &perturbed,
+                    config.refine_encoders,
+                    huber,
+                )
             })
             .collect();
-        let u: SMatrix<f64, CHAIN, CHAIN> = blocks.iter().map(|b| b.u).sum();
-        let gt: SMatrix<f64, CHAIN, 1> = blocks.iter().map(|b| b.gt).sum();
+        let (mut u, mut gt) = assemble(&blocks, n);
+        for (i, c) in corrections.iter().enumerate() {
+            u[(CHAIN + i, CHAIN + i)] += prior * prior;
+            gt[CHAIN + i] += prior * prior * c;
+        }
 
         let mut accepted = false;
-        for _ in 0..8 {
-            let mut s = u;
-            for k in 0..CHAIN {
+        for _ in 0..DAMPING_TRIALS {
+            let v_inv: Vec<Option<Matrix3<f64>>> = blocks
+                .par_iter()
+                .map(|b| {
+                    let mut v = b.v;
+                    for k in 0..3 {
+                        v[(k, k)] += lambda * v[(k, k)].max(1e-9);
+                    }
+                    v.try_inverse()
+                })
+                .collect();
+            let (reduced, reduced_rhs) = eliminate_points(&blocks, &v_inv, n);
+            let mut s = &u + reduced;
+            for k in 0..n {
                 s[(k, k)] += lambda * u[(k, k)].max(1e-9);
             }
-            let mut rhs = -gt;
-            let held = if config.refine_relative { 0 } else { RELATIVE };
-            let mut v_inv: Vec<Option<Matrix3<f64>>> = Vec::with_capacity(n_points);
-            for b in &blocks {
-                let mut v = b.v;
-                for k in 0..3 {
-                    v[(k, k)] += lambda * v[(k, k)].max(1e-9);
-                }
-                let inv = v.try_inverse();
-                if let Some(vi) = inv {
-                    s -= b.w * vi * b.w.transpose();
-                    rhs += b.w * vi * b.gx;
-                }
-                v_inv.push(inv);
-            }
+            let mut rhs = reduced_rhs - &gt;
             // A held parameter: its row and column become the identity with a zero right side.
             for k in 0..held {
-                for j in 0..CHAIN {
+                for j in 0..n {
                     s[(k, j)] = 0.0;
                     s[(j, k)] = 0.0;
                 }
                 s[(k, k)] = 1.0;
                 rhs[k] = 0.0;
             }
-            let Some(dt) = DMatrix::from_column_slice(CHAIN, CHAIN, s.as_slice())
-                .cholesky()
-                .map(|c| c.solve(&DVector::from_column_slice(rhs.as_slice())))
-            else {
+            let Some(dt) = s.cholesky().map(|c| c.solve(&rhs)) else {
                 lambda *= 10.0;
                 continue;
             };
-            let dt_s = SMatrix::<f64, CHAIN, 1>::from_column_slice(dt.as_slice());
-            let candidate_chain = chain.perturbed(dt.as_slice());
+            let candidate_chain = chain.perturbed(&dt.as_slice()[..CHAIN]);
+            let candidate_corrections: Vec<f64> = corrections
+                .iter()
+                .enumerate()
+                .map(|(i, c)| c + dt[CHAIN + i])
+                .collect();
             let candidate_points: Vec<Point3<f64>> = points
                 .iter()
                 .zip(blocks.iter().zip(&v_inv))
                 .map(|(p, (b, vi))| match vi {
-                    Some(vi) => p + vi * (-b.gx - b.w.transpose() * dt_s),
+                    Some(vi) => {
+                        let local =
+                            DVector::from_iterator(b.index.len(), b.index.iter().map(|&g| dt[g]));
+                        let wt_dt = b.w.transpose() * local;
+                        let step = vi * (-b.gx - Vector3::new(wt_dt[0], wt_dt[1], wt_dt[2]));
+                        p + step
+                    }
                     None => *p,
                 })
                 .collect();
-            let new_cost = total_cost(
-                camera,
-                &candidate_chain.camera_from_l0(views),
-                &candidate_points,
-                observations,
-                huber,
-            );
+            let new_cost = cost_of(&candidate_chain, &candidate_points, &candidate_corrections);
             if new_cost < cost {
                 let decrease = (cost - new_cost) / cost.max(1e-300);
                 chain = candidate_chain;
                 points = candidate_points;
+                corrections = candidate_corrections;
                 cost = new_cost;
                 lambda = (lambda * 0.3).max(1e-9);
                 accepted = true;
                 if decrease < 1e-9 {
-                    return finish(chain, points, initial_rms_px, iterations, &errors, huber);
+                    return finish(
+                        chain,
+                        points,
+                        encoders,
+                        &corrections,
+                        initial_rms_px,
+                        iterations,
+                        &errors,
+                        huber,
+                    );
                 }
                 break;
             }
@@ -382,21 +417,33 @@ pub fn refine_chain(
             break;
         }
     }
-    finish(chain, points, initial_rms_px, iterations, &errors, huber)
+    finish(
+        chain,
+        points,
+        encoders,
+        &corrections,
+        initial_rms_px,
+        iterations,
+        &errors,
+        huber,
+    )
 }
 
-/// Per-observation reprojection errors of a chain and its points.
-type ErrorsOf<'a> = dyn Fn(&Chain, &[Point3<f64>]) -> Vec<f64> + 'a;
+/// Per-observation reprojection errors of a chain, its points and encoder corrections.
+type ErrorsOf<'a> = dyn Fn(&Chain, &[Point3<f64>], &[f64]) -> Vec<f64> + 'a;
 
+#[allow(clippy::too_many_arguments)]
 fn finish(
     chain: Chain,
     points: Vec<Point3<f64>>,
+    encoders: &[(f64, f64)],
+    corrections: &[f64],
     initial_rms_px: f64,
     iterations: usize,
     errors: &ErrorsOf<'_>,
     huber: f64,
 ) -> BundleOutcome {
-    let mut e = errors(&chain, &points);
+    let mut e = errors(&chain, &points, corrections);
     let inlying: Vec<f64> = e.iter().copied().filter(|x| *x <= 3.0 * huber).collect();
     let inlier_rms_px =
         (inlying.iter().map(|x| x * x).sum::<f64>() / inlying.len().max(1) as f64).sqrt();
@@ -409,9 +456,13 @@ fn finish(
     };
     chain.axes.tilt_point = foot(&chain.axes.tilt_direction, &chain.axes.tilt_point);
     chain.axes.pan_point = foot(&chain.axes.pan_direction, &chain.axes.pan_point);
+    let encoder_correction_rms_rad =
+        (corrections.iter().map(|c| c * c).sum::<f64>() / corrections.len().max(1) as f64).sqrt();
     BundleOutcome {
         chain,
         points,
+        encoders: corrected(encoders, corrections),
+        encoder_correction_rms_rad,
         initial_rms_px,
         median_px,
         inlier_rms_px,
@@ -429,7 +480,7 @@ mod tests {
     use rand::{Rng, SeedableRng};
 
     #[test]
-    fn recovers_the_chain_from_noisy_synthetic_views_within_a_hundredth_of_a_degree() {
+    fn recovers_the_chain_and_the_encoder_errors_from_noisy_synthetic_views() {
         let base = Rotation3::from_matrix_unchecked(Matrix3::new(
             0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0,
         ));
@@ -464,6 +515,22 @@ mod tests {
         let views: Vec<(f64, f64)> = [0.25, 0.42]
             .iter()
             .flat_map(|&t| [-0.2, 0.0, 0.2].map(|p| (p, t)))
+            .collect();
+        // The encoders read a few thousandths of a degree off the angles the views were taken at,
+        // with no part the images cannot see to first order (a common zero, a tilt error linear
+        // in pan, a pan error linear in tilt: each the same as moving an axis).
+        let reading_error_deg = [
+            (0.002, -0.002),
+            (-0.004, 0.004),
+            (0.002, -0.002),
+            (-0.003, 0.003),
+            (0.006, -0.006),
+            (-0.003, 0.003),
+        ];
+        let readings: Vec<(f64, f64)> = views
+            .iter()
+            .zip(reading_error_deg)
+            .map(|(&(p, t), (ep, et))| (p + f64::to_radians(ep), t + f64::to_radians(et)))
             .collect();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         let mut points = Vec::new();
@@ -519,14 +586,25 @@ mod tests {
         };
         let out = refine_chain(
             &camera,
-            &views,
+            &readings,
             &start,
             &points,
             &observations,
-            &BundleConfig {
-                refine_relative: true,
-                ..BundleConfig::default()
-            },
+            &BundleConfig::default(),
+        );
+        let rms_deg = |a: &[(f64, f64)]| {
+            (a.iter()
+                .zip(&views)
+                .map(|(r, t)| (r.0 - t.0).powi(2) + (r.1 - t.1).powi(2))
+                .sum::<f64>()
+                / (2 * a.len()) as f64)
+                .sqrt()
+                .to_degrees()
+        };
+        let (as_read, corrected) = (rms_deg(&readings), rms_deg(&out.encoders));
+        assert!(
+            corrected < 0.5 * as_read,
+            "encoder error {as_read}° as read, {corrected}° corrected"
         );
         let angle_err = (out.chain.left_from_right.rotation.angle()
             - truth.left_from_right.rotation.angle())

@@ -14,6 +14,7 @@ pub mod harris;
 pub mod image_features;
 pub mod lm;
 pub mod ncc;
+pub mod normal_equations;
 pub mod pipeline;
 pub mod report;
 pub mod rigid;

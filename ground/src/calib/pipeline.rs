@@ -603,8 +603,13 @@ pub fn calibrate(
         .iter()
         .copied()
         .filter(|o| {
-            reprojection_error(&camera, &first_pass.chain, &encoders, &first_pass.points, o)
-                <= transforms_limit
+            reprojection_error(
+                &camera,
+                &first_pass.chain,
+                &first_pass.encoders,
+                &first_pass.points,
+                o,
+            ) <= transforms_limit
         })
         .collect();
     let bundle = refine_chain(

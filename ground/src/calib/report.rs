@@ -77,7 +77,7 @@ pub fn residuals(c: &Calibration) -> BTreeMap<String, Value> {
     let mut map = BTreeMap::new();
     map.insert(
         "method".into(),
-        json!("joint refinement (default) after the paper's axis iteration"),
+        json!("joint refinement (default: relative pose, axes and encoder corrections) after the paper's axis iteration"),
     );
     map.insert("relative_paper".into(), relative_json(&c.relative_paper));
     map.insert("relative_direct".into(), relative_json(&c.relative_direct));
@@ -120,6 +120,10 @@ pub fn residuals(c: &Calibration) -> BTreeMap<String, Value> {
     );
     map.insert("joint_median_px".into(), json!(c.bundle.median_px));
     map.insert("joint_inlier_rms_px".into(), json!(c.bundle.inlier_rms_px));
+    map.insert(
+        "joint_encoder_correction_rms_deg".into(),
+        json!(c.bundle.encoder_correction_rms_rad.to_degrees()),
+    );
     let paper_vs_joint = compare(&c.paper, &c.joint);
     map.insert(
         "paper_vs_joint_deg".into(),
@@ -185,6 +189,12 @@ pub fn summary(c: &Calibration) -> String {
         s,
         "joint        {} tracks, {} observations, reprojection RMS {:.3} → {:.3} px (inliers), median {:.3} px",
         c.tracks.0, c.tracks.1, c.bundle.initial_rms_px, c.bundle.inlier_rms_px, c.bundle.median_px
+    );
+    let _ = writeln!(
+        s,
+        "encoders     corrections RMS {:.4}° over {} views",
+        c.bundle.encoder_correction_rms_rad.to_degrees(),
+        c.bundle.encoders.len()
     );
     for (name, m) in [("paper", &c.paper), ("joint", &c.joint)] {
         let t = m.tilt_axis_in_left_at_zero();
