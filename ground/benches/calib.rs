@@ -5,14 +5,19 @@
 //! stage.
 //!
 //! `cargo bench -p ground --bench calib` (optionally `-- SIZE` for another image size, or
-//! `-- --dir SURVEY_DIR` to calibrate an existing survey against its truth.json).
+//! `-- --dir SURVEY_DIR` to calibrate an existing survey against its truth.json, or
+//! `-- --harris RUNS IMAGE...` to time the corner stage per image for
+//! `scripts/bench_calib_peer.py`).
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use ground::calib::harris::{HarrisConfig, detect_corners, harris_response};
+use ground::calib::image_features::ImageFeatures;
 use ground::calib::pipeline::{CalibrationConfig, CalibrationInput, calibrate};
 use ground::calib::report::{compare, summary};
 use ground::head::HeadModel;
+use ground::image::GreyImage;
 use ground::survey::Survey;
 use sim_hw::{Scene, SurveyPlan, World, write_survey};
 
@@ -138,11 +143,63 @@ fn encoder_check(
     Ok(())
 }
 
+/// Times the corner stage on each image (median of `runs`): the Harris response alone, the
+/// detector (response, maxima, grid spread, sub-pixel refinement) and the whole feature stage
+/// (detector and patch descriptors). One JSON line per image, read by
+/// `scripts/bench_calib_peer.py`.
+fn time_harris(runs: usize, images: &[String]) -> anyhow::Result<()> {
+    let config = HarrisConfig::default();
+    for path in images {
+        let image = GreyImage::load(Path::new(path))?;
+        let (w, h) = (image.width, image.height);
+        let samples = image.to_f32();
+        let median_ms = |f: &dyn Fn() -> usize| -> (f64, usize) {
+            let mut times = Vec::with_capacity(runs);
+            let mut count = 0;
+            for _ in 0..runs.max(1) {
+                let t = Instant::now();
+                count = f();
+                times.push(t.elapsed().as_secs_f64() * 1e3);
+            }
+            times.sort_by(f64::total_cmp);
+            (times[times.len() / 2], count)
+        };
+        let (response_ms, _) = median_ms(&|| harris_response(&samples, w, h, &config).len());
+        let (detect_ms, corners) = median_ms(&|| detect_corners(&samples, w, h, &config).len());
+        let (features_ms, _) = median_ms(&|| {
+            ImageFeatures::from_samples(samples.clone(), w, h, &config)
+                .features
+                .len()
+        });
+        println!(
+            "{}",
+            serde_json::json!({
+                "image": path,
+                "width": w,
+                "height": h,
+                "threads": rayon::current_num_threads(),
+                "response_ms": response_ms,
+                "detect_ms": detect_ms,
+                "features_ms": features_ms,
+                "corners": corners,
+            })
+        );
+    }
+    Ok(())
+}
+
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args()
         .skip(1)
         .filter(|a| a != "--bench")
         .collect();
+    if let Some(i) = args.iter().position(|a| a == "--harris") {
+        let runs: usize = args
+            .get(i + 1)
+            .ok_or_else(|| anyhow::anyhow!("--harris needs RUNS IMAGE..."))?
+            .parse()?;
+        return time_harris(runs, &args[i + 2..]);
+    }
     if let Some(i) = args.iter().position(|a| a == "--dir") {
         let dir = PathBuf::from(
             args.get(i + 1)

@@ -127,35 +127,141 @@ pub fn detect_corners(
     corners
 }
 
-/// The Harris response image.
-#[allow(clippy::needless_range_loop)] // x indexes the row and the image alike
-fn harris_response(pixels: &[f32], width: usize, height: usize, config: &HarrisConfig) -> Vec<f32> {
-    // Gradient products with central differences (zero on the border rows/columns).
-    let mut products = vec![[0.0f32; 3]; width * height];
-    products
-        .par_chunks_mut(width)
+/// Rows of the response computed together by one task: each band recomputes `2 × radius` rows
+/// of gradient products of its neighbours, so larger bands waste less and smaller ones spread
+/// better over the cores.
+const BAND_ROWS: usize = 64;
+
+/// The Harris response image of a row-major grey image of `width × height` samples (empty when
+/// the sizes do not agree): central-difference gradients (zero on the border rows and
+/// columns), their products in three planes, a separable Gaussian over row bands in parallel
+/// (clamped at the image border), then `det − k · trace²`. The loops run over whole rows of
+/// `f32` so the compiler vectorises them.
+pub fn harris_response(
+    pixels: &[f32],
+    width: usize,
+    height: usize,
+    config: &HarrisConfig,
+) -> Vec<f32> {
+    if width == 0 || height == 0 || pixels.len() != width * height {
+        return Vec::new();
+    }
+    let kernel = gaussian_kernel(config.sigma);
+    let radius = kernel.len() / 2;
+    let mut response = vec![0.0f32; width * height];
+    response
+        .par_chunks_mut(width * BAND_ROWS)
         .enumerate()
-        .for_each(|(y, row)| {
-            if y == 0 || y + 1 >= height {
-                return;
+        .for_each(|(band, out)| {
+            let y0 = band * BAND_ROWS;
+            let y1 = (y0 + BAND_ROWS).min(height);
+            let lo = y0.saturating_sub(radius);
+            let hi = (y1 + radius).min(height);
+            // Horizontally blurred products of rows lo..hi, three planes.
+            let rows = hi - lo;
+            let mut planes = [
+                vec![0.0f32; rows * width],
+                vec![0.0f32; rows * width],
+                vec![0.0f32; rows * width],
+            ];
+            let mut products = [
+                vec![0.0f32; width],
+                vec![0.0f32; width],
+                vec![0.0f32; width],
+            ];
+            for y in lo..hi {
+                gradient_products(pixels, width, height, y, &mut products);
+                let at = (y - lo) * width..(y - lo + 1) * width;
+                for (plane, product) in planes.iter_mut().zip(&products) {
+                    blur_row(product, &mut plane[at.clone()], &kernel);
+                }
             }
-            for x in 1..width - 1 {
-                let i = y * width + x;
-                let gx = 0.5 * (pixels[i + 1] - pixels[i - 1]);
-                let gy = 0.5 * (pixels[i + width] - pixels[i - width]);
-                row[x] = [gx * gx, gx * gy, gy * gy];
+            // Vertical blur and the response, one output row at a time.
+            let mut acc = [
+                vec![0.0f32; width],
+                vec![0.0f32; width],
+                vec![0.0f32; width],
+            ];
+            for (y, out_row) in (y0..y1).zip(out.chunks_mut(width)) {
+                for a in acc.iter_mut() {
+                    a.fill(0.0);
+                }
+                for (j, &w) in kernel.iter().enumerate() {
+                    let yy = (y + j).saturating_sub(radius).min(height - 1) - lo;
+                    for (a, plane) in acc.iter_mut().zip(&planes) {
+                        let src = &plane[yy * width..(yy + 1) * width];
+                        for (o, s) in a.iter_mut().zip(src) {
+                            *o += w * s;
+                        }
+                    }
+                }
+                let [a, b, c] = &acc;
+                for (((r, &a), &b), &c) in out_row.iter_mut().zip(a).zip(b).zip(c) {
+                    let det = a * c - b * b;
+                    let trace = a + c;
+                    *r = det - config.k * trace * trace;
+                }
             }
         });
-    let kernel = gaussian_kernel(config.sigma);
-    let smoothed = blur3(&products, width, height, &kernel);
-    smoothed
-        .par_iter()
-        .map(|&[a, b, c]| {
-            let det = a * c - b * b;
-            let trace = a + c;
-            det - config.k * trace * trace
-        })
-        .collect()
+    response
+}
+
+/// Gradient products `gx², gx·gy, gy²` of row `y` (zero on the border rows and columns).
+fn gradient_products(
+    pixels: &[f32],
+    width: usize,
+    height: usize,
+    y: usize,
+    out: &mut [Vec<f32>; 3],
+) {
+    for o in out.iter_mut() {
+        o.fill(0.0);
+    }
+    if y == 0 || y + 1 >= height || width < 3 {
+        return;
+    }
+    let row = &pixels[y * width..(y + 1) * width];
+    let up = &pixels[(y - 1) * width..y * width];
+    let down = &pixels[(y + 1) * width..(y + 2) * width];
+    let [xx, xy, yy] = out;
+    let n = width - 2;
+    let (xx, xy, yy) = (&mut xx[1..=n], &mut xy[1..=n], &mut yy[1..=n]);
+    for i in 0..n {
+        let gx = 0.5 * (row[i + 2] - row[i]);
+        let gy = 0.5 * (down[i + 1] - up[i + 1]);
+        xx[i] = gx * gx;
+        xy[i] = gx * gy;
+        yy[i] = gy * gy;
+    }
+}
+
+/// One row convolved with the (odd, centred) kernel, clamping at the ends.
+fn blur_row(src: &[f32], out: &mut [f32], kernel: &[f32]) {
+    let width = src.len();
+    let radius = kernel.len() / 2;
+    out.fill(0.0);
+    if width > 2 * radius {
+        let inner = &mut out[radius..width - radius];
+        for (j, &w) in kernel.iter().enumerate() {
+            let s = &src[j..j + width - 2 * radius];
+            for (o, v) in inner.iter_mut().zip(s) {
+                *o += w * v;
+            }
+        }
+    }
+    let clamped = |x: usize| {
+        kernel
+            .iter()
+            .enumerate()
+            .map(|(j, w)| {
+                let xx = (x + j).saturating_sub(radius).min(width - 1);
+                w * src[xx]
+            })
+            .sum::<f32>()
+    };
+    for x in (0..radius.min(width)).chain(width.saturating_sub(radius).max(radius)..width) {
+        out[x] = clamped(x);
+    }
 }
 
 fn gaussian_kernel(sigma: f32) -> Vec<f32> {
@@ -166,43 +272,6 @@ fn gaussian_kernel(sigma: f32) -> Vec<f32> {
     let sum: f32 = kernel.iter().sum();
     kernel.iter_mut().for_each(|w| *w /= sum);
     kernel
-}
-
-/// Separable blur of a three-channel image, clamping at the borders.
-fn blur3(input: &[[f32; 3]], width: usize, height: usize, kernel: &[f32]) -> Vec<[f32; 3]> {
-    let radius = (kernel.len() / 2) as isize;
-    let mut horizontal = vec![[0.0f32; 3]; width * height];
-    horizontal
-        .par_chunks_mut(width)
-        .enumerate()
-        .for_each(|(y, row)| {
-            let src = &input[y * width..(y + 1) * width];
-            for (x, out) in row.iter_mut().enumerate() {
-                let mut acc = [0.0f32; 3];
-                for (j, w) in kernel.iter().enumerate() {
-                    let xx =
-                        (x as isize + j as isize - radius).clamp(0, width as isize - 1) as usize;
-                    let s = src[xx];
-                    acc[0] += w * s[0];
-                    acc[1] += w * s[1];
-                    acc[2] += w * s[2];
-                }
-                *out = acc;
-            }
-        });
-    let mut out = vec![[0.0f32; 3]; width * height];
-    out.par_chunks_mut(width).enumerate().for_each(|(y, row)| {
-        for (j, w) in kernel.iter().enumerate() {
-            let yy = (y as isize + j as isize - radius).clamp(0, height as isize - 1) as usize;
-            let src = &horizontal[yy * width..(yy + 1) * width];
-            for (o, s) in row.iter_mut().zip(src) {
-                o[0] += w * s[0];
-                o[1] += w * s[1];
-                o[2] += w * s[2];
-            }
-        }
-    });
-    out
 }
 
 /// Half size of the window of the gradient-based refinement.
@@ -236,13 +305,22 @@ fn gradient_offset(
     // Re-centre the weights on the estimate: the fixed point is the junction's centre of symmetry.
     for _ in 0..REFINE_ITERATIONS {
         let (mut a11, mut a12, mut a22, mut b1, mut b2) = (0.0f64, 0.0, 0.0, 0.0, 0.0);
+        // The Gaussian weight is separable: one exponential per column and per row.
+        let weight_of = |d: isize, centre: f64| {
+            let e = d as f64 - centre;
+            (-(e * e) / (2.0 * sigma2)).exp()
+        };
+        let mut column_weight = [0.0f64; (2 * REFINE_RADIUS + 1) as usize];
+        for (k, w) in column_weight.iter_mut().enumerate() {
+            *w = weight_of(k as isize - r, du);
+        }
         for dy in -r..=r {
+            let row_weight = weight_of(dy, dv);
             for dx in -r..=r {
                 let i = (y as isize + dy) as usize * width + (x as isize + dx) as usize;
                 let gx = 0.5 * f64::from(pixels[i + 1] - pixels[i - 1]);
                 let gy = 0.5 * f64::from(pixels[i + width] - pixels[i - width]);
-                let (ex, ey) = (dx as f64 - du, dy as f64 - dv);
-                let w = (-(ex * ex + ey * ey) / (2.0 * sigma2)).exp();
+                let w = row_weight * column_weight[(dx + r) as usize];
                 let (pxx, pxy, pyy) = (w * gx * gx, w * gx * gy, w * gy * gy);
                 a11 += pxx;
                 a12 += pxy;
@@ -323,6 +401,74 @@ mod tests {
                 .fold(f64::INFINITY, f64::min);
             assert!(best < 0.05, "junction at ({cu}, {cv}) found {best} px away");
         }
+    }
+
+    /// The response by the textbook route: gradient products as pixel triples, a 2-D separable
+    /// blur with clamped indices on every tap.
+    fn direct_response(
+        pixels: &[f32],
+        width: usize,
+        height: usize,
+        config: &HarrisConfig,
+    ) -> Vec<f32> {
+        let mut products = vec![[0.0f32; 3]; width * height];
+        for y in 1..height - 1 {
+            for x in 1..width - 1 {
+                let i = y * width + x;
+                let gx = 0.5 * (pixels[i + 1] - pixels[i - 1]);
+                let gy = 0.5 * (pixels[i + width] - pixels[i - width]);
+                products[i] = [gx * gx, gx * gy, gy * gy];
+            }
+        }
+        let kernel = gaussian_kernel(config.sigma);
+        let r = (kernel.len() / 2) as isize;
+        let at = |x: isize, y: isize| {
+            products[y.clamp(0, height as isize - 1) as usize * width
+                + x.clamp(0, width as isize - 1) as usize]
+        };
+        let mut out = vec![0.0f32; width * height];
+        for y in 0..height as isize {
+            for x in 0..width as isize {
+                let mut acc = [0.0f32; 3];
+                for (j, wy) in kernel.iter().enumerate() {
+                    for (i, wx) in kernel.iter().enumerate() {
+                        let p = at(x + i as isize - r, y + j as isize - r);
+                        for c in 0..3 {
+                            acc[c] += wx * wy * p[c];
+                        }
+                    }
+                }
+                let det = acc[0] * acc[2] - acc[1] * acc[1];
+                let trace = acc[0] + acc[2];
+                out[y as usize * width + x as usize] = det - config.k * trace * trace;
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn banded_response_equals_the_direct_convolution_at_every_pixel() {
+        // Odd sizes, several bands, and borders on all sides.
+        let (w, h) = (77, 150);
+        let mut state = 99u64;
+        let img: Vec<f32> = (0..w * h)
+            .map(|_| {
+                state = state
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                (state >> 40) as f32 / (1u64 << 24) as f32
+            })
+            .collect();
+        let config = HarrisConfig::default();
+        let fast = harris_response(&img, w, h, &config);
+        let slow = direct_response(&img, w, h, &config);
+        let scale = slow.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        let worst = fast
+            .iter()
+            .zip(&slow)
+            .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
+        assert!(worst <= 1e-4 * scale, "worst difference {worst} of {scale}");
+        assert!(harris_response(&img, w, h + 1, &config).is_empty());
     }
 
     #[test]
