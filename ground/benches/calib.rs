@@ -69,14 +69,27 @@ fn run(name: &str, dir: &Path) -> anyhow::Result<()> {
     encoder_check(&input, &calibration, dir)?;
     // The joint refinement with the relative pose held, and with the encoder readings taken as
     // exact (the defect of session 1), beside the default.
-    for (label, refine_relative, refine_encoders) in [
-        ("joint, relative pose held", false, true),
-        ("joint, encoders as read, relative held", false, false),
-        ("joint, encoders as read, relative free", true, false),
+    let sigma = CalibrationConfig::default().bundle.encoder_sigma_rad;
+    for (label, refine_relative, refine_encoders, encoder_sigma_rad) in [
+        (
+            "joint, encoder prior 0.003° (default 0.01°)",
+            true,
+            true,
+            0.003_f64.to_radians(),
+        ),
+        ("joint, relative pose held", false, true, sigma),
+        (
+            "joint, encoders as read, relative held",
+            false,
+            false,
+            sigma,
+        ),
+        ("joint, encoders as read, relative free", true, false, sigma),
     ] {
         let mut variant = CalibrationConfig::default();
         variant.bundle.refine_relative = refine_relative;
         variant.bundle.refine_encoders = refine_encoders;
+        variant.bundle.encoder_sigma_rad = encoder_sigma_rad;
         let other = calibrate(&input, &variant, &|_| {})?;
         let e = compare(&other.joint, &truth);
         println!(

@@ -24,22 +24,36 @@ fn run(dir: &Path) -> Result<ground::calib::pipeline::Calibration, CalibrationEr
 }
 
 #[test]
-fn paper_preset_at_512_recovers_rotation_and_axes_within_a_tenth_of_a_degree() {
+fn paper_preset_at_512_recovers_rotation_and_axes_within_hundredths_of_a_degree() {
     let dir = tempfile::tempdir().unwrap();
     render(
         &Scene::preset("calibration").unwrap().with_image_size(512),
         dir.path(),
     );
-    let calibration = run(dir.path()).expect("calibration");
+    let survey = Survey::load(dir.path()).unwrap();
+    let input = CalibrationInput::from_survey(&survey).unwrap();
+    let calibration = calibrate(&input, &CalibrationConfig::default(), &|_| {}).unwrap();
     let truth = HeadModel::load(&dir.path().join("truth.json")).unwrap();
     let joint = compare(&calibration.joint, &truth);
     let paper = compare(&calibration.paper, &truth);
     eprintln!("joint {joint:?}\npaper {paper:?}");
-    // Joint refinement: at half the paper's focal length, each within 0.1°.
-    assert!(joint.rotation_angle_deg < 0.1, "{joint:?}");
-    assert!(joint.rotation_axis_deg < 0.1, "{joint:?}");
-    assert!(joint.tilt_axis_deg < 0.1, "{joint:?}");
-    assert!(joint.pan_axis_deg < 0.1, "{joint:?}");
+    // Joint refinement at half the paper's focal length (the paper's figures at full size:
+    // 0.025°, 0.093°, 0.138°, 0.618°).
+    assert!(joint.rotation_axis_deg < 0.02, "{joint:?}");
+    assert!(joint.rotation_angle_deg < 0.02, "{joint:?}");
+    assert!(joint.tilt_axis_deg < 0.02, "{joint:?}");
+    assert!(joint.pan_axis_deg < 0.04, "{joint:?}");
+    // With the encoder readings taken as exact, freeing the relative pose bends it to absorb
+    // their errors: the default (readings corrected) must do better on the rotation.
+    let mut as_read = CalibrationConfig::default();
+    as_read.bundle.refine_encoders = false;
+    let exact = compare(&calibrate(&input, &as_read, &|_| {}).unwrap().joint, &truth);
+    eprintln!("encoders as read {exact:?}");
+    assert!(
+        joint.rotation_angle_deg + joint.rotation_axis_deg
+            < exact.rotation_angle_deg + exact.rotation_axis_deg,
+        "corrected {joint:?}, as read {exact:?}"
+    );
     // The paper's method is coarser but must land within 2°.
     assert!(
         paper.tilt_axis_deg < 2.0 && paper.pan_axis_deg < 2.0,

@@ -12,6 +12,7 @@ pub mod epipolar;
 pub mod five_point;
 pub mod harris;
 pub mod image_features;
+pub mod joint;
 pub mod lm;
 pub mod ncc;
 pub mod normal_equations;

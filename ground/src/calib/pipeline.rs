@@ -11,7 +11,7 @@ use super::axes::{
     AxisEstimate, ViewMotion, estimate_axes, head_model_from_axes, measure_pan_motion,
     measure_tilt_motion,
 };
-use super::bundle::{BundleConfig, BundleOutcome, Chain, Observation, refine_chain};
+use super::bundle::{BundleConfig, BundleOutcome};
 use super::epipolar::{
     Correspondence, RansacConfig, epipolar_distances, fresh_rng, fundamental_of,
     pose_from_essential, ransac_fundamental, refine_relative_pose, sampson_distance,
@@ -20,8 +20,8 @@ use super::epipolar::{
 use super::five_point::ransac_essential;
 use super::harris::HarrisConfig;
 use super::image_features::ImageFeatures;
+use super::joint::joint_refinement;
 use super::ncc::{Match, MatchConfig};
-use super::tracks::{build_tracks, reprojection_error};
 use super::views::{
     AxesInLeftFrame, Side, StereoPoint, View, ViewMatches, match_between_views, triangulate_view,
 };
@@ -187,6 +187,8 @@ pub struct Calibration {
     pub bundle: BundleOutcome,
     /// Tracks and observations in the refinement.
     pub tracks: (usize, usize),
+    /// Matches between views within a ring and between rings.
+    pub view_matches: (usize, usize),
     /// Pairs left out for too little texture.
     pub skipped_pairs: Vec<String>,
     /// Stage timings.
@@ -477,11 +479,13 @@ pub fn calibrate(
             .map(|(sa, sb)| (a, sa, b, sb))
         })
         .collect();
+    let readings: Vec<(f64, f64)> = views.iter().map(|v| (v.pan, v.tilt)).collect();
     let view_matches: Vec<ViewMatches> = jobs
         .par_iter()
         .map(|&(a, sa, b, sb)| {
             match_between_views(
                 &views,
+                &readings,
                 &stereo,
                 a,
                 sa,
@@ -583,43 +587,16 @@ pub fn calibrate(
 
     // 5. Joint refinement over every observation.
     progress(Stage::Joint);
-    let (points, observations) = build_tracks(&views, &stereo, &view_matches, &axis_estimate.axes);
-    let encoders: Vec<(f64, f64)> = views.iter().map(|v| (v.pan, v.tilt)).collect();
-    let start = Chain {
-        left_from_right,
-        axes: axis_estimate.axes,
-    };
-    let first_pass = refine_chain(
+    let outcome = joint_refinement(
         &camera,
-        &encoders,
-        &start,
-        &points,
-        &observations,
+        &views,
+        &stereo,
+        &view_matches,
+        &axis_estimate.axes,
+        &left_from_right,
         &config.bundle,
     );
-    // Drop what the first pass could not explain and refine again.
-    let transforms_limit = 4.0 * config.bundle.huber_px;
-    let kept: Vec<Observation> = observations
-        .iter()
-        .copied()
-        .filter(|o| {
-            reprojection_error(
-                &camera,
-                &first_pass.chain,
-                &first_pass.encoders,
-                &first_pass.points,
-                o,
-            ) <= transforms_limit
-        })
-        .collect();
-    let bundle = refine_chain(
-        &camera,
-        &encoders,
-        &first_pass.chain,
-        &first_pass.points,
-        &kept,
-        &config.bundle,
-    );
+    let bundle = outcome.bundle;
     let joint = head_model_from_axes(
         &bundle.chain.axes,
         &bundle.chain.left_from_right,
@@ -643,7 +620,8 @@ pub fn calibrate(
         pan_motions,
         axis_estimate,
         bundle,
-        tracks: (points.len(), kept.len()),
+        tracks: outcome.tracks,
+        view_matches: outcome.view_matches,
         skipped_pairs: skipped,
         timings,
     })

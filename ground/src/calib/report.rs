@@ -192,6 +192,11 @@ pub fn summary(c: &Calibration) -> String {
     );
     let _ = writeln!(
         s,
+        "between      {} matches within rings, {} across rings",
+        c.view_matches.0, c.view_matches.1
+    );
+    let _ = writeln!(
+        s,
         "encoders     corrections RMS {:.4}° over {} views",
         c.bundle.encoder_correction_rms_rad.to_degrees(),
         c.bundle.encoders.len()

@@ -152,10 +152,12 @@ pub struct ViewMatches {
 }
 
 /// Matches the stereo-triangulated corners of view `a` into an image of view `b`, predicting each
-/// position from its 3-D point and the current kinematics, within `half_window_px`.
+/// position from its 3-D point, the current kinematics and each view's (pan, tilt) in
+/// `encoders`, within `half_window_px`.
 #[allow(clippy::too_many_arguments)]
 pub fn match_between_views(
     views: &[View],
+    encoders: &[(f64, f64)],
     stereo: &[Vec<StereoPoint>],
     a: usize,
     side_a: Side,
@@ -168,8 +170,9 @@ pub fn match_between_views(
     config: &MatchConfig,
 ) -> ViewMatches {
     let (va, vb) = (&views[a], &views[b]);
+    let ((pan_a, tilt_a), (pan_b, tilt_b)) = (encoders[a], encoders[b]);
     let b_from_a_left =
-        axes.l0_from_left(vb.pan, vb.tilt).inverse() * axes.l0_from_left(va.pan, va.tilt);
+        axes.l0_from_left(pan_b, tilt_b).inverse() * axes.l0_from_left(pan_a, tilt_a);
     let camb_from_lefta = match side_b {
         Side::Left => b_from_a_left,
         Side::Right => left_from_right.inverse() * b_from_a_left,
