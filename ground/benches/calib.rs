@@ -72,10 +72,10 @@ fn run(name: &str, dir: &Path) -> anyhow::Result<()> {
     let sigma = CalibrationConfig::default().bundle.encoder_sigma_rad;
     for (label, refine_relative, refine_encoders, encoder_sigma_rad) in [
         (
-            "joint, encoder prior 0.003° (default 0.01°)",
+            "joint, encoder prior 0.01° (default 0.003°)",
             true,
             true,
-            0.003_f64.to_radians(),
+            0.01_f64.to_radians(),
         ),
         ("joint, relative pose held", false, true, sigma),
         (
@@ -101,6 +101,7 @@ fn run(name: &str, dir: &Path) -> anyhow::Result<()> {
             e.baseline_direction_deg
         );
     }
+    seed_spread(&input, &truth)?;
     for r in [&calibration.relative_paper, &calibration.relative_direct] {
         let as_model = HeadModel {
             left_from_right: r.left_from_right,
@@ -110,6 +111,46 @@ fn run(name: &str, dir: &Path) -> anyhow::Result<()> {
         println!(
             "| relative only: {} | {:.4} | {:.4} | – | – | {:.4} |",
             r.method, e.rotation_axis_deg, e.rotation_angle_deg, e.baseline_direction_deg
+        );
+    }
+    Ok(())
+}
+
+/// RANSAC seeds of the spread run (the default seed is the first).
+const SEEDS: usize = 5;
+
+/// The default calibration again with other RANSAC seeds: how far the figures move when only the
+/// random samples change (median and worst over the seeds, per metric).
+fn seed_spread(input: &CalibrationInput, truth: &HeadModel) -> anyhow::Result<()> {
+    let mut rows: Vec<[f64; 4]> = Vec::new();
+    for k in 0..SEEDS as u64 {
+        let mut config = CalibrationConfig::default();
+        config.ransac.seed += 1000 * k;
+        let c = calibrate(input, &config, &|_| {})?;
+        let e = compare(&c.joint, truth);
+        rows.push([
+            e.rotation_axis_deg,
+            e.rotation_angle_deg,
+            e.tilt_axis_deg,
+            e.pan_axis_deg,
+        ]);
+    }
+    let stat = |m: usize, worst: bool| {
+        let mut v: Vec<f64> = rows.iter().map(|r| r[m]).collect();
+        v.sort_by(f64::total_cmp);
+        if worst {
+            v[v.len() - 1]
+        } else {
+            v[v.len() / 2]
+        }
+    };
+    for (label, worst) in [("median", false), ("worst", true)] {
+        println!(
+            "| ours, joint (default), {label} of {SEEDS} RANSAC seeds | {:.4} | {:.4} | {:.4} | {:.4} | – |",
+            stat(0, worst),
+            stat(1, worst),
+            stat(2, worst),
+            stat(3, worst)
         );
     }
     Ok(())
@@ -142,6 +183,20 @@ fn encoder_check(
         let Some((pan, tilt)) = true_of(&pair.id) else {
             continue;
         };
+        if std::env::var_os("CALIB_BENCH_VIEWS").is_some() {
+            println!(
+                "view {} ring {} segment {}: pan {:+.4}° corrected by {:+.4}° (truth {:+.4}°), tilt {:+.4}° by {:+.4}° (truth {:+.4}°)",
+                pair.id,
+                pair.ring,
+                pair.segment,
+                pair.pan.to_degrees(),
+                (corrected.0 - pair.pan).to_degrees(),
+                (pan - pair.pan).to_degrees(),
+                pair.tilt.to_degrees(),
+                (corrected.1 - pair.tilt).to_degrees(),
+                (tilt - pair.tilt).to_degrees()
+            );
+        }
         before += (pair.pan - pan).powi(2) + (pair.tilt - tilt).powi(2);
         after += (corrected.0 - pan).powi(2) + (corrected.1 - tilt).powi(2);
         n += 2;

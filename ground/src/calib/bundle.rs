@@ -77,7 +77,10 @@ pub struct BundleConfig {
     /// Estimate a correction of each view's pan and tilt readings (else the readings are taken
     /// as exact).
     pub refine_encoders: bool,
-    /// Standard deviation of an encoder reading, radians: the prior on its correction.
+    /// Standard deviation of an encoder reading, radians: the prior on its correction. The
+    /// default, 0.003°, is about one count of a 17-bit encoder (0.0027°); a weaker prior (0.01°)
+    /// lets weakly linked views of the rocky survey drift by tenths of a degree and the tilt axis
+    /// with them (BENCHMARKS.md, issue 5).
     pub encoder_sigma_rad: f64,
     /// Standard deviation of a feature position, pixels: weighs the prior against the images.
     pub pixel_sigma_px: f64,
@@ -90,7 +93,7 @@ impl Default for BundleConfig {
             max_iterations: 30,
             refine_relative: true,
             refine_encoders: true,
-            encoder_sigma_rad: 0.01_f64.to_radians(),
+            encoder_sigma_rad: 0.003_f64.to_radians(),
             pixel_sigma_px: 0.2,
         }
     }

@@ -19,8 +19,16 @@ pub struct HarrisConfig {
     pub cell_px: usize,
     /// Corners kept per grid cell.
     pub per_cell: usize,
-    /// A corner's response must exceed this fraction of the image's strongest response.
+    /// A corner's response must exceed this fraction of the image's reference response: its
+    /// strongest response, but at most `reference_cap` times the `reference_quantile` of the
+    /// response over the image, so one sharp shadow edge does not silence the fine texture of
+    /// the rest of the image (on the rocky survey a rock's shadow made the strongest response
+    /// 4,000 times the 99.9th percentile and left 35 corners in an image of fine regolith).
     pub relative_threshold: f32,
+    /// Quantile of the response the reference is capped against, 0…1.
+    pub reference_quantile: f32,
+    /// Largest ratio of the reference to that quantile.
+    pub reference_cap: f32,
     /// Distance from the image border inside which no corner is reported, pixels (leave room
     /// for the correlation window).
     pub border_px: usize,
@@ -34,6 +42,8 @@ impl Default for HarrisConfig {
             cell_px: 32,
             per_cell: 4,
             relative_threshold: 1e-4,
+            reference_quantile: 0.999,
+            reference_cap: 30.0,
             border_px: 10,
         }
     }
@@ -65,10 +75,12 @@ pub fn detect_corners(
     }
     let response = harris_response(pixels, width, height, config);
     let max_response = response.par_iter().cloned().reduce(|| 0.0, f32::max);
-    if max_response <= 0.0 {
+    let reference = max_response
+        .min(config.reference_cap * response_quantile(&response, config.reference_quantile));
+    if reference <= 0.0 {
         return Vec::new();
     }
-    let threshold = config.relative_threshold * max_response;
+    let threshold = config.relative_threshold * reference;
 
     // Local maxima per row, in parallel.
     let maxima: Vec<(usize, usize, f32)> = (border..height - border)
@@ -125,6 +137,20 @@ pub fn detect_corners(
         .collect();
     corners.sort_by(|a, b| a.v.total_cmp(&b.v).then(a.u.total_cmp(&b.u)));
     corners
+}
+
+/// Every this many-th response sample enters the reference quantile (a 1024² image gives 65,536).
+const QUANTILE_STRIDE: usize = 16;
+
+/// The `q` quantile of a subsample of the response (0 for an empty one).
+fn response_quantile(response: &[f32], q: f32) -> f32 {
+    let mut sample: Vec<f32> = response.iter().step_by(QUANTILE_STRIDE).copied().collect();
+    if sample.is_empty() {
+        return 0.0;
+    }
+    let at = ((sample.len() - 1) as f32 * q.clamp(0.0, 1.0)).round() as usize;
+    let (_, value, _) = sample.select_nth_unstable_by(at, f32::total_cmp);
+    *value
 }
 
 /// Rows of the response computed together by one task: each band recomputes `2 × radius` rows
