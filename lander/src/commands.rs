@@ -145,7 +145,9 @@ impl Lander<'_> {
                             tether_payout_m: self.last_tether.payout_m,
                         }));
                 }
-                self.finish_activity();
+                self.finish_activity(protocol::ActivityOutcome::Stopped(
+                    protocol::StopReason::Aborted,
+                ));
                 Ok(())
             }
             Telecommand::SetLimits(limits) => {

@@ -26,6 +26,10 @@ pub const DEFAULT_ACK_TIMEOUT: Duration = Duration::from_secs(30);
 pub const DEFAULT_MAX_ANNOUNCEMENTS: u8 = 5;
 /// Default image rows compressed per poll.
 pub const DEFAULT_ROWS_PER_POLL: usize = 32;
+/// Default time after an activity ended within which a copy of its command (the ground sending
+/// it again because the acknowledgement was lost) is recognised and not executed again. Longer
+/// than the ground's retry interval; shorter than a deliberate repeat of the same command.
+pub const DEFAULT_DUPLICATE_WINDOW: Duration = Duration::from_secs(120);
 /// Default radius of the site within which path poses and predicted rover positions must lie,
 /// metres: the survey's 20 m from the cameras plus a margin for a rover near its edge.
 pub const DEFAULT_SITE_RADIUS_M: f32 = 25.0;
@@ -75,6 +79,8 @@ pub struct LanderConfig {
     pub ack_timeout: Duration,
     /// Announcements of an image before giving up on it.
     pub max_announcements: u8,
+    /// How long after an activity ended a copy of its command is still recognised as a copy.
+    pub duplicate_window: Duration,
     /// Image rows compressed per poll.
     pub rows_per_poll: usize,
     /// Radius of the site around the lander within which path poses must lie, metres.
@@ -113,6 +119,7 @@ impl LanderConfig {
             drive_timeout: DEFAULT_DRIVE_TIMEOUT,
             ack_timeout: DEFAULT_ACK_TIMEOUT,
             max_announcements: DEFAULT_MAX_ANNOUNCEMENTS,
+            duplicate_window: DEFAULT_DUPLICATE_WINDOW,
             rows_per_poll: DEFAULT_ROWS_PER_POLL,
             site_radius_m: DEFAULT_SITE_RADIUS_M,
             rover_ground_z_m: 0.0,

@@ -13,11 +13,12 @@ use hal::{
 use heapless::Vec;
 use nalgebra::Point3;
 use protocol::{
-    CommandAck, CommandStatus, DeframeEvent, Deframer, Event, EventCode, EventValue, Housekeeping,
-    MAX_EVENT_VALUES, MTU, MissionTime, Mode, PathProgress, PathState, PlanarPose, PoseFix,
-    Severity, StopReason, TelecommandVerifier,
+    ActivityOutcome, CommandAck, CommandStatus, DeframeEvent, Deframer, Event, EventCode,
+    EventValue, Housekeeping, MAX_EVENT_VALUES, MTU, MissionTime, Mode, PathProgress, PathState,
+    PlanarPose, PoseFix, Severity, StopReason, TelecommandVerifier,
 };
 
+use crate::activity_log::{ActivityCommand, ActivityLog, CommandId, Duplicate, completed};
 use crate::config::{LanderConfig, RX_BYTES_PER_POLL};
 use crate::downlink::{Downlink, DownlinkNotice};
 use crate::localise::{Device, HardwareFault, Localisation, LocaliseError, LocaliseOutcome};
@@ -75,6 +76,9 @@ pub struct Lander<'s> {
     pub(crate) last_tether: TetherReading,
     last_fix: Option<RoverFix>,
     safe_reason: Option<HardwareFault>,
+    activities: ActivityLog,
+    /// Time of the current poll.
+    clock: Instant,
 }
 
 impl<'s> Lander<'s> {
@@ -103,6 +107,8 @@ impl<'s> Lander<'s> {
             last_tether: TetherReading::default(),
             last_fix: None,
             safe_reason: None,
+            activities: ActivityLog::new(),
+            clock: now,
         };
         lander.event(Severity::Info, EventCode::Boot, &[]);
         lander
@@ -162,6 +168,7 @@ impl<'s> Lander<'s> {
         M: MassMemory,
         N: Link,
     {
+        self.clock = self.clock.max(now);
         self.receive(hw, now);
         self.step_activity(hw, now);
         self.housekeeping(hw, now);
@@ -245,10 +252,35 @@ impl<'s> Lander<'s> {
         M: MassMemory,
         N: Link,
     {
+        let mut then_completed = None;
         let (sequence_count, counter, status) =
             match protocol::parse_telecommand(bytes, &mut self.verifier) {
                 Ok((header, command)) => {
-                    let status = match self.execute(command, hw, now) {
+                    let id = CommandId {
+                        sequence_count: header.primary.sequence_count,
+                        counter: header.counter,
+                    };
+                    let activity = ActivityCommand::of(&command, telecommand_payload(bytes));
+                    let window = self.config.duplicate_window;
+                    let duplicate = match &activity {
+                        Some(a) => self.activities.check(a, id, now, window),
+                        None => Duplicate::No,
+                    };
+                    let status = match duplicate {
+                        // A copy sent again because its acknowledgement was lost: accepted
+                        // again, not executed again.
+                        Duplicate::OfRunning => Ok(()),
+                        Duplicate::OfEnded => {
+                            then_completed = Some(completed(id));
+                            Ok(())
+                        }
+                        Duplicate::No => self.execute(command, hw, now).inspect(|()| {
+                            if let Some(a) = activity {
+                                self.activities.begin(a, id);
+                            }
+                        }),
+                    };
+                    let status = match status {
                         Ok(()) => CommandStatus::Accepted,
                         Err(reason) => CommandStatus::Rejected(reason),
                     };
@@ -278,6 +310,9 @@ impl<'s> Lander<'s> {
             counter,
             status,
         }));
+        if let Some(ack) = then_completed {
+            self.outbox.push(Queued::Ack(ack));
+        }
     }
 
     fn step_activity<P, C, L, D, T, M, N>(
@@ -328,14 +363,14 @@ impl<'s> Lander<'s> {
                     LocaliseOutcome::Busy => {}
                     LocaliseOutcome::Fixed(fix, _) => {
                         self.report_fix(&fix);
-                        self.finish_activity();
+                        self.finish_activity(ActivityOutcome::Completed);
                     }
                     LocaliseOutcome::Failed(error) => {
                         if let Some(fault) = hardware_of(error) {
                             self.enter_safe(hw, fault);
                         } else {
                             self.fix_lost(error);
-                            self.finish_activity();
+                            self.finish_activity(ActivityOutcome::Failed);
                         }
                     }
                 }
@@ -431,7 +466,7 @@ impl<'s> Lander<'s> {
                     EventCode::SurveyCompleted,
                     &[EventValue::U32(plan_id)],
                 );
-                self.finish_activity();
+                self.finish_activity(ActivityOutcome::Completed);
             }
             SurveyOutcome::Failed(SurveyError::SettleTimeout) => {
                 let fault = HardwareFault {
@@ -450,7 +485,7 @@ impl<'s> Lander<'s> {
                     code,
                     &[EventValue::U32(plan_id), EventValue::U32(error as u32)],
                 );
-                self.finish_activity();
+                self.finish_activity(ActivityOutcome::Failed);
             }
             SurveyOutcome::Fault(fault) => self.enter_safe(hw, fault),
         }
@@ -490,7 +525,7 @@ impl<'s> Lander<'s> {
                     EventCode::PathCompleted,
                     &[EventValue::U32(u32::from(progress.path_id))],
                 );
-                self.finish_activity();
+                self.finish_activity(ActivityOutcome::Completed);
             }
             PathRequest::Stop(reason) => {
                 let _ = hw.drive.stop();
@@ -505,6 +540,7 @@ impl<'s> Lander<'s> {
                         EventValue::F32(progress.deviation_m),
                     ],
                 );
+                self.end_activity(ActivityOutcome::Stopped(reason));
                 self.activity = Activity::None;
                 self.set_mode(Mode::Safe);
             }
@@ -562,6 +598,7 @@ impl<'s> Lander<'s> {
             frames_dropped: self.deframer.stats().dropped(),
             packets_sent: self.outbox.packets_sent,
             last_command_counter: self.verifier.last_accepted().unwrap_or(0),
+            last_activity: self.activities.report(),
         };
         self.outbox.push(Queued::Housekeeping(sample));
     }
@@ -607,6 +644,7 @@ impl<'s> Lander<'s> {
             ],
         );
         self.safe_reason = Some(fault);
+        self.end_activity(ActivityOutcome::Stopped(StopReason::HardwareFault));
         self.activity = Activity::None;
         self.set_mode(Mode::Safe);
     }
@@ -630,9 +668,18 @@ impl<'s> Lander<'s> {
         let _ = hw.leds.all_off();
     }
 
-    pub(crate) fn finish_activity(&mut self) {
+    /// Ends the running activity with `outcome` and returns to idle.
+    pub(crate) fn finish_activity(&mut self, outcome: ActivityOutcome) {
+        self.end_activity(outcome);
         self.activity = Activity::None;
         self.set_mode(Mode::Idle);
+    }
+
+    /// Records how the running activity's command ended and acknowledges its completion.
+    fn end_activity(&mut self, outcome: ActivityOutcome) {
+        let outbox = &mut self.outbox;
+        self.activities
+            .end(outcome, self.clock, |ack| outbox.push(Queued::Ack(ack)));
     }
 
     pub(crate) fn set_mode(&mut self, mode: Mode) {
@@ -722,6 +769,15 @@ impl<'s> Lander<'s> {
             &[EventValue::U32(image_id)],
         );
     }
+}
+
+/// The payload bytes of an authenticated telecommand packet (between its secondary header and
+/// its tag); empty if the packet is shorter than its overhead.
+fn telecommand_payload(packet: &[u8]) -> &[u8] {
+    use protocol::packet::{CRC_LEN, TC_OVERHEAD};
+    let start = TC_OVERHEAD - protocol::TAG_LEN - CRC_LEN;
+    let end = packet.len().saturating_sub(protocol::TAG_LEN + CRC_LEN);
+    packet.get(start..end).unwrap_or_default()
 }
 
 /// Mean LED height above the rover's ground point: what the head aims at.

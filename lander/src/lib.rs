@@ -10,6 +10,7 @@
     deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
 )]
 
+pub mod activity_log;
 mod commands;
 pub mod config;
 pub mod downlink;

@@ -32,6 +32,7 @@ fn housekeeping() -> Telemetry {
         frames_dropped: 1,
         packets_sent: 1234,
         last_command_counter: 41,
+        last_activity: None,
     })
 }
 

@@ -71,9 +71,9 @@ pub use telecommand::{
     SurveyPosition, Telecommand,
 };
 pub use telemetry::{
-    CodecId, CommandAck, CommandStatus, Event, EventCode, EventValue, Housekeeping, ImageChunk,
-    ImageManifest, MAX_EVENT_VALUES, Mode, PathProgress, PathState, PoseFix, RejectReason,
-    Severity, StopReason, Telemetry,
+    ActivityKind, ActivityOutcome, ActivityReport, CodecId, CommandAck, CommandStatus, Event,
+    EventCode, EventValue, Housekeeping, ImageChunk, ImageManifest, MAX_EVENT_VALUES, Mode,
+    PathProgress, PathState, PoseFix, RejectReason, Severity, StopReason, Telemetry,
 };
 pub use values::{
     Calibration, Camera, CameraIntrinsics, CameraSelection, MissionTime, PanTilt, PlanarPose,

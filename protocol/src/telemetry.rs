@@ -60,6 +60,54 @@ pub struct Housekeeping {
     pub packets_sent: u32,
     /// Last accepted anti-replay counter (0 before the first).
     pub last_command_counter: u32,
+    /// The last activity that ended (`None` before the first): repeated in every sample, so the
+    /// ground learns how a survey, capture, localisation or path ended even when the one event
+    /// and the [`CommandStatus::Completed`] acknowledgement that said so were lost on the link.
+    pub last_activity: Option<ActivityReport>,
+}
+
+/// What kind of activity a telecommand started.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[non_exhaustive]
+pub enum ActivityKind {
+    /// A survey plan (`SurveyPlan`).
+    Survey,
+    /// A single capture (`CaptureAt`).
+    Capture,
+    /// A rover localisation (`LocaliseRover`).
+    Localise,
+    /// A path execution (`ExecutePath`).
+    Path,
+}
+
+/// How an activity ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[non_exhaustive]
+pub enum ActivityOutcome {
+    /// It did everything it was asked (every image stored, a fix sent, the goal reached).
+    Completed,
+    /// It gave up without a fault: a capture failed or memory filled (survey, capture), or no
+    /// fix was found (localisation). The lander is idle again.
+    Failed,
+    /// It was stopped: by an abort ([`StopReason::Aborted`]), by a path limit, or by a hardware
+    /// fault ([`StopReason::HardwareFault`], the lander is in safe mode).
+    Stopped(StopReason),
+}
+
+/// The end of one activity, as repeated in [`Housekeeping::last_activity`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub struct ActivityReport {
+    /// What kind of activity.
+    pub kind: ActivityKind,
+    /// The survey's plan id or the path's id (0 for a capture or a localisation).
+    pub id: u16,
+    /// Anti-replay counter of the telecommand that started it (the counter its
+    /// [`CommandAck`] carried).
+    pub counter: u32,
+    /// How it ended.
+    pub outcome: ActivityOutcome,
+    /// Activities ended since boot, this one included: tells a new report from a repeat.
+    pub sequence: u32,
 }
 
 /// Event severity (F Prime style).
@@ -210,7 +258,9 @@ impl From<crate::Error> for RejectReason {
 pub enum CommandStatus {
     /// Accepted and started (or, for instantaneous commands, done).
     Accepted,
-    /// A long command (survey, path) finished.
+    /// A long command (survey, capture, localisation, path) ended, however it ended: sent once,
+    /// with the starting command's counter and sequence count, when the activity stops. How it
+    /// ended is in [`Housekeeping::last_activity`], which is repeated.
     Completed,
     /// Rejected; not executed.
     Rejected(RejectReason),

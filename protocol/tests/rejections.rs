@@ -162,7 +162,10 @@ fn rejects_header_faults_each_with_its_error() {
         (|p| p[0] &= !0x08, Error::MissingSecondaryHeader),
         (|p| p[2] &= 0x3F, Error::SegmentedPacket(0)),
         (|p| p[1] = 0x77, Error::UnknownApid(0x277)),
-        (|p| p[6] = 2, Error::UnknownProtocolVersion(2)),
+        (
+            |p| p[6] = PROTOCOL_VERSION + 1,
+            Error::UnknownProtocolVersion(PROTOCOL_VERSION + 1),
+        ),
     ];
     for (edit, expected) in cases {
         let mut p = good.clone();
@@ -255,6 +258,7 @@ fn rejects_payload_faults_each_with_its_error() {
         frames_dropped: 0,
         packets_sent: 0,
         last_command_counter: 0,
+        last_activity: None,
     }));
     p[16] = 50;
     reseal(&mut p, false);

@@ -27,6 +27,37 @@ fn transform() -> impl Strategy<Value = RigidTransform> {
     })
 }
 
+fn activity_report() -> impl Strategy<Value = Option<ActivityReport>> {
+    let kinds = [
+        ActivityKind::Survey,
+        ActivityKind::Capture,
+        ActivityKind::Localise,
+        ActivityKind::Path,
+    ];
+    let outcomes = [
+        ActivityOutcome::Completed,
+        ActivityOutcome::Failed,
+        ActivityOutcome::Stopped(StopReason::Aborted),
+        ActivityOutcome::Stopped(StopReason::HardwareFault),
+    ];
+    proptest::option::of(
+        (
+            0usize..4,
+            any::<u16>(),
+            any::<u32>(),
+            0usize..4,
+            any::<u32>(),
+        )
+            .prop_map(move |(k, id, counter, o, sequence)| ActivityReport {
+                kind: kinds[k],
+                id,
+                counter,
+                outcome: outcomes[o],
+                sequence,
+            }),
+    )
+}
+
 fn bounded<T: core::fmt::Debug, const N: usize>(
     element: impl Strategy<Value = T>,
 ) -> impl Strategy<Value = heapless::Vec<T, N>> {
@@ -155,9 +186,10 @@ fn telemetry() -> impl Strategy<Value = Telemetry> {
             pan_tilt(),
             real(),
             real(),
-            any::<(u32, u16, u32, u32, u32, u32, u32)>()
+            any::<(u32, u16, u32, u32, u32, u32, u32)>(),
+            activity_report(),
         )
-            .prop_map(move |(m, encoder, payout, tension, n)| {
+            .prop_map(move |(m, encoder, payout, tension, n, last_activity)| {
                 Telemetry::Housekeeping(Housekeeping {
                     mode: modes[m],
                     encoder,
@@ -170,6 +202,7 @@ fn telemetry() -> impl Strategy<Value = Telemetry> {
                     frames_dropped: n.4,
                     packets_sent: n.5,
                     last_command_counter: n.6,
+                    last_activity,
                 })
             }),
         (0usize..4, bounded(event_value)).prop_map(|(s, values)| Telemetry::Event(Event {

@@ -185,6 +185,13 @@ pub fn sample_telemetry() -> Vec<(&'static str, Telemetry)> {
                 frames_dropped: 1,
                 packets_sent: 1234,
                 last_command_counter: 41,
+                last_activity: Some(ActivityReport {
+                    kind: ActivityKind::Survey,
+                    id: 7,
+                    counter: 38,
+                    outcome: ActivityOutcome::Completed,
+                    sequence: 3,
+                }),
             }),
         ),
         (
@@ -324,6 +331,13 @@ pub fn largest_telemetry() -> Vec<Telemetry> {
             frames_dropped: u32::MAX,
             packets_sent: u32::MAX,
             last_command_counter: u32::MAX,
+            last_activity: Some(ActivityReport {
+                kind: ActivityKind::Path,
+                id: u16::MAX,
+                counter: u32::MAX,
+                outcome: ActivityOutcome::Stopped(StopReason::HardwareFault),
+                sequence: u32::MAX,
+            }),
         }),
         Telemetry::Event(Event {
             severity: Severity::Critical,
