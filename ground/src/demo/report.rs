@@ -5,7 +5,26 @@ use std::path::Path;
 
 use serde::Serialize;
 
+use super::dem_check::DemBandRecord;
+use super::traverse::TraverseRecord;
 use crate::daemon::LinkStats;
+
+/// The DEM built from the downlinked survey with the downlinked images' calibration.
+#[derive(Clone, Debug, Serialize)]
+pub struct DemRecord {
+    /// Cell side, metres.
+    pub cell_m: f64,
+    /// Columns.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// Filled share of all cells.
+    pub filled_share: f64,
+    /// Figures against the simulator's true terrain per range band.
+    pub bands: Vec<DemBandRecord>,
+    /// Product files written (relative to the output directory).
+    pub products: Vec<String>,
+}
 
 /// One stage of the mission as it ran.
 #[derive(Clone, Debug, Serialize)]
@@ -85,12 +104,16 @@ pub struct DemoReport {
     pub images_byte_identical: bool,
     /// The stages, in order.
     pub stages: Vec<StageRecord>,
-    /// Stages of the paper's mission that this build does not run, and why.
+    /// Stages of the mission that did not run this time, and why (empty when all ran).
     pub stages_not_run: Vec<(String, String)>,
     /// Errors of the joint calibration against the truth.
     pub calibration_joint: Option<CalibrationErrorRecord>,
     /// Errors of the paper's calibration method against the truth.
     pub calibration_paper: Option<CalibrationErrorRecord>,
+    /// The DEM and its figures against the truth.
+    pub dem: Option<DemRecord>,
+    /// The traverse: plan, execution, comparison.
+    pub traverse: Option<TraverseRecord>,
     /// The link.
     pub link: LinkRecord,
     /// Mission (simulated) time, seconds.
@@ -142,7 +165,7 @@ impl DemoReport {
         }
         if !self.stages_not_run.is_empty() {
             line(String::new());
-            line("Not run in this build:".into());
+            line("Not run:".into());
             for (name, why) in &self.stages_not_run {
                 line(format!("- {name}: {why}"));
             }
@@ -225,6 +248,103 @@ impl DemoReport {
             }
             _ => line("Calibration did not run.".into()),
         }
+        self.dem_markdown(&mut line);
+        self.traverse_markdown(&mut line);
         md
+    }
+}
+
+impl DemoReport {
+    fn dem_markdown(&self, line: &mut impl FnMut(String)) {
+        line(String::new());
+        line("## DEM against the simulator's true terrain".into());
+        line(String::new());
+        let Some(d) = &self.dem else {
+            line("The DEM was not built.".into());
+            return;
+        };
+        line(format!(
+            "{} × {} cells of {} m, {:.1} % filled, from the downlinked survey and its own \
+             calibration. Footprint = cells whose true surface point projects into both images of \
+             a pair (one cell in 25 checked; the rover's start footprint left out).",
+            d.width,
+            d.height,
+            d.cell_m,
+            100.0 * d.filled_share
+        ));
+        line(String::new());
+        line(
+            "| range from pan axis | RMSE cm | completeness | median σ cm | cells checked |".into(),
+        );
+        line("|---|---:|---:|---:|---:|".into());
+        for b in &d.bands {
+            line(format!(
+                "| {}–{} m | {:.2} | {:.1} % | {:.2} | {} |",
+                b.from_m,
+                b.to_m,
+                100.0 * b.rmse_m,
+                100.0 * b.completeness,
+                100.0 * b.median_sigma_m,
+                b.footprint_cells
+            ));
+        }
+        line(String::new());
+        line(format!("Products: {}.", d.products.join(", ")));
+    }
+
+    fn traverse_markdown(&self, line: &mut impl FnMut(String)) {
+        line(String::new());
+        line("## Traverse: planned against executed".into());
+        line(String::new());
+        let Some(t) = &self.traverse else {
+            line("The traverse did not run.".into());
+            return;
+        };
+        line(format!(
+            "Start fix ({:.3}, {:.3}) m, {:.1}° (true ({:.3}, {:.3}) m, {:.1}°). Rover taken out \
+             of the DEM: {}.",
+            t.start_fix.x_m,
+            t.start_fix.y_m,
+            t.start_fix.heading_deg,
+            t.start_truth.x_m,
+            t.start_truth.y_m,
+            t.start_truth.heading_deg,
+            t.rover_mask
+                .map_or("no (too few cells around it)".to_string(), |m| format!(
+                    "{} cells set to the ground plane at z = {:.3} m",
+                    m.cells, m.ground_z_m
+                ))
+        ));
+        line(String::new());
+        line("| leg | POR | length m | cost | poses / waypoints | outcome | fixes | deviation max / mean cm (fixes) | (truth) | final error cm (fix / truth) |".into());
+        line("|---|---|---:|---:|---:|---|---:|---:|---:|---:|".into());
+        let cm = |v: Option<f64>| v.map_or("—".to_string(), |v| format!("{:.1}", 100.0 * v));
+        for l in &t.legs {
+            let dev = |d: Option<super::track::Deviation>| {
+                d.map_or("—".to_string(), |d| {
+                    format!("{:.1} / {:.1}", 100.0 * d.max_m, 100.0 * d.mean_m)
+                })
+            };
+            line(format!(
+                "| {} | ({}, {}) | {:.2} | {:.1} | {} / {} | {} | {} | {} | {} | {} / {} |",
+                l.path_id,
+                l.por_m.0,
+                l.por_m.1,
+                l.length_m,
+                l.cost,
+                l.planned_poses,
+                l.waypoints,
+                l.outcome,
+                l.fixes,
+                dev(l.deviation_fixes),
+                dev(l.deviation_truth),
+                cm(l.final_error_fix_m),
+                cm(l.final_error_truth_m)
+            ));
+        }
+        if let Some(why) = &t.stopped {
+            line(String::new());
+            line(format!("The traverse stopped early: {why}."));
+        }
     }
 }

@@ -1,27 +1,43 @@
 //! The demo's orchestration: each stage of the mission in order against the simulated lander,
 //! each logged with tracing and shown with a progress bar, timed in wall and mission time.
 //!
-//! Wired: survey (uplinked plan) → downlink → archive → export survey directory → calibrate →
-//! uplink calibration. The later stages (DEM, plan, path uplink and execution, pose following,
-//! executed-vs-planned comparison) are listed in the report as not run.
+//! Survey (uplinked plan) → downlink → archive → export survey directory → calibrate → uplink
+//! calibration → DEM from the downlinked survey and that calibration → (products and the DEM's
+//! figures against the truth, beside the traverse) → traverse ([`super::traverse`]): start fix,
+//! plan each leg, uplink, execute, follow, compare.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use indicatif::{ProgressBar, ProgressStyle};
 use protocol::{CommandStatus, EventCode, Mode, Telecommand};
 
-use super::report::{CalibrationErrorRecord, DemoReport, LinkRecord, StageRecord};
+use super::dem_check::dem_figures;
+use super::report::{CalibrationErrorRecord, DemRecord, DemoReport, LinkRecord};
 use super::sim_lander::SimLander;
+use super::stages::Stages;
+use super::traverse::TraverseRecord;
 use crate::archive::{Archive, SurveyGeometry, export_survey};
 use crate::calib::pipeline::{CalibrationConfig, CalibrationInput, calibrate};
 use crate::daemon::{LinkSpec, RunningDaemon, StationConfig, StationNotice, write_random_key};
+use crate::dem::{DemParams, build_dem};
+use crate::head::HeadModel as GroundHead;
 use crate::head::{CalibrationFile, HeadModel};
-use crate::mission::{MISSION_FORMAT, MissionFile, SurveyPositionSpec, SurveySpec};
+use crate::mission::{MISSION_FORMAT, MissionFile, PorSpec, SurveyPositionSpec, SurveySpec};
+use crate::products::{ProductOptions, orthophoto_from_survey, write_products};
 use crate::survey::Survey;
 
 /// Longest wall time any one stage may take before the demo gives up on it.
 const STAGE_TIMEOUT: Duration = Duration::from_secs(1200);
+/// DEM cell side, metres (as `ground dem`).
+const DEM_CELL_M: f64 = 0.02;
+/// Half the side of the DEM around the pan axis, metres (the survey reaches 20 m).
+const DEM_HALF_EXTENT_M: f64 = 20.0;
+/// DEM cells this close to the rover's true start are left out of the figures: the rover stood
+/// in the survey and is not part of the true terrain, metres.
+const ROVER_EXCLUSION_M: f64 = 0.6;
+/// The demo's points of reference in S, metres: a few metres out in front of the head, in view
+/// of both cameras and well within the tether, on the default site's open ground.
+const DEMO_PORS_M: [(f64, f64); 2] = [(4.6, -0.4), (5.2, 0.5)];
 
 /// Arguments of `ground demo`.
 #[derive(Clone, Debug, clap::Args)]
@@ -58,6 +74,12 @@ pub enum DemoError {
     /// Calibration failed.
     #[error(transparent)]
     Calibration(#[from] crate::calib::CalibrationError),
+    /// The DEM could not be built.
+    #[error(transparent)]
+    Dem(#[from] crate::dem::DemError),
+    /// A DEM product could not be written.
+    #[error(transparent)]
+    Products(#[from] crate::products::ProductError),
     /// A file could not be written or read.
     #[error("{0}")]
     Files(String),
@@ -71,60 +93,12 @@ pub enum DemoError {
     },
 }
 
-struct Stages {
-    records: Vec<StageRecord>,
-    bar: Option<ProgressBar>,
-    wall: Instant,
-    mission: f64,
-}
-
-impl Stages {
-    fn begin(&mut self, name: &'static str, total: u64, mission_now: f64) -> ProgressBar {
-        tracing::info!(stage = name, "stage started");
-        let bar = if total > 0 {
-            ProgressBar::new(total)
-        } else {
-            ProgressBar::new_spinner()
-        };
-        let style = ProgressStyle::with_template(
-            "{prefix:>12} [{elapsed_precise}] {bar:30} {pos}/{len} {msg}",
-        )
-        .unwrap_or_else(|_| ProgressStyle::default_bar());
-        bar.set_style(style);
-        bar.set_prefix(name);
-        bar.enable_steady_tick(Duration::from_millis(200));
-        self.bar = Some(bar.clone());
-        self.wall = Instant::now();
-        self.mission = mission_now;
-        bar
-    }
-
-    fn end(&mut self, name: &str, mission_now: f64, outcome: String) {
-        if let Some(bar) = self.bar.take() {
-            bar.finish_with_message(outcome.clone());
-        }
-        let record = StageRecord {
-            name: name.to_string(),
-            wall_s: self.wall.elapsed().as_secs_f64(),
-            mission_s: mission_now - self.mission,
-            outcome,
-        };
-        tracing::info!(
-            stage = name,
-            wall_s = record.wall_s,
-            mission_s = record.mission_s,
-            outcome = record.outcome,
-            "stage done"
-        );
-        self.records.push(record);
-    }
-}
-
 fn files(e: impl std::fmt::Display) -> DemoError {
     DemoError::Files(e.to_string())
 }
 
-/// The demo's mission: the scene's survey plan; no PORs are visited in this build.
+/// The demo's mission: the scene's survey plan, the rover where the scene deploys it, and
+/// [`DEMO_PORS_M`].
 fn demo_mission(scene: &sim_hw::Scene, max_pairs: Option<usize>) -> MissionFile {
     let plan = sim_hw::SurveyPlan::from_scene(scene);
     let positions = plan
@@ -148,7 +122,15 @@ fn demo_mission(scene: &sim_hw::Scene, max_pairs: Option<usize>) -> MissionFile 
             plan_id: 1,
             positions,
         },
-        pors: Vec::new(),
+        rover: crate::mission::RoverStartSpec {
+            x_m: scene.rover.start_x_m,
+            y_m: scene.rover.start_y_m,
+            heading_deg: scene.rover.start_heading_deg,
+        },
+        pors: DEMO_PORS_M
+            .iter()
+            .map(|&(x_m, y_m)| PorSpec { x_m, y_m })
+            .collect(),
         limits: Default::default(),
         daemon: crate::mission::DaemonSpec {
             command_timeout_s: 3.0,
@@ -234,12 +216,7 @@ impl DemoArgs {
             key,
             config,
         )?;
-        let mut stages = Stages {
-            records: Vec::new(),
-            bar: None,
-            wall: Instant::now(),
-            mission: 0.0,
-        };
+        let mut stages = Stages::new();
         let now = || lander.view().now_s;
         let pairs = mission.survey.positions.len();
         let images = 2 * pairs;
@@ -269,6 +246,11 @@ impl DemoArgs {
                         seen_surveying |= hk.mode == Mode::Surveying;
                         survey_done |= seen_surveying && hk.mode == Mode::Idle;
                     }
+                    StationNotice::CommandAnswered {
+                        kind: "SurveyPlan",
+                        status: CommandStatus::Completed,
+                        ..
+                    } => survey_done = true,
                     _ => {}
                 }
             }
@@ -360,6 +342,9 @@ impl DemoArgs {
         stages.end("calibrate", now(), cal_outcome);
 
         // The calibration goes up for the lander's LED localisation.
+        let mut not_run: Vec<(String, String)> = Vec::new();
+        let mut dem_record = None;
+        let mut traverse: Option<TraverseRecord> = None;
         if let Some(model) = &estimate {
             stages.begin("uplink-calibration", 0, now());
             let answer = daemon.command(Telecommand::SetCalibration(uplink_calibration(model)))?;
@@ -368,6 +353,122 @@ impl DemoArgs {
                 now(),
                 format!("lander answered {answer:?}"),
             );
+            if answer != Some(CommandStatus::Accepted) {
+                not_run.push(("traverse".into(), format!("calibration uplink: {answer:?}")));
+            }
+            // The DEM from the downlinked survey with the calibration as written and uplinked.
+            stages.begin("dem", survey.pairs().len() as u64, now());
+            let model = GroundHead::load(&out.join("calibration.json")).map_err(files)?;
+            let params = DemParams::around_head(DEM_HALF_EXTENT_M, DEM_CELL_M)?;
+            let result = build_dem(&survey, &model, &params)?;
+            let filled = result
+                .dem
+                .heights()
+                .iter()
+                .filter(|h| h.is_finite())
+                .count();
+            let filled_share = filled as f64 / result.dem.heights().len().max(1) as f64;
+            stages.end(
+                "dem",
+                now(),
+                format!(
+                    "{} × {} cells of {DEM_CELL_M} m from {} pairs, {:.1} % filled",
+                    params.grid.width,
+                    params.grid.height,
+                    result.pairs.len(),
+                    100.0 * filled_share
+                ),
+            );
+            // Products and the figures against the truth run beside the traverse.
+            let products_dir = out.join("products");
+            std::fs::create_dir_all(&products_dir).map_err(files)?;
+            let truth_model = truth_file.to_model().map_err(files)?;
+            let rover0 = lander
+                .true_track()
+                .first()
+                .map(|s| (s.pose.x, s.pose.y))
+                .unwrap_or((f64::NAN, f64::NAN));
+            let terrain = lander.true_terrain();
+            let calibrated = answer == Some(CommandStatus::Accepted);
+            let (products, traversed) = std::thread::scope(|scope| {
+                let products = scope.spawn(|| {
+                    let t0 = Instant::now();
+                    let ortho = orthophoto_from_survey(&result.dem, &survey, &model)?;
+                    let paths = write_products(
+                        &products_dir,
+                        &result.dem,
+                        &ortho,
+                        &ProductOptions::default(),
+                    )?;
+                    let true_height = |x: f64, y: f64| {
+                        if terrain.contains(x, y) {
+                            terrain.height(x, y)
+                        } else {
+                            f64::NAN
+                        }
+                    };
+                    let near_rover =
+                        |x: f64, y: f64| (x - rover0.0).hypot(y - rover0.1) < ROVER_EXCLUSION_M;
+                    let bands = dem_figures(
+                        &result.dem,
+                        &survey,
+                        &truth_model,
+                        &true_height,
+                        &near_rover,
+                    );
+                    Ok::<_, DemoError>((paths, bands, t0.elapsed().as_secs_f64()))
+                });
+                let traversed = if calibrated {
+                    Some(super::traverse::run(
+                        &mut daemon,
+                        &lander,
+                        mission,
+                        &result.dem,
+                        &products_dir,
+                        &mut stages,
+                    ))
+                } else {
+                    None
+                };
+                let products = products
+                    .join()
+                    .unwrap_or_else(|_| Err(files("the products thread panicked")));
+                (products, traversed)
+            });
+            let (paths, bands, products_wall) = products?;
+            let relative =
+                |p: &std::path::Path| p.strip_prefix(out).unwrap_or(p).display().to_string();
+            let mut written = vec![
+                relative(&paths.dem),
+                relative(&paths.hillshade),
+                relative(&paths.ortho),
+            ];
+            written.extend(paths.sigma.as_deref().map(relative));
+            written.extend(paths.mesh.as_deref().map(relative));
+            stages.record_overlapped(
+                "products+dem-check",
+                products_wall,
+                format!(
+                    "{} written; RMSE {} (beside the traverse)",
+                    written.join(", "),
+                    bands
+                        .iter()
+                        .map(|b| format!("{:.2} cm at {}–{} m", 100.0 * b.rmse_m, b.from_m, b.to_m))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+            );
+            dem_record = Some(DemRecord {
+                cell_m: DEM_CELL_M,
+                width: params.grid.width,
+                height: params.grid.height,
+                filled_share,
+                bands,
+                products: written,
+            });
+            traverse = traversed.transpose()?;
+        } else {
+            not_run.push(("DEM and traverse".into(), "calibration failed".into()));
         }
 
         let snapshot = daemon.snapshot()?;
@@ -377,13 +478,6 @@ impl DemoArgs {
         let useful = snapshot.stats.image_payload_bytes + snapshot.stats.telemetry_payload_bytes;
         let sent = view.downlink_sent_bytes.max(1);
         let useful_share = useful as f64 / sent as f64;
-        let not_run = [
-            ("DEM", "no DEM stage (ground::dem) in this build"),
-            ("plan", "needs the DEM"),
-            ("uplink path + execute", "needs a planned path"),
-            ("follow pose telemetry", "needs path execution"),
-            ("compare executed vs planned", "needs path execution"),
-        ];
         Ok(DemoReport {
             image_size: self.image_size,
             pairs,
@@ -392,10 +486,9 @@ impl DemoArgs {
             raw_bytes: 2 * u64::from(self.image_size) * u64::from(self.image_size) * images as u64,
             images_byte_identical: identical,
             stages: stages.records,
-            stages_not_run: not_run
-                .iter()
-                .map(|(a, b)| (a.to_string(), b.to_string()))
-                .collect(),
+            stages_not_run: not_run,
+            dem: dem_record,
+            traverse,
             calibration_joint: joint,
             calibration_paper: paper,
             link: LinkRecord {

@@ -21,12 +21,18 @@ use lander::{Lander, LanderConfig};
 use protocol::{AuthKey, Mode};
 use sim_hw::hardware::{SimControl, SimCore, SimHardware};
 use sim_hw::relay::{LinkSide, TcpLinkEnd};
-use sim_hw::{Scene, World};
+use sim_hw::{Heightfield, RoverPose, Scene, World};
 
 /// Simulated time per step of the loop, seconds.
 const STEP_S: f64 = 0.01;
 /// Highest image id the harness watches for in mass memory.
 const MAX_WATCHED_IMAGE_ID: u32 = 4096;
+/// The true rover track gets a new sample when the rover moved this far, metres.
+const TRACK_STEP_M: f64 = 0.005;
+/// ... or turned this far, radians.
+const TRACK_TURN_RAD: f64 = 0.01;
+/// Most samples of the true rover track kept (a 25 m tether at 5 mm per sample is 5000).
+const MAX_TRACK_SAMPLES: usize = 20_000;
 
 /// A fault or change applied to the simulated world at the next step.
 pub type WorldChange = Box<dyn FnOnce(&mut SimCore) + Send>;
@@ -62,7 +68,18 @@ pub struct SimLander {
     view: Arc<Mutex<LanderView>>,
     stored: Arc<Mutex<BTreeMap<u32, Vec<u8>>>>,
     truth: serde_json::Value,
+    terrain: Heightfield,
+    track: Arc<Mutex<Vec<TrackSample>>>,
     thread: Option<std::thread::JoinHandle<()>>,
+}
+
+/// One sample of the rover's true pose (sim-hw's ground truth, not what the lander measured).
+#[derive(Clone, Copy, Debug)]
+pub struct TrackSample {
+    /// Simulated time, seconds.
+    pub time_s: f64,
+    /// The true pose in S.
+    pub pose: RoverPose,
 }
 
 /// Why the simulated lander could not start.
@@ -84,6 +101,7 @@ impl SimLander {
     pub fn start(scene: &Scene, key: AuthKey, speedup: f64) -> Result<Self, SimLanderError> {
         let world = World::new(scene)?;
         let truth = world.head.calibration_json();
+        let terrain = world.terrain.clone();
         let listener = TcpListener::bind("127.0.0.1:0").map_err(SimLanderError::Listen)?;
         listener
             .set_nonblocking(true)
@@ -96,15 +114,18 @@ impl SimLander {
         let (changes, change_rx) = mpsc::channel();
         let view = Arc::new(Mutex::new(LanderView::default()));
         let stored = Arc::new(Mutex::new(BTreeMap::new()));
+        let track = Arc::new(Mutex::new(Vec::new()));
         let thread = {
-            let (stop, view, stored) = (stop.clone(), view.clone(), stored.clone());
+            let watch = Watch {
+                stop: stop.clone(),
+                changes: change_rx,
+                view: view.clone(),
+                stored: stored.clone(),
+                track: track.clone(),
+            };
             std::thread::Builder::new()
                 .name("sim-lander".into())
-                .spawn(move || {
-                    run(
-                        world, config, pixels, listener, speedup, stop, change_rx, view, stored,
-                    )
-                })
+                .spawn(move || run(world, config, pixels, listener, speedup, watch))
                 .map_err(SimLanderError::Listen)?
         };
         Ok(Self {
@@ -114,6 +135,8 @@ impl SimLander {
             view,
             stored,
             truth,
+            terrain,
+            track,
             thread: Some(thread),
         })
     }
@@ -121,6 +144,17 @@ impl SimLander {
     /// The true head calibration (`robust-calibration/1` fields), to judge the ground's estimate.
     pub fn truth_calibration(&self) -> &serde_json::Value {
         &self.truth
+    }
+
+    /// The true terrain (sim-hw's heightfield, without the rover), to judge the ground's DEM.
+    pub fn true_terrain(&self) -> &Heightfield {
+        &self.terrain
+    }
+
+    /// The rover's true track so far: a sample whenever it moved [`TRACK_STEP_M`] or turned
+    /// [`TRACK_TURN_RAD`], the first at the start.
+    pub fn true_track(&self) -> Vec<TrackSample> {
+        self.track.lock().map(|t| t.clone()).unwrap_or_default()
     }
 
     /// The address the ground daemon connects to (`tcp://ADDR`).
@@ -161,18 +195,30 @@ impl Drop for SimLander {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
+/// What the simulation thread shares with the harness.
+struct Watch {
+    stop: Arc<AtomicBool>,
+    changes: mpsc::Receiver<WorldChange>,
+    view: Arc<Mutex<LanderView>>,
+    stored: Arc<Mutex<BTreeMap<u32, Vec<u8>>>>,
+    track: Arc<Mutex<Vec<TrackSample>>>,
+}
+
 fn run(
     world: World,
     config: LanderConfig,
     pixels: usize,
     listener: TcpListener,
     speedup: f64,
-    stop: Arc<AtomicBool>,
-    changes: mpsc::Receiver<WorldChange>,
-    view: Arc<Mutex<LanderView>>,
-    stored: Arc<Mutex<BTreeMap<u32, Vec<u8>>>>,
+    watch: Watch,
 ) {
+    let Watch {
+        stop,
+        changes,
+        view,
+        stored,
+        track,
+    } = watch;
     let (mut hal, _clock, control) = SimHardware::from_world(world);
     let mut scratch = vec![0u16; pixels];
     let mut lander = Lander::new(config, &mut scratch, control.now());
@@ -187,12 +233,16 @@ fn run(
         lander.poll(&mut hal, control.now());
         pump_ground(&listener, &mut ground, &control);
         watch_memory(&mut hal.memory, &mut lengths, &stored);
+        watch_rover(&control, &track);
         if step.is_multiple_of(50) {
             publish(&view, &lander, &control);
         }
         step += 1;
         control.advance(STEP_S);
-        // Hold simulated time to at most `speedup` × the wall clock.
+        // Hold simulated time to at most `speedup` × the wall clock (uncapped when not finite).
+        if !speedup.is_finite() {
+            continue;
+        }
         let ahead = control.now().as_secs_f64() / speedup - started.elapsed().as_secs_f64();
         if ahead > 0.0 {
             std::thread::sleep(Duration::from_secs_f64(ahead.min(0.05)));
@@ -257,6 +307,26 @@ fn watch_memory(
                 s.insert(id, bytes);
             }
         }
+    }
+}
+
+fn watch_rover(control: &SimControl, track: &Mutex<Vec<TrackSample>>) {
+    let Some(pose) = control.with(|core| core.world.rover.as_ref().map(|r| r.pose())) else {
+        return;
+    };
+    let Ok(mut t) = track.lock() else {
+        return;
+    };
+    let moved = t.last().is_none_or(|last| {
+        let p = &last.pose;
+        (pose.x - p.x).hypot(pose.y - p.y) >= TRACK_STEP_M
+            || (pose.heading - p.heading).abs() >= TRACK_TURN_RAD
+    });
+    if moved && t.len() < MAX_TRACK_SAMPLES {
+        t.push(TrackSample {
+            time_s: control.now().as_secs_f64(),
+            pose,
+        });
     }
 }
 

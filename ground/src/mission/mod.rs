@@ -10,6 +10,11 @@
 //! # Explicit positions; leave out for the lander's default plan.
 //! positions = [{ ring = 0, segment = 0, pan_deg = -30.0, tilt_deg = 20.0 }]
 //!
+//! [rover]
+//! x_m = 3.0
+//! y_m = -1.0
+//! heading_deg = 0.0
+//!
 //! [[pors]]
 //! x_m = 5.0
 //! y_m = 1.0
@@ -112,6 +117,30 @@ pub struct PorSpec {
     pub y_m: f64,
 }
 
+/// Where the rover stands at the start (where it was deployed), in S: the lander's first LED
+/// fix looks for it there.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RoverStartSpec {
+    /// x in S, metres.
+    pub x_m: f64,
+    /// y in S, metres.
+    pub y_m: f64,
+    /// Heading, degrees counter-clockwise from +x.
+    pub heading_deg: f64,
+}
+
+impl Default for RoverStartSpec {
+    /// The deployment position of the default site (the simulator's default rover start).
+    fn default() -> Self {
+        Self {
+            x_m: 3.0,
+            y_m: -1.0,
+            heading_deg: 0.0,
+        }
+    }
+}
+
 /// The rover's safety limits (each optional: the lander's default where left out).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -163,6 +192,9 @@ pub struct MissionFile {
     pub format: String,
     /// The survey.
     pub survey: SurveySpec,
+    /// Where the rover starts.
+    #[serde(default)]
+    pub rover: RoverStartSpec,
     /// The points of reference to visit, in order.
     #[serde(default)]
     pub pors: Vec<PorSpec>,
@@ -242,6 +274,19 @@ impl MissionFile {
                 )?;
             }
         }
+        let r = &self.rover;
+        for (name, v, limit) in [
+            ("rover.x_m", r.x_m, 100.0),
+            ("rover.y_m", r.y_m, 100.0),
+            ("rover.heading_deg", r.heading_deg, 360.0),
+        ] {
+            range(
+                name.into(),
+                v,
+                v.is_finite() && v.abs() <= limit,
+                "within ±100 m of the lander, heading within ±360°",
+            )?;
+        }
         let d = &self.daemon;
         for (name, v) in [
             ("daemon.command_timeout_s", d.command_timeout_s),
@@ -272,6 +317,15 @@ impl MissionFile {
             nak_idle: Duration::from_secs_f64(self.daemon.nak_idle_s),
             nak_grace: Duration::from_secs_f64(self.daemon.nak_grace_s),
             ..StationConfig::default()
+        }
+    }
+
+    /// The rover's expected start pose, in the uplink's form.
+    pub fn rover_start(&self) -> protocol::PlanarPose {
+        protocol::PlanarPose {
+            x: self.rover.x_m as f32,
+            y: self.rover.y_m as f32,
+            heading: self.rover.heading_deg.to_radians() as f32,
         }
     }
 
@@ -310,6 +364,8 @@ format = "robust-mission/1"
 [survey]
 plan_id = 3
 positions = [{ ring = 0, segment = 1, pan_deg = -30.0, tilt_deg = 20.0 }]
+[rover]
+x_m = 2.5
 [[pors]]
 x_m = 5.0
 y_m = 1.0
@@ -321,6 +377,12 @@ command_timeout_s = 2.0
     fn parses_mission_and_builds_the_survey_telecommand() {
         let m = MissionFile::parse(GOOD, Path::new("m.toml")).unwrap();
         assert_eq!(m.pors.len(), 1);
+        assert_eq!(
+            (m.rover.x_m, m.rover.y_m),
+            (2.5, -1.0),
+            "y from the default"
+        );
+        assert_eq!(m.rover_start().x, 2.5);
         assert_eq!(m.station_config().command_timeout, Duration::from_secs(2));
         let protocol::Telecommand::SurveyPlan(plan) = m.survey_telecommand() else {
             panic!("not a survey plan");
@@ -343,5 +405,12 @@ command_timeout_s = 2.0
             .unwrap_err()
             .to_string();
         assert!(e.contains("survey.positions[0].tilt_deg"), "{e}");
+        let e = MissionFile::parse(
+            &GOOD.replace("x_m = 2.5", "x_m = 250.0"),
+            Path::new("m.toml"),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("rover.x_m"), "{e}");
     }
 }

@@ -1,0 +1,155 @@
+//! The demo's DEM against the simulator's true terrain, per range band from the pan axis: RMSE
+//! over the filled cells and completeness over the cells the survey could see (the footprint:
+//! cells whose true surface point projects into both images of some pair through the true head),
+//! as `ground/tests/dem_small_survey.rs` measures it. Cells near the rover, which stood in the
+//! survey and is not part of the true terrain, are left out.
+
+use nalgebra::Point3;
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::dem_raster::ElevationMap;
+use crate::head::HeadModel;
+use crate::survey::Survey;
+
+/// The range bands of the report, metres from the pan axis (the paper's near, mid and far).
+pub const RANGE_BANDS_M: [(f64, f64); 3] = [(2.0, 5.0), (5.0, 10.0), (10.0, 20.0)];
+/// Every how many cells along each axis a cell is checked (the footprint test projects each
+/// checked cell into every pair; one in 25 cells is plenty for the figures).
+pub const CHECK_STRIDE: usize = 5;
+
+/// The DEM's figures in one range band.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct DemBandRecord {
+    /// Inner radius, metres from the pan axis.
+    pub from_m: f64,
+    /// Outer radius, metres.
+    pub to_m: f64,
+    /// Root-mean-square height error over the filled footprint cells, metres.
+    pub rmse_m: f64,
+    /// Filled share of the footprint cells.
+    pub completeness: f64,
+    /// Median one-sigma height uncertainty the DEM claims there, metres.
+    pub median_sigma_m: f64,
+    /// Footprint cells checked.
+    pub footprint_cells: usize,
+    /// Of them filled.
+    pub filled_cells: usize,
+}
+
+/// Whether the survey saw the point: it projects into both images of some pair.
+fn in_footprint(truth: &HeadModel, survey: &Survey, p: &Point3<f64>) -> bool {
+    survey.pairs().iter().any(|pair| {
+        let inside =
+            |q: Option<nalgebra::Point2<f64>>| q.is_some_and(|q| truth.camera.contains(&q));
+        inside(truth.project_left(pair.pan_rad, pair.tilt_rad, p))
+            && inside(truth.project_right(pair.pan_rad, pair.tilt_rad, p))
+    })
+}
+
+/// The figures of `dem` per [`RANGE_BANDS_M`] against the true terrain `true_height` (NaN where
+/// there is none), the footprint judged with the true head `truth`; cells for which `exclude`
+/// is true are skipped.
+pub fn dem_figures(
+    dem: &ElevationMap,
+    survey: &Survey,
+    truth: &HeadModel,
+    true_height: &(dyn Fn(f64, f64) -> f64 + Sync),
+    exclude: &(dyn Fn(f64, f64) -> bool + Sync),
+) -> Vec<DemBandRecord> {
+    let g = *dem.grid();
+    // (band, squared error or None when unfilled, sigma) per checked footprint cell.
+    let samples: Vec<(usize, Option<f64>, f64)> = (0..g.height)
+        .into_par_iter()
+        .step_by(CHECK_STRIDE)
+        .flat_map_iter(|row| {
+            (0..g.width).step_by(CHECK_STRIDE).filter_map(move |col| {
+                let (x, y) = g.cell_centre(col, row);
+                let r = x.hypot(y);
+                let band = RANGE_BANDS_M.iter().position(|b| r >= b.0 && r < b.1)?;
+                if exclude(x, y) {
+                    return None;
+                }
+                let z_true = true_height(x, y);
+                if !z_true.is_finite() || !in_footprint(truth, survey, &Point3::new(x, y, z_true)) {
+                    return None;
+                }
+                let z = f64::from(dem.height(col, row)?);
+                let sigma = f64::from(dem.sigma_at(col, row).unwrap_or(f32::NAN));
+                Some((band, z.is_finite().then(|| (z - z_true).powi(2)), sigma))
+            })
+        })
+        .collect();
+    RANGE_BANDS_M
+        .iter()
+        .enumerate()
+        .map(|(b, &(from_m, to_m))| {
+            let in_band: Vec<&(usize, Option<f64>, f64)> =
+                samples.iter().filter(|s| s.0 == b).collect();
+            let errors: Vec<f64> = in_band.iter().filter_map(|s| s.1).collect();
+            let mut sigmas: Vec<f64> = in_band
+                .iter()
+                .filter(|s| s.1.is_some() && s.2.is_finite())
+                .map(|s| s.2)
+                .collect();
+            sigmas.sort_by(f64::total_cmp);
+            DemBandRecord {
+                from_m,
+                to_m,
+                rmse_m: (errors.iter().sum::<f64>() / errors.len().max(1) as f64).sqrt(),
+                completeness: errors.len() as f64 / in_band.len().max(1) as f64,
+                median_sigma_m: sigmas.get(sigmas.len() / 2).copied().unwrap_or(f64::NAN),
+                footprint_cells: in_band.len(),
+                filled_cells: errors.len(),
+            }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dem_raster::GridGeometry;
+
+    #[test]
+    fn band_figures_count_only_footprint_cells_and_measure_the_error() {
+        // One pair looking ahead; a DEM 1 cm above the true terrain, with a hole at 4 m.
+        let dir = tempfile::tempdir().unwrap();
+        let mut scene = sim_hw::Scene::default().with_image_size(64);
+        scene.survey.pairs_deg = Some(vec![[0.0, 25.0]]);
+        let world = sim_hw::World::new(&scene).unwrap();
+        sim_hw::write_survey(
+            dir.path(),
+            &world,
+            &sim_hw::SurveyPlan::from_scene(&scene),
+            0.5,
+        )
+        .unwrap();
+        let survey = Survey::load(dir.path()).unwrap();
+        let truth = HeadModel::load(&dir.path().join("truth.json")).unwrap();
+        let g = GridGeometry::new(-6.0, -6.0, 0.05, 240, 240).unwrap();
+        let heights = (0..g.len())
+            .map(|i| {
+                let (x, y) = g.cell_centre(i % g.width, i / g.width);
+                if (x - 4.0).hypot(y) < 0.5 {
+                    f32::NAN
+                } else {
+                    (world.true_height(x, y) + 0.01) as f32
+                }
+            })
+            .collect();
+        let dem = ElevationMap::new(g, heights).unwrap();
+        let truth_z = |x: f64, y: f64| world.true_height(x, y);
+        let figures = dem_figures(&dem, &survey, &truth, &truth_z, &|_, _| false);
+        let near = figures[0];
+        assert!(near.footprint_cells > 50, "{near:?}");
+        assert!((near.rmse_m - 0.01).abs() < 1e-4, "{near:?}");
+        assert!(
+            near.completeness < 0.99 && near.completeness > 0.5,
+            "{near:?}"
+        );
+        // Nothing behind the head is in the footprint of a forward-looking pair.
+        let all = dem_figures(&dem, &survey, &truth, &truth_z, &|x, _| x > 0.0);
+        assert_eq!(all[0].footprint_cells, 0, "{:?}", all[0]);
+    }
+}

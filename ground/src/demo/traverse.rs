@@ -1,0 +1,513 @@
+//! The traverse (paper section 5, after the DEM): fix the rover's start pose from its LEDs, take
+//! the rover out of the DEM, plan each leg to the mission's points of reference with the
+//! hierarchical planner (which simulates every path on the DEM), uplink each leg as path chunks,
+//! execute it, follow the rover by its pose telemetry, and compare the executed track (the
+//! lander's fixes and the simulator's true poses) with the planned path.
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use protocol::{
+    CommandStatus, EventCode, MAX_POSES_PER_CHUNK, Mode, PathChunk, PathState, PoseFix, Telecommand,
+};
+use serde::Serialize;
+
+use super::run::DemoError;
+use super::sim_lander::SimLander;
+use super::stages::Stages;
+use super::track::{RoverMask, crop, deviation, mask_rover, waypoints};
+use crate::daemon::{RunningDaemon, StationNotice};
+use crate::dem_raster::ElevationMap;
+use crate::mission::MissionFile;
+use crate::plan::path_file::PathFile;
+use crate::plan::render::{cost_map_image, path_image, save_png};
+use crate::plan::{PlanarPose, Planner, PlannerConfig, SearchMode};
+
+/// Longest wall time of one leg's execution, or of the start fix, before the demo gives up.
+const LEG_TIMEOUT: Duration = Duration::from_secs(600);
+/// Start fixes tried before the traverse gives up.
+const FIX_ATTEMPTS: usize = 3;
+/// Uploads of a path tried before the leg gives up.
+const UPLOAD_ATTEMPTS: usize = 3;
+/// A planned pose is dropped from the uplinked path when the path stays this close, metres.
+const WAYPOINT_TOLERANCE_M: f64 = 0.01;
+/// Radius around the rover whose DEM cells are its body, not terrain, metres (its half diagonal
+/// is 0.21 m; a margin for the fix and the splatted edges).
+const ROVER_BODY_M: f64 = 0.3;
+/// Radius within which unseen cells are the ground the rover's body hid from the head, metres.
+const ROVER_SHADOW_M: f64 = 0.6;
+/// Outer radius of the ring the ground plane under the rover is fitted to, metres.
+const ROVER_RING_M: f64 = 0.5;
+/// Margin of the planning window around the start and the goals, metres.
+const PLAN_MARGIN_M: f64 = 1.5;
+/// Wall time to wait after a leg ends for its last telemetry, seconds.
+const TAIL_WAIT: Duration = Duration::from_millis(500);
+
+/// A planar pose for the report.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct PoseRecord {
+    /// x in S, metres.
+    pub x_m: f64,
+    /// y in S, metres.
+    pub y_m: f64,
+    /// Heading, degrees counter-clockwise from +x.
+    pub heading_deg: f64,
+}
+
+impl PoseRecord {
+    fn new(x: f64, y: f64, heading: f64) -> Self {
+        Self {
+            x_m: x,
+            y_m: y,
+            heading_deg: heading.to_degrees(),
+        }
+    }
+
+    fn of_fix(fix: &PoseFix) -> Self {
+        Self::new(
+            f64::from(fix.pose.x),
+            f64::from(fix.pose.y),
+            f64::from(fix.pose.heading),
+        )
+    }
+}
+
+/// One leg: its plan, its execution and how the two compare.
+#[derive(Clone, Debug, Serialize)]
+pub struct LegRecord {
+    /// Path identifier on the uplink.
+    pub path_id: u16,
+    /// The point of reference, (x, y) in S.
+    pub por_m: (f64, f64),
+    /// Where the leg starts (planned).
+    pub start: PoseRecord,
+    /// The planner's last pose (the POR on the lattice).
+    pub goal: PoseRecord,
+    /// Planned poses.
+    pub planned_poses: usize,
+    /// Waypoints uplinked (planned poses where the track bends).
+    pub waypoints: usize,
+    /// Path cost.
+    pub cost: f64,
+    /// Path length, metres.
+    pub length_m: f64,
+    /// Planner wall time, seconds.
+    pub plan_wall_s: f64,
+    /// Simulation on the DEM: largest tilt, degrees.
+    pub sim_max_tilt_deg: f64,
+    /// Simulation on the DEM: smallest tip-over margin, degrees.
+    pub sim_min_tip_margin_deg: f64,
+    /// Path chunks sent.
+    pub chunks: usize,
+    /// How the execution ended ("Completed", "Stopped(...)", ...).
+    pub outcome: String,
+    /// Pose fixes received while it ran.
+    pub fixes: usize,
+    /// Cross-track deviation of the lander's fixes from the planned path.
+    pub deviation_fixes: Option<super::track::Deviation>,
+    /// Cross-track deviation of the true rover track from the planned path.
+    pub deviation_truth: Option<super::track::Deviation>,
+    /// Last fix's distance from the planned goal, metres.
+    pub final_error_fix_m: Option<f64>,
+    /// True final position's distance from the planned goal, metres.
+    pub final_error_truth_m: Option<f64>,
+    /// True final heading's difference from the planned goal heading, degrees.
+    pub final_heading_error_truth_deg: Option<f64>,
+    /// Last fix against the true pose at the end, metres (the localisation error).
+    pub fix_vs_truth_m: Option<f64>,
+}
+
+/// The whole traverse.
+#[derive(Clone, Debug, Serialize)]
+pub struct TraverseRecord {
+    /// The rover's start pose from its LED fix.
+    pub start_fix: PoseRecord,
+    /// Its true start pose.
+    pub start_truth: PoseRecord,
+    /// The rover taken out of the DEM.
+    pub rover_mask: Option<RoverMask>,
+    /// The legs, in order (a leg that could not be planned ends the list).
+    pub legs: Vec<LegRecord>,
+    /// Why the traverse stopped early, if it did.
+    pub stopped: Option<String>,
+}
+
+fn stage_error(stage: &'static str, why: impl std::fmt::Display) -> DemoError {
+    DemoError::Stage {
+        stage,
+        why: why.to_string(),
+    }
+}
+
+/// Runs the traverse on `dem` (the full DEM; the rover is masked out of a copy), writing the
+/// path files and PNGs into `products`.
+pub fn run(
+    daemon: &mut RunningDaemon,
+    lander: &SimLander,
+    mission: &MissionFile,
+    dem: &ElevationMap,
+    products: &Path,
+    stages: &mut Stages,
+) -> Result<TraverseRecord, DemoError> {
+    let now = || lander.view().now_s;
+    let expected = mission.rover_start();
+    stages.begin("localise-rover", 0, now());
+    let fix = start_fix(daemon, expected)?;
+    let truth0 = lander
+        .true_track()
+        .last()
+        .map(|s| s.pose)
+        .unwrap_or_default();
+    let start = PlanarPose {
+        x: f64::from(fix.pose.x),
+        y: f64::from(fix.pose.y),
+        heading: f64::from(fix.pose.heading),
+    };
+    stages.end(
+        "localise-rover",
+        now(),
+        format!(
+            "LED fix ({:.3}, {:.3}) m, {:.1}°, {} LEDs used; {:.1} mm from the true pose",
+            start.x,
+            start.y,
+            start.heading.to_degrees(),
+            fix.leds_used.count_ones(),
+            1000.0 * (start.x - truth0.x).hypot(start.y - truth0.y)
+        ),
+    );
+
+    stages.begin("plan", mission.pors.len() as u64, now());
+    let mut xs = vec![start.x, 0.0];
+    let mut ys = vec![start.y, 0.0];
+    for p in &mission.pors {
+        xs.push(p.x_m);
+        ys.push(p.y_m);
+    }
+    let lo = |v: &[f64]| v.iter().copied().fold(f64::INFINITY, f64::min) - PLAN_MARGIN_M;
+    let hi = |v: &[f64]| v.iter().copied().fold(f64::NEG_INFINITY, f64::max) + PLAN_MARGIN_M;
+    let mut window = crop(dem, (lo(&xs), hi(&xs)), (lo(&ys), hi(&ys)))
+        .ok_or_else(|| stage_error("plan", "the PORs are outside the DEM"))?;
+    let rover_mask = mask_rover(
+        &mut window,
+        (start.x, start.y),
+        ROVER_BODY_M,
+        ROVER_SHADOW_M,
+        ROVER_RING_M,
+    );
+    let config = PlannerConfig::default();
+    let anchor = config.tether.anchor_m;
+    let mut paid_out = (start.x - anchor[0]).hypot(start.y - anchor[1]);
+    let mut legs = Vec::new();
+    let mut plans = Vec::new();
+    let mut stopped = None;
+    let mut from = start;
+    for (k, por) in mission.pors.iter().enumerate() {
+        let goal = PlanarPose {
+            x: por.x_m,
+            y: por.y_m,
+            heading: (por.y_m - from.y).atan2(por.x_m - from.x),
+        };
+        let mut leg_config = config.clone();
+        leg_config.tether.paid_out_at_start_m = Some(paid_out);
+        let t0 = Instant::now();
+        let planner = Planner::new(&window, leg_config);
+        let result = planner.plan(from, goal, SearchMode::Hierarchical);
+        let plan_wall_s = t0.elapsed().as_secs_f64();
+        let stem = format!("path_leg{}", k + 1);
+        save_png(
+            &cost_map_image(planner.cost_map()),
+            &products.join(format!("{stem}_cost.png")),
+        )
+        .map_err(|e| stage_error("plan", e))?;
+        save_png(
+            &path_image(&window, result.as_ref().ok()),
+            &products.join(format!("{stem}_hillshade.png")),
+        )
+        .map_err(|e| stage_error("plan", e))?;
+        let plan = match result {
+            Ok(p) => p,
+            Err(e) => {
+                stopped = Some(format!("leg {} to ({}, {}): {e}", k + 1, por.x_m, por.y_m));
+                break;
+            }
+        };
+        PathFile::from_plan(&plan, from, goal, "dem.tif")
+            .write(&products.join(format!("{stem}.json")))
+            .map_err(|e| stage_error("plan", e))?;
+        let last = plan.poses.last().map(|p| p.pose).unwrap_or(goal);
+        let s = &plan.simulation;
+        legs.push(LegRecord {
+            path_id: (k + 1) as u16,
+            por_m: (por.x_m, por.y_m),
+            start: PoseRecord::new(from.x, from.y, from.heading),
+            goal: PoseRecord::new(last.x, last.y, last.heading),
+            planned_poses: plan.poses.len(),
+            waypoints: 0,
+            cost: plan.cost,
+            length_m: plan.length_m,
+            plan_wall_s,
+            sim_max_tilt_deg: s.max_tilt_rad.to_degrees(),
+            sim_min_tip_margin_deg: s.min_tip_margin_rad.to_degrees(),
+            chunks: 0,
+            outcome: "not executed".into(),
+            fixes: 0,
+            deviation_fixes: None,
+            deviation_truth: None,
+            final_error_fix_m: None,
+            final_error_truth_m: None,
+            final_heading_error_truth_deg: None,
+            fix_vs_truth_m: None,
+        });
+        paid_out += plan.length_m;
+        from = last;
+        plans.push(plan);
+    }
+    let summary = legs
+        .iter()
+        .map(|l| format!("{:.2} m cost {:.1}", l.length_m, l.cost))
+        .collect::<Vec<_>>()
+        .join("; ");
+    stages.end(
+        "plan",
+        now(),
+        format!(
+            "{} of {} legs planned and simulated: {summary}",
+            legs.len(),
+            mission.pors.len()
+        ),
+    );
+
+    for (leg, plan) in legs.iter_mut().zip(&plans) {
+        let poses: Vec<PlanarPose> = plan.poses.iter().map(|p| p.pose).collect();
+        let planned_xy: Vec<(f64, f64)> = poses.iter().map(|p| (p.x, p.y)).collect();
+        let wp = waypoints(&poses, WAYPOINT_TOLERANCE_M);
+        leg.waypoints = wp.len();
+        stages.begin("uplink-path", 0, now());
+        leg.chunks = upload_path(daemon, leg.path_id, &wp)?;
+        stages.end(
+            "uplink-path",
+            now(),
+            format!(
+                "leg {}: {} waypoints of {} planned poses in {} chunk(s), accepted",
+                leg.path_id, leg.waypoints, leg.planned_poses, leg.chunks
+            ),
+        );
+        let bar = stages.begin("execute", wp.len() as u64, now());
+        let t_start = now();
+        let run = execute(daemon, leg.path_id, &bar)?;
+        std::thread::sleep(TAIL_WAIT);
+        let t_end = now();
+        let mut fixes = run.fixes;
+        fixes.extend(daemon.drain_notices().into_iter().filter_map(|n| match n {
+            StationNotice::PoseFix(_, f) => Some(f),
+            _ => None,
+        }));
+        let truth: Vec<_> = lander
+            .true_track()
+            .into_iter()
+            .filter(|s| s.time_s >= t_start - 1.0 && s.time_s <= t_end)
+            .collect();
+        let goal = (leg.goal.x_m, leg.goal.y_m);
+        let fix_xy: Vec<(f64, f64)> = fixes
+            .iter()
+            .map(|f| (f64::from(f.pose.x), f64::from(f.pose.y)))
+            .collect();
+        let truth_xy: Vec<(f64, f64)> = truth.iter().map(|s| (s.pose.x, s.pose.y)).collect();
+        let dist = |a: (f64, f64), b: (f64, f64)| (a.0 - b.0).hypot(a.1 - b.1);
+        leg.outcome = run.outcome;
+        leg.fixes = fixes.len();
+        leg.deviation_fixes = deviation(&fix_xy, &planned_xy);
+        leg.deviation_truth = deviation(&truth_xy, &planned_xy);
+        leg.final_error_fix_m = fix_xy.last().map(|p| dist(*p, goal));
+        leg.final_error_truth_m = truth_xy.last().map(|p| dist(*p, goal));
+        leg.final_heading_error_truth_deg = truth.last().map(|s| {
+            crate::plan::lattice::wrap_angle(s.pose.heading - leg.goal.heading_deg.to_radians())
+                .to_degrees()
+        });
+        leg.fix_vs_truth_m = fix_xy
+            .last()
+            .zip(truth_xy.last())
+            .map(|(a, b)| dist(*a, *b));
+        stages.end(
+            "execute",
+            t_end,
+            format!(
+                "leg {}: {}, {} fixes, deviation max {:.1} cm (truth {:.1} cm), final error {:.1} cm (truth {:.1} cm)",
+                leg.path_id,
+                leg.outcome,
+                leg.fixes,
+                100.0 * leg.deviation_fixes.map_or(f64::NAN, |d| d.max_m),
+                100.0 * leg.deviation_truth.map_or(f64::NAN, |d| d.max_m),
+                100.0 * leg.final_error_fix_m.unwrap_or(f64::NAN),
+                100.0 * leg.final_error_truth_m.unwrap_or(f64::NAN),
+            ),
+        );
+        if leg.outcome != "Completed" {
+            stopped = Some(format!("leg {} ended {}", leg.path_id, leg.outcome));
+            break;
+        }
+    }
+    Ok(TraverseRecord {
+        start_fix: PoseRecord::of_fix(&fix),
+        start_truth: PoseRecord::new(truth0.x, truth0.y, truth0.heading),
+        rover_mask,
+        legs,
+        stopped,
+    })
+}
+
+/// Asks the lander for the rover's pose near `expected` until a fix comes down.
+fn start_fix(
+    daemon: &mut RunningDaemon,
+    expected: protocol::PlanarPose,
+) -> Result<PoseFix, DemoError> {
+    for _ in 0..FIX_ATTEMPTS {
+        daemon.drain_notices();
+        let answer = daemon.command(Telecommand::LocaliseRover {
+            predicted: expected,
+        })?;
+        if answer != Some(CommandStatus::Accepted) {
+            return Err(stage_error(
+                "localise-rover",
+                format!("the lander answered {answer:?} to LocaliseRover"),
+            ));
+        }
+        let deadline = Instant::now() + LEG_TIMEOUT;
+        let mut seen_localising = false;
+        let mut over = false;
+        while !over && Instant::now() < deadline {
+            for n in daemon.drain_notices() {
+                match n {
+                    StationNotice::PoseFix(_, fix) => return Ok(fix),
+                    // Back out of Localising without a fix (or with its fix lost): try again.
+                    StationNotice::Housekeeping(_, hk) => {
+                        seen_localising |= hk.mode == Mode::Localising;
+                        over |= seen_localising && hk.mode != Mode::Localising;
+                    }
+                    _ => {}
+                }
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+    Err(stage_error(
+        "localise-rover",
+        format!("no LED fix of the rover near {expected:?} after {FIX_ATTEMPTS} attempts"),
+    ))
+}
+
+/// Uplinks `poses` as path `path_id` in chunks; returns the number of chunks.
+fn upload_path(
+    daemon: &mut RunningDaemon,
+    path_id: u16,
+    poses: &[PlanarPose],
+) -> Result<usize, DemoError> {
+    let chunks: Vec<&[PlanarPose]> = poses.chunks(MAX_POSES_PER_CHUNK).collect();
+    let total = chunks.len() as u16;
+    let mut why = String::new();
+    'attempt: for _ in 0..UPLOAD_ATTEMPTS {
+        for (i, chunk) in chunks.iter().enumerate() {
+            let mut wire = heapless::Vec::new();
+            for p in *chunk {
+                // `chunks(MAX_POSES_PER_CHUNK)` keeps within the capacity.
+                let _ = wire.push(protocol::PlanarPose {
+                    x: p.x as f32,
+                    y: p.y as f32,
+                    heading: p.heading as f32,
+                });
+            }
+            let answer = daemon.command(Telecommand::UploadPathChunk(PathChunk {
+                path_id,
+                chunk_index: i as u16,
+                total_chunks: total,
+                poses: wire,
+            }))?;
+            if answer != Some(CommandStatus::Accepted) {
+                // Chunk 0 starts the upload afresh: begin again.
+                why = format!("chunk {i} of path {path_id} answered {answer:?}");
+                continue 'attempt;
+            }
+        }
+        return Ok(chunks.len());
+    }
+    Err(stage_error("uplink-path", why))
+}
+
+/// What one execution brought down.
+struct Execution {
+    outcome: String,
+    fixes: Vec<PoseFix>,
+}
+
+/// Starts path `path_id` and follows it by its telemetry until it ends.
+fn execute(
+    daemon: &mut RunningDaemon,
+    path_id: u16,
+    bar: &indicatif::ProgressBar,
+) -> Result<Execution, DemoError> {
+    daemon.drain_notices();
+    let answer = daemon.command(Telecommand::ExecutePath { path_id })?;
+    if answer != Some(CommandStatus::Accepted) {
+        return Err(stage_error(
+            "execute",
+            format!("the lander answered {answer:?} to ExecutePath {path_id}"),
+        ));
+    }
+    let deadline = Instant::now() + LEG_TIMEOUT;
+    let mut fixes = Vec::new();
+    let mut seen_driving = false;
+    let mut outcome = None;
+    while outcome.is_none() {
+        if Instant::now() > deadline {
+            return Err(stage_error(
+                "execute",
+                format!("path {path_id} not finished after {LEG_TIMEOUT:?}"),
+            ));
+        }
+        for n in daemon.drain_notices() {
+            match n {
+                StationNotice::PoseFix(_, fix) => {
+                    bar.set_message(format!("rover at ({:.2}, {:.2}) m", fix.pose.x, fix.pose.y));
+                    fixes.push(fix);
+                }
+                StationNotice::PathProgress(_, p) if p.path_id == path_id => {
+                    bar.set_position(u64::from(p.pose_index));
+                    match p.state {
+                        PathState::Running => {}
+                        PathState::Completed => outcome = Some("Completed".to_string()),
+                        PathState::Stopped(r) => outcome = Some(format!("Stopped({r:?})")),
+                    }
+                }
+                StationNotice::Event(_, e) if e.code == EventCode::PathCompleted => {
+                    outcome.get_or_insert_with(|| "Completed".to_string());
+                }
+                StationNotice::Event(_, e) if e.code == EventCode::PathStopped => {
+                    outcome.get_or_insert_with(|| "Stopped (event)".to_string());
+                }
+                StationNotice::CommandAnswered {
+                    kind: "ExecutePath",
+                    status: CommandStatus::Completed,
+                    ..
+                } => {
+                    outcome.get_or_insert_with(|| "Completed".to_string());
+                }
+                // The one progress report and event that say so can both be lost: housekeeping
+                // out of Driving after it was seen driving also ends the leg.
+                StationNotice::Housekeeping(_, hk) => {
+                    seen_driving |= hk.mode == Mode::Driving;
+                    if seen_driving && hk.mode == Mode::Idle {
+                        outcome.get_or_insert_with(|| "Completed".to_string());
+                    } else if seen_driving && hk.mode != Mode::Driving {
+                        outcome.get_or_insert_with(|| format!("Stopped (mode {:?})", hk.mode));
+                    }
+                }
+                _ => {}
+            }
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    Ok(Execution {
+        outcome: outcome.unwrap_or_default(),
+        fixes,
+    })
+}
