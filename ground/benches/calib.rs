@@ -70,12 +70,26 @@ fn run(name: &str, dir: &Path) -> anyhow::Result<()> {
     // The joint refinement with the relative pose held, and with the encoder readings taken as
     // exact (the defect of session 1), beside the default.
     let sigma = CalibrationConfig::default().bundle.encoder_sigma_rad;
+    // Session 1's robust scale, with the default encoder corrections.
+    {
+        let mut variant = CalibrationConfig::default();
+        variant.bundle.huber_px = 1.0;
+        let e = compare(&calibrate(&input, &variant, &|_| {})?.joint, &truth);
+        println!(
+            "| ours, joint, Huber 1 px (default 0.3 px) | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} |",
+            e.rotation_axis_deg,
+            e.rotation_angle_deg,
+            e.tilt_axis_deg,
+            e.pan_axis_deg,
+            e.baseline_direction_deg
+        );
+    }
     for (label, refine_relative, refine_encoders, encoder_sigma_rad) in [
         (
-            "joint, encoder prior 0.01° (default 0.003°)",
+            "joint, encoder prior 0.003° (default 0.01°)",
             true,
             true,
-            0.01_f64.to_radians(),
+            0.003_f64.to_radians(),
         ),
         ("joint, relative pose held", false, true, sigma),
         (

@@ -67,7 +67,9 @@ pub struct Chain {
 /// Settings of the refinement.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BundleConfig {
-    /// Huber scale on the reprojection error, pixels.
+    /// Huber scale on the reprojection error, pixels. The default, 0.3 px, is about three
+    /// standard deviations of a good match (median reprojection error 0.09 px); at 1 px the
+    /// heavy tail of near-miss matches pulled weakly linked views and the axes with them.
     pub huber_px: f64,
     /// Iteration limit.
     pub max_iterations: usize,
@@ -78,9 +80,8 @@ pub struct BundleConfig {
     /// as exact).
     pub refine_encoders: bool,
     /// Standard deviation of an encoder reading, radians: the prior on its correction. The
-    /// default, 0.003°, is about one count of a 17-bit encoder (0.0027°); a weaker prior (0.01°)
-    /// lets weakly linked views of the rocky survey drift by tenths of a degree and the tilt axis
-    /// with them (BENCHMARKS.md, issue 5).
+    /// default, 0.01°, a few counts of a 17-bit encoder, is weak: it mostly pins what the images
+    /// cannot see (BENCHMARKS.md, issue 5, compares 0.003°).
     pub encoder_sigma_rad: f64,
     /// Standard deviation of a feature position, pixels: weighs the prior against the images.
     pub pixel_sigma_px: f64,
@@ -89,11 +90,11 @@ pub struct BundleConfig {
 impl Default for BundleConfig {
     fn default() -> Self {
         BundleConfig {
-            huber_px: 1.0,
+            huber_px: 0.3,
             max_iterations: 30,
             refine_relative: true,
             refine_encoders: true,
-            encoder_sigma_rad: 0.003_f64.to_radians(),
+            encoder_sigma_rad: 0.01_f64.to_radians(),
             pixel_sigma_px: 0.2,
         }
     }
