@@ -58,7 +58,7 @@ fn survey_over_lossy_link_delivers_every_image_byte_identical() {
     cfg.housekeeping_period = hal::Duration::from_secs(1);
     let mut lander = Lander::new(cfg, &mut scratch, Instant::from_micros(0));
     // The survey command (or its ack) may be lost: resend until the lander surveys; a resend
-    // that arrives after the first is refused (executed at most once).
+    // that arrives after the first is accepted again but not run twice (at most once).
     let tc = plan();
     let mut accepted = false;
     for _ in 0..20 {
@@ -193,4 +193,112 @@ fn unacknowledged_image_is_announced_a_bounded_number_of_times_then_given_up() {
     assert!(gave_up, "an event says the lander gave up");
     // Given up, but never deleted without an acknowledgement.
     assert_eq!(hw.memory.objects.len(), 1);
+}
+
+/// Drops the complete telemetry frames waiting on the downlink for which `lose` says so.
+fn lose_frames(link: &mut MockLink, mut lose: impl FnMut(&Telemetry) -> bool) {
+    let bytes = std::mem::take(&mut link.down);
+    let mut kept = Vec::new();
+    let mut frame = Vec::new();
+    for b in bytes {
+        frame.push(b);
+        if b != 0 {
+            continue;
+        }
+        let mut deframer: protocol::Deframer = protocol::Deframer::new();
+        let mut packet = None;
+        deframer.feed(&frame, |e| {
+            if let protocol::DeframeEvent::Frame(p) = e {
+                packet = Some(p.to_vec());
+            }
+        });
+        let dropped = packet
+            .and_then(|p| protocol::parse_telemetry(&p).ok())
+            .is_some_and(|(_, tm)| lose(&tm));
+        if !dropped {
+            kept.extend_from_slice(&frame);
+        }
+        frame.clear();
+    }
+    kept.extend_from_slice(&frame);
+    link.down = kept;
+}
+
+#[test]
+fn lost_manifest_and_lost_final_chunks_are_recovered_by_bounded_reannouncement() {
+    let world = World::new(
+        FORMAT,
+        RoverTruth {
+            x: 5.0,
+            y: 0.0,
+            heading: 0.0,
+        },
+    );
+    let mut hw = hardware(&world, 4_000_000, 2500);
+    let mut ground = Ground::new();
+    let mut scratch = vec![0u16; FORMAT.pixels()];
+    let mut lander = Lander::new(config(), &mut scratch, Instant::from_micros(0));
+    ground.send(
+        &mut hw.link,
+        &Telecommand::CaptureAt(protocol::CaptureAt {
+            pan_tilt: PanTilt {
+                pan: 0.0,
+                tilt: 0.3,
+            },
+            cameras: protocol::CameraSelection::Left,
+        }),
+        Instant::from_micros(0),
+    );
+    // The link loses the first announcement, and the last two chunks both on the first pass
+    // and when they are first sent again: the ground cannot ask for what it does not know is
+    // missing, so only the lander's re-announcement after its acknowledgement timeout (2 s
+    // here) gets the transfer going again.
+    let mut manifests = 0;
+    let mut sent: std::collections::HashMap<u16, u32> = Default::default();
+    let mut chunks = u16::MAX;
+    let mut lost = 0;
+    let mut polls = 0;
+    while polls < 10_000 && !(ground.images.len() == 1 && lander.images_stored() == 0) {
+        let now = world.borrow().now;
+        lander.poll(&mut hw, now);
+        lose_frames(&mut hw.link, |tm| match tm {
+            Telemetry::ImageManifest(m) => {
+                manifests += 1;
+                chunks = m.chunk_count().unwrap();
+                manifests == 1
+            }
+            Telemetry::ImageChunk(c) => {
+                let n = sent.entry(c.chunk_index).or_default();
+                *n += 1;
+                let gone = c.chunk_index + 2 >= chunks && *n <= 2;
+                lost += u32::from(gone);
+                gone
+            }
+            _ => false,
+        });
+        ground.receive(&mut hw.link, now);
+        let mut w = world.borrow_mut();
+        w.now = w.now + hal::Duration::from_millis(10);
+        polls += 1;
+    }
+    assert_eq!(ground.images.len(), 1, "recovered after {polls} polls");
+    assert_eq!(lander.images_stored(), 0, "acknowledged and deleted");
+    assert!(hw.memory.objects.is_empty());
+    assert!(lost >= 4, "the final chunks were lost twice ({lost})");
+    assert!(
+        (3..=usize::from(lander::config::DEFAULT_MAX_ANNOUNCEMENTS) + 2).contains(&manifests),
+        "{manifests} announcements"
+    );
+    // Byte-identical to the captured frame.
+    let (_, bytes) = ground.images.values().next().unwrap();
+    let mut pixels = vec![0u16; FORMAT.pixels()];
+    protocol::codec::decode(bytes, &mut pixels).unwrap();
+    assert_eq!(pixels, world.borrow().frames[0].1);
+    // The lander never gave up on it (its give-up event is ImageDeleted with a 0 flag).
+    assert!(
+        !ground
+            .events()
+            .iter()
+            .any(|e| e.code == protocol::EventCode::ImageDeleted && e.values.len() == 2)
+    );
 }
