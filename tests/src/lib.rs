@@ -42,14 +42,20 @@ pub struct Hil {
 impl Hil {
     /// Starts the simulated lander on `scene` and a daemon connected to it.
     pub fn start(scene: &Scene) -> Self {
+        Self::start_with(scene, TEST_SPEEDUP, test_station_config())
+    }
+
+    /// Starts the simulated lander on `scene` at up to `speedup` × the wall clock and a daemon
+    /// with `config` connected to it.
+    pub fn start_with(scene: &Scene, speedup: f64, config: StationConfig) -> Self {
         let dir = tempfile::tempdir().expect("temporary directory");
         let key = write_random_key(&dir.path().join("tc.key")).expect("key file");
-        let lander = SimLander::start(scene, key, TEST_SPEEDUP).expect("simulated lander");
+        let lander = SimLander::start(scene, key, speedup).expect("simulated lander");
         let mut hil = Self {
             dir,
             lander,
             daemon: None,
-            config: test_station_config(),
+            config,
         };
         hil.start_daemon();
         hil
@@ -89,6 +95,25 @@ impl Hil {
     /// Applies a change to the simulated world (a fault, a link setting).
     pub fn change(&self, change: WorldChange) {
         self.lander.change(change);
+    }
+
+    /// Runs `read` on the simulated world at its next step and returns what it found (ground
+    /// truth for the checks; `None` if the simulation did not answer within ten seconds).
+    pub fn query<T: Send + 'static>(
+        &self,
+        read: impl FnOnce(&mut sim_hw::hardware::SimCore) -> T + Send + 'static,
+    ) -> Option<T> {
+        let (tx, rx) = std::sync::mpsc::channel();
+        self.change(Box::new(move |core| {
+            let _ = tx.send(read(core));
+        }));
+        rx.recv_timeout(Duration::from_secs(10)).ok()
+    }
+
+    /// The rover's true pose in the simulated world now (`None`: no rover in the scene).
+    pub fn rover_pose(&self) -> Option<sim_hw::rover::RoverPose> {
+        self.query(|core| core.world.rover.as_ref().map(|r| r.pose()))
+            .flatten()
     }
 
     /// Waits up to `timeout` (wall) until `done` holds for the daemon's snapshot and the

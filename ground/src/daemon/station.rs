@@ -23,7 +23,7 @@ use protocol::{
     RejectReason, RetransmissionRequest, Telecommand, Telemetry, TelemetryHeader, parse_telemetry,
 };
 
-use super::reassembly::{Transfer, missing_ranges};
+use super::reassembly::{Transfer, Trigger, missing_ranges};
 use super::uplink::{Answer, CommandTicket, Outbox, Uplink};
 use crate::archive::{
     Archive, ArchiveError, ChunkOutcome, CompletionOutcome, Direction, ImageManifestRecord,
@@ -220,11 +220,8 @@ impl GroundStation {
             match record.state {
                 ImageState::Receiving { .. } => {
                     let count = u16::try_from(record.manifest.chunk_count).unwrap_or(u16::MAX);
-                    let mut transfer = Transfer::new(count, now);
                     // Nothing is in flight after a restart: ask as soon as the link is quiet.
-                    transfer.closing_index = None;
-                    transfer.started = true;
-                    station.transfers.insert(id, transfer);
+                    station.transfers.insert(id, Transfer::resumed(count, now));
                 }
                 ImageState::Complete => {
                     station.send(Telecommand::AcknowledgeImage { image_id: id }, now)?;
@@ -389,7 +386,7 @@ impl GroundStation {
                     time_s,
                     &to_json(&manifest),
                 )?;
-                self.on_manifest(&manifest, now)?;
+                self.on_manifest(&manifest, time, now)?;
             }
             Telemetry::CommandAck(ack) => {
                 self.archive
@@ -409,7 +406,7 @@ impl GroundStation {
                     &mut out,
                 )?;
                 if let Some(answer) = answer {
-                    self.on_answer(answer)?;
+                    self.on_answer(answer, time)?;
                 }
             }
             Telemetry::Event(event) => {
@@ -456,7 +453,12 @@ impl GroundStation {
         Ok(())
     }
 
-    fn on_manifest(&mut self, manifest: &ImageManifest, now: Duration) -> Result<(), StationError> {
+    fn on_manifest(
+        &mut self,
+        manifest: &ImageManifest,
+        sent_at: MissionTime,
+        now: Duration,
+    ) -> Result<(), StationError> {
         let record = manifest_record(manifest);
         let id = manifest.image_id;
         let state = match self.archive.begin_image(&record) {
@@ -489,7 +491,7 @@ impl GroundStation {
                         e.insert(Transfer::new(count, now));
                     }
                     std::collections::btree_map::Entry::Occupied(mut e) => {
-                        e.get_mut().schedule_request(now, grace);
+                        e.get_mut().on_announce(sent_at, now, grace);
                     }
                 }
                 if let Some(orphans) = self.orphans.remove(&id) {
@@ -565,6 +567,17 @@ impl GroundStation {
     }
 
     fn finish_image(&mut self, image_id: u32, now: Duration) -> Result<(), StationError> {
+        self.finish_image_for(image_id, "complete", now)
+    }
+
+    /// Completes the image if it is whole, or asks for what is missing (`why`: the trigger, for
+    /// the log).
+    fn finish_image_for(
+        &mut self,
+        image_id: u32,
+        why: &'static str,
+        now: Duration,
+    ) -> Result<(), StationError> {
         match self.archive.complete_image(image_id)? {
             CompletionOutcome::Complete(_) => {
                 self.transfers.remove(&image_id);
@@ -577,7 +590,7 @@ impl GroundStation {
                     .push_back(StationNotice::ImageComplete { image_id, pair_id });
                 self.acknowledge_image(image_id, now)?;
             }
-            CompletionOutcome::Missing(_) => self.request_missing(image_id, now)?,
+            CompletionOutcome::Missing(_) => self.request_missing(image_id, why, now)?,
             CompletionOutcome::CrcMismatch { expected, computed } => {
                 self.stats.image_crc_failures += 1;
                 tracing::warn!(
@@ -586,6 +599,9 @@ impl GroundStation {
                     computed,
                     "image CRC mismatch: all chunks again"
                 );
+                if let Some(t) = self.transfers.get_mut(&image_id) {
+                    t.restart();
+                }
                 self.archive.record_event(
                     None,
                     None,
@@ -593,16 +609,29 @@ impl GroundStation {
                     "ImageCrcMismatch",
                     &serde_json::json!({ "image_id": image_id, "expected": expected, "computed": computed }),
                 )?;
-                self.request_missing(image_id, now)?;
+                self.request_missing(image_id, "crc-mismatch", now)?;
             }
         }
         Ok(())
     }
 
-    fn request_missing(&mut self, image_id: u32, now: Duration) -> Result<(), StationError> {
-        let missing = self.archive.missing_chunks(image_id)?;
+    /// Asks for the missing chunks of an image that may be asked for now (none still on their
+    /// way: see [`super::reassembly`]).
+    fn request_missing(
+        &mut self,
+        image_id: u32,
+        why: &'static str,
+        now: Duration,
+    ) -> Result<(), StationError> {
+        let mut missing = self.archive.missing_chunks(image_id)?;
+        if let Some(t) = self.transfers.get(&image_id) {
+            missing = t.requestable(&missing);
+        }
         let ranges = missing_ranges(&missing);
         if ranges.is_empty() {
+            if let Some(t) = self.transfers.get_mut(&image_id) {
+                t.on_request(&[], now);
+            }
             return Ok(());
         }
         let chunks: u64 = ranges.iter().map(|r| u64::from(r.count)).sum();
@@ -623,11 +652,11 @@ impl GroundStation {
         if let Some(t) = self.transfers.get_mut(&image_id) {
             t.on_request(&ranges, now);
         }
-        tracing::debug!(image_id, chunks, "retransmission requested");
+        tracing::debug!(image_id, chunks, why, "retransmission requested");
         Ok(())
     }
 
-    fn on_answer(&mut self, answer: Answer) -> Result<(), StationError> {
+    fn on_answer(&mut self, answer: Answer, acked_at: MissionTime) -> Result<(), StationError> {
         match (&answer.telecommand, answer.status) {
             (Telecommand::AcknowledgeImage { image_id }, AckStatus::Accepted)
             | (
@@ -643,6 +672,17 @@ impl GroundStation {
             ) => {
                 tracing::warn!(image_id = r.image_id, "lander no longer holds the image");
                 self.transfers.remove(&r.image_id);
+            }
+            (Telecommand::RequestRetransmission(r), AckStatus::Rejected(reason)) => {
+                tracing::warn!(image_id = r.image_id, ?reason, "retransmission refused");
+                if let Some(t) = self.transfers.get_mut(&r.image_id) {
+                    t.on_request_refused(&r.missing);
+                }
+            }
+            (Telecommand::RequestRetransmission(r), _) => {
+                if let Some(t) = self.transfers.get_mut(&r.image_id) {
+                    t.on_request_acknowledged(&r.missing, acked_at);
+                }
             }
             _ => {}
         }
@@ -672,14 +712,23 @@ impl GroundStation {
             });
         }
         let idle = self.config.nak_idle;
-        let quiet: Vec<u32> = self
+        let wanting: Vec<(u32, Trigger)> = self
             .transfers
-            .iter()
-            .filter(|(_, t)| t.is_idle(now, idle))
-            .map(|(id, _)| *id)
+            .iter_mut()
+            .filter_map(|(id, t)| {
+                let trigger = t.trigger(now, idle)?;
+                if trigger == Trigger::Quiet {
+                    t.on_quiet(now);
+                }
+                Some((*id, trigger))
+            })
             .collect();
-        for id in quiet {
-            self.finish_image(id, now)?;
+        for (id, trigger) in wanting {
+            let why = match trigger {
+                Trigger::Due => "scheduled",
+                Trigger::Quiet => "quiet",
+            };
+            self.finish_image_for(id, why, now)?;
         }
         Ok(())
     }
