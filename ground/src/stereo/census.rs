@@ -48,37 +48,68 @@ pub fn census_transform(image: &IntensityPlane, window: CensusWindow) -> Vec<u64
     let (rx, ry) = (window.width / 2, window.height / 2);
     // Pad once so that the inner loops run without bounds logic and vectorise across x.
     let pw = w + 2 * rx;
-    let padded: Vec<f32> = (0..h + 2 * ry)
-        .flat_map(|pv| (0..pw).map(move |pu| (pu, pv)))
-        .map(|(pu, pv)| image.at_clamped(pu as isize - rx as isize, pv as isize - ry as isize))
-        .collect();
+    let mut padded = vec![0f32; pw * (h + 2 * ry)];
+    for (pv, prow) in padded.chunks_exact_mut(pw).enumerate() {
+        let row = image.row((pv.saturating_sub(ry)).min(h - 1));
+        prow[rx..rx + w].copy_from_slice(row);
+        let (first, last) = (row[0], row[w - 1]);
+        prow[..rx].fill(first);
+        prow[rx + w..].fill(last);
+    }
     let mut codes = vec![0u64; w * h];
     use rayon::prelude::*;
     codes.par_chunks_mut(w).enumerate().for_each(|(v, out)| {
-        let centre = &padded[(v + ry) * pw + rx..(v + ry) * pw + rx + w];
-        for dy in 0..window.height {
-            for dx in 0..window.width {
-                if dy == ry && dx == rx {
-                    continue;
-                }
-                let start = (v + dy) * pw + dx;
-                let neighbour = &padded[start..start + w];
-                for ((code, &c), &n) in out.iter_mut().zip(centre).zip(neighbour) {
-                    *code = (*code << 1) | u64::from(n < c);
-                }
-            }
-        }
+        census_row_fastest(&padded, pw, v, window, out);
     });
     codes
 }
 
+/// [`census_row`] compiled for AVX2 when the CPU has it, else the baseline build of the same code
+/// (see `sgm::strip_fastest` for why this needs `unsafe`).
+#[allow(unsafe_code)]
+fn census_row_fastest(padded: &[f32], pw: usize, v: usize, window: CensusWindow, out: &mut [u64]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        #[target_feature(enable = "avx2")]
+        fn avx2(padded: &[f32], pw: usize, v: usize, window: CensusWindow, out: &mut [u64]) {
+            census_row(padded, pw, v, window, out);
+        }
+        // SAFETY: AVX2 support was detected at run time just above.
+        unsafe { avx2(padded, pw, v, window, out) };
+        return;
+    }
+    census_row(padded, pw, v, window, out);
+}
+
+/// Census strings of row `v` from the border-padded image (`pw` wide).
+#[inline(always)]
+fn census_row(padded: &[f32], pw: usize, v: usize, window: CensusWindow, out: &mut [u64]) {
+    let w = out.len();
+    let (rx, ry) = (window.width / 2, window.height / 2);
+    let centre = &padded[(v + ry) * pw + rx..(v + ry) * pw + rx + w];
+    out.fill(0);
+    for dy in 0..window.height {
+        for dx in 0..window.width {
+            if dy == ry && dx == rx {
+                continue;
+            }
+            let start = (v + dy) * pw + dx;
+            let neighbour = &padded[start..start + w];
+            for ((code, &c), &n) in out.iter_mut().zip(centre).zip(neighbour) {
+                *code = (*code << 1) | u64::from(n < c);
+            }
+        }
+    }
+}
+
 /// Fills `cost[u * stride + k]` with the Hamming cost of left pixel u against right pixel
-/// `u − (min_disp + k)` for one row, `k < nd`; disparities that fall outside the right image, and
-/// the padding `nd..stride`, get `outside`.
+/// `u − (min_disp + k)` for one row, `k < nd`; `right_reversed` is the right row's census strings
+/// in reverse order, so that the right pixels of one left pixel are a forward run. Disparities that
+/// fall outside the right image, and the padding `nd..stride`, get `outside`.
 #[inline(always)]
 pub fn hamming_cost_row(
     left: &[u64],
-    right: &[u64],
+    right_reversed: &[u64],
     min_disp: i32,
     nd: usize,
     stride: usize,
@@ -98,15 +129,19 @@ pub fn hamming_cost_row(
         let (k_lo, k_hi) = (k_lo as usize, k_hi as usize);
         cell[..k_lo].fill(outside);
         cell[k_hi + 1..].fill(outside);
-        // Right pixels base - k for k in k_lo..=k_hi, i.e. a contiguous run read backwards.
-        let r_lo = base as usize - k_hi;
-        let r_hi = base as usize - k_lo;
-        for (c, &cr) in cell[k_lo..=k_hi]
-            .iter_mut()
-            .zip(right[r_lo..=r_hi].iter().rev())
-        {
+        // Right pixel base - k sits at reversed index w - 1 - base + k.
+        let j_lo = (w as i64 - 1 - base) as usize + k_lo;
+        let run = &right_reversed[j_lo..j_lo + (k_hi - k_lo) + 1];
+        for (c, &cr) in cell[k_lo..=k_hi].iter_mut().zip(run) {
             *c = (cl ^ cr).count_ones() as i16;
         }
+    }
+}
+
+/// Reverses each row of a row-major raster of census strings.
+pub fn reverse_rows(width: usize, codes: &mut [u64]) {
+    for row in codes.chunks_exact_mut(width) {
+        row.reverse();
     }
 }
 
@@ -125,7 +160,8 @@ mod tests {
         let left = IntensityPlane::from_fn(64, 16, |u, v| tex(u + 100, v));
         let right = IntensityPlane::from_fn(64, 16, |u, v| tex(u + 105, v));
         let cl = census_transform(&left, CensusWindow::W9X7);
-        let cr = census_transform(&right, CensusWindow::W9X7);
+        let mut cr = census_transform(&right, CensusWindow::W9X7);
+        reverse_rows(64, &mut cr);
         let nd = 16;
         let mut cost = vec![0i16; 64 * nd];
         let v = 8;

@@ -8,58 +8,139 @@ use rayon::prelude::*;
 pub fn left_right_check(width: usize, left: &mut [f32], right: &mut [f32], tolerance: f32) {
     let right_in = right.to_vec();
     let left_in = left.to_vec();
-    left.par_chunks_mut(width)
-        .zip(right_in.par_chunks(width))
-        .for_each(|(l, r)| {
-            for (u, d) in l.iter_mut().enumerate() {
-                let j = (u as f32 - *d).round();
-                let ok =
-                    j >= 0.0 && (j as usize) < width && (r[j as usize] - *d).abs() <= tolerance;
-                if !ok {
-                    *d = f32::NAN;
-                }
+    let check = |out: &mut [f32], other: &[f32], sign: f32| {
+        for (u, d) in out.iter_mut().enumerate() {
+            let ok = matched_column(u as f32 - sign * *d, width)
+                .is_some_and(|j| (other[j] - *d).abs() <= tolerance);
+            if !ok {
+                *d = f32::NAN;
             }
-        });
-    right
-        .par_chunks_mut(width)
-        .zip(left_in.par_chunks(width))
-        .for_each(|(r, l)| {
-            for (j, d) in r.iter_mut().enumerate() {
-                let u = (j as f32 + *d).round();
-                let ok =
-                    u >= 0.0 && (u as usize) < width && (l[u as usize] - *d).abs() <= tolerance;
-                if !ok {
-                    *d = f32::NAN;
-                }
-            }
-        });
+        }
+    };
+    rayon::join(
+        || {
+            left.par_chunks_mut(width)
+                .zip(right_in.par_chunks(width))
+                .for_each(|(l, r)| check(l, r, 1.0));
+        },
+        || {
+            right
+                .par_chunks_mut(width)
+                .zip(left_in.par_chunks(width))
+                .for_each(|(r, l)| check(r, l, -1.0));
+        },
+    );
 }
 
-/// 3 × 3 median over the known neighbours of each known pixel; unknown pixels stay unknown.
+/// The column nearest to `x` (halves rounded up), `None` outside `0..width` or for NaN.
+#[inline]
+fn matched_column(x: f32, width: usize) -> Option<usize> {
+    // Past the check x + 0.5 is positive, so the truncating cast is a floor.
+    if x.is_nan() || x <= -0.5 {
+        return None;
+    }
+    let j = (x + 0.5) as usize;
+    (j < width).then_some(j)
+}
+
+/// 3 × 3 median over the known neighbours of each known pixel (the upper middle one of an even
+/// count); unknown pixels stay unknown.
+///
+/// Unknown and out-of-image neighbours become +∞, a branch-free 25-exchange sorting network (that
+/// the compiler vectorises across the row) orders the nine, and the median of the `n` known ones
+/// is the sorted value at `n / 2`.
 pub fn median3(width: usize, disp: &mut [f32]) {
-    let height = disp.len() / width.max(1);
-    let src = disp.to_vec();
+    if width == 0 {
+        return;
+    }
+    let height = disp.len() / width;
+    // Rows padded by one unknown pixel on each side, and one unknown row above and below.
+    let pw = width + 2;
+    let mut padded = vec![f32::INFINITY; pw * (height + 2)];
+    for (dst, src) in padded
+        .chunks_exact_mut(pw)
+        .skip(1)
+        .zip(disp.chunks_exact(width))
+    {
+        for (d, &s) in dst[1..=width].iter_mut().zip(src) {
+            *d = if s.is_finite() { s } else { f32::INFINITY };
+        }
+    }
     disp.par_chunks_mut(width).enumerate().for_each(|(v, row)| {
-        let mut window = [0f32; 9];
+        let a = &padded[v * pw..(v + 1) * pw];
+        let b = &padded[(v + 1) * pw..(v + 2) * pw];
+        let c = &padded[(v + 2) * pw..(v + 3) * pw];
         for (u, out) in row.iter_mut().enumerate() {
-            if !out.is_finite() {
-                continue;
-            }
-            let mut n = 0;
-            for vv in v.saturating_sub(1)..(v + 2).min(height) {
-                for uu in u.saturating_sub(1)..(u + 2).min(width) {
-                    let d = src[vv * width + uu];
-                    if d.is_finite() {
-                        window[n] = d;
-                        n += 1;
-                    }
-                }
-            }
-            let known = &mut window[..n];
-            known.sort_unstable_by(f32::total_cmp);
-            *out = known[n / 2];
+            let p = [
+                a[u],
+                a[u + 1],
+                a[u + 2],
+                b[u],
+                b[u + 1],
+                b[u + 2],
+                c[u],
+                c[u + 1],
+                c[u + 2],
+            ];
+            let m = median_of_finite(p);
+            *out = if b[u + 1] < f32::INFINITY { m } else { *out };
         }
     });
+}
+
+/// Median of the finite values among nine (+∞ marks the unknown ones); +∞ when none is finite.
+#[inline(always)]
+fn median_of_finite(p: [f32; 9]) -> f32 {
+    let known: u32 = p.iter().map(|&x| u32::from(x < f32::INFINITY)).sum();
+    let [
+        mut p0,
+        mut p1,
+        mut p2,
+        mut p3,
+        mut p4,
+        mut p5,
+        mut p6,
+        mut p7,
+        mut p8,
+    ] = p;
+    // Written out with named values (not an indexed loop) so that every exchange is a min/max
+    // pair in registers. A 25-comparator sorting network for nine inputs, depth 7.
+    macro_rules! exchange {
+        ($($a:ident $b:ident),*) => {$(
+            let (lo, hi) = if $a > $b { ($b, $a) } else { ($a, $b) };
+            $a = lo;
+            $b = hi;
+        )*};
+    }
+    exchange!(p0 p3, p1 p7, p2 p5, p4 p8, p0 p7, p2 p4, p3 p8, p5 p6, p0 p2, p1 p3, p4 p5, p7 p8,
+        p1 p4, p3 p6, p5 p7, p0 p1, p2 p4, p3 p5, p6 p8, p2 p3, p4 p5, p6 p7, p1 p2, p3 p4, p5 p6);
+    let _ = (p0, p5, p6, p7, p8);
+    let k = known / 2;
+    let mut m = p0;
+    m = if k == 1 { p1 } else { m };
+    m = if k == 2 { p2 } else { m };
+    m = if k == 3 { p3 } else { m };
+    if k == 4 { p4 } else { m }
+}
+
+/// Median of the known values in the 3 × 3 window around (u, v), the upper one of an even count
+/// (the plain definition, to check the network against).
+#[cfg(test)]
+fn median_of_known(src: &[f32], width: usize, height: usize, u: usize, v: usize) -> f32 {
+    let mut window = [0f32; 9];
+    let mut n = 0;
+    for vv in v.saturating_sub(1)..(v + 2).min(height) {
+        for uu in u.saturating_sub(1)..(u + 2).min(width) {
+            let d = src[vv * width + uu];
+            if d.is_finite() {
+                window[n] = d;
+                n += 1;
+            }
+        }
+    }
+    let known = &mut window[..n];
+    known.sort_unstable_by(f32::total_cmp);
+    known.get(n / 2).copied().unwrap_or(f32::NAN)
 }
 
 /// Removes connected regions (4-neighbours whose disparities differ by at most `max_step`) of
@@ -131,6 +212,45 @@ mod tests {
         assert!(left[6].is_nan());
         assert_eq!(right[3], 2.0);
         assert!(right[4].is_nan());
+    }
+
+    #[test]
+    fn median_network_equals_sorted_median() {
+        // Random 3 × 3 windows with ties, and the border/unknown handling against a plain sort.
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        for _ in 0..2000 {
+            let p: [f32; 9] = std::array::from_fn(|_| match next() % 16 {
+                0..=2 => f32::INFINITY,
+                x => x as f32 * 0.5,
+            });
+            let mut known: Vec<f32> = p.iter().copied().filter(|x| x.is_finite()).collect();
+            known.sort_unstable_by(f32::total_cmp);
+            let want = known.get(known.len() / 2).copied().unwrap_or(f32::INFINITY);
+            assert_eq!(median_of_finite(p), want, "{p:?}");
+        }
+        let (w, h) = (13, 7);
+        let mut d: Vec<f32> = (0..w * h).map(|_| (next() % 40) as f32 * 0.25).collect();
+        for i in [0, 5, 20, 21, 33, 47, 60, 90] {
+            d[i] = f32::NAN;
+        }
+        let mut want = d.clone();
+        for v in 0..h {
+            for u in 0..w {
+                if d[v * w + u].is_finite() {
+                    want[v * w + u] = median_of_known(&d, w, h, u, v);
+                }
+            }
+        }
+        median3(w, &mut d);
+        for (a, b) in d.iter().zip(&want) {
+            assert!(a == b || (a.is_nan() && b.is_nan()), "{a} vs {b}");
+        }
     }
 
     #[test]

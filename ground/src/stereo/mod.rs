@@ -14,6 +14,7 @@ pub mod command;
 mod disparity;
 mod filter;
 mod ncc_dp;
+mod paths;
 mod plane;
 mod select;
 mod sgm;
@@ -210,12 +211,17 @@ pub fn match_pair(
         }
     };
     if params.median {
-        filter::median3(w, &mut dl);
-        filter::median3(w, &mut dr);
+        rayon::join(
+            || filter::median3(w, &mut dl),
+            || filter::median3(w, &mut dr),
+        );
     }
     filter::left_right_check(w, &mut dl, &mut dr, params.lr_tolerance);
-    filter::remove_speckles(w, &mut dl, params.speckle_area, params.speckle_step);
-    filter::remove_speckles(w, &mut dr, params.speckle_area, params.speckle_step);
+    let (area, step) = (params.speckle_area, params.speckle_step);
+    rayon::join(
+        || filter::remove_speckles(w, &mut dl, area, step),
+        || filter::remove_speckles(w, &mut dr, area, step),
+    );
     Ok(StereoDisparities {
         left: DisparityMap::new(w, left.height(), dl)?,
         right: DisparityMap::new(w, left.height(), dr)?,

@@ -1,5 +1,8 @@
 //! Winner-takes-all disparity selection from aggregated costs, with the uniqueness test and
-//! sub-pixel refinement.
+//! sub-pixel refinement, and the right-image disparities read along the diagonal of the same
+//! aggregated costs.
+
+use super::paths::{PixelBest, PixelRange, RightCandidates};
 
 /// What the selection needs to know about the disparity axis.
 #[derive(Debug, Clone, Copy)]
@@ -15,42 +18,108 @@ pub struct RowSelection {
     pub uniqueness_percent: u32,
 }
 
-/// Selects one row: `costs[u * stride + k]` is the aggregated cost of left pixel u at disparity
-/// `min_disp + k`. Writes the sub-pixel disparity, NaN when ambiguous or when no disparity lands
-/// inside the right image.
-#[inline(always)]
-pub fn select_row(costs: &[i16], sel: RowSelection, left: &mut [f32]) {
-    let w = left.len();
-    let nd = sel.nd;
-    let u_pct = i64::from(sel.uniqueness_percent.min(100));
-    for (u, cell) in costs.chunks_exact(sel.stride).enumerate().take(w) {
-        left[u] = f32::NAN;
-        let base = u as i64 - i64::from(sel.min_disp);
-        let k_hi = base.min(nd as i64 - 1);
-        let k_lo = (base - w as i64 + 1).max(0);
+impl RowSelection {
+    /// The valid disparity indices of left pixel `u` in a row of `width` (those whose match
+    /// `u − d` lies inside the right image), `None` when there is none.
+    #[inline(always)]
+    pub fn range(&self, u: usize, width: usize, pad: usize) -> Option<PixelRange> {
+        let base = u as i64 - i64::from(self.min_disp);
+        let k_hi = base.min(self.nd as i64 - 1);
+        let k_lo = (base - width as i64 + 1).max(0);
         if k_hi < k_lo {
-            continue;
+            return None;
         }
-        let (k_lo, k_hi) = (k_lo as usize, k_hi as usize);
-        let valid = &cell[k_lo..=k_hi];
-        let min = valid.iter().copied().fold(i16::MAX, i16::min);
-        let Some(kb) = valid.iter().position(|&s| s == min) else {
-            continue;
+        Some(PixelRange {
+            k_lo: k_lo as i16,
+            k_hi: k_hi as i16,
+            right_slot: (pad as i64 + width as i64 - 1 - base) as usize,
+        })
+    }
+
+    /// The sub-pixel disparity of a pixel whose least total cost is `best`, NaN when a
+    /// disparity more than one step away comes within the uniqueness margin. `totals` holds the
+    /// pixel's total costs over all `stride` indices.
+    #[inline(always)]
+    pub fn finish(&self, totals: &[i16], range: PixelRange, best: PixelBest) -> f32 {
+        let (lo, hi) = (range.k_lo as usize, range.k_hi as usize);
+        let kb = best.index;
+        let min = best.cost;
+        let fold = |s: &[i16]| s.iter().copied().fold(i16::MAX, i16::min);
+        let below = if kb >= lo + 2 {
+            fold(&totals[lo..kb - 1])
+        } else {
+            i16::MAX
         };
-        let others = valid[..kb.saturating_sub(1)]
-            .iter()
-            .chain(valid.get(kb + 2..).unwrap_or(&[]))
-            .copied()
-            .fold(i16::MAX, i16::min);
+        let above = if kb + 2 <= hi {
+            fold(&totals[kb + 2..=hi])
+        } else {
+            i16::MAX
+        };
+        let others = below.min(above);
+        let u_pct = i64::from(self.uniqueness_percent.min(100));
         if i64::from(others) * (100 - u_pct) < i64::from(min) * 100 {
-            continue;
+            return f32::NAN;
         }
-        let offset = if kb > 0 && kb + 1 < valid.len() {
-            parabola_offset(valid[kb - 1], min, valid[kb + 1])
+        let offset = if kb > lo && kb < hi {
+            parabola_offset(totals[kb - 1], min, totals[kb + 1])
         } else {
             0.0
         };
-        left[u] = sel.min_disp as f32 + (kb + k_lo) as f32 + offset;
+        self.min_disp as f32 + kb as f32 + offset
+    }
+
+    /// Writes the right-image disparities of a row from its candidates (integer, NaN where no
+    /// left pixel matched) and clears the candidates for the next row.
+    pub fn right_row(&self, candidates: &mut RightCandidates, right: &mut [f32]) {
+        let w = right.len();
+        let pad = candidates.pad;
+        let cost = &candidates.cost[pad..pad + w];
+        let index = &candidates.index[pad..pad + w];
+        // Slot w − 1 − x holds right pixel x.
+        for ((out, &c), &k) in right.iter_mut().rev().zip(cost).zip(index) {
+            *out = if c < i16::MAX {
+                (self.min_disp + i32::from(k)) as f32
+            } else {
+                f32::NAN
+            };
+        }
+        candidates.cost.fill(i16::MAX);
+    }
+
+    /// Selects one row from its total costs (`totals[u * stride + k]` for left pixel u at
+    /// disparity `min_disp + k`): sub-pixel left disparities, NaN when ambiguous or when no
+    /// disparity lands inside the right image, and the right-image disparities.
+    pub fn select_row(
+        &self,
+        totals: &[i16],
+        candidates: &mut RightCandidates,
+        left: &mut [f32],
+        right: &mut [f32],
+    ) {
+        let w = left.len();
+        for (u, cell) in totals.chunks_exact(self.stride).enumerate().take(w) {
+            left[u] = f32::NAN;
+            let Some(range) = self.range(u, w, candidates.pad) else {
+                continue;
+            };
+            let (lo, hi) = (range.k_lo as usize, range.k_hi as usize);
+            let mut best = PixelBest {
+                cost: i16::MAX,
+                index: lo,
+            };
+            for (k, &t) in cell.iter().enumerate().take(hi + 1).skip(lo) {
+                if t < best.cost {
+                    best = PixelBest { cost: t, index: k };
+                }
+                let slot = range.right_slot + k;
+                if t < candidates.cost[slot] {
+                    candidates.cost[slot] = t;
+                    candidates.index[slot] = k as i16;
+                }
+            }
+            left[u] = self.finish(cell, range, best);
+        }
+        self.right_row(candidates, right);
     }
 }
 
@@ -90,8 +159,37 @@ mod tests {
         costs[11 * 8 + 2] = 10; // two equal minima at d = 2 and d = 6
         costs[11 * 8 + 6] = 10;
         let mut left = vec![0.0; 12];
-        select_row(&costs, sel, &mut left);
+        let mut right = vec![0.0; 12];
+        let mut cand = RightCandidates::new(12, 8);
+        sel.select_row(&costs, &mut cand, &mut left, &mut right);
         assert_eq!(left[10], 3.0);
         assert!(left[11].is_nan());
+        // Right pixel 7 = left 10 − 3 is matched by its least-cost left pixel at d = 3.
+        assert_eq!(right[7], 3.0);
+        // The candidates are cleared for the next row.
+        assert!(cand.cost.iter().all(|&c| c == i16::MAX));
+    }
+
+    #[test]
+    fn right_disparity_is_the_least_cost_along_the_diagonal() {
+        let sel = RowSelection {
+            min_disp: 2,
+            nd: 4,
+            stride: 4,
+            uniqueness_percent: 0,
+        };
+        // Right pixel 3 is matched by left 5 (d 2), 6 (d 3), 7 (d 4), 8 (d 5); left 7 is best.
+        let w = 10;
+        let mut costs = vec![50i16; w * 4];
+        costs[5 * 4] = 30;
+        costs[6 * 4 + 1] = 20;
+        costs[7 * 4 + 2] = 10;
+        costs[8 * 4 + 3] = 40;
+        let (mut left, mut right) = (vec![0.0; w], vec![0.0; w]);
+        let mut cand = RightCandidates::new(w, 4);
+        sel.select_row(&costs, &mut cand, &mut left, &mut right);
+        assert_eq!(right[3], 4.0);
+        // Right pixels w − 2, w − 1 lie beyond every left pixel's reach (u = x + d ≥ w).
+        assert!(right[w - 1].is_nan() && right[w - 2].is_nan());
     }
 }
