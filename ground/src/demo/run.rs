@@ -9,7 +9,7 @@
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use protocol::{CommandStatus, EventCode, Mode, Telecommand};
+use protocol::{CommandStatus, EventCode, Telecommand};
 
 use super::dem_check::dem_figures;
 use super::report::{CalibrationErrorRecord, DemRecord, DemoReport, LinkRecord};
@@ -49,7 +49,7 @@ pub struct DemoArgs {
     #[arg(long, default_value_t = 1024, hide = true)]
     pub image_size: u32,
     /// Simulated seconds per wall second, at most.
-    #[arg(long, default_value_t = 200.0, hide = true)]
+    #[arg(long, default_value_t = 1000.0, hide = true)]
     pub speedup: f64,
     /// Use only the first N survey positions.
     #[arg(long, hide = true)]
@@ -231,11 +231,11 @@ impl DemoArgs {
             });
         }
         let deadline = Instant::now() + STAGE_TIMEOUT;
-        // The survey is over when the lander says so: its SurveyCompleted event, or, since a
-        // lossy link may drop that one event, periodic housekeeping that shows the lander back
-        // in Idle after it was seen surveying.
+        // The survey is over when the lander says so: every housekeeping sample carries its
+        // last finished activity (so losing the one SurveyCompleted event or the one Completed
+        // acknowledgement does not matter); either of those counts too.
+        let plan_id = mission.survey.plan_id;
         let mut survey_done = false;
-        let mut seen_surveying = false;
         loop {
             for n in daemon.drain_notices() {
                 match &n {
@@ -243,8 +243,9 @@ impl DemoArgs {
                         survey_done |= e.code == EventCode::SurveyCompleted;
                     }
                     StationNotice::Housekeeping(_, hk) => {
-                        seen_surveying |= hk.mode == Mode::Surveying;
-                        survey_done |= seen_surveying && hk.mode == Mode::Idle;
+                        survey_done |= hk.last_activity.is_some_and(|a| {
+                            a.kind == protocol::ActivityKind::Survey && a.id == plan_id
+                        });
                     }
                     StationNotice::CommandAnswered {
                         kind: "SurveyPlan",

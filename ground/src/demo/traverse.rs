@@ -8,7 +8,8 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use protocol::{
-    CommandStatus, EventCode, MAX_POSES_PER_CHUNK, Mode, PathChunk, PathState, PoseFix, Telecommand,
+    ActivityKind, ActivityOutcome, CommandStatus, EventCode, MAX_POSES_PER_CHUNK, PathChunk,
+    PathState, PoseFix, Telecommand,
 };
 use serde::Serialize;
 
@@ -361,11 +362,17 @@ fn start_fix(
     daemon: &mut RunningDaemon,
     expected: protocol::PlanarPose,
 ) -> Result<PoseFix, DemoError> {
-    for _ in 0..FIX_ATTEMPTS {
+    // The lander takes an identical activity command soon after the last as a copy and does
+    // not run it again, so each retry nudges the heading prior (by a tenth of a degree: the
+    // fit's heading prior only resolves the LED layout's symmetry).
+    let mut last_report: Option<u32> = None;
+    for attempt in 0..FIX_ATTEMPTS {
         daemon.drain_notices();
-        let answer = daemon.command(Telecommand::LocaliseRover {
-            predicted: expected,
-        })?;
+        let predicted = protocol::PlanarPose {
+            heading: expected.heading + 0.002 * attempt as f32,
+            ..expected
+        };
+        let answer = daemon.command(Telecommand::LocaliseRover { predicted })?;
         if answer != Some(CommandStatus::Accepted) {
             return Err(stage_error(
                 "localise-rover",
@@ -373,16 +380,21 @@ fn start_fix(
             ));
         }
         let deadline = Instant::now() + LEG_TIMEOUT;
-        let mut seen_localising = false;
         let mut over = false;
         while !over && Instant::now() < deadline {
             for n in daemon.drain_notices() {
                 match n {
                     StationNotice::PoseFix(_, fix) => return Ok(fix),
-                    // Back out of Localising without a fix (or with its fix lost): try again.
+                    // A new localisation report without a fix (none found, or its telemetry
+                    // lost): try again.
                     StationNotice::Housekeeping(_, hk) => {
-                        seen_localising |= hk.mode == Mode::Localising;
-                        over |= seen_localising && hk.mode != Mode::Localising;
+                        if let Some(a) = hk.last_activity
+                            && a.kind == ActivityKind::Localise
+                            && last_report.is_none_or(|s| a.sequence > s)
+                        {
+                            last_report = Some(a.sequence);
+                            over = true;
+                        }
                     }
                     _ => {}
                 }
@@ -455,7 +467,6 @@ fn execute(
     }
     let deadline = Instant::now() + LEG_TIMEOUT;
     let mut fixes = Vec::new();
-    let mut seen_driving = false;
     let mut outcome = None;
     while outcome.is_none() {
         if Instant::now() > deadline {
@@ -491,14 +502,18 @@ fn execute(
                 } => {
                     outcome.get_or_insert_with(|| "Completed".to_string());
                 }
-                // The one progress report and event that say so can both be lost: housekeeping
-                // out of Driving after it was seen driving also ends the leg.
+                // The one progress report, event and acknowledgement that say so can all be
+                // lost; every housekeeping sample repeats the last finished activity.
                 StationNotice::Housekeeping(_, hk) => {
-                    seen_driving |= hk.mode == Mode::Driving;
-                    if seen_driving && hk.mode == Mode::Idle {
-                        outcome.get_or_insert_with(|| "Completed".to_string());
-                    } else if seen_driving && hk.mode != Mode::Driving {
-                        outcome.get_or_insert_with(|| format!("Stopped (mode {:?})", hk.mode));
+                    if let Some(a) = hk.last_activity
+                        && a.kind == ActivityKind::Path
+                        && a.id == path_id
+                    {
+                        outcome.get_or_insert_with(|| match a.outcome {
+                            ActivityOutcome::Completed => "Completed".to_string(),
+                            ActivityOutcome::Stopped(r) => format!("Stopped({r:?})"),
+                            other => format!("{other:?}"),
+                        });
                     }
                 }
                 _ => {}
