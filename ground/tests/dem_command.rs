@@ -2,6 +2,7 @@
 //! back from its GeoTIFF with the grid asked for, and its heights agree with the simulator's true
 //! terrain.
 
+use ground::dem::Construction;
 use ground::dem::command::DemArgs;
 use ground::geotiff::read_dem;
 use sim_hw::{Scene, SurveyPlan, World, write_survey};
@@ -27,6 +28,7 @@ fn dem_command_writes_every_product_and_matches_truth_within_5_cm() {
         calib: survey_dir.path().join("truth.json"),
         cell: 0.1,
         half_extent: 12.0,
+        construction: Construction::default(),
         out: out.path().to_path_buf(),
     };
     let summary = args.run().expect("ground dem runs");
@@ -40,6 +42,15 @@ fn dem_command_writes_every_product_and_matches_truth_within_5_cm() {
     ] {
         assert!(out.path().join(file).is_file(), "{file} missing: {summary}");
     }
+    let pairs = ground::survey::Survey::load(survey_dir.path())
+        .unwrap()
+        .pairs()
+        .len();
+    for k in 0..pairs {
+        let png = out.path().join(format!("disparity/pair_{k}.png"));
+        assert!(png.is_file(), "{} missing: {summary}", png.display());
+    }
+    assert!(out.path().join("disparity/ranges.json").is_file());
     let glb = std::fs::read(out.path().join("mesh.glb")).unwrap();
     assert_eq!(&glb[..4], b"glTF");
 

@@ -1,15 +1,22 @@
 //! `ground dem`: a survey directory and its calibration in, the terrain products out (DESIGN
-//! section 6, stages 2–5): `dem.tif` with its JSON, `sigma.tif`, `hillshade.png`, `ortho.png` and
-//! `mesh.glb`, through [`build_dem`] and [`write_products`].
+//! section 6, stages 2–5): `dem.tif` with its JSON, `sigma.tif`, `hillshade.png`, `ortho.png`,
+//! `mesh.glb` and `disparity/pair_NNN.png` (one 8-bit view per pair, legend in
+//! `disparity/ranges.json`), through [`build_dem_observed`] and [`write_products`]. A progress
+//! bar counts the matched pairs (pairs run in parallel, rayon).
 
+use std::collections::BTreeMap;
 use std::path::PathBuf;
+use std::sync::Mutex;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
 
-use super::{DemParams, build_dem};
+use super::{Construction, DemError, DemParams, build_dem_observed};
 use crate::head::HeadModel;
-use crate::products::{ProductOptions, orthophoto_from_survey, write_products};
+use crate::products::{
+    ProductOptions, orthophoto_from_survey, write_disparity_png, write_products,
+};
 use crate::survey::Survey;
 
 /// Arguments of `ground dem`.
@@ -26,6 +33,9 @@ pub struct DemArgs {
     /// Half the side of the square DEM around the pan axis, metres (the survey reaches 20 m).
     #[arg(long, default_value_t = 20.0)]
     pub half_extent: f64,
+    /// How disparities become cell heights.
+    #[arg(long, value_enum, default_value_t = Construction::default())]
+    pub construction: Construction,
     /// Directory for the products.
     #[arg(long)]
     pub out: PathBuf,
@@ -37,8 +47,47 @@ impl DemArgs {
         let started = Instant::now();
         let survey = Survey::load(&self.survey)?;
         let model = HeadModel::load(&self.calib)?;
-        let params = DemParams::around_head(self.half_extent, self.cell)?;
-        let result = build_dem(&survey, &model, &params)?;
+        let params = DemParams {
+            construction: self.construction,
+            ..DemParams::around_head(self.half_extent, self.cell)?
+        };
+        let disparity_dir = self.out.join("disparity");
+        std::fs::create_dir_all(&disparity_dir)
+            .with_context(|| format!("creating {}", disparity_dir.display()))?;
+        let bar = ProgressBar::new(survey.pairs().len() as u64);
+        bar.set_style(
+            ProgressStyle::with_template(
+                "{spinner} [{bar:30}] {pos}/{len} pairs matched ({elapsed})",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+        );
+        let ranges = Mutex::new(BTreeMap::new());
+        let result = build_dem_observed(&survey, &model, &params, &|pair, disparity| {
+            let path = disparity_dir.join(format!("pair_{}.png", pair.id));
+            let range =
+                write_disparity_png(&path, disparity).map_err(|e| DemError::PairProduct {
+                    pair: pair.id.clone(),
+                    reason: format!("{}: {e}", path.display()),
+                })?;
+            if let Ok(mut ranges) = ranges.lock() {
+                ranges.insert(
+                    pair.id.clone(),
+                    range.map(|r| serde_json::json!({"grey_1_px": r.min, "grey_255_px": r.max})),
+                );
+            }
+            bar.inc(1);
+            Ok(())
+        });
+        bar.finish_and_clear();
+        let result = result?;
+        let legend = serde_json::json!({
+            "what": "residual disparity on the ground-plane transformed rectified pair, pixels; grey 0 = unknown",
+            "pairs": ranges.into_inner().unwrap_or_default(),
+        });
+        let legend_path = disparity_dir.join("ranges.json");
+        std::fs::write(&legend_path, serde_json::to_string_pretty(&legend)?)
+            .with_context(|| format!("writing {}", legend_path.display()))?;
         let built = started.elapsed();
         let ortho = orthophoto_from_survey(&result.dem, &survey, &model)
             .context("building the orthophoto")?;
@@ -46,16 +95,18 @@ impl DemArgs {
         let heights = result.dem.heights();
         let filled = heights.iter().filter(|h| h.is_finite()).count();
         Ok(format!(
-            "DEM {} × {} cells of {} m from {} pairs, {filled} filled ({:.1} %), built in {:.1} s, \
-             products in {:.1} s; wrote {}",
+            "DEM {} × {} cells of {} m ({:?}) from {} pairs, {filled} filled ({:.1} %), built in \
+             {:.1} s, products in {:.1} s; wrote {} and {} disparity PNGs",
             params.grid.width,
             params.grid.height,
             self.cell,
+            self.construction,
             result.pairs.len(),
             100.0 * filled as f64 / heights.len().max(1) as f64,
             built.as_secs_f64(),
             (started.elapsed() - built).as_secs_f64(),
             paths.dem.display(),
+            result.pairs.len(),
         ))
     }
 }

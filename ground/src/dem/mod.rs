@@ -1,36 +1,51 @@
 //! The digital elevation map from a survey (paper, section 3.2).
 //!
-//! Each stereo pair is rectified with the ground-plane transform of section 3.1, matched densely
-//! (the default matcher of [`crate::stereo`]) and every valid disparity becomes a point of S (see
-//! [`pair_points`]). The construction built here is **forward (point-splatting)**, not the paper's
-//! shadow-curve construction: points, plus points interpolated between neighbouring pixels on
-//! continuous surface so that oblique far-range cells are not skipped, fall into DEM cells, and
-//! each pair yields one height candidate per cell it reaches with a one-sigma uncertainty. The
-//! candidates of all pairs are then combined per cell ([`combine`]): the pair that sees the cell
+//! Each stereo pair is rectified with the ground-plane transform of section 3.1 and matched densely
+//! (the default matcher of [`crate::stereo`]); its left disparity map then gives one height
+//! candidate per DEM cell it sees, by one of two constructions ([`Construction`]):
+//!
+//! - **vertical line** (the paper's, the default; [`vertical_line`]): the vertical line through
+//!   each cell centre is projected into the pair and intersected with the terrain through the
+//!   disparity map (the shadow-curve construction); cells whose crossing is not on one continuous
+//!   surface, or is seen at grazing incidence, are unseen for that pair. Any cell size.
+//! - **splat** (forward; [`pair_points`]): every valid disparity is triangulated, points are
+//!   interpolated between neighbouring pixels on continuous surface, and fall into cells.
+//!
+//! The candidates of all pairs are combined per cell ([`combine`]): the pair that sees the cell
 //! best (smallest sigma) wins, and the candidates of other pairs (near ring and segment
 //! boundaries) that agree with it within 3σ are merged by inverse-variance weighting. Cells no
-//! pair reaches are unseen (NaN).
+//! pair sees are unseen (NaN). Pairs run in parallel (rayon), and within a pair the grid rows.
 //!
-//! Height sigma of one point: the disparity uncertainty [`DemParams::disparity_sigma_px`] moved
-//! through the triangulation by numeric differentiation of
-//! [`RectifiedPair::point_in_site`](crate::rectify::RectifiedPair::point_in_site), keeping the z
-//! part (so σ_z ≈ Z²/(f·B)·σ_d times the sine of the viewing depression). A pair's candidate in a
-//! cell adds the spread of that pair's heights inside the cell (relief finer than the cell).
+//! Figures against the simulator's truth (RMSE, completeness over the truth-visible cells, 3σ
+//! shares, σ calibration) are in BENCHMARKS.md, "DEM (section 3.2)".
 
 pub mod combine;
 pub mod command;
 pub mod pair_points;
+pub mod vertical_line;
 
 use rayon::prelude::*;
 
 use crate::dem_raster::{ElevationMap, ElevationMapError, GridGeometry};
 use crate::head::HeadModel;
 use crate::rectify::RectifyError;
-use crate::stereo::{StereoError, StereoParams};
-use crate::survey::{Survey, SurveyError};
+use crate::stereo::{DisparityMap, StereoError, StereoParams};
+use crate::survey::{Survey, SurveyError, SurveyPair};
 
 pub use combine::{Candidate, combine_candidates};
 pub use pair_points::pair_candidates;
+
+/// How a pair's disparities become heights of DEM cells.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Construction {
+    /// The paper's: the vertical line through each cell centre meets the terrain through the
+    /// disparity map ([`vertical_line`]).
+    #[default]
+    VerticalLine,
+    /// Forward: triangulated points (and points interpolated between neighbouring pixels) fall
+    /// into cells ([`pair_points`]).
+    Splat,
+}
 
 /// Everything that controls a DEM build.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -47,6 +62,8 @@ pub struct DemParams {
     pub continuity_px: f32,
     /// Dense-stereo settings; `min_disp` and `max_disp` are replaced per pair.
     pub stereo: StereoParams,
+    /// How disparities become cell heights.
+    pub construction: Construction,
 }
 
 impl DemParams {
@@ -73,6 +90,7 @@ impl DemParams {
             disparity_sigma_px: 0.25,
             continuity_px: 1.0,
             stereo: StereoParams::new(0, 1),
+            construction: Construction::default(),
         })
     }
 
@@ -131,6 +149,14 @@ pub enum DemError {
     /// The output raster could not be made.
     #[error(transparent)]
     Raster(#[from] ElevationMapError),
+    /// A per-pair product could not be written.
+    #[error("pair {pair}: {reason}")]
+    PairProduct {
+        /// The pair's id.
+        pair: String,
+        /// Why.
+        reason: String,
+    },
 }
 
 /// What one pair contributed.
@@ -163,11 +189,27 @@ pub fn build_dem(
     model: &HeadModel,
     params: &DemParams,
 ) -> Result<DemResult, DemError> {
+    build_dem_observed(survey, model, params, &|_, _| Ok(()))
+}
+
+/// What [`build_dem_observed`] calls once per pair with its left disparity map (residual
+/// disparities on the ground-plane transformed pair), from rayon worker threads; an error stops
+/// the build.
+pub type PairObserver<'a> = dyn Fn(&SurveyPair, &DisparityMap) -> Result<(), DemError> + Sync + 'a;
+
+/// [`build_dem`], calling `on_pair` with each pair's disparity map as soon as it is matched (to
+/// write it, or to show progress).
+pub fn build_dem_observed(
+    survey: &Survey,
+    model: &HeadModel,
+    params: &DemParams,
+    on_pair: &PairObserver<'_>,
+) -> Result<DemResult, DemError> {
     params.validate()?;
     let per_pair: Vec<(PairContribution, Vec<Candidate>)> = survey
         .pairs()
         .par_iter()
-        .map(|pair| pair_candidates(survey, model, pair, params))
+        .map(|pair| pair_candidates(survey, model, pair, params, on_pair))
         .collect::<Result<_, _>>()?;
     let mut all = Vec::with_capacity(per_pair.iter().map(|(_, c)| c.len()).sum());
     let mut pairs = Vec::with_capacity(per_pair.len());

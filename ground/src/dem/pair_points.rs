@@ -1,9 +1,11 @@
-//! One pair's contribution to the DEM: rectify with the ground-plane transform, match, turn valid
-//! disparities into points of S with a height sigma, and reduce them to one candidate per cell.
+//! One pair's contribution to the DEM: rectify with the ground-plane transform, match, and turn
+//! the disparities into one height candidate per cell, by the paper's vertical-line construction
+//! ([`super::vertical_line`]) or by the forward construction here: valid disparities become points
+//! of S with a height sigma, splatted into cells.
 
 use nalgebra::{Point3, Vector3};
 
-use super::{Candidate, DemError, DemParams, PairContribution};
+use super::{Candidate, Construction, DemError, DemParams, PairContribution, PairObserver};
 use crate::dem_raster::GridGeometry;
 use crate::head::HeadModel;
 use crate::rectify::{RectifiedPair, disparity_ranges};
@@ -39,12 +41,14 @@ struct CellSums {
     extra: f64,
 }
 
-/// The height candidates of one pair for the cells of `params.grid` it reaches.
+/// The height candidates of one pair for the cells of `params.grid` it reaches, by
+/// `params.construction`; `on_pair` sees the pair's disparity map first.
 pub fn pair_candidates(
     survey: &Survey,
     model: &HeadModel,
     pair: &SurveyPair,
     params: &DemParams,
+    on_pair: &PairObserver<'_>,
 ) -> Result<(PairContribution, Vec<Candidate>), DemError> {
     let (left, right) = survey.load_images(pair)?;
     let rectify_err = |source| DemError::Rectify {
@@ -77,8 +81,16 @@ pub fn pair_candidates(
             pair: pair.id.clone(),
             source,
         })?;
-    let points = site_points(&rp, &disparities.left, params);
-    let candidates = splat(&points, disparities.left.width(), &params.grid, params);
+    on_pair(pair, &disparities.left)?;
+    let candidates = match params.construction {
+        Construction::VerticalLine => {
+            super::vertical_line::line_candidates(&rp, &disparities.left, params)
+        }
+        Construction::Splat => {
+            let points = site_points(&rp, &disparities.left, params);
+            splat(&points, disparities.left.width(), &params.grid, params)
+        }
+    };
     Ok((
         PairContribution {
             id: pair.id.clone(),
