@@ -418,6 +418,15 @@ fn main() {
     ));
     images.push(synthetic_terrain(1024, 8));
     images.push(synthetic_terrain(1024, 12));
+    // `--only TEXT`: just the images whose name holds TEXT, for profiling one of them.
+    let args: Vec<String> = std::env::args().collect();
+    if let Some(only) = args
+        .iter()
+        .position(|a| a == "--only")
+        .and_then(|i| args.get(i + 1))
+    {
+        images.retain(|img| img.name.contains(only.as_str()));
+    }
 
     let filters = [
         None,

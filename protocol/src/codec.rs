@@ -67,6 +67,7 @@
 //! - Measured ratio and speed against PNG: BENCHMARKS.md, "Lossless image codec (issue 4)".
 
 mod bits;
+mod context;
 mod decoder;
 mod encoder;
 mod header;

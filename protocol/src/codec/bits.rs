@@ -5,46 +5,62 @@
 //! raw. The reader never reads past its slice: beyond the end it returns zero bits and the
 //! caller sees the overrun in [`BitReader::bits_consumed`].
 
+/// Longest field [`BitSink::put_bits`] takes: with fewer than 8 bits pending between calls, the
+/// 64-bit accumulator then never overflows.
+pub(crate) const MAX_PUT_BITS: u32 = 56;
+
 /// Where the encoder's bits go: a byte slice, or nowhere when the decoder only replays the
 /// encoder's model updates over a row that was stored raw.
 pub(crate) trait BitSink {
-    /// Appends the low `count` bits of `value`, `count` ≤ 32, `value` < 2^`count`.
-    fn put_bits(&mut self, value: u32, count: u32);
+    /// Appends the low `count` bits of `value`, `count` ≤ [`MAX_PUT_BITS`], `value` < 2^`count`.
+    fn put_bits(&mut self, value: u64, count: u32);
 
     /// Appends `count` zero bits.
     #[inline(always)]
     fn put_zeros(&mut self, mut count: u32) {
-        while count > 32 {
-            self.put_bits(0, 32);
-            count -= 32;
+        while count > MAX_PUT_BITS {
+            self.put_bits(0, MAX_PUT_BITS);
+            count -= MAX_PUT_BITS;
         }
         self.put_bits(0, count);
     }
 
-    /// Appends `mapped` as a limited-length Golomb–Rice code of parameter `k` (T.87 A.5.3):
-    /// `mapped >> k` in unary (zeros closed by a one) and the `k` low bits, or, when the unary
-    /// part would reach `limit − qbpp − 1`, that many zeros, a one and `mapped − 1` in `qbpp`
-    /// bits. No code is longer than `limit` bits.
+    /// Appends a code from [`golomb_code`]: `len` bits, of which all but the low 32 are zero
+    /// when `len` passes [`MAX_PUT_BITS`].
+    #[inline(always)]
+    fn put_code(&mut self, value: u64, len: u32) {
+        if len <= MAX_PUT_BITS {
+            self.put_bits(value, len);
+        } else {
+            // Rare: a long unary part (the value is below 2^32, see `golomb_code`).
+            self.put_zeros(len - 32);
+            self.put_bits(value & 0xffff_ffff, 32);
+        }
+    }
+
+    /// Appends `mapped` as a limited-length Golomb–Rice code (see [`golomb_code`]).
     #[inline(always)]
     fn put_golomb(&mut self, mapped: u32, k: u32, limit: u32, qbpp: u32) {
-        let escape = limit - qbpp - 1;
-        let high = mapped >> k;
-        if high < escape {
-            let code = (1 << k) | (mapped & ((1 << k) - 1));
-            if high + k < 32 {
-                // Most codes: the unary zeros are just leading zeros of one field.
-                self.put_bits(code, high + k + 1);
-            } else {
-                self.put_zeros(high);
-                self.put_bits(code, k + 1);
-            }
-        } else {
-            self.put_zeros(escape);
-            self.put_bits(
-                (1 << qbpp) | (mapped.wrapping_sub(1) & ((1 << qbpp) - 1)),
-                qbpp + 1,
-            );
-        }
+        let (value, len) = golomb_code(mapped, k, limit, qbpp);
+        self.put_code(value, len);
+    }
+}
+
+/// `mapped` as a limited-length Golomb–Rice code of parameter `k` (T.87 A.5.3), as a value and
+/// a length in bits: `mapped >> k` in unary (zeros closed by a one) and the `k` low bits, or,
+/// when the unary part would reach `limit − qbpp − 1`, that many zeros, a one and `mapped − 1`
+/// in `qbpp` bits. No code is longer than `limit` bits, and the value is below 2^(max(k, qbpp) +
+/// 1), so below 2^32 for `k` ≤ 30 and `qbpp` ≤ 16: the rest of the length is leading zeros.
+#[inline(always)]
+pub(crate) fn golomb_code(mapped: u32, k: u32, limit: u32, qbpp: u32) -> (u64, u32) {
+    let escape = limit - qbpp - 1;
+    let high = mapped >> k;
+    if high < escape {
+        let value = (1u64 << k) | u64::from(mapped & ((1 << k) - 1));
+        (value, high + k + 1)
+    } else {
+        let value = (1u64 << qbpp) | u64::from(mapped.wrapping_sub(1) & ((1 << qbpp) - 1));
+        (value, limit)
     }
 }
 
@@ -53,16 +69,22 @@ pub(crate) struct NullSink;
 
 impl BitSink for NullSink {
     #[inline(always)]
-    fn put_bits(&mut self, _value: u32, _count: u32) {}
+    fn put_bits(&mut self, _value: u64, _count: u32) {}
 }
 
 /// Writes bits into a byte slice; counts, but drops, what does not fit.
+///
+/// After every field the whole 64-bit accumulator is stored at the current byte and the byte
+/// position advances over the completed bytes: one unaligned store and no data-dependent branch
+/// per code. So the bytes after the last completed one may be overwritten with zeros, up to
+/// seven past the final length but never past the end of the slice.
 pub(crate) struct BitWriter<'a> {
     out: &'a mut [u8],
-    /// Bytes emitted, including those dropped past the end of `out`.
+    /// Completed bytes, including those dropped past the end of `out`.
     pos: usize,
-    /// Pending bits in the low `pending` bits.
+    /// Pending bits, left-aligned: the oldest is bit 63, the ones below the pending ones zero.
     acc: u64,
+    /// Pending bits, fewer than 8 between calls.
     pending: u32,
 }
 
@@ -93,45 +115,54 @@ impl<'a> BitWriter<'a> {
 
     /// Pads with zeros to a byte boundary, flushes, and returns the padded length.
     pub(crate) fn finish(mut self) -> usize {
-        let pad = (8 - self.pending % 8) % 8;
-        self.put_bits(0, pad);
-        while self.pending >= 8 {
-            self.pending -= 8;
-            self.emit_byte((self.acc >> self.pending) as u8);
+        if self.pending > 0 {
+            if let Some(slot) = self.out.get_mut(self.pos) {
+                *slot = (self.acc >> 56) as u8;
+            }
+            self.pos += 1;
+            self.pending = 0;
         }
-        self.padded_len()
+        self.pos
     }
 
+    /// Stores the completed bytes and drops them from the accumulator.
     #[inline(always)]
-    fn emit_byte(&mut self, byte: u8) {
-        if let Some(slot) = self.out.get_mut(self.pos) {
+    fn flush(&mut self) {
+        let bytes = self.pending >> 3;
+        match self.out.get_mut(self.pos..self.pos + 8) {
+            Some(slot) => slot.copy_from_slice(&self.acc.to_be_bytes()),
+            None => store_at_end(self.out, self.pos, self.acc, bytes),
+        }
+        self.pos += bytes as usize;
+        // bytes ≤ 7, so the shift is below 64.
+        self.acc <<= bytes * 8;
+        self.pending &= 7;
+    }
+}
+
+/// Stores the first `bytes` bytes of `acc` at `pos` near the end of `out`, one at a time,
+/// dropping what does not fit. Out of line and by value, so that the writer itself can stay in
+/// registers.
+#[cold]
+#[inline(never)]
+fn store_at_end(out: &mut [u8], pos: usize, acc: u64, bytes: u32) {
+    for (i, byte) in acc.to_be_bytes().into_iter().enumerate() {
+        if i < bytes as usize
+            && let Some(slot) = out.get_mut(pos + i)
+        {
             *slot = byte;
         }
-        self.pos += 1;
     }
 }
 
 impl BitSink for BitWriter<'_> {
     #[inline(always)]
-    fn put_bits(&mut self, value: u32, count: u32) {
-        // pending < 32 on entry, so pending + count ≤ 63 fits the accumulator.
-        self.acc = (self.acc << count) | u64::from(value);
+    fn put_bits(&mut self, value: u64, count: u32) {
+        // pending < 8 and count ≤ 56: the field fits below the pending bits. A zero count has
+        // a zero value, so the wrapped shift of `wrapping_shl` is harmless.
+        self.acc |= value.wrapping_shl(64u32.wrapping_sub(count)) >> self.pending;
         self.pending += count;
-        if self.pending >= 32 {
-            self.pending -= 32;
-            let word = ((self.acc >> self.pending) as u32).to_be_bytes();
-            match self.out.get_mut(self.pos..self.pos + 4) {
-                Some(slot) => {
-                    slot.copy_from_slice(&word);
-                    self.pos += 4;
-                }
-                None => {
-                    for byte in word {
-                        self.emit_byte(byte);
-                    }
-                }
-            }
-        }
+        self.flush();
     }
 }
 
@@ -238,7 +269,7 @@ mod tests {
             (3, 2),
         ];
         for (v, n) in items {
-            w.put_bits(v & ((1u64 << n) - 1) as u32, n);
+            w.put_bits(u64::from(v) & ((1u64 << n) - 1), n);
         }
         w.put_golomb(77, 2, 32, 8);
         w.put_golomb(200, 0, 32, 8); // escaped

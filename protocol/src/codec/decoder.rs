@@ -4,9 +4,10 @@
 //! error or some image, never a panic or an endless loop.
 
 use super::bits::{BitReader, NullSink};
-use super::encoder::{ROW_RAW, code_row, shift_line};
-use super::model::{ContextModel, NARROW_MAXVAL};
-use super::{CodecError, ImageHeader, Sample, line_buffer_len};
+use super::context::{CONTEXT_BLOCK, Context};
+use super::encoder::{ROW_RAW, code_row};
+use super::model::{CodingState, ContextModel, med};
+use super::{CodecError, ImageHeader, Sample};
 
 /// Streaming decoder of one image.
 ///
@@ -15,11 +16,7 @@ use super::{CodecError, ImageHeader, Sample, line_buffer_len};
 /// the bytes that follow.
 #[derive(Debug)]
 pub struct Decoder<L> {
-    header: ImageHeader,
-    model: ContextModel,
-    line: L,
-    rows_done: usize,
-    failed: bool,
+    state: CodingState<L>,
 }
 
 impl<L: AsMut<[u16]>> Decoder<L> {
@@ -27,39 +24,26 @@ impl<L: AsMut<[u16]>> Decoder<L> {
     ///
     /// # Errors
     /// [`CodecError::LineBufferTooShort`] when `line` holds fewer than
-    /// [`line_buffer_len`]`(width)` samples.
-    pub fn new(header: ImageHeader, mut line: L) -> Result<Self, CodecError> {
-        let needed = line_buffer_len(header.width());
-        let buffer = line.as_mut();
-        let Some(used) = buffer.get_mut(..needed) else {
-            return Err(CodecError::LineBufferTooShort {
-                needed,
-                actual: buffer.len(),
-            });
-        };
-        used.fill(0);
+    /// [`line_buffer_len`](super::line_buffer_len)`(width)` samples.
+    pub fn new(header: ImageHeader, line: L) -> Result<Self, CodecError> {
         Ok(Self {
-            header,
-            model: ContextModel::new(header.bits()),
-            line,
-            rows_done: 0,
-            failed: false,
+            state: CodingState::new(header, line)?,
         })
     }
 
     /// The shape being decoded.
     pub fn header(&self) -> ImageHeader {
-        self.header
+        self.state.header
     }
 
     /// Rows decoded so far.
     pub fn rows_done(&self) -> usize {
-        self.rows_done
+        self.state.rows_done
     }
 
     /// Whether every row has been decoded.
     pub fn is_complete(&self) -> bool {
-        self.rows_done == self.header.height()
+        self.state.is_complete()
     }
 
     /// Decodes the next row from the start of `input` into `row` and returns the bytes of
@@ -81,42 +65,27 @@ impl<L: AsMut<[u16]>> Decoder<L> {
         input: &[u8],
         row: &mut [S],
     ) -> Result<usize, CodecError> {
-        if self.failed {
-            return Err(CodecError::DecoderFailed);
-        }
-        if self.is_complete() {
-            return Err(CodecError::ImageComplete);
-        }
-        let width = self.header.width();
-        if row.len() != width {
-            return Err(CodecError::RowLength {
-                expected: width,
-                actual: row.len(),
-            });
-        }
-        let bits = self.header.bits();
+        self.state
+            .check_next_row(row.len(), CodecError::DecoderFailed)?;
+        let bits = self.state.header.bits();
         if S::BITS < bits {
             return Err(CodecError::SampleTypeTooNarrow {
                 bits,
                 type_bits: S::BITS,
             });
         }
-        let line_len = line_buffer_len(width);
-        let Some(line) = self.line.as_mut().get_mut(..line_len) else {
-            self.failed = true;
-            return Err(CodecError::DecoderFailed);
-        };
-        let this_row = self.rows_done;
+        let this_row = self.state.rows_done;
+        let (model, line) = self.state.parts(CodecError::DecoderFailed)?;
         let mut reader = BitReader::new(input);
         let outcome = if reader.get_bits(1) == ROW_RAW {
             for s in row.iter_mut() {
                 // `bits` ≤ S::BITS, so the value fits the sample type.
                 *s = S::from_u16(reader.get_bits(u32::from(bits)) as u16);
             }
-            code_row(&mut self.model, line, row, &mut NullSink);
+            code_row(model, line, row, NullSink);
             Ok(())
         } else {
-            decode_coded_row(&mut self.model, line, &mut reader, row)
+            decode_coded_row(model, line, &mut reader, row)
         };
         let consumed_bits = reader.bits_consumed();
         let padding = ((8 - consumed_bits % 8) % 8) as u32;
@@ -130,11 +99,8 @@ impl<L: AsMut<[u16]>> Decoder<L> {
             Ok(consumed)
         };
         match result {
-            Ok(_) => {
-                shift_line(line, row);
-                self.rows_done += 1;
-            }
-            Err(_) => self.failed = true,
+            Ok(_) => self.state.row_done(row),
+            Err(_) => self.state.row_failed(),
         }
         result
     }
@@ -148,14 +114,17 @@ fn decode_coded_row<S: Sample>(
     reader: &mut BitReader<'_>,
     row: &mut [S],
 ) -> Result<(), ()> {
-    if model.params.maxval > NARROW_MAXVAL {
+    if model.wide() {
         decode_coded_row_with::<S, true>(model, line, reader, row)
     } else {
         decode_coded_row_with::<S, false>(model, line, reader, row)
     }
 }
 
-/// [`decode_coded_row`] for one gradient width (see `ContextModel::context`).
+/// [`decode_coded_row`] for one gradient width (see [`super::context::Quantizer`]).
+///
+/// The part of the contexts that comes from the row above is formed a block at a time, as the
+/// encoder forms whole contexts; the left gradient needs the sample just decoded.
 fn decode_coded_row_with<S: Sample, const WIDE: bool>(
     model: &mut ContextModel,
     line: &[u16],
@@ -163,79 +132,116 @@ fn decode_coded_row_with<S: Sample, const WIDE: bool>(
     row: &mut [S],
 ) -> Result<(), ()> {
     let w = row.len();
-    if line.len() < w + 2 {
+    let Some(line) = line.get(..w + 2) else {
         return Err(());
-    }
-    let params = model.params;
-    let mut x = 0;
+    };
+    let mut upper = [0i16; CONTEXT_BLOCK];
+    // Ra of the first sample is the sample above it.
     let mut ra = i32::from(line[1]);
-    let (mut rc, mut rb) = (i32::from(line[0]), i32::from(line[1]));
+    let mut x = 0;
+    // Each pass decodes at least one sample, so this ends within w passes.
     while x < w {
-        let rd = i32::from(line[x + 2]);
-        match model.context::<WIDE>(ra, rb, rc, rd) {
-            Some(ctx) => {
-                let stats = model.stats(ctx);
-                let px = stats.predict(ctx, ra, rb, rc, params.maxval);
-                let k = stats.golomb_k();
-                let mapped = reader.get_golomb(k, params.limit, params.qbpp).ok_or(())?;
-                if mapped >= params.range as u32 {
-                    return Err(());
+        let start = x;
+        let end = w.min(start + CONTEXT_BLOCK);
+        let block = &mut upper[..end - start];
+        model.quantizer.upper_contexts::<WIDE>(line, start, block);
+        while x < end {
+            let (rc, rb) = (i32::from(line[x]), i32::from(line[x + 1]));
+            let q = model.quantizer.with_left::<WIDE>(block[x - start], rc, ra);
+            match Context::from_signed(q) {
+                Some(ctx) => {
+                    ra = decode_regular(model, ctx, ra, rb, rc, reader)?;
+                    row[x] = S::from_u16(ra as u16);
+                    x += 1;
                 }
-                let errval = stats.unmap_error(k, mapped);
-                stats.update(errval);
-                let ix = params.wrap(px + ctx.apply_sign(errval));
-                row[x] = S::from_u16(ix as u16);
-                ra = ix;
-                (rc, rb) = (rb, rd);
-                x += 1;
-            }
-            None => {
-                let run_value = ra;
-                let fill = S::from_u16(run_value as u16);
-                // Full blocks, each announced by a one; a block never passes the row's end.
-                while x < w && reader.get_bits(1) == 1 {
-                    let block = model.run_block();
-                    let end = w.min(x + block);
-                    row[x..end].fill(fill);
-                    if end - x == block {
-                        model.grow_run();
+                None => {
+                    x = decode_run(model, line, row, x, ra, reader)?;
+                    match x.checked_sub(1).and_then(|last| row.get(last)) {
+                        Some(s) if x < w => ra = i32::from(s.to_u16()),
+                        _ => break,
                     }
-                    x = end;
                 }
-                if x == w {
-                    break;
-                }
-                // A zero: the rest of the run in J bits, then the interruption sample.
-                let remaining = reader.get_bits(model.run_order()) as usize;
-                if remaining >= w - x {
-                    return Err(());
-                }
-                row[x..x + remaining].fill(fill);
-                x += remaining;
-                rb = i32::from(line[x + 1]);
-                let ri_type = usize::from(run_value == rb);
-                let k = model.interruption_k(ri_type);
-                let mapped = reader
-                    .get_golomb(k, model.interruption_limit(), params.qbpp)
-                    .ok_or(())?;
-                if mapped > params.range as u32 {
-                    return Err(());
-                }
-                let errval = model.unmap_interruption(ri_type, k, mapped);
-                model.update_interruption(ri_type, errval, mapped);
-                model.shrink_run();
-                let (px, flip) = if ri_type == 1 {
-                    (run_value, false)
-                } else {
-                    (rb, run_value > rb)
-                };
-                let ix = params.wrap(if flip { px - errval } else { px + errval });
-                row[x] = S::from_u16(ix as u16);
-                ra = ix;
-                (rc, rb) = (rb, i32::from(line[x + 2]));
-                x += 1;
             }
         }
     }
     Ok(())
+}
+
+/// Reads a regular-mode sample (T.87 A.4 to A.6); returns its value.
+#[inline(always)]
+fn decode_regular(
+    model: &mut ContextModel,
+    ctx: Context,
+    ra: i32,
+    rb: i32,
+    rc: i32,
+    reader: &mut BitReader<'_>,
+) -> Result<i32, ()> {
+    let params = model.params;
+    let stats = model.stats(ctx);
+    let px = stats.predict(ctx, med(ra, rb, rc), params.maxval);
+    let k = stats.golomb_k();
+    let mapped = reader.get_golomb(k, params.limit, params.qbpp).ok_or(())?;
+    if mapped >= params.range as u32 {
+        return Err(());
+    }
+    let errval = stats.unmap_error(k, mapped);
+    stats.update(errval);
+    Ok(params.wrap(px + ctx.apply_sign(errval)))
+}
+
+/// Reads a run of samples equal to `run_value` from column `x`, and the sample that
+/// interrupts it if the row does not end first (T.87 A.7); returns the column after them.
+#[inline(always)]
+fn decode_run<S: Sample>(
+    model: &mut ContextModel,
+    line: &[u16],
+    row: &mut [S],
+    mut x: usize,
+    run_value: i32,
+    reader: &mut BitReader<'_>,
+) -> Result<usize, ()> {
+    let w = row.len();
+    let params = model.params;
+    let fill = S::from_u16(run_value as u16);
+    // Full blocks, each announced by a one; a block never passes the row's end.
+    while x < w && reader.get_bits(1) == 1 {
+        let block = model.run_block();
+        let end = w.min(x + block);
+        row.get_mut(x..end).ok_or(())?.fill(fill);
+        if end - x == block {
+            model.grow_run();
+        }
+        x = end;
+    }
+    if x == w {
+        return Ok(w);
+    }
+    // A zero: the rest of the run in J bits, then the interruption sample.
+    let remaining = reader.get_bits(model.run_order()) as usize;
+    if remaining >= w - x {
+        return Err(());
+    }
+    row.get_mut(x..x + remaining).ok_or(())?.fill(fill);
+    x += remaining;
+    let rb = i32::from(*line.get(x + 1).ok_or(())?);
+    let ri_type = usize::from(run_value == rb);
+    let k = model.interruption_k(ri_type);
+    let mapped = reader
+        .get_golomb(k, model.interruption_limit(), params.qbpp)
+        .ok_or(())?;
+    if mapped > params.range as u32 {
+        return Err(());
+    }
+    let errval = model.unmap_interruption(ri_type, k, mapped);
+    model.update_interruption(ri_type, errval, mapped);
+    model.shrink_run();
+    let (px, flip) = if ri_type == 1 {
+        (run_value, false)
+    } else {
+        (rb, run_value > rb)
+    };
+    let ix = params.wrap(if flip { px - errval } else { px + errval });
+    *row.get_mut(x).ok_or(())? = S::from_u16(ix as u16);
+    Ok(x + 1)
 }

@@ -5,9 +5,10 @@
 //! with zeros to a byte boundary. The raw fallback is what bounds a row by [`max_row_len`]
 //! whatever the input; the context model is updated the same way in both cases.
 
-use super::bits::{BitSink, BitWriter};
-use super::model::{Context, ContextModel, NARROW_MAXVAL};
-use super::{CodecError, ImageHeader, Sample, line_buffer_len};
+use super::bits::{BitSink, BitWriter, golomb_code};
+use super::context::{CONTEXT_BLOCK, Context};
+use super::model::{CodingState, ContextModel, med};
+use super::{CodecError, ImageHeader, Sample};
 
 /// Flag bit that opens a row of LOCO-I codes.
 pub(crate) const ROW_CODED: u32 = 0;
@@ -17,18 +18,14 @@ pub(crate) const ROW_RAW: u32 = 1;
 /// Streaming encoder of one image.
 ///
 /// `L` is the line buffer that keeps the previous row: `&mut [u16]`, `[u16; N]` or anything
-/// else that derefs to a `[u16]` of at least [`line_buffer_len`]`(width)` samples. The
+/// else that derefs to a `[u16]` of at least [`line_buffer_len`](super::line_buffer_len)`(width)` samples. The
 /// encoder itself holds about 5.5 KiB of context statistics and never allocates.
 ///
 /// Write the header first ([`ImageHeader::emit`]), then call [`Encoder::encode_row`] once per
 /// row, top to bottom; the concatenated outputs are the stream.
 #[derive(Debug)]
 pub struct Encoder<L> {
-    header: ImageHeader,
-    model: ContextModel,
-    line: L,
-    rows_done: usize,
-    failed: bool,
+    state: CodingState<L>,
 }
 
 impl<L: AsMut<[u16]>> Encoder<L> {
@@ -36,40 +33,26 @@ impl<L: AsMut<[u16]>> Encoder<L> {
     ///
     /// # Errors
     /// [`CodecError::LineBufferTooShort`] when `line` holds fewer than
-    /// [`line_buffer_len`]`(width)` samples.
-    pub fn new(header: ImageHeader, mut line: L) -> Result<Self, CodecError> {
-        let needed = line_buffer_len(header.width());
-        let buffer = line.as_mut();
-        let Some(used) = buffer.get_mut(..needed) else {
-            return Err(CodecError::LineBufferTooShort {
-                needed,
-                actual: buffer.len(),
-            });
-        };
-        // The row above the first one is all zeros (T.87 A.2.1).
-        used.fill(0);
+    /// [`line_buffer_len`](super::line_buffer_len)`(width)` samples.
+    pub fn new(header: ImageHeader, line: L) -> Result<Self, CodecError> {
         Ok(Self {
-            header,
-            model: ContextModel::new(header.bits()),
-            line,
-            rows_done: 0,
-            failed: false,
+            state: CodingState::new(header, line)?,
         })
     }
 
     /// The shape being encoded.
     pub fn header(&self) -> ImageHeader {
-        self.header
+        self.state.header
     }
 
     /// Rows encoded so far.
     pub fn rows_done(&self) -> usize {
-        self.rows_done
+        self.state.rows_done
     }
 
     /// Whether every row has been encoded.
     pub fn is_complete(&self) -> bool {
-        self.rows_done == self.header.height()
+        self.state.is_complete()
     }
 
     /// Encodes the next row into the start of `out` and returns the bytes written.
@@ -89,55 +72,43 @@ impl<L: AsMut<[u16]>> Encoder<L> {
         row: &[S],
         out: &mut [u8],
     ) -> Result<usize, CodecError> {
-        if self.failed {
-            return Err(CodecError::EncoderFailed);
-        }
-        if self.is_complete() {
-            return Err(CodecError::ImageComplete);
-        }
-        let width = self.header.width();
-        if row.len() != width {
-            return Err(CodecError::RowLength {
-                expected: width,
-                actual: row.len(),
-            });
-        }
-        let max_sample = self.header.max_sample();
-        if let Some(column) = row.iter().position(|s| s.to_u16() > max_sample) {
+        self.state
+            .check_next_row(row.len(), CodecError::EncoderFailed)?;
+        let header = self.state.header;
+        let max_sample = header.max_sample();
+        // A maximum first: it vectorises, and the search runs only on a bad row.
+        if row.iter().map(|s| s.to_u16()).max().unwrap_or(0) > max_sample {
+            let column = row
+                .iter()
+                .position(|s| s.to_u16() > max_sample)
+                .unwrap_or(0);
             let value = row.get(column).map_or(0, |s| s.to_u16());
             return Err(CodecError::SampleOutOfRange {
-                row: self.rows_done,
+                row: self.state.rows_done,
                 column,
                 value,
                 max: max_sample,
             });
         }
-        let line_len = line_buffer_len(width);
-        let Some(line) = self.line.as_mut().get_mut(..line_len) else {
-            // Checked in `new`; unreachable unless `AsMut` changes its answer.
-            self.failed = true;
-            return Err(CodecError::EncoderFailed);
-        };
-
-        let raw_len = self.header.max_row_len();
+        let (model, line) = self.state.parts(CodecError::EncoderFailed)?;
+        let raw_len = header.max_row_len();
         let coded_cap = out.len().min(raw_len);
         let mut writer = BitWriter::new(&mut out[..coded_cap]);
-        writer.put_bits(ROW_CODED, 1);
-        code_row(&mut self.model, line, row, &mut writer);
+        writer.put_bits(u64::from(ROW_CODED), 1);
+        let writer = code_row(model, line, row, writer);
         let coded_len = writer.padded_len();
         let written = if coded_len <= raw_len && writer.fitted() {
             writer.finish()
         } else if coded_len > raw_len && out.len() >= raw_len {
-            write_raw_row(row, self.header.bits(), out)
+            write_raw_row(row, header.bits(), out)
         } else {
-            self.failed = true;
+            self.state.row_failed();
             return Err(CodecError::OutputFull {
-                rows_done: self.rows_done,
+                rows_done: self.state.rows_done,
                 bytes_done: 0,
             });
         };
-        shift_line(line, row);
-        self.rows_done += 1;
+        self.state.row_done(row);
         Ok(written)
     }
 }
@@ -145,122 +116,188 @@ impl<L: AsMut<[u16]>> Encoder<L> {
 /// Stores a row raw: the flag, then each sample in `bits` bits.
 fn write_raw_row<S: Sample>(row: &[S], bits: u8, out: &mut [u8]) -> usize {
     let mut writer = BitWriter::new(out);
-    writer.put_bits(ROW_RAW, 1);
+    writer.put_bits(u64::from(ROW_RAW), 1);
     for s in row {
-        writer.put_bits(u32::from(s.to_u16()), u32::from(bits));
+        writer.put_bits(u64::from(s.to_u16()), u32::from(bits));
     }
     writer.finish()
 }
 
-/// Makes `row` the previous row: `line[1..=w]` holds it, `line[0]` the previous row's first
-/// sample (the Rc of the next row's first sample, T.87 A.2.1) and `line[w + 1]` a copy of its
-/// last sample (the Rd of the next row's last sample).
-pub(crate) fn shift_line<S: Sample>(line: &mut [u16], row: &[S]) {
-    let w = row.len();
-    if line.len() < w + 2 || w == 0 {
-        return;
-    }
-    line[0] = line[1];
-    for (slot, s) in line[1..=w].iter_mut().zip(row) {
-        *slot = s.to_u16();
-    }
-    line[w + 1] = line[w];
-}
-
 /// Codes one row with the LOCO-I model (regular mode and run mode, T.87 A.3 to A.7) into
-/// `sink`, updating `model`. `line` is the previous row as laid out by [`shift_line`]. The
+/// `sink`, updating `model`. `line` is the previous row as laid out by `model::shift_line`. The
 /// decoder calls this too, with a sink that drops the bits, to replay a raw row.
+///
+/// The sink goes in and comes back by value so that, inlined, its state stays in registers.
 pub(crate) fn code_row<S: Sample, W: BitSink>(
     model: &mut ContextModel,
     line: &[u16],
     row: &[S],
-    sink: &mut W,
-) {
-    if model.params.maxval > NARROW_MAXVAL {
-        code_row_with::<S, W, true>(model, line, row, sink);
+    sink: W,
+) -> W {
+    if model.wide() {
+        code_row_with::<S, W, true>(model, line, row, sink)
     } else {
-        code_row_with::<S, W, false>(model, line, row, sink);
+        code_row_with::<S, W, false>(model, line, row, sink)
     }
 }
 
-/// [`code_row`] for one gradient width (see `ContextModel::context`).
+/// [`code_row`] for one gradient width (see [`super::context::Quantizer`]).
+///
+/// A row goes in blocks of [`CONTEXT_BLOCK`] samples, each in three passes: the contexts and
+/// MED predictions of the whole block, in loops with no data-dependent branch (in the lossless
+/// case they depend on sample values only); then the adaptive statistics sample by sample,
+/// giving each sample's code; then the bits of those codes. Kept apart, the short serial chain
+/// of each pass overlaps across samples. A run is coded where it starts, and may take the coder
+/// past the end of the block.
 fn code_row_with<S: Sample, W: BitSink, const WIDE: bool>(
     model: &mut ContextModel,
     line: &[u16],
     row: &[S],
-    sink: &mut W,
-) {
+    mut sink: W,
+) -> W {
     let w = row.len();
-    if line.len() < w + 2 {
-        return;
-    }
+    let Some(line) = line.get(..w + 2) else {
+        return sink;
+    };
+    let mut contexts = [0i16; CONTEXT_BLOCK];
+    let mut predictions = [0i32; CONTEXT_BLOCK];
+    let mut codes = [(0u64, 0u32); CONTEXT_BLOCK];
     let mut x = 0;
-    // Ra of the first sample is the sample above it; Rc the one above that.
-    let mut ra = i32::from(line[1]);
-    let (mut rc, mut rb) = (i32::from(line[0]), i32::from(line[1]));
+    // Each pass of either loop codes at least one sample, so both end within w passes.
     while x < w {
-        let rd = i32::from(line[x + 2]);
-        let ix = i32::from(row[x].to_u16());
-        match model.context::<WIDE>(ra, rb, rc, rd) {
-            Some(ctx) => {
-                code_regular(model, ctx, ix, ra, rb, rc, sink);
-                ra = ix;
-                (rc, rb) = (rb, rd);
-                x += 1;
-            }
-            None => {
-                // Run mode: count the samples equal to Ra, up to the end of the row.
-                let run_value = ra;
-                let run = row[x..]
-                    .iter()
-                    .take_while(|s| i32::from(s.to_u16()) == run_value)
-                    .count();
-                let mut remaining = run;
-                while remaining >= model.run_block() {
-                    sink.put_bits(1, 1);
-                    remaining -= model.run_block();
-                    model.grow_run();
-                }
-                x += run;
-                if x == w {
-                    if remaining > 0 {
-                        sink.put_bits(1, 1);
-                    }
+        let start = x;
+        let end = w.min(start + CONTEXT_BLOCK);
+        let n = end - start;
+        let (Some(samples), Some(above)) = (row.get(start..end), line.get(start..end + 2)) else {
+            break;
+        };
+        model
+            .quantizer
+            .row_contexts::<S, WIDE>(line, row, start, &mut contexts[..n]);
+        med_block(above, row, start, &mut predictions[..n]);
+        let mut i = 0;
+        while i < n {
+            // Regular samples up to the next run or the end of the block.
+            let first = i;
+            for ((&q, &med), (s, code)) in contexts[first..n]
+                .iter()
+                .zip(&predictions[first..n])
+                .zip(samples[first..n].iter().zip(&mut codes[first..n]))
+            {
+                let Some(ctx) = Context::from_signed(i32::from(q)) else {
                     break;
-                }
-                let order = model.run_order();
-                sink.put_bits(remaining as u32, order + 1);
-                // The interruption sample: Ra is the run value, Rb the sample above.
-                let ix = i32::from(row[x].to_u16());
-                rb = i32::from(line[x + 1]);
-                code_interruption(model, ix, run_value, rb, sink);
-                model.shrink_run();
-                ra = ix;
-                (rc, rb) = (rb, i32::from(line[x + 2]));
-                x += 1;
+                };
+                *code = regular_code(model, ctx, med, i32::from(s.to_u16()));
+                i += 1;
             }
+            for &(value, len) in &codes[first..i] {
+                sink.put_code(value, len);
+            }
+            if i == n {
+                break;
+            }
+            // A run at start + i: Ra is the sample to its left (the one above for column 0).
+            let at = start + i;
+            let ra = match at.checked_sub(1) {
+                Some(left) => row.get(left).map_or(0, |s| i32::from(s.to_u16())),
+                None => i32::from(line[1]),
+            };
+            x = code_run(model, line, row, at, ra, &mut sink);
+            i = x - start;
         }
+        x = x.max(end);
+    }
+    sink
+}
+
+/// The MED predictions (T.87 A.4.1) of samples `x0..x0 + out.len()` of `row` into `out`, with
+/// `above` the previous row from column `x0` on (`line[x0..]`, laid out as `model::shift_line`
+/// says: Rc, Rb of sample x0 + i are `above[i]`, `above[i + 1]`). Ra is the sample to the left,
+/// or the one above for column 0.
+#[inline(always)]
+fn med_block<S: Sample>(above: &[u16], row: &[S], x0: usize, out: &mut [i32]) {
+    // Column 0 has no left neighbour: T.87 A.2.1 takes the one above.
+    let (out, skip) = match (x0, out.split_first_mut(), above.get(..2)) {
+        (0, Some((first, rest)), Some(&[rc, rb])) => {
+            *first = med(i32::from(rb), i32::from(rb), i32::from(rc));
+            (rest, 1)
+        }
+        _ => (out, 0),
+    };
+    let n = out.len();
+    let Some(left_start) = (x0 + skip).checked_sub(1) else {
+        return;
+    };
+    let (Some(left), Some(c), Some(b)) = (
+        row.get(left_start..left_start + n),
+        above.get(skip..skip + n),
+        above.get(skip + 1..skip + 1 + n),
+    ) else {
+        return;
+    };
+    for (((p, a), &c), &b) in out.iter_mut().zip(left).zip(c).zip(b) {
+        *p = med(i32::from(a.to_u16()), i32::from(b), i32::from(c));
     }
 }
 
+/// The code of a regular-mode sample `ix` with MED prediction `med` (T.87 A.4.2 to A.6),
+/// updating its context; as a value and length for [`BitSink::put_code`].
 #[inline(always)]
-fn code_regular<W: BitSink>(
-    model: &mut ContextModel,
-    ctx: Context,
-    ix: i32,
-    ra: i32,
-    rb: i32,
-    rc: i32,
-    sink: &mut W,
-) {
+fn regular_code(model: &mut ContextModel, ctx: Context, med: i32, ix: i32) -> (u64, u32) {
     let params = model.params;
     let stats = model.stats(ctx);
-    let px = stats.predict(ctx, ra, rb, rc, params.maxval);
+    let px = stats.predict(ctx, med, params.maxval);
     let errval = params.reduce(ctx.apply_sign(ix - px));
     let k = stats.golomb_k();
     let mapped = stats.map_error(k, errval);
     stats.update(errval);
-    sink.put_golomb(mapped, k, params.limit, params.qbpp);
+    golomb_code(mapped, k, params.limit, params.qbpp)
+}
+
+/// Codes the run of samples equal to `ra` that starts at `x` and the sample that interrupts
+/// it, if the row does not end first (T.87 A.7); returns the column after them.
+#[inline(always)]
+fn code_run<S: Sample, W: BitSink>(
+    model: &mut ContextModel,
+    line: &[u16],
+    row: &[S],
+    x: usize,
+    ra: i32,
+    sink: &mut W,
+) -> usize {
+    let w = row.len();
+    let rest = row.get(x..).unwrap_or_default();
+    let run = rest
+        .iter()
+        .take_while(|s| i32::from(s.to_u16()) == ra)
+        .count();
+    let mut remaining = run;
+    // Full blocks, a one each; at most w of them.
+    while remaining >= model.run_block() {
+        sink.put_bits(1, 1);
+        remaining -= model.run_block();
+        model.grow_run();
+    }
+    let x = x + run;
+    let (Some(interrupting), Some(&above)) = (row.get(x), line.get(x + 1)) else {
+        // The row ends inside the run: a one for the partial block.
+        if remaining > 0 {
+            sink.put_bits(1, 1);
+        }
+        return w;
+    };
+    let order = model.run_order();
+    sink.put_bits(remaining as u64, order + 1);
+    // The interruption sample: Ra is the run value, Rb the sample above.
+    code_interruption(
+        model,
+        i32::from(interrupting.to_u16()),
+        ra,
+        i32::from(above),
+        sink,
+    );
+    model.shrink_run();
+    x + 1
 }
 
 /// Codes the sample that ends a run (T.87 A.7.2).

@@ -7,7 +7,8 @@
 //! order, so their states never diverge; the decoder also replays the encoder's bookkeeping over a
 //! row stored raw (see `encoder::code_row`).
 
-use super::MAX_BITS;
+use super::context::{CodingParams, Context, NARROW_MAXVAL, Quantizer, max};
+use super::{CodecError, ImageHeader, MAX_BITS, Sample, line_buffer_len};
 
 /// Regular contexts: the 9 × 9 × 9 quantised gradient triples folded by sign, 364 of them, plus
 /// index 0 which stands for "all gradients zero" (run mode) and is never used as a regular
@@ -31,121 +32,11 @@ pub(crate) const RUN_ORDER: [u32; 32] = [
 /// Largest run index (last entry of `RUN_ORDER`).
 const MAX_RUN_INDEX: usize = RUN_ORDER.len() - 1;
 
-/// Parameters fixed by the bit depth (T.87 A.2 and C.2.4.1.1).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) struct CodingParams {
-    /// Largest sample value, 2^bits − 1.
-    pub maxval: i32,
-    /// Number of sample values, 2^bits.
-    pub range: i32,
-    /// Bits per sample value (qbpp).
-    pub qbpp: u32,
-    /// Longest code word in bits (LIMIT = 2 · (bpp + max(8, bpp))).
-    pub limit: u32,
-    t1: i32,
-    t2: i32,
-    t3: i32,
-}
-
-impl CodingParams {
-    /// Parameters for `bits`-bit samples; `bits` must already be validated to 2..=16.
-    pub(crate) const fn new(bits: u8) -> Self {
-        let bits = bits as u32;
-        let maxval = (1i32 << bits) - 1;
-        let limit = 2 * (bits + if bits > 8 { bits } else { 8 });
-        // Default thresholds of T.87 C.2.4.1.1.1 with NEAR = 0.
-        let (t1, t2, t3) = if maxval >= 128 {
-            let factor = ((if maxval < 4095 { maxval } else { 4095 }) + 128) >> 8;
-            let t1 = clamp(factor + 2, 1, maxval);
-            let t2 = clamp(factor * 4 + 3, t1, maxval);
-            let t3 = clamp(factor * 17 + 4, t2, maxval);
-            (t1, t2, t3)
-        } else {
-            let factor = 256 / (maxval + 1);
-            let t1 = clamp(max(2, 3 / factor), 1, maxval);
-            let t2 = clamp(max(3, 7 / factor), t1, maxval);
-            let t3 = clamp(max(4, 21 / factor), t2, maxval);
-            (t1, t2, t3)
-        };
-        Self {
-            maxval,
-            range: maxval + 1,
-            qbpp: bits,
-            limit,
-            t1,
-            t2,
-            t3,
-        }
-    }
-
-    /// Quantises one local gradient into −4..=4 (T.87 A.3.3).
-    #[inline(always)]
-    fn quantize(&self, d: i32) -> i32 {
-        if d <= -self.t3 {
-            -4
-        } else if d <= -self.t2 {
-            -3
-        } else if d <= -self.t1 {
-            -2
-        } else if d < 0 {
-            -1
-        } else if d == 0 {
-            0
-        } else if d < self.t1 {
-            1
-        } else if d < self.t2 {
-            2
-        } else if d < self.t3 {
-            3
-        } else {
-            4
-        }
-    }
-
-    /// Brings a prediction error into [−range/2, range/2) (T.87 A.4.5, modulo reduction).
-    #[inline(always)]
-    pub(crate) fn reduce(&self, errval: i32) -> i32 {
-        // range is a power of two, so this is (errval + range/2) mod range − range/2.
-        let half = self.range >> 1;
-        ((errval + half) & (self.range - 1)) - half
-    }
-
-    /// A prediction plus an error, modulo the range: the decoder's reconstruction.
-    #[inline(always)]
-    pub(crate) fn wrap(&self, value: i32) -> i32 {
-        value & self.maxval
-    }
-}
-
-const fn clamp(v: i32, lo: i32, hi: i32) -> i32 {
-    if v < lo {
-        lo
-    } else if v > hi {
-        hi
-    } else {
-        v
-    }
-}
-
-const fn max(a: i32, b: i32) -> i32 {
-    if a > b { a } else { b }
-}
-
-/// Where a regular-mode sample falls: its context index (1..=364) and whether the gradients
-/// were negated to fold the context (then the error is coded with the opposite sign).
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct Context {
-    pub index: usize,
-    pub negative: bool,
-}
-
-impl Context {
-    /// `v`, negated in a negative context.
-    #[inline(always)]
-    pub(crate) fn apply_sign(self, v: i32) -> i32 {
-        let mask = -i32::from(self.negative);
-        (v ^ mask) - mask
-    }
+/// The median edge detector (T.87 A.4.1): the median of a, b and a + b − c, without branches.
+#[inline(always)]
+pub(crate) fn med(ra: i32, rb: i32, rc: i32) -> i32 {
+    let planar = ra + rb - rc;
+    ra.min(rb).max(ra.max(rb).min(planar))
 }
 
 /// Statistics of one regular context (T.87 A.2.1), kept together for locality.
@@ -168,12 +59,10 @@ impl RegularStats {
         golomb_k(u32::from(self.n), self.a)
     }
 
-    /// MED prediction corrected by the bias and clamped to the sample range (T.87 A.4.1, A.4.2).
+    /// The [`med`] prediction corrected by the bias and clamped to the sample range (T.87
+    /// A.4.2).
     #[inline(always)]
-    pub(crate) fn predict(&self, ctx: Context, ra: i32, rb: i32, rc: i32, maxval: i32) -> i32 {
-        // MED is the median of a, b and a + b − c (T.87 A.4.1), written without branches.
-        let planar = ra + rb - rc;
-        let med = ra.min(rb).max(ra.max(rb).min(planar));
+    pub(crate) fn predict(&self, ctx: Context, med: i32, maxval: i32) -> i32 {
         (med + ctx.apply_sign(i32::from(self.c))).clamp(0, maxval)
     }
 
@@ -181,7 +70,8 @@ impl RegularStats {
     /// which puts the more likely sign first.
     #[inline(always)]
     fn inverted_mapping(&self, k: u32) -> bool {
-        k == 0 && 2 * self.b <= -i32::from(self.n)
+        // `&` rather than `&&`: no branch.
+        (k == 0) & (2 * self.b <= -i32::from(self.n))
     }
 
     /// Maps a reduced error to a non-negative code value (T.87 A.5.2).
@@ -209,18 +99,15 @@ impl RegularStats {
             n >>= 1;
         }
         n += 1;
-        // Bias correction, written as selects: the branches are unpredictable.
+        // Bias correction (T.87 A.6.2) without branches, which would be unpredictable: when
+        // B ≤ −N, C falls by one and B rises by N; when B > 0, C rises and B falls by N. Then
+        // C is kept in MIN_C..=MAX_C and B in (−N, 0]. The clamps change B only where A.6.2
+        // clamps it (otherwise B is already inside), and C only where A.6.2 leaves it unchanged.
         let ni = n as i32;
-        let low = b <= -ni;
-        let high = b > 0;
-        c += i32::from(high && c < MAX_C) - i32::from(low && c > MIN_C);
-        b = if low {
-            (b + ni).max(-ni + 1)
-        } else if high {
-            (b - ni).min(0)
-        } else {
-            b
-        };
+        let low = -i32::from(b <= -ni);
+        let high = -i32::from(b > 0);
+        c = (c + (high & 1) - (low & 1)).clamp(MIN_C, MAX_C);
+        b = (b + (ni & low) - (ni & high)).clamp(1 - ni, 0);
         // The bounds above keep every value in its field's range: n ≤ RESET, |c| ≤ 128.
         *self = Self {
             a,
@@ -231,19 +118,11 @@ impl RegularStats {
     }
 }
 
-/// Gradients at or beyond this magnitude all quantise to ±4 at every bit depth (the largest
-/// default T3, 276, is for 12 bits and above), so the quantiser table stops here.
-const QUANT_REACH: i32 = 512;
-const QUANT_TABLE_LEN: usize = 2 * QUANT_REACH as usize;
-/// Samples up to this value have gradients within the table without clamping (9 bits).
-pub(crate) const NARROW_MAXVAL: i32 = QUANT_REACH - 1;
-
 /// The adaptive state of one image: per-context error statistics and the run index.
 #[derive(Debug, Clone)]
 pub(crate) struct ContextModel {
     pub params: CodingParams,
-    /// Quantised gradient for d + QUANT_REACH, d clamped to −QUANT_REACH..QUANT_REACH.
-    quant: [i8; QUANT_TABLE_LEN],
+    pub quantizer: Quantizer,
     regular: [RegularStats; REGULAR_CONTEXTS],
     run_a: [u32; RUN_CONTEXTS],
     run_n: [u16; RUN_CONTEXTS],
@@ -257,13 +136,9 @@ impl ContextModel {
     pub(crate) fn new(bits: u8) -> Self {
         let params = CodingParams::new(bits);
         let a_init = max(2, (params.range + 32) >> 6) as u32;
-        let mut quant = [0i8; QUANT_TABLE_LEN];
-        for (i, q) in quant.iter_mut().enumerate() {
-            *q = params.quantize(i as i32 - QUANT_REACH) as i8;
-        }
         Self {
             params,
-            quant,
+            quantizer: Quantizer::new(&params),
             regular: [RegularStats {
                 a: a_init,
                 b: 0,
@@ -277,44 +152,9 @@ impl ContextModel {
         }
     }
 
-    /// Table quantiser. `WIDE` is false when the samples are at most [`NARROW_MAXVAL`]: their
-    /// gradients are already inside the table and the clamp is skipped (the mask then only
-    /// proves the index in bounds).
-    #[inline(always)]
-    fn quantize<const WIDE: bool>(&self, d: i32) -> i32 {
-        let d = if WIDE {
-            d.clamp(-QUANT_REACH, QUANT_REACH - 1)
-        } else {
-            d
-        };
-        let i = ((d + QUANT_REACH) as usize) & (QUANT_TABLE_LEN - 1);
-        i32::from(self.quant[i])
-    }
-
-    /// The context of a sample from its neighbours (a left, b above, c above-left, d
-    /// above-right); `None` means all gradients are zero and the coder enters run mode.
-    /// `WIDE` must be true when `params.maxval` exceeds [`NARROW_MAXVAL`].
-    #[inline(always)]
-    pub(crate) fn context<const WIDE: bool>(
-        &self,
-        ra: i32,
-        rb: i32,
-        rc: i32,
-        rd: i32,
-    ) -> Option<Context> {
-        let q = 81 * self.quantize::<WIDE>(rd - rb)
-            + 9 * self.quantize::<WIDE>(rb - rc)
-            + self.quantize::<WIDE>(rc - ra);
-        if q == 0 {
-            None
-        } else {
-            // |q| ≤ 364; the min only lets the compiler drop the bounds check.
-            let index = (q.unsigned_abs() as usize).min(REGULAR_CONTEXTS - 1);
-            Some(Context {
-                index,
-                negative: q < 0,
-            })
-        }
+    /// Whether the samples can exceed [`NARROW_MAXVAL`], the `WIDE` of [`Quantizer`].
+    pub(crate) fn wide(&self) -> bool {
+        self.params.maxval > NARROW_MAXVAL
     }
 
     /// The statistics of a regular context.
@@ -428,14 +268,134 @@ impl ContextModel {
     }
 }
 
-/// Smallest k with n · 2^k ≥ a, at most [`MAX_GOLOMB_K`]; n ≥ 1.
+/// What an encoder and a decoder of one image both keep: the shape, the context model, the
+/// previous row and how far they got. [`super::Encoder`] and [`super::Decoder`] wrap it and add
+/// the direction, so their set-up and bookkeeping are the same code.
+#[derive(Debug)]
+pub(crate) struct CodingState<L> {
+    pub header: ImageHeader,
+    pub model: ContextModel,
+    line: L,
+    pub rows_done: usize,
+    /// Set when a row failed half-way; the model then no longer matches the other side's.
+    failed: bool,
+}
+
+impl<L: AsMut<[u16]>> CodingState<L> {
+    /// The state before the first row of an image of shape `header`, keeping the previous row
+    /// in `line`.
+    ///
+    /// # Errors
+    /// [`CodecError::LineBufferTooShort`] when `line` holds fewer than
+    /// [`line_buffer_len`]`(width)` samples.
+    pub(crate) fn new(header: ImageHeader, mut line: L) -> Result<Self, CodecError> {
+        let needed = line_buffer_len(header.width());
+        let buffer = line.as_mut();
+        let Some(used) = buffer.get_mut(..needed) else {
+            return Err(CodecError::LineBufferTooShort {
+                needed,
+                actual: buffer.len(),
+            });
+        };
+        // The row above the first one is all zeros (T.87 A.2.1).
+        used.fill(0);
+        Ok(Self {
+            header,
+            model: ContextModel::new(header.bits()),
+            line,
+            rows_done: 0,
+            failed: false,
+        })
+    }
+
+    /// Whether every row has been coded.
+    pub(crate) fn is_complete(&self) -> bool {
+        self.rows_done == self.header.height()
+    }
+
+    /// Checks that a row of `row_len` samples can be coded next; `spent` is the error of a
+    /// coder that failed earlier.
+    ///
+    /// # Errors
+    /// `spent`, [`CodecError::ImageComplete`] or [`CodecError::RowLength`].
+    pub(crate) fn check_next_row(
+        &self,
+        row_len: usize,
+        spent: CodecError,
+    ) -> Result<(), CodecError> {
+        if self.failed {
+            return Err(spent);
+        }
+        if self.is_complete() {
+            return Err(CodecError::ImageComplete);
+        }
+        let width = self.header.width();
+        if row_len != width {
+            return Err(CodecError::RowLength {
+                expected: width,
+                actual: row_len,
+            });
+        }
+        Ok(())
+    }
+
+    /// The model and the previous row (`line_buffer_len(width)` samples, laid out as
+    /// [`shift_line`] says) for coding the next row.
+    ///
+    /// # Errors
+    /// `spent`, and the state is spent, if the line buffer shrank since [`Self::new`] (only
+    /// an `AsMut` that changes its answer can do that).
+    pub(crate) fn parts(
+        &mut self,
+        spent: CodecError,
+    ) -> Result<(&mut ContextModel, &mut [u16]), CodecError> {
+        let line_len = line_buffer_len(self.header.width());
+        match self.line.as_mut().get_mut(..line_len) {
+            Some(line) => Ok((&mut self.model, line)),
+            None => {
+                self.failed = true;
+                Err(spent)
+            }
+        }
+    }
+
+    /// Ends a row that was coded in full: it becomes the previous row.
+    pub(crate) fn row_done<S: Sample>(&mut self, row: &[S]) {
+        let line_len = line_buffer_len(self.header.width());
+        if let Some(line) = self.line.as_mut().get_mut(..line_len) {
+            shift_line(line, row);
+        }
+        self.rows_done += 1;
+    }
+
+    /// Ends a row that failed half-way: the state is spent.
+    pub(crate) fn row_failed(&mut self) {
+        self.failed = true;
+    }
+}
+
+/// Makes `row` the previous row: `line[1..=w]` holds it, `line[0]` the previous row's first
+/// sample (the Rc of the next row's first sample, T.87 A.2.1) and `line[w + 1]` a copy of its
+/// last sample (the Rd of the next row's last sample).
+fn shift_line<S: Sample>(line: &mut [u16], row: &[S]) {
+    let w = row.len();
+    if line.len() < w + 2 || w == 0 {
+        return;
+    }
+    line[0] = line[1];
+    for (slot, s) in line[1..=w].iter_mut().zip(row) {
+        *slot = s.to_u16();
+    }
+    line[w + 1] = line[w];
+}
+
+/// Smallest k with n · 2^k ≥ a, at most [`MAX_GOLOMB_K`]; n ≥ 1. No branch: it is taken on
+/// every sample and its outcome is unpredictable on noisy images.
 #[inline(always)]
 fn golomb_k(n: u32, a: u32) -> u32 {
-    if a <= n {
-        return 0;
-    }
-    // Line the top bits up, then one more if that still falls short.
-    let k = n.leading_zeros() - a.leading_zeros();
+    // Line the top bits up (none to line up when a ≤ n, and then k = 0), then one more if that
+    // still falls short. n ≤ RESET and k ≤ MAX_GOLOMB_K, so n << k does not overflow.
+    let k = n.leading_zeros().saturating_sub(a.leading_zeros());
     let k = k + u32::from((n << k) < a);
     k.min(MAX_GOLOMB_K)
 }
@@ -464,30 +424,6 @@ mod tests {
                 assert!(k == 0 || n << (k - 1) < a, "n {n} a {a} k {k}");
             }
         }
-    }
-
-    #[test]
-    fn quantiser_table_matches_the_threshold_comparisons() {
-        for bits in 2..=16 {
-            let model = ContextModel::new(bits);
-            for d in -70000..70000 {
-                let expected = model.params.quantize(d);
-                assert_eq!(model.quantize::<true>(d), expected, "bits {bits} d {d}");
-                if d.abs() <= NARROW_MAXVAL {
-                    assert_eq!(model.quantize::<false>(d), expected, "bits {bits} d {d}");
-                }
-            }
-        }
-    }
-
-    #[test]
-    fn default_thresholds_match_t87_for_8_and_12_bits() {
-        let p8 = CodingParams::new(8);
-        assert_eq!((p8.t1, p8.t2, p8.t3), (3, 7, 21));
-        assert_eq!(p8.limit, 32);
-        let p12 = CodingParams::new(12);
-        assert_eq!((p12.t1, p12.t2, p12.t3), (18, 67, 276));
-        assert_eq!(p12.limit, 48);
     }
 
     #[test]
