@@ -17,6 +17,7 @@ fn whole_mission_at_256_px_surveys_calibrates_maps_plans_and_drives_to_each_por_
         out: dir.path().to_path_buf(),
         image_size: 256,
         speedup: 1000.0,
+        dem_cell: 0.05,
         max_pairs: None,
     };
     let report = args.run().expect("mission runs");

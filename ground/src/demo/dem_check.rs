@@ -14,9 +14,9 @@ use crate::survey::Survey;
 
 /// The range bands of the report, metres from the pan axis (the paper's near, mid and far).
 pub const RANGE_BANDS_M: [(f64, f64); 3] = [(2.0, 5.0), (5.0, 10.0), (10.0, 20.0)];
-/// Every how many cells along each axis a cell is checked (the footprint test projects each
-/// checked cell into every pair; one in 25 cells is plenty for the figures).
-pub const CHECK_STRIDE: usize = 5;
+/// Checked cells are this far apart along each axis, metres (the footprint test projects each
+/// checked cell into every pair; a 10 cm lattice is plenty for the figures).
+pub const CHECK_SPACING_M: f64 = 0.1;
 
 /// The DEM's figures in one range band.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -58,12 +58,13 @@ pub fn dem_figures(
     exclude: &(dyn Fn(f64, f64) -> bool + Sync),
 ) -> Vec<DemBandRecord> {
     let g = *dem.grid();
+    let stride = ((CHECK_SPACING_M / g.cell_m).round() as usize).max(1);
     // (band, squared error or None when unfilled, sigma) per checked footprint cell.
     let samples: Vec<(usize, Option<f64>, f64)> = (0..g.height)
         .into_par_iter()
-        .step_by(CHECK_STRIDE)
+        .step_by(stride)
         .flat_map_iter(|row| {
-            (0..g.width).step_by(CHECK_STRIDE).filter_map(move |col| {
+            (0..g.width).step_by(stride).filter_map(move |col| {
                 let (x, y) = g.cell_centre(col, row);
                 let r = x.hypot(y);
                 let band = RANGE_BANDS_M.iter().position(|b| r >= b.0 && r < b.1)?;

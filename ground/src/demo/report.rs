@@ -266,7 +266,7 @@ impl DemoReport {
         line(format!(
             "{} × {} cells of {} m, {:.1} % filled, from the downlinked survey and its own \
              calibration. Footprint = cells whose true surface point projects into both images of \
-             a pair (one cell in 25 checked; the rover's start footprint left out).",
+             a pair (cells 10 cm apart checked; the rover's start footprint left out).",
             d.width,
             d.height,
             d.cell_m,

@@ -28,8 +28,6 @@ use crate::survey::Survey;
 
 /// Longest wall time any one stage may take before the demo gives up on it.
 const STAGE_TIMEOUT: Duration = Duration::from_secs(1200);
-/// DEM cell side, metres (as `ground dem`).
-const DEM_CELL_M: f64 = 0.02;
 /// Half the side of the DEM around the pan axis, metres (the survey reaches 20 m).
 const DEM_HALF_EXTENT_M: f64 = 20.0;
 /// DEM cells this close to the rover's true start are left out of the figures: the rover stood
@@ -51,6 +49,11 @@ pub struct DemoArgs {
     /// Simulated seconds per wall second, at most.
     #[arg(long, default_value_t = 1000.0, hide = true)]
     pub speedup: f64,
+    /// DEM cell side, metres. 5 cm by default: the rover is 34 cm long and the planner's
+    /// lattice steps are 5 and 15 cm; `ground dem`'s 2 cm costs the full-size demo about a
+    /// minute more of DEM and products.
+    #[arg(long, default_value_t = 0.05, hide = true)]
+    pub dem_cell: f64,
     /// Use only the first N survey positions.
     #[arg(long, hide = true)]
     pub max_pairs: Option<usize>,
@@ -360,7 +363,7 @@ impl DemoArgs {
             // The DEM from the downlinked survey with the calibration as written and uplinked.
             stages.begin("dem", survey.pairs().len() as u64, now());
             let model = GroundHead::load(&out.join("calibration.json")).map_err(files)?;
-            let params = DemParams::around_head(DEM_HALF_EXTENT_M, DEM_CELL_M)?;
+            let params = DemParams::around_head(DEM_HALF_EXTENT_M, self.dem_cell)?;
             let result = build_dem(&survey, &model, &params)?;
             let filled = result
                 .dem
@@ -373,9 +376,10 @@ impl DemoArgs {
                 "dem",
                 now(),
                 format!(
-                    "{} × {} cells of {DEM_CELL_M} m from {} pairs, {:.1} % filled",
+                    "{} × {} cells of {} m from {} pairs, {:.1} % filled",
                     params.grid.width,
                     params.grid.height,
+                    self.dem_cell,
                     result.pairs.len(),
                     100.0 * filled_share
                 ),
@@ -460,7 +464,7 @@ impl DemoArgs {
                 ),
             );
             dem_record = Some(DemRecord {
-                cell_m: DEM_CELL_M,
+                cell_m: self.dem_cell,
                 width: params.grid.width,
                 height: params.grid.height,
                 filled_share,
