@@ -400,3 +400,43 @@ fn grazing_sine(
     let norm = tangent.norm();
     (norm > 0.0).then(|| tangent.cross(&ray).norm() / norm)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bilinear_disparity_interpolates_a_ramp_and_refuses_edges_and_holes() {
+        // A ramp d = 0.1 u + 0.05 v on 8 × 8 pixels.
+        let values: Vec<f32> = (0..64)
+            .map(|i| 0.1 * (i % 8) as f32 + 0.05 * (i / 8) as f32)
+            .collect();
+        let mut disp = DisparityMap::new(8, 8, values).unwrap();
+        let d = disparity_at(&disp, 2.25, 3.5, 1.0).unwrap();
+        assert!((d - (0.1 * 2.25 + 0.05 * 3.5)).abs() < 1e-6, "{d}");
+        assert!(disparity_at(&disp, -0.1, 3.0, 1.0).is_none());
+        assert!(disparity_at(&disp, 7.5, 3.0, 1.0).is_none());
+        // One unknown neighbour far from the sample: the others carry it.
+        disp.values_mut()[3 * 8 + 3] = f32::NAN;
+        let d = disparity_at(&disp, 2.1, 2.1, 1.0).unwrap();
+        assert!((d - (0.1 * 2.1 + 0.05 * 2.1)).abs() < 0.01, "{d}");
+        // Right on the unknown pixel: too little known weight.
+        assert!(disparity_at(&disp, 2.95, 2.95, 1.0).is_none());
+        // A step of 2 px between neighbours is a surface edge.
+        disp.values_mut()[5 * 8 + 6] = 5.0;
+        assert!(disparity_at(&disp, 5.5, 4.5, 1.0).is_none());
+    }
+
+    #[test]
+    fn height_sigma_grows_with_grazing_footprint() {
+        // Facing the sight (sin θ = 1) at 10 m with f = 1000 px: 1 cm footprint, stereo term
+        // 0.25 px / 50 px/m = 5 mm dominates.
+        let facing = height_sigma(0.25, 50.0, pixel_footprint_m(10.0, 1000.0, 1.0));
+        assert!((facing - 0.005).abs() < 2e-4, "{facing}");
+        // Grazing at sin θ = 0.05: 20 cm footprint, relief term 2 cm dominates.
+        let grazing = height_sigma(0.25, 50.0, pixel_footprint_m(10.0, 1000.0, 0.05));
+        let relief = UNRESOLVED_RELIEF_PER_M * 0.2;
+        assert!((grazing - 0.005f64.hypot(relief)).abs() < 1e-9, "{grazing}");
+        assert!(grazing > 3.0 * facing);
+    }
+}
