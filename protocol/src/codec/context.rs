@@ -154,25 +154,37 @@ const QUANT_TABLE_LEN: usize = 2 * QUANT_REACH as usize;
 /// Samples up to this value have gradients within the table without clamping (9 bits).
 pub(crate) const NARROW_MAXVAL: i32 = QUANT_REACH - 1;
 
-/// The gradient quantiser of one bit depth as a table, and the context numbers it gives.
+/// Whether the block passes quantise by comparisons in 16-bit lanes ([`quantize_in_lanes`]),
+/// which the compiler turns into SIMD on targets that have it (SSE2 is part of x86-64, NEON of
+/// AArch64), instead of by table lookups, which cost less where there are no SIMD registers
+/// (the lander's Cortex-M4).
+const BLOCKS_IN_LANES: bool = cfg!(any(target_arch = "x86_64", target_arch = "aarch64"));
+
+/// The gradient quantiser of one bit depth, as a table and as thresholds, and the context
+/// numbers it gives.
 ///
 /// `WIDE` in the methods must be true when the samples can exceed [`NARROW_MAXVAL`]: their
-/// gradients are then clamped into the table. For narrow samples the clamp is skipped and the
-/// index mask only proves the lookup in bounds.
+/// gradients are then clamped into the table's reach. For narrow samples the clamp is skipped
+/// and the index mask only proves the lookup in bounds.
 #[derive(Debug, Clone)]
 pub(crate) struct Quantizer {
     /// Quantised gradient for d + QUANT_REACH, d clamped to −QUANT_REACH..QUANT_REACH.
     table: [i8; QUANT_TABLE_LEN],
+    /// T1, T2, T3 (all at most 276, so they fit).
+    thresholds: [i16; 3],
 }
 
 impl Quantizer {
-    /// The table for `params`' thresholds.
+    /// The quantiser for `params`' thresholds.
     pub(crate) fn new(params: &CodingParams) -> Self {
         let mut table = [0i8; QUANT_TABLE_LEN];
         for (i, q) in table.iter_mut().enumerate() {
             *q = params.quantize(i as i32 - QUANT_REACH) as i8;
         }
-        Self { table }
+        Self {
+            table,
+            thresholds: [params.t1 as i16, params.t2 as i16, params.t3 as i16],
+        }
     }
 
     /// Quantises one gradient into −4..=4.
@@ -191,11 +203,34 @@ impl Quantizer {
     /// above-left, d above-right): in −364..=364, 0 for run mode.
     #[inline(always)]
     fn signed_context<const WIDE: bool>(&self, ra: i32, rb: i32, rc: i32, rd: i32) -> i16 {
-        let q = 81 * self.quantize::<WIDE>(rd - rb)
-            + 9 * self.quantize::<WIDE>(rb - rc)
-            + self.quantize::<WIDE>(rc - ra);
-        // |q| ≤ 364 fits.
-        q as i16
+        if BLOCKS_IN_LANES {
+            let t = self.thresholds;
+            let (q1, q2, q3) = (
+                quantize_in_lanes(lane_gradient::<WIDE>(rd, rb), t),
+                quantize_in_lanes(lane_gradient::<WIDE>(rb, rc), t),
+                quantize_in_lanes(lane_gradient::<WIDE>(rc, ra), t),
+            );
+            // |q| ≤ 364 fits.
+            81 * q1 + 9 * q2 + q3
+        } else {
+            let q = 81 * self.quantize::<WIDE>(rd - rb)
+                + 9 * self.quantize::<WIDE>(rb - rc)
+                + self.quantize::<WIDE>(rc - ra);
+            q as i16
+        }
+    }
+
+    /// The part of a context number from the row above, 81·Q(Rd − Rb) + 9·Q(Rb − Rc).
+    #[inline(always)]
+    fn upper_context<const WIDE: bool>(&self, rb: i32, rc: i32, rd: i32) -> i16 {
+        if BLOCKS_IN_LANES {
+            let t = self.thresholds;
+            81 * quantize_in_lanes(lane_gradient::<WIDE>(rd, rb), t)
+                + 9 * quantize_in_lanes(lane_gradient::<WIDE>(rb, rc), t)
+        } else {
+            // |q| ≤ 360 fits.
+            (81 * self.quantize::<WIDE>(rd - rb) + 9 * self.quantize::<WIDE>(rb - rc)) as i16
+        }
     }
 
     /// The signed context numbers of samples `x0..x0 + out.len()` of `row` into `out`, with
@@ -258,9 +293,7 @@ impl Quantizer {
         };
         let (c, b, d) = (&above[..n], &above[1..n + 1], &above[2..]);
         for (((q, &c), &b), &d) in out.iter_mut().zip(c).zip(b).zip(d) {
-            let (b, c, d) = (i32::from(b), i32::from(c), i32::from(d));
-            // |q| ≤ 360 fits.
-            *q = (81 * self.quantize::<WIDE>(d - b) + 9 * self.quantize::<WIDE>(b - c)) as i16;
+            *q = self.upper_context::<WIDE>(i32::from(b), i32::from(c), i32::from(d));
         }
     }
 
@@ -270,6 +303,27 @@ impl Quantizer {
     pub(crate) fn with_left<const WIDE: bool>(&self, upper: i16, rc: i32, ra: i32) -> i32 {
         i32::from(upper) + self.quantize::<WIDE>(rc - ra)
     }
+}
+
+/// `a − b` as a 16-bit lane: narrow samples' gradients fit; wide ones are clamped to
+/// ±[`QUANT_REACH`], beyond every threshold, which leaves their quantisation unchanged.
+#[inline(always)]
+fn lane_gradient<const WIDE: bool>(a: i32, b: i32) -> i16 {
+    let d = a - b;
+    if WIDE {
+        d.clamp(-QUANT_REACH, QUANT_REACH) as i16
+    } else {
+        d as i16
+    }
+}
+
+/// Quantises a gradient into −4..=4 by counting the thresholds it reaches (T.87 A.3.3 with
+/// 1 ≤ T1 ≤ T2 ≤ T3): no branch and no lookup, so a loop of these becomes SIMD.
+#[inline(always)]
+fn quantize_in_lanes(d: i16, [t1, t2, t3]: [i16; 3]) -> i16 {
+    let up = i16::from(d > 0) + i16::from(d >= t1) + i16::from(d >= t2) + i16::from(d >= t3);
+    let down = i16::from(d < 0) + i16::from(d <= -t1) + i16::from(d <= -t2) + i16::from(d <= -t3);
+    up - down
 }
 
 #[cfg(test)]
@@ -290,6 +344,24 @@ mod tests {
                         expected,
                         "bits {bits} d {d}"
                     );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn quantiser_in_lanes_matches_the_threshold_comparisons() {
+        for bits in 2..=16 {
+            let params = CodingParams::new(bits);
+            let quantizer = Quantizer::new(&params);
+            for d in -70000..70000 {
+                let expected = params.quantize(d) as i16;
+                let wide = quantize_in_lanes(lane_gradient::<true>(d, 0), quantizer.thresholds);
+                assert_eq!(wide, expected, "bits {bits} d {d}");
+                if d.abs() <= NARROW_MAXVAL {
+                    let narrow =
+                        quantize_in_lanes(lane_gradient::<false>(d, 0), quantizer.thresholds);
+                    assert_eq!(narrow, expected, "bits {bits} d {d}");
                 }
             }
         }

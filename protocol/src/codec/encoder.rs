@@ -143,12 +143,11 @@ pub(crate) fn code_row<S: Sample, W: BitSink>(
 
 /// [`code_row`] for one gradient width (see [`super::context::Quantizer`]).
 ///
-/// A row goes in blocks of [`CONTEXT_BLOCK`] samples, each in three passes: the contexts and
-/// MED predictions of the whole block, in loops with no data-dependent branch (in the lossless
-/// case they depend on sample values only); then the adaptive statistics sample by sample,
-/// giving each sample's code; then the bits of those codes. Kept apart, the short serial chain
-/// of each pass overlaps across samples. A run is coded where it starts, and may take the coder
-/// past the end of the block.
+/// A row goes in blocks of [`CONTEXT_BLOCK`] samples: first the contexts and MED predictions
+/// of the whole block, in loops with no data-dependent branch that the compiler vectorises (in
+/// the lossless case they depend on sample values only); then the adaptive statistics and the
+/// codes, sample by sample. A run is coded where it starts, and may take the coder past the end
+/// of the block.
 fn code_row_with<S: Sample, W: BitSink, const WIDE: bool>(
     model: &mut ContextModel,
     line: &[u16],
@@ -161,7 +160,6 @@ fn code_row_with<S: Sample, W: BitSink, const WIDE: bool>(
     };
     let mut contexts = [0i16; CONTEXT_BLOCK];
     let mut predictions = [0i32; CONTEXT_BLOCK];
-    let mut codes = [(0u64, 0u32); CONTEXT_BLOCK];
     let mut x = 0;
     // Each pass of either loop codes at least one sample, so both end within w passes.
     while x < w {
@@ -179,19 +177,17 @@ fn code_row_with<S: Sample, W: BitSink, const WIDE: bool>(
         while i < n {
             // Regular samples up to the next run or the end of the block.
             let first = i;
-            for ((&q, &med), (s, code)) in contexts[first..n]
+            for ((&q, &med), s) in contexts[first..n]
                 .iter()
                 .zip(&predictions[first..n])
-                .zip(samples[first..n].iter().zip(&mut codes[first..n]))
+                .zip(&samples[first..n])
             {
                 let Some(ctx) = Context::from_signed(i32::from(q)) else {
                     break;
                 };
-                *code = regular_code(model, ctx, med, i32::from(s.to_u16()));
-                i += 1;
-            }
-            for &(value, len) in &codes[first..i] {
+                let (value, len) = regular_code(model, ctx, med, i32::from(s.to_u16()));
                 sink.put_code(value, len);
+                i += 1;
             }
             if i == n {
                 break;

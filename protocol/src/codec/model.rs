@@ -63,7 +63,8 @@ impl RegularStats {
     /// A.4.2).
     #[inline(always)]
     pub(crate) fn predict(&self, ctx: Context, med: i32, maxval: i32) -> i32 {
-        (med + ctx.apply_sign(i32::from(self.c))).clamp(0, maxval)
+        // max and min rather than clamp, which also checks its bounds.
+        (med + ctx.apply_sign(i32::from(self.c))).max(0).min(maxval)
     }
 
     /// Whether the inverted error mapping of T.87 A.5.2 applies (k = 0 and a negative bias),
@@ -93,11 +94,11 @@ impl RegularStats {
         let (mut a, mut b, mut c, mut n) = (self.a, self.b, i32::from(self.c), u32::from(self.n));
         b += errval;
         a += errval.unsigned_abs();
-        if n == RESET {
-            a >>= 1;
-            b >>= 1; // arithmetic shift: the floor division T.87 asks for
-            n >>= 1;
-        }
+        // Halve at RESET, as a shift by 0 or 1 (no branch, it is hard to predict).
+        let halve = u32::from(n == RESET);
+        a >>= halve;
+        b >>= halve; // arithmetic shift: the floor division T.87 asks for
+        n >>= halve;
         n += 1;
         // Bias correction (T.87 A.6.2) without branches, which would be unpredictable: when
         // B ≤ −N, C falls by one and B rises by N; when B > 0, C rises and B falls by N. Then
@@ -106,8 +107,8 @@ impl RegularStats {
         let ni = n as i32;
         let low = -i32::from(b <= -ni);
         let high = -i32::from(b > 0);
-        c = (c + (high & 1) - (low & 1)).clamp(MIN_C, MAX_C);
-        b = (b + (ni & low) - (ni & high)).clamp(1 - ni, 0);
+        c = (c + (high & 1) - (low & 1)).max(MIN_C).min(MAX_C);
+        b = (b + (ni & low) - (ni & high)).max(1 - ni).min(0);
         // The bounds above keep every value in its field's range: n ≤ RESET, |c| ≤ 128.
         *self = Self {
             a,
