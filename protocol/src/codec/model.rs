@@ -107,7 +107,7 @@ impl RegularStats {
         let ni = n as i32;
         let low = -i32::from(b <= -ni);
         let high = -i32::from(b > 0);
-        c = (c + (high & 1) - (low & 1)).max(MIN_C).min(MAX_C);
+        c += i32::from((high != 0) & (c < MAX_C)) - i32::from((low != 0) & (c > MIN_C));
         b = (b + (ni & low) - (ni & high)).max(1 - ni).min(0);
         // The bounds above keep every value in its field's range: n ≤ RESET, |c| ≤ 128.
         *self = Self {
