@@ -3,7 +3,9 @@
 
 Speed: both matchers on the same 1024 x 1024 pair with 64 and 128 disparities; the figure is
 Mpix * disparities / s from the median of several runs (matcher time only: no file I/O on either
-side). The pair is Middlebury Cones (quarter size) resized to 1024 x 1024 with bicubic
+side), wall-clock. OpenCV's CPU time (process time) is printed beside its wall time: StereoSGBM in
+MODE_SGBM runs on one thread, `ground stereo` on all of them (rayon), so on a shared machine the
+wall-clock ratio depends on how many cores are free; the load average is printed too. The pair is Middlebury Cones (quarter size) resized to 1024 x 1024 with bicubic
 interpolation (disparities become up to ~125 px), until the simulator commits a rendered pair.
 
 Accuracy: bad-2.0 on Middlebury Cones, non-occluded pixels with known truth, columns x >= 64,
@@ -111,26 +113,28 @@ def main():
         for nd in (64, 128):
             matcher = opencv_sgbm(nd)
             matcher.compute(big_l, big_r)  # warm-up
-            cv_ms = []
+            cv_ms, cv_cpu_ms = [], []
             for _ in range(args.runs):
-                t = time.perf_counter()
+                t, c = time.perf_counter(), time.process_time()
                 matcher.compute(big_l, big_r)
                 cv_ms.append((time.perf_counter() - t) * 1e3)
+                cv_cpu_ms.append((time.process_time() - c) * 1e3)
             ours_ms = run_ground(args.ground, lp, rp, nd, os.path.join(tmp, "big.tif"), args.runs)
             cv_med, ours_med = statistics.median(cv_ms), statistics.median(ours_ms)
-            rows.append((nd, cv_med, mpix * nd / (cv_med / 1e3), ours_med,
-                         mpix * nd / (ours_med / 1e3)))
+            rows.append((nd, cv_med, statistics.median(cv_cpu_ms), mpix * nd / (cv_med / 1e3),
+                         ours_med, mpix * nd / (ours_med / 1e3)))
 
-    print(f"CPU threads visible: {os.cpu_count()}, OpenCV threads: {cv2.getNumThreads()}")
+    print(f"CPU threads visible: {os.cpu_count()}, OpenCV threads: {cv2.getNumThreads()}, "
+          f"load average at the end: {os.getloadavg()[0]:.2f}")
     print("\nAccuracy, Middlebury Cones (bad-2.0 %, non-occluded, x >= 64, missing = bad):\n")
     print("| matcher | bad-2.0 % |\n|---|---|")
     for name, value in acc.items():
         print(f"| {name} | {value:.2f} |")
     print(f"\nSpeed, 1024 x 1024 (Cones resized), median of {args.runs} runs:\n")
-    print("| disparities | OpenCV ms | OpenCV Mpix·disp/s | ground ms | ground Mpix·disp/s | ratio ground/OpenCV |")
-    print("|---|---|---|---|---|---|")
-    for nd, cv_med, cv_rate, ours_med, ours_rate in rows:
-        print(f"| {nd} | {cv_med:.1f} | {cv_rate:.0f} | {ours_med:.1f} | {ours_rate:.0f} | {ours_rate / cv_rate:.2f} |")
+    print("| disparities | OpenCV ms | OpenCV CPU ms | OpenCV Mpix·disp/s | ground ms | ground Mpix·disp/s | ratio ground/OpenCV |")
+    print("|---|---|---|---|---|---|---|")
+    for nd, cv_med, cv_cpu, cv_rate, ours_med, ours_rate in rows:
+        print(f"| {nd} | {cv_med:.1f} | {cv_cpu:.1f} | {cv_rate:.0f} | {ours_med:.1f} | {ours_rate:.0f} | {ours_rate / cv_rate:.2f} |")
 
 
 if __name__ == "__main__":

@@ -78,6 +78,21 @@ fn sgm_bad2_on_cones_at_most_opencv_sgbm() {
 }
 
 #[test]
+fn sgm_eight_paths_bad2_on_cones_at_most_opencv_sgbm() {
+    // The eight-path mode (downward sweep stored, upward sweep added) must be at least as good.
+    let c = cones();
+    let mut params = StereoParams::new(0, 63);
+    params.sgm.paths = SgmPaths::Eight;
+    let disp = match_pair(&c.left, &c.right, &params).unwrap();
+    let (bad, missing) = bad2(&c, &disp.left);
+    println!("SGM 8 paths bad-2.0 {bad:.2} % (missing {missing:.2} %)");
+    assert!(
+        bad <= OPENCV_SGBM_BAD2_PERCENT,
+        "bad-2.0 {bad:.2} % > {OPENCV_SGBM_BAD2_PERCENT} %"
+    );
+}
+
+#[test]
 fn ncc_dp_bad2_on_cones_within_three_times_opencv() {
     // The paper's matcher is kept for comparison; it is expected to be worse than SGM, not broken.
     let c = cones();
@@ -153,7 +168,6 @@ fn sweep_parameters() {
             );
         }
     }
-    let _ = SgmPaths::Eight;
     for occ in [0.3, 0.5, 0.8] {
         for r in [2, 3, 4] {
             for minc in [0.0, 0.3] {

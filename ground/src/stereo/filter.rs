@@ -6,30 +6,35 @@ use rayon::prelude::*;
 /// Marks invalid (NaN) every left disparity whose match in the right image does not point back
 /// within `tolerance` pixels, and likewise for the right disparities.
 pub fn left_right_check(width: usize, left: &mut [f32], right: &mut [f32], tolerance: f32) {
-    let right_in = right.to_vec();
-    let left_in = left.to_vec();
-    let check = |out: &mut [f32], other: &[f32], sign: f32| {
-        for (u, d) in out.iter_mut().enumerate() {
-            let ok = matched_column(u as f32 - sign * *d, width)
-                .is_some_and(|j| (other[j] - *d).abs() <= tolerance);
-            if !ok {
-                *d = f32::NAN;
-            }
+    if width == 0 {
+        return;
+    }
+    // Rows are independent: each worker checks a row pair against copies of the two rows.
+    left.par_chunks_mut(width)
+        .zip(right.par_chunks_mut(width))
+        .for_each_init(
+            || (vec![0f32; width], vec![0f32; width]),
+            |(left_in, right_in), (l, r)| {
+                left_in.copy_from_slice(l);
+                right_in.copy_from_slice(r);
+                check_row(l, right_in, 1.0, tolerance);
+                check_row(r, left_in, -1.0, tolerance);
+            },
+        );
+}
+
+/// Invalidates each disparity of `out` whose match in `other` (at u − sign · d) does not point
+/// back within `tolerance`.
+#[inline]
+fn check_row(out: &mut [f32], other: &[f32], sign: f32, tolerance: f32) {
+    let width = out.len();
+    for (u, d) in out.iter_mut().enumerate() {
+        let ok = matched_column(u as f32 - sign * *d, width)
+            .is_some_and(|j| (other[j] - *d).abs() <= tolerance);
+        if !ok {
+            *d = f32::NAN;
         }
-    };
-    rayon::join(
-        || {
-            left.par_chunks_mut(width)
-                .zip(right_in.par_chunks(width))
-                .for_each(|(l, r)| check(l, r, 1.0));
-        },
-        || {
-            right
-                .par_chunks_mut(width)
-                .zip(left_in.par_chunks(width))
-                .for_each(|(r, l)| check(r, l, -1.0));
-        },
-    );
+    }
 }
 
 /// The column nearest to `x` (halves rounded up), `None` outside `0..width` or for NaN.

@@ -42,7 +42,6 @@ fn step_block(
     buf: &mut [i16],
     s0: usize,
     below: &mut Block,
-    last: bool,
     cost: &Block,
     p1: i16,
     jump: i16,
@@ -51,11 +50,8 @@ fn step_block(
 ) -> Block {
     let same = load(&buf[s0..]);
     let above = load(&buf[s0 + 1..]);
-    let next = if last {
-        [0; LANES]
-    } else {
-        load(&buf[s0 + LANES - 1..])
-    };
+    // Past the last block this reads the trailing padding of the pixel: harmless and branch-free.
+    let next = load(&buf[s0 + LANES - 1..]);
     let mut l = [0; LANES];
     for i in 0..LANES {
         let step = below[i].min(above[i]) + p1;
@@ -73,20 +69,25 @@ fn block_min(b: &Block) -> i16 {
     b.iter().copied().fold(i16::MAX, i16::min)
 }
 
-/// Resets one pixel's path costs to the start of a path (all zero, so that its first step gives
-/// `L = C`), keeping the sentinels.
+/// Resets one pixel's path costs (`stride` of them after the leading sentinel) to the start of a
+/// path (all zero, so that its first step gives `L = C`), keeping the sentinels.
 #[inline(always)]
-fn restart(buf: &mut [i16]) {
-    let n = buf.len();
-    buf[1..n - 1].fill(0);
+fn restart(buf: &mut [i16], stride: usize) {
+    buf[1..=stride].fill(0);
 }
 
-/// A fresh path row of `slots` pixels of `pix` entries: zero costs between sentinels.
-fn path_row(slots: usize, pix: usize) -> Vec<i16> {
-    let mut row = vec![0; slots * pix];
+/// Entries per pixel in a path row of `stride` disparities: a sentinel, the costs, a sentinel,
+/// and padding so that the look-ahead load of the last block stays inside the pixel.
+fn pixel_len(stride: usize) -> usize {
+    stride + 2 + LANES
+}
+
+/// A fresh path row of `slots` pixels of `stride` disparities: zero costs between sentinels.
+fn path_row(slots: usize, stride: usize) -> Vec<i16> {
+    let pix = pixel_len(stride);
+    let mut row = vec![BEYOND_RANGE; slots * pix];
     for p in row.chunks_exact_mut(pix) {
-        p[0] = BEYOND_RANGE;
-        p[pix - 1] = BEYOND_RANGE;
+        p[1..=stride].fill(0);
     }
     row
 }
@@ -121,17 +122,17 @@ pub struct ForwardPaths {
 impl ForwardPaths {
     /// Paths for rows of `width` pixels with `stride` disparities each (a multiple of [`LANES`]).
     pub fn new(width: usize, stride: usize) -> Self {
-        let pix = stride + 2;
+        let pix = pixel_len(stride);
         let slots = width + 1;
         Self {
             width,
             stride,
             pix,
             slots,
-            horizontal: path_row(1, pix),
-            vertical: path_row(slots, pix),
-            diag_left: path_row(slots, pix),
-            diag_right: path_row(slots, pix),
+            horizontal: path_row(1, stride),
+            vertical: path_row(slots, stride),
+            diag_left: path_row(slots, stride),
+            diag_right: path_row(slots, stride),
             min_h: 0,
             min_vertical: vec![0; slots],
             min_diag_left: vec![0; slots],
@@ -164,19 +165,19 @@ impl ForwardPaths {
             let dl = &mut self.diag_left[sl * pix..(sl + 1) * pix];
             let dr = &mut self.diag_right[sr * pix..(sr + 1) * pix];
             if u == 0 {
-                restart(h);
+                restart(h, stride);
                 self.min_h = 0;
             }
             if first_row {
-                restart(v);
+                restart(v, stride);
                 self.min_vertical[u] = 0;
             }
             if first_row || u == 0 {
-                restart(dl);
+                restart(dl, stride);
                 self.min_diag_left[sl] = 0;
             }
             if first_row || u + 1 == w {
-                restart(dr);
+                restart(dr, stride);
                 self.min_diag_right[sr] = 0;
             }
             let mins = forward_pixel::<HORIZONTAL>(
@@ -225,17 +226,16 @@ fn forward_pixel<const HORIZONTAL: bool>(
     let [mut mh, mut mv, mut ml, mut mr] = [[i16::MAX; LANES]; 4];
     for b in 0..nb {
         let s0 = 1 + b * LANES;
-        let last = b + 1 == nb;
         let c = load(&cost[b * LANES..]);
-        let lv = step_block(v, s0, &mut bv, last, &c, p1, jump[1], prev_min[1], &mut mv);
-        let ll = step_block(dl, s0, &mut bl, last, &c, p1, jump[2], prev_min[2], &mut ml);
-        let lr = step_block(dr, s0, &mut br, last, &c, p1, jump[3], prev_min[3], &mut mr);
+        let lv = step_block(v, s0, &mut bv, &c, p1, jump[1], prev_min[1], &mut mv);
+        let ll = step_block(dl, s0, &mut bl, &c, p1, jump[2], prev_min[2], &mut ml);
+        let lr = step_block(dr, s0, &mut br, &c, p1, jump[3], prev_min[3], &mut mr);
         let mut s = [0; LANES];
         for i in 0..LANES {
             s[i] = lv[i] + ll[i] + lr[i];
         }
         if HORIZONTAL {
-            let lh = step_block(h, s0, &mut bh, last, &c, p1, jump[0], prev_min[0], &mut mh);
+            let lh = step_block(h, s0, &mut bh, &c, p1, jump[0], prev_min[0], &mut mh);
             for i in 0..LANES {
                 s[i] += lh[i];
             }
@@ -306,14 +306,14 @@ impl BackwardPath {
     /// A path over pixels of `stride` disparities.
     pub fn new(stride: usize) -> Self {
         Self {
-            buf: path_row(1, stride + 2),
+            buf: path_row(1, stride),
             stride,
         }
     }
 
     /// Restarts the path (at the right end of a row).
     pub fn restart(&mut self) -> i16 {
-        restart(&mut self.buf);
+        restart(&mut self.buf, self.stride);
         0
     }
 
@@ -345,7 +345,6 @@ impl BackwardPath {
                     buf,
                     1 + b * LANES,
                     &mut below,
-                    b + 1 == nb,
                     &c,
                     p1,
                     jump,
@@ -368,7 +367,6 @@ impl BackwardPath {
                 buf,
                 1 + b * LANES,
                 &mut below,
-                b + 1 == nb,
                 &c,
                 p1,
                 jump,

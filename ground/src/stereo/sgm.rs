@@ -162,28 +162,14 @@ pub fn sgm_disparities(
     let mut disp_right = vec![f32::NAN; w * h];
     match params.paths {
         SgmPaths::Five => {
-            let parts: Vec<(Vec<f32>, Vec<f32>)> = strips
-                .par_iter()
-                .map(|rows| {
-                    let n = rows.len() * w;
-                    let (mut l, mut r) = (vec![f32::NAN; n], vec![f32::NAN; n]);
-                    let warm = rows.start.saturating_sub(params.strip_overlap);
-                    strip_fastest(
-                        &ctx,
-                        Strip::Five,
-                        rows.clone(),
-                        warm,
-                        &mut l,
-                        &mut r,
-                        &mut [],
-                    );
-                    (l, r)
-                })
+            let mut outs: Vec<_> = split_rows(&mut disp_left, &strips, w)
+                .into_iter()
+                .zip(split_rows(&mut disp_right, &strips, w))
                 .collect();
-            for (rows, (l, r)) in strips.iter().zip(parts) {
-                disp_left[rows.start * w..rows.end * w].copy_from_slice(&l);
-                disp_right[rows.start * w..rows.end * w].copy_from_slice(&r);
-            }
+            outs.par_iter_mut().zip(&strips).for_each(|((l, r), rows)| {
+                let warm = rows.start.saturating_sub(params.strip_overlap);
+                strip_fastest(&ctx, Strip::Five, rows.clone(), warm, l, r, &mut []);
+            });
         }
         SgmPaths::Eight => {
             let row_len = w * stride;
