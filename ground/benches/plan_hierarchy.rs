@@ -1,36 +1,35 @@
 //! The hierarchy's value (paper section 4.2), side by side in one run: planning time and path cost
 //! of the hierarchical search (corridor, then the lattice inside it) against the full-resolution
-//! lattice search without a corridor, on the same DEMs, start and goal poses.
+//! lattice search without a corridor, on the same cost map, start and goal poses.
 //!
-//! Scenes: the synthetic rocky site of `ground/tests/plan_scene` with `sim-hw`'s default terrain
-//! statistics, measured with 3 mm of height noise: a 7 × 7 m area at 1 cm cells and a 20 × 20 m
-//! area at 2 cm cells (around the lander), 16 headings. Times are the search only (corridor +
-//! lattice A*, including the heuristic's relaxed Dijkstra); the cost map is built once per scene
-//! and timed apart.
+//! Terrain: the true DEM of `sim-hw`'s default scene (`Scene::default()`, the heightfield
+//! `sim-hw scene` writes), sampled on two grids: a 7 × 7 m area east of the lander at 1 cm cells
+//! and a 20 × 20 m area around it at 2 cm, 16 headings. Two references, both admissible and
+//! optimal over the whole map: the full search with the relaxed-Dijkstra heuristic (the
+//! planner's own, one Dijkstra over the whole map per plan), and the textbook A* with the
+//! Euclidean heuristic (straight distance × least cost per metre). Times are the search only
+//! (corridor + heuristic + lattice A*); the cost map is built once per area and timed apart.
 //!
-//! Run: `cargo bench -p ground --bench plan_hierarchy` (add `-- --pairs N` for more pairs,
-//! `-- --weight W` to weight the hierarchical search's heuristic).
-
-#[path = "../tests/plan_scene/mod.rs"]
-mod plan_scene;
+//! Run: `cargo bench -p ground --bench plan_hierarchy -- --pairs 8` (`--weight W` weights the
+//! hierarchical search's heuristic, default the planner's default; `--margin N` and `--block M`
+//! set its corridor's margin in low-resolution cells and their side in metres; `--no-euclid`
+//! skips the slow Euclidean reference).
 
 use std::time::Instant;
 
-use ground::dem_raster::GridGeometry;
-use ground::plan::{PlanarPose, Planner, PlannerConfig, SearchMode};
-use plan_scene::{RockyScene, SceneParams};
+use ground::dem_raster::{ElevationMap, GridGeometry};
+use ground::plan::lattice::HeuristicKind;
+use ground::plan::{PlanarPose, PlannedPath, Planner, PlannerConfig, SearchMode};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use sim_hw::Scene;
+use sim_hw::terrain::build_terrain;
 
 struct Row {
     scene: &'static str,
-    hier_s: f64,
-    full_s: f64,
-    hier_cost: f64,
-    full_cost: f64,
-    hier_states: usize,
-    full_states: usize,
-    length_m: f64,
+    hier: (f64, f64, usize),
+    full: (f64, f64, usize),
+    euclid: Option<(f64, f64, usize)>,
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -46,52 +45,70 @@ fn median(mut v: Vec<f64>) -> f64 {
     }
 }
 
-fn main() {
+fn arg<T: std::str::FromStr>(args: &[String], name: &str) -> Option<T> {
+    args.iter()
+        .position(|a| a == name)
+        .and_then(|i| args.get(i + 1))
+        .and_then(|s| s.parse().ok())
+}
+
+/// (search seconds, cost, states expanded) of a plan.
+fn summary(p: &PlannedPath) -> (f64, f64, usize) {
+    (p.corridor_s + p.refine_s, p.cost, p.expanded)
+}
+
+fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();
-    let pairs = args
-        .iter()
-        .position(|a| a == "--pairs")
-        .and_then(|i| args.get(i + 1))
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(5usize);
-    let weight = args
-        .iter()
-        .position(|a| a == "--weight")
-        .and_then(|i| args.get(i + 1))
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(1.0f64);
-    println!("hierarchical heuristic weight {weight}");
-    let scenes: [(&'static str, [f64; 4], f64, f64); 2] = [
+    let pairs: usize = arg(&args, "--pairs").unwrap_or(5);
+    let defaults = PlannerConfig::default();
+    let weight: f64 = arg(&args, "--weight").unwrap_or(defaults.lattice.heuristic_weight);
+    let euclid = !args.iter().any(|a| a == "--no-euclid");
+    let margin: usize = arg(&args, "--margin").unwrap_or(defaults.corridor.margin_cells);
+    let block_m: f64 = arg(&args, "--block").unwrap_or(defaults.corridor.cell_m);
+    let scene = Scene::default();
+    let t0 = Instant::now();
+    let terrain = build_terrain(&scene)?;
+    println!(
+        "sim-hw default scene (seed {}): terrain {:.1} s; hierarchical: heuristic weight {weight}, corridor margin {margin} × {block_m} m",
+        scene.seed,
+        t0.elapsed().as_secs_f64()
+    );
+    let areas: [(&'static str, [f64; 4], f64, f64); 2] = [
         ("7x7 m @ 1 cm", [1.0, 8.0, -3.5, 3.5], 0.01, 5.0),
         ("20x20 m @ 2 cm", [-10.0, 10.0, -10.0, 10.0], 0.02, 14.0),
     ];
     let mut rows = Vec::new();
-    for (si, (name, b, cell, min_dist)) in scenes.into_iter().enumerate() {
-        let scene = RockyScene::new(11 + si as u64, b, SceneParams::default());
+    for (si, (name, b, cell, min_dist)) in areas.into_iter().enumerate() {
         let w = ((b[1] - b[0]) / cell).round() as usize;
         let h = ((b[3] - b[2]) / cell).round() as usize;
-        let dem = scene.measured(
-            GridGeometry::new(b[0], b[2], cell, w, h).unwrap(),
-            0.003,
-            99,
-        );
-        let mut config = PlannerConfig::default();
+        let grid = GridGeometry::new(b[0], b[2], cell, w, h)?;
+        let dem = ElevationMap::new(grid, terrain.sample_grid(b[0], b[2], cell, w, h))?;
+        let mut config = defaults.clone();
         // Long diagonals of the 20 m area need more than the 25 m default tether.
         config.tether.length_m = 100.0;
+        // The references are optimal over the whole map (weight 1).
+        config.lattice.heuristic_weight = 1.0;
         let t0 = Instant::now();
-        let planner = Planner::new(&dem, config.clone());
+        let full = Planner::new(&dem, config.clone());
         let cost_map_s = t0.elapsed().as_secs_f64();
-        // The hierarchical planner may weight its heuristic (`-- --weight W`, default 1: optimal
-        // inside the corridor); the reference full-resolution search is always optimal.
-        let mut hier_config = config;
-        hier_config.lattice.heuristic_weight = weight;
-        let hier_planner = Planner::with_cost_map(&dem, planner.cost_map().clone(), hier_config);
-        let map = planner.cost_map();
+        let with = |weight: f64, heuristic: HeuristicKind| {
+            let mut c = config.clone();
+            c.lattice.heuristic_weight = weight;
+            c.lattice.heuristic = heuristic;
+            Planner::with_cost_map(&dem, full.cost_map().clone(), c)
+        };
+        let mut hier = with(weight, HeuristicKind::RelaxedDijkstra);
+        let mut hier_config = hier.config().clone();
+        hier_config.corridor.margin_cells = margin;
+        hier_config.corridor.cell_m = block_m;
+        hier = Planner::with_cost_map(&dem, full.cost_map().clone(), hier_config);
+        let textbook = with(1.0, HeuristicKind::Euclidean);
+        let map = full.cost_map();
         let g = *map.grid();
         let passable: Vec<(f64, f64)> = (0..g.len())
             .filter(|&i| {
                 map.blocked()[i] == 0
-                    && planner
+                    && full
                         .lattice()
                         .inside(g.width, g.height, i % g.width, i / g.width)
             })
@@ -103,7 +120,9 @@ fn main() {
         );
         let mut rng = ChaCha8Rng::seed_from_u64(5 + si as u64);
         let mut done = 0;
-        while done < pairs {
+        let mut tries = 0;
+        while done < pairs && tries < 20 * pairs {
+            tries += 1;
             let pick = |rng: &mut ChaCha8Rng| {
                 let (x, y) = passable[rng.gen_range(0..passable.len())];
                 PlanarPose {
@@ -117,40 +136,10 @@ fn main() {
             if (goal.x - start.x).hypot(goal.y - start.y) < min_dist {
                 continue;
             }
-            let hier = hier_planner.plan(start, goal, SearchMode::Hierarchical);
-            let full = planner.plan(start, goal, SearchMode::FullResolution);
-            match (hier, full) {
-                (Ok(hp), Ok(fp)) => {
-                    let row = Row {
-                        scene: name,
-                        hier_s: hp.corridor_s + hp.refine_s,
-                        full_s: fp.corridor_s + fp.refine_s,
-                        hier_cost: hp.cost,
-                        full_cost: fp.cost,
-                        hier_states: hp.expanded,
-                        full_states: fp.expanded,
-                        length_m: hp.length_m,
-                    };
-                    println!(
-                        "  ({:.2},{:.2}) → ({:.2},{:.2}) {:.2} m: hierarchical {:.3} s cost {:.2} ({} states, {:?}), full {:.3} s cost {:.2} ({} states) → {:.1}× faster, cost ×{:.4}",
-                        start.x,
-                        start.y,
-                        goal.x,
-                        goal.y,
-                        row.length_m,
-                        row.hier_s,
-                        row.hier_cost,
-                        row.hier_states,
-                        hp.mode,
-                        row.full_s,
-                        row.full_cost,
-                        row.full_states,
-                        row.full_s / row.hier_s,
-                        row.hier_cost / row.full_cost
-                    );
-                    rows.push(row);
-                    done += 1;
-                }
+            let hp = hier.plan(start, goal, SearchMode::Hierarchical);
+            let fp = full.plan(start, goal, SearchMode::FullResolution);
+            let (hp, fp) = match (hp, fp) {
+                (Ok(hp), Ok(fp)) => (hp, fp),
                 (h, f) => {
                     println!(
                         "  ({:.2},{:.2}) → ({:.2},{:.2}): skipped, hierarchical {:?}, full {:?}",
@@ -161,31 +150,84 @@ fn main() {
                         h.err(),
                         f.err()
                     );
+                    continue;
                 }
+            };
+            let ep = if euclid {
+                textbook
+                    .plan(start, goal, SearchMode::FullResolution)
+                    .ok()
+                    .map(|p| summary(&p))
+            } else {
+                None
+            };
+            let row = Row {
+                scene: name,
+                hier: summary(&hp),
+                full: summary(&fp),
+                euclid: ep,
+            };
+            print!(
+                "  ({:.2},{:.2}) → ({:.2},{:.2}) {:.2} m: hierarchical {:.3} s cost {:.3} ({} states, {:?}); full {:.3} s cost {:.3} ({} states) → {:.1}× faster, cost ×{:.4}",
+                start.x,
+                start.y,
+                goal.x,
+                goal.y,
+                hp.length_m,
+                row.hier.0,
+                row.hier.1,
+                row.hier.2,
+                hp.mode,
+                row.full.0,
+                row.full.1,
+                row.full.2,
+                row.full.0 / row.hier.0,
+                row.hier.1 / row.full.1
+            );
+            match row.euclid {
+                Some(e) => println!(
+                    "; euclidean {:.3} s cost {:.3} ({} states) → {:.1}×",
+                    e.0,
+                    e.1,
+                    e.2,
+                    e.0 / row.hier.0
+                ),
+                None => println!(),
             }
+            rows.push(row);
+            done += 1;
         }
     }
     println!();
     println!(
-        "| area | pairs | hierarchical time (median, max) | full-resolution time (median) | speed-up (median, min) | cost ratio hier/full (median, max) |"
+        "| area | pairs | hierarchical time (median, max) | full time, relaxed-Dijkstra h (median) | speed-up (median, min) | full time, Euclidean h (median) | speed-up (median, min) | cost ratio hier/full (median, max) |"
     );
-    println!("|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|");
     for name in ["7x7 m @ 1 cm", "20x20 m @ 2 cm"] {
         let r: Vec<&Row> = rows.iter().filter(|r| r.scene == name).collect();
-        let hs: Vec<f64> = r.iter().map(|r| r.hier_s).collect();
-        let fs: Vec<f64> = r.iter().map(|r| r.full_s).collect();
-        let sp: Vec<f64> = r.iter().map(|r| r.full_s / r.hier_s).collect();
-        let cr: Vec<f64> = r.iter().map(|r| r.hier_cost / r.full_cost).collect();
+        let hs: Vec<f64> = r.iter().map(|r| r.hier.0).collect();
+        let fs: Vec<f64> = r.iter().map(|r| r.full.0).collect();
+        let sp: Vec<f64> = r.iter().map(|r| r.full.0 / r.hier.0).collect();
+        let es: Vec<f64> = r.iter().filter_map(|r| r.euclid.map(|e| e.0)).collect();
+        let esp: Vec<f64> = r
+            .iter()
+            .filter_map(|r| r.euclid.map(|e| e.0 / r.hier.0))
+            .collect();
+        let cr: Vec<f64> = r.iter().map(|r| r.hier.1 / r.full.1).collect();
         println!(
-            "| {name} | {} | {:.3} s, {:.3} s | {:.2} s | {:.1}×, {:.1}× | {:.4}, {:.4} |",
+            "| {name} | {} | {:.3} s, {:.3} s | {:.3} s | {:.1}×, {:.1}× | {:.2} s | {:.1}×, {:.1}× | {:.4}, {:.4} |",
             r.len(),
             median(hs.clone()),
             hs.iter().cloned().fold(0.0, f64::max),
             median(fs),
             median(sp.clone()),
             sp.iter().cloned().fold(f64::INFINITY, f64::min),
+            median(es),
+            median(esp.clone()),
+            esp.iter().cloned().fold(f64::INFINITY, f64::min),
             median(cr.clone()),
             cr.iter().cloned().fold(0.0, f64::max),
         );
     }
+    Ok(())
 }

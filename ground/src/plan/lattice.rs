@@ -100,6 +100,23 @@ pub struct LatticeConfig {
     /// Weight of the heuristic in the refinement A* (f = g + w·h): 1 is optimal over the lattice;
     /// w > 1 expands fewer states and returns a path at most w times the optimum.
     pub heuristic_weight: f64,
+    /// The heuristic of the refinement A*.
+    pub heuristic: HeuristicKind,
+}
+
+/// The admissible heuristic of the refinement A* (both are lower bounds of the cost-to-go; both
+/// add the net turn to the goal heading and the tether term).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HeuristicKind {
+    /// Exact cost-to-go of the relaxed problem: a Dijkstra from the goal over the search region's
+    /// cells with the one-unit moves at their full cost, heading ignored. Costs one area-sized
+    /// Dijkstra per search, and confines A* to a band around the path.
+    #[default]
+    RelaxedDijkstra,
+    /// Straight distance to the goal times the least cost per metre of any unit move in the
+    /// region (the textbook A* heuristic): free to compute, much weaker.
+    Euclidean,
 }
 
 impl Default for LatticeConfig {
@@ -118,6 +135,7 @@ impl Default for LatticeConfig {
             end_weight: 0.1,
             corner_weight: 0.05,
             heuristic_weight: 1.0,
+            heuristic: HeuristicKind::RelaxedDijkstra,
         }
     }
 }

@@ -17,6 +17,7 @@ pub mod corridor;
 pub mod cost_map;
 pub mod lattice;
 pub mod path_file;
+mod region_costs;
 pub mod render;
 pub mod rover;
 pub mod search;

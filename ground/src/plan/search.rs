@@ -1,13 +1,16 @@
 //! A* over the (x, y, heading) state lattice (paper section 4.2.2), restricted to a region of the
 //! cost map (the corridor, or the whole map for the full-resolution search).
 //!
-//! The heuristic is the exact cost-to-go of a relaxed problem: a Dijkstra search backwards from
-//! the goal over cells only, whose moves are the lattice's one-unit translations (every operator's
-//! translation is a chain of them at exactly the same cost) at their full cost
-//! (evaluation points, energy, passability) and which ignores heading, turning and the tether. Every
-//! lattice operator projects onto one such move (or none, for a turn in place) at no more cost, so
-//! the heuristic is admissible and consistent and A* returns a cheapest path of the lattice; the
-//! tether term adds `tether_per_m · max(0, r_goal − r)`, also a lower bound.
+//! The heuristic rests on the exact cost-to-go of a relaxed problem ([`HeuristicKind`]): a
+//! Dijkstra search backwards from the goal over cells only, whose moves are the lattice's
+//! translations at their full cost (evaluation points, energy, passability) and which ignores
+//! heading, turning and the tether; every lattice operator is a rotation (cost ≥ 0) and one such
+//! translation. Per state it is looked at one translation ahead with the least turning a path
+//! starting with that translation needs to end at the goal heading (see `HeadingHeuristic`), so
+//! a state facing away from its way out costs what turning around costs. It is admissible and
+//! consistent, and A* returns a cheapest path of the lattice; the tether term adds
+//! `tether_per_m · max(0, r_goal − r)`, also a lower bound. The Euclidean variant replaces the
+//! relaxed cost-to-go by straight distance × least cost per metre (the textbook reference).
 //!
 //! The tether length is a hard limit on the path length: a state is pruned when the length of its
 //! path plus the straight distance to the goal exceeds the budget. (The budget is checked along
@@ -19,7 +22,10 @@ use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
 use super::cost_map::TravelCostMap;
-use super::lattice::{HEADING_COUNT, Operator, StateLattice, heading_angle, wrap_angle};
+use super::lattice::{
+    HEADING_COUNT, HeuristicKind, Operator, StateLattice, heading_angle, wrap_angle,
+};
+use super::region_costs::RegionCosts;
 
 /// A lattice state: a cell of the cost map and a heading index.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -155,7 +161,8 @@ pub enum SearchFailure {
     BeyondTether,
 }
 
-const NO_PARENT: u32 = u32::MAX;
+/// Parent of the start state (states never reached have parent 0; others store parent + 1).
+const ROOT: u32 = u32::MAX;
 
 /// Open-list key: smallest f first and, among equal f, the largest g (the deepest state), which
 /// keeps A* from widening over the plateaus of equal f. Non-negative floats order as their bits.
@@ -164,7 +171,70 @@ fn heap_key(f: f32, g: f32) -> u64 {
     (u64::from(f.to_bits()) << 32) | u64::from(u32::MAX - g.to_bits())
 }
 
-/// A* from `start` to `goal` inside `region` (paper section 4.2.2).
+/// The operators of one heading as the search applies them: turns in place, and for every
+/// (rotation, unit move) a chain of unit moves with the operators that stop along it.
+struct HeadingProgram {
+    /// (rotation, heading after, operator index) of each turn in place.
+    turns: Vec<(usize, usize, u8)>,
+    /// The translating operators, grouped by their rotation and unit move.
+    chains: Vec<Chain>,
+}
+
+struct Chain {
+    rotation: Option<usize>,
+    to_heading: usize,
+    /// Unit move index (into the region's unit-move table).
+    unit: usize,
+    /// (units driven, operator index), by units.
+    stops: Vec<(u32, u8)>,
+}
+
+fn compile(lattice: &StateLattice) -> Vec<HeadingProgram> {
+    let unit_of = |heading: usize, reverse: bool| {
+        lattice.translations[lattice.unit_moves.clone()]
+            .iter()
+            .position(|u| u.heading == heading && u.reverse == reverse)
+    };
+    (0..HEADING_COUNT)
+        .map(|k| {
+            let mut turns = Vec::new();
+            let mut chains: Vec<Chain> = Vec::new();
+            for (oi, op) in lattice.operators[k].iter().enumerate() {
+                let oi = oi as u8;
+                match (op.rotation, op.translation) {
+                    (Some(r), None) => turns.push((r, op.to_heading, oi)),
+                    (rotation, Some(ti)) => {
+                        let t = &lattice.translations[ti];
+                        let Some(unit) = unit_of(t.heading, t.reverse) else {
+                            continue;
+                        };
+                        let units = t.samples.len() as u32;
+                        match chains
+                            .iter_mut()
+                            .find(|c| c.rotation == rotation && c.unit == unit)
+                        {
+                            Some(c) => c.stops.push((units, oi)),
+                            None => chains.push(Chain {
+                                rotation,
+                                to_heading: op.to_heading,
+                                unit,
+                                stops: vec![(units, oi)],
+                            }),
+                        }
+                    }
+                    (None, None) => {}
+                }
+            }
+            for c in &mut chains {
+                c.stops.sort_unstable();
+            }
+            HeadingProgram { turns, chains }
+        })
+        .collect()
+}
+
+/// A* from `start` to `goal` inside `region` (paper section 4.2.2), with the heuristic the
+/// lattice's configuration names ([`super::lattice::HeuristicKind`]) times its weight.
 pub fn lattice_a_star(
     map: &TravelCostMap,
     lattice: &StateLattice,
@@ -175,58 +245,75 @@ pub fn lattice_a_star(
 ) -> Result<SearchOutcome, SearchFailure> {
     let g_map = map.grid();
     let (mw, mh) = (g_map.width, g_map.height);
-    let (Some(sc), Some(gc)) = (
-        region.cell(start.col as i64, start.row as i64),
-        region.cell(goal.col as i64, goal.row as i64),
-    ) else {
-        return Err(SearchFailure::OutsideRegion);
-    };
-    if !lattice.inside(mw, mh, start.col, start.row) || !lattice.inside(mw, mh, goal.col, goal.row)
+    if region.cell(start.col as i64, start.row as i64).is_none()
+        || region.cell(goal.col as i64, goal.row as i64).is_none()
+        || !lattice.inside(mw, mh, start.col, start.row)
+        || !lattice.inside(mw, mh, goal.col, goal.row)
     {
         return Err(SearchFailure::OutsideRegion);
     }
-    let cell_m = g_map.cell_m;
-    let tether_w = lattice.config.tether_per_m as f32;
-    let radius = |col: usize, row: usize| {
-        ((col as f64 - tether.anchor_cell.0).hypot(row as f64 - tether.anchor_cell.1) * cell_m)
-            as f32
+    let ends = [(start.col, start.row), (goal.col, goal.row)];
+    let costs = RegionCosts::new(map, lattice, region, ends);
+    let (Some(sc), Some(gc)) = (
+        costs.cell(start.col, start.row),
+        costs.cell(goal.col, goal.row),
+    ) else {
+        return Err(SearchFailure::OutsideRegion);
     };
-    let r_goal = radius(goal.col, goal.row);
-    let mut cache = CostCache::new(map, lattice, region);
-    let h2d = relaxed_cost_to_go(&mut cache, region, goal);
-    let n_states = region.width * region.height * HEADING_COUNT;
-    let mut g = vec![f32::INFINITY; n_states];
-    let mut len = vec![0f32; n_states];
-    let mut parent = vec![NO_PARENT; n_states];
-    let mut parent_op = vec![0u8; n_states];
-    let mut closed = vec![false; n_states];
-    let state_index = |cell: usize, heading: usize| cell * HEADING_COUNT + heading;
-    let s0 = state_index(sc, start.heading);
-    let goal_index = state_index(gc, goal.heading);
-    // Any path turns at least the net angle to the goal heading, at no less than turn_per_rad.
-    let turn_w = lattice.config.turn_per_rad as f32;
-    let goal_theta = heading_angle(goal.heading);
-    let turn_lb: [f32; HEADING_COUNT] =
-        std::array::from_fn(|k| turn_w * wrap_angle(goal_theta - heading_angle(k)).abs() as f32);
-    let weight = lattice.config.heuristic_weight.max(1.0) as f32;
-    let h = |cell: usize, col: usize, row: usize, k: usize| {
-        weight * (h2d[cell] + turn_lb[k] + tether_w * (r_goal - radius(col, row)).max(0.0))
+    let cell_m = g_map.cell_m;
+    let config = &lattice.config;
+    let tether_w = config.tether_per_m as f32;
+    // Distances in metres from a point (col, row) of the map to every window cell.
+    let metres_to = |(pc, pr): (f64, f64)| -> Vec<f32> {
+        let (c0, r0) = costs.col_row(sc);
+        let (c0, r0) = (
+            c0 as f64 - (sc % costs.width) as f64,
+            r0 as f64 - (sc / costs.width) as f64,
+        );
+        (0..costs.len())
+            .map(|w| {
+                let (c, r) = (c0 + (w % costs.width) as f64, r0 + (w / costs.width) as f64);
+                ((c - pc).hypot(r - pr) * cell_m) as f32
+            })
+            .collect()
+    };
+    let radius = metres_to(tether.anchor_cell);
+    let to_goal_m = metres_to((goal.col as f64, goal.row as f64));
+    let r_goal = radius[gc];
+    let h2d = match config.heuristic {
+        HeuristicKind::RelaxedDijkstra => costs.cost_to_go(gc),
+        HeuristicKind::Euclidean => {
+            let per_m = costs.least_cost_per_m(config.energy_per_m as f32);
+            to_goal_m.iter().map(|d| d * per_m).collect()
+        }
     };
     if !h2d[sc].is_finite() {
         return Err(SearchFailure::Unreachable);
     }
-    let to_goal_m = |col: usize, row: usize| {
-        ((col as f64 - goal.col as f64).hypot(row as f64 - goal.row as f64) * cell_m) as f32
-    };
+    let weight = config.heuristic_weight.max(1.0) as f32;
+    let tether_lb: Vec<f32> = radius
+        .iter()
+        .map(|r| tether_w * (r_goal - r).max(0.0))
+        .collect();
+    let mut heuristic = HeadingHeuristic::new(lattice, &costs, h2d, gc, goal.heading);
+    let program = compile(lattice);
+    let n_states = costs.len() * HEADING_COUNT;
+    // Zeroed tables are allocated lazily by the system: only the states the search touches cost.
+    let mut g = vec![0f32; n_states];
+    let mut len = vec![0f32; n_states];
+    let mut parent = vec![0u32; n_states];
+    let mut parent_op = vec![0u8; n_states];
+    let mut closed = vec![false; n_states];
+    let s0 = sc * HEADING_COUNT + start.heading;
+    let goal_index = gc * HEADING_COUNT + goal.heading;
     let budget = tether.budget_m as f32 + 1e-4;
-    g[s0] = 0.0;
+    parent[s0] = ROOT;
     let mut open = BinaryHeap::new();
-    open.push(Reverse((
-        heap_key(h(sc, start.col, start.row, start.heading), 0.0),
-        s0 as u32,
-    )));
+    let h0 = weight * (heuristic.at(&costs, sc, start.heading) + tether_lb[sc]);
+    open.push(Reverse((heap_key(h0, 0.0), s0 as u32)));
     let mut expanded = 0usize;
     let mut pruned_by_tether = false;
+    let mut rotation_cost = vec![0f32; lattice.rotations.len()];
     while let Some(Reverse((_, s))) = open.pop() {
         let s = s as usize;
         if closed[s] {
@@ -236,55 +323,73 @@ pub fn lattice_a_star(
         expanded += 1;
         if s == goal_index {
             return Ok(reconstruct(
-                lattice, region, &g, &parent, &parent_op, s, expanded,
+                lattice, &costs, &g, &parent, &parent_op, s, expanded,
             ));
         }
-        let cell = s / HEADING_COUNT;
-        let heading = s % HEADING_COUNT;
-        let col = region.col0 + cell % region.width;
-        let row = region.row0 + cell / region.width;
-        let r_here = radius(col, row);
-        for (oi, op) in lattice.operators[heading].iter().enumerate() {
-            let (mut cost, mut dcol, mut drow, mut dlen) = (0f32, 0i32, 0i32, 0f32);
-            if let Some(ri) = op.rotation {
-                cost += cache.rotation(col, row, ri);
+        let (cell, heading) = (s / HEADING_COUNT, s % HEADING_COUNT);
+        let (g_here, len_here, r_here) = (g[s], len[s], radius[cell]);
+        let stand = &costs.pose[cell * HEADING_COUNT..(cell + 1) * HEADING_COUNT];
+        let plane_len = costs.len();
+        let prog = &program[heading];
+        // Rotations from this heading, each scored once per expansion.
+        for &(ri, _, _) in &prog.turns {
+            rotation_cost[ri] = lattice.rotation_cost_from(&lattice.rotations[ri], |k| stand[k]);
+        }
+        for c in &prog.chains {
+            if let Some(ri) = c.rotation {
+                rotation_cost[ri] =
+                    lattice.rotation_cost_from(&lattice.rotations[ri], |k| stand[k]);
             }
-            if let Some(ti) = op.translation {
-                let t = &lattice.translations[ti];
-                cost += cache.translation(cell, col, row, ti);
-                (dcol, drow, dlen) = (t.dcol, t.drow, t.length_m as f32);
-            }
-            if !cost.is_finite() {
-                continue;
-            }
-            let (nc, nr) = (col as i64 + i64::from(dcol), row as i64 + i64::from(drow));
-            let Some(ncell) = region.cell(nc, nr) else {
-                continue;
-            };
-            let (nc, nr) = (nc as usize, nr as usize);
-            if !lattice.inside(mw, mh, nc, nr) {
-                continue;
-            }
-            let ns = state_index(ncell, op.to_heading);
+        }
+        let mut relax = |n: usize, to: usize, cost: f32, dlen: f32, op: u8| {
+            let ns = n * HEADING_COUNT + to;
             if closed[ns] {
-                continue;
+                return;
             }
-            let nlen = len[s] + dlen;
-            if nlen + to_goal_m(nc, nr) > budget {
+            let nlen = len_here + dlen;
+            if nlen + to_goal_m[n] > budget {
                 pruned_by_tether = true;
-                continue;
+                return;
             }
-            let ng = g[s] + cost + tether_w * (radius(nc, nr) - r_here).max(0.0);
-            if ng < g[ns] {
-                let hn = h(ncell, nc, nr, op.to_heading);
+            let ng = g_here + cost + tether_w * (radius[n] - r_here).max(0.0);
+            if parent[ns] == 0 || ng < g[ns] {
+                let hn = weight * (heuristic.at(&costs, n, to) + tether_lb[n]);
                 if !hn.is_finite() {
-                    continue;
+                    return;
                 }
                 g[ns] = ng;
                 len[ns] = nlen;
-                parent[ns] = s as u32;
-                parent_op[ns] = oi as u8;
+                parent[ns] = s as u32 + 1;
+                parent_op[ns] = op;
                 open.push(Reverse((heap_key(ng + hn, ng), ns as u32)));
+            }
+        };
+        for &(ri, to, oi) in &prog.turns {
+            relax(cell, to, rotation_cost[ri], 0.0, oi);
+        }
+        for c in &prog.chains {
+            let turn = c.rotation.map_or(0.0, |ri| rotation_cost[ri]);
+            let (mut at, mut acc, mut units) = (cell, turn, 0u32);
+            for &(stop, oi) in &c.stops {
+                while units < stop {
+                    let u = costs.unit[c.unit * plane_len + at];
+                    if !u.is_finite() {
+                        break;
+                    }
+                    acc += u;
+                    at = (at as isize + costs.unit_step[c.unit]) as usize;
+                    units += 1;
+                }
+                if units < stop {
+                    break;
+                }
+                relax(
+                    at,
+                    c.to_heading,
+                    acc,
+                    units as f32 * costs.unit_m[c.unit],
+                    oi,
+                );
             }
         }
     }
@@ -295,9 +400,82 @@ pub fn lattice_a_star(
     })
 }
 
+/// The heuristic per state: the relaxed cost-to-go seen one translation ahead, plus the least
+/// turning of a path that starts with that translation and ends at the goal heading:
+/// `h(n, k) = min_t [turn(k → head(t)) + turn(head(t) → goal) + cost(n, t) + h2d(n + t)]`,
+/// over every translation t of the lattice (forward or reverse at heading head(t)), turning
+/// priced at `turn_per_rad` per radian (at the goal cell, also just the turn to the goal
+/// heading). A path from (n, k) must rotate to some heading, drive a first translation from n at
+/// it and later reach the goal heading, so h is admissible; it is consistent by the triangle
+/// inequality of angles and the relaxation's Bellman inequality. Every cell's 16 values are
+/// computed on its first visit.
+struct HeadingHeuristic {
+    /// Relaxed cost-to-go per cell.
+    h2d: Vec<f32>,
+    /// turn(k → j) + turn(j → goal), weighted by turn_per_rad, for heading k then j.
+    turns: [[f32; HEADING_COUNT]; HEADING_COUNT],
+    goal_cell: usize,
+    /// Per cell × heading, valid where `ready`.
+    value: Vec<f32>,
+    ready: Vec<bool>,
+}
+
+impl HeadingHeuristic {
+    fn new(
+        lattice: &StateLattice,
+        costs: &RegionCosts,
+        h2d: Vec<f32>,
+        goal_cell: usize,
+        goal_heading: usize,
+    ) -> Self {
+        let turn_w = lattice.config.turn_per_rad as f32;
+        let ang = |a: usize, b: usize| wrap_angle(heading_angle(b) - heading_angle(a)).abs() as f32;
+        let turns = std::array::from_fn(|k| {
+            std::array::from_fn(|j| turn_w * (ang(k, j) + ang(j, goal_heading)))
+        });
+        Self {
+            h2d,
+            turns,
+            goal_cell,
+            value: vec![0f32; costs.len() * HEADING_COUNT],
+            ready: vec![false; costs.len()],
+        }
+    }
+
+    /// h at cell `n`, heading `k`, without the tether term and the weight.
+    #[inline]
+    fn at(&mut self, costs: &RegionCosts, n: usize, k: usize) -> f32 {
+        if !self.ready[n] {
+            self.fill(costs, n);
+        }
+        self.value[n * HEADING_COUNT + k]
+    }
+
+    fn fill(&mut self, costs: &RegionCosts, n: usize) {
+        let mut best = [f32::INFINITY; HEADING_COUNT];
+        if n == self.goal_cell {
+            // Turning in place to the goal heading: turns[k][goal] = turn(k → goal).
+            for (k, b) in best.iter_mut().enumerate() {
+                *b = self.turns[k].iter().copied().fold(f32::INFINITY, f32::min);
+            }
+        }
+        for &(d, units, _, j) in &costs.translations {
+            let Some((c, end)) = costs.chain(n, d, units) else {
+                continue;
+            };
+            let q = c + self.h2d[end];
+            for (k, b) in best.iter_mut().enumerate() {
+                *b = b.min(self.turns[k][j] + q);
+            }
+        }
+        self.value[n * HEADING_COUNT..(n + 1) * HEADING_COUNT].copy_from_slice(&best);
+        self.ready[n] = true;
+    }
+}
+
 fn reconstruct(
     lattice: &StateLattice,
-    region: &SearchRegion,
+    costs: &RegionCosts,
     g: &[f32],
     parent: &[u32],
     parent_op: &[u8],
@@ -305,17 +483,21 @@ fn reconstruct(
     expanded: usize,
 ) -> SearchOutcome {
     let state_of = |s: usize| {
-        let cell = s / HEADING_COUNT;
+        let (col, row) = costs.col_row(s / HEADING_COUNT);
         LatticeState {
-            col: region.col0 + cell % region.width,
-            row: region.row0 + cell / region.width,
+            col,
+            row,
             heading: s % HEADING_COUNT,
         }
     };
     let mut steps = Vec::new();
     let mut s = goal;
-    while parent[s] != NO_PARENT {
-        let p = parent[s] as usize;
+    // A parent chain is at most one step per state.
+    for _ in 0..parent.len() {
+        if parent[s] == ROOT || parent[s] == 0 {
+            break;
+        }
+        let p = parent[s] as usize - 1;
         let op = lattice.operators[p % HEADING_COUNT][usize::from(parent_op[s])];
         let length_m = op
             .translation
@@ -342,138 +524,4 @@ fn reconstruct(
         length_m,
         expanded,
     }
-}
-
-/// Operator costs over a region, computed on first use and kept: the heuristic's Dijkstra and
-/// the A* evaluate the same moves from the same cells, and every move is scored from the cost of
-/// the rover standing at its samples, which neighbouring moves share.
-struct CostCache<'a> {
-    map: &'a TravelCostMap,
-    lattice: &'a StateLattice,
-    /// The pose-cost window: the region grown by the lattice's reach, clipped to the map.
-    col0: usize,
-    row0: usize,
-    width: usize,
-    /// Pose-window cells × headings: cost of the rover standing there (NaN = not computed).
-    pose: Vec<f32>,
-    /// Region cells × translations: cost (NaN = not computed, infinite = impassable).
-    trans: Vec<f32>,
-}
-
-impl<'a> CostCache<'a> {
-    fn new(map: &'a TravelCostMap, lattice: &'a StateLattice, region: &SearchRegion) -> Self {
-        let g = map.grid();
-        let (rc0, rc1, rr0, rr1) = lattice.reach;
-        let col0 = (region.col0 as i64 + i64::from(rc0)).max(0) as usize;
-        let row0 = (region.row0 as i64 + i64::from(rr0)).max(0) as usize;
-        let col1 =
-            ((region.col0 + region.width) as i64 + i64::from(rc1)).min(g.width as i64) as usize;
-        let row1 =
-            ((region.row0 + region.height) as i64 + i64::from(rr1)).min(g.height as i64) as usize;
-        let width = col1 - col0;
-        Self {
-            map,
-            lattice,
-            col0,
-            row0,
-            width,
-            pose: vec![f32::NAN; width * (row1 - row0) * HEADING_COUNT],
-            trans: vec![f32::NAN; region.width * region.height * lattice.translations.len()],
-        }
-    }
-
-    /// Cost of the rover standing at map cell (col, row) with heading k; the caller guarantees
-    /// the cell is at least the rover's reach inside the map (hence inside the pose window).
-    #[inline]
-    fn pose_cost(&mut self, col: usize, row: usize, k: usize) -> f32 {
-        let i = ((row - self.row0) * self.width + (col - self.col0)) * HEADING_COUNT + k;
-        let c = self.pose[i];
-        if !c.is_nan() {
-            return c;
-        }
-        let w = self.map.grid().width;
-        let c = StateLattice::points_cost(self.map, w, row * w + col, &self.lattice.pose_points[k]);
-        self.pose[i] = c;
-        c
-    }
-
-    #[inline]
-    fn translation(&mut self, cell: usize, col: usize, row: usize, t: usize) -> f32 {
-        let i = cell * self.lattice.translations.len() + t;
-        let c = self.trans[i];
-        if !c.is_nan() {
-            return c;
-        }
-        let lattice = self.lattice;
-        let tr = &lattice.translations[t];
-        let g = self.map.grid();
-        let passable = lattice.inside(g.width, g.height, col, row)
-            && tr.centre_cells.iter().all(|&(dc, dr)| {
-                let j = (row as i64 + i64::from(dr)) as usize * g.width
-                    + (col as i64 + i64::from(dc)) as usize;
-                self.map.blocked()[j] == 0
-            });
-        let c = if passable {
-            StateLattice::translation_cost_from(tr, |(dc, dr)| {
-                self.pose_cost(
-                    (col as i64 + i64::from(dc)) as usize,
-                    (row as i64 + i64::from(dr)) as usize,
-                    tr.heading,
-                )
-            })
-        } else {
-            f32::INFINITY
-        };
-        self.trans[i] = c;
-        c
-    }
-
-    #[inline]
-    fn rotation(&mut self, col: usize, row: usize, r: usize) -> f32 {
-        let g = self.map.grid();
-        if !self.lattice.inside(g.width, g.height, col, row) {
-            return f32::INFINITY;
-        }
-        let lattice = self.lattice;
-        lattice.rotation_cost_from(&lattice.rotations[r], |k| self.pose_cost(col, row, k))
-    }
-}
-
-/// Cost-to-go from every region cell to the goal cell over the translations alone (the relaxed
-/// problem of the heuristic); infinite where the goal cannot be reached.
-fn relaxed_cost_to_go(
-    cache: &mut CostCache<'_>,
-    region: &SearchRegion,
-    goal: LatticeState,
-) -> Vec<f32> {
-    let lattice = cache.lattice;
-    let mut d = vec![f32::INFINITY; region.width * region.height];
-    let Some(gc) = region.cell(goal.col as i64, goal.row as i64) else {
-        return d;
-    };
-    d[gc] = 0.0;
-    let mut open = BinaryHeap::new();
-    open.push(Reverse((0f32.to_bits(), gc as u32)));
-    while let Some(Reverse((bits, b))) = open.pop() {
-        let b = b as usize;
-        let db = f32::from_bits(bits);
-        if db > d[b] {
-            continue;
-        }
-        let bc = (region.col0 + b % region.width) as i64;
-        let br = (region.row0 + b / region.width) as i64;
-        for ti in lattice.unit_moves.clone() {
-            let t = &lattice.translations[ti];
-            let (ac, ar) = (bc - i64::from(t.dcol), br - i64::from(t.drow));
-            let Some(a) = region.cell(ac, ar) else {
-                continue;
-            };
-            let da = db + cache.translation(a, ac as usize, ar as usize, ti);
-            if da < d[a] {
-                d[a] = da;
-                open.push(Reverse((da.to_bits(), a as u32)));
-            }
-        }
-    }
-    d
 }

@@ -1,0 +1,319 @@
+//! The tables one lattice search reads, built once per search over the cells it may stand on:
+//! the cost of the rover standing on each cell at each heading, and the cost of every
+//! one-lattice-unit move from each. Every operator of the lattice is a rotation (scored from the
+//! standing costs) and a chain of unit moves (every `m`-unit translation costs exactly its `m`
+//! unit moves, see [`super::lattice`]), so the search never evaluates a cost map point itself.
+//!
+//! The tables are flat arrays over the region's window (padded by the longest translation),
+//! unit moves plane by plane, so a translation is a strided walk through one plane with no
+//! indirection: the window of the whole 7 × 7 m map at 1 cm holds 69 MB of unit-move costs.
+
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
+
+use super::cost_map::TravelCostMap;
+use super::lattice::{HEADING_COUNT, StateLattice};
+use super::search::SearchRegion;
+
+/// Most unit moves from a cell: forward and reverse at every heading.
+pub(crate) const MAX_UNIT_MOVES: usize = 2 * HEADING_COUNT;
+
+/// The cells of a search region and the costs of standing on them and of unit moves from them,
+/// indexed by padded window cell.
+pub(crate) struct RegionCosts {
+    /// First column of the padded window (may be negative).
+    col0: i64,
+    /// First row of the padded window.
+    row0: i64,
+    /// Padded window columns.
+    pub width: usize,
+    /// Padded window rows.
+    height: usize,
+    /// Window cells the search may stand on.
+    pub stands: Vec<bool>,
+    /// Window cell × heading: cost of the rover standing there (unit point weights).
+    pub pose: Vec<f32>,
+    /// Unit move × window cell: its full cost from that cell, infinite when it crosses a blocked
+    /// cell or ends where the search may not stand.
+    pub unit: Vec<f32>,
+    /// Unit moves per cell (16, or 32 with reverse moves).
+    pub moves: usize,
+    /// Window index step of each unit move.
+    pub unit_step: [isize; MAX_UNIT_MOVES],
+    /// Length of each unit move, metres.
+    pub unit_m: [f32; MAX_UNIT_MOVES],
+    /// The lattice's translations as chains: (unit move, units, window step of the whole
+    /// translation, rover heading).
+    pub translations: Vec<(usize, u32, isize, usize)>,
+}
+
+impl RegionCosts {
+    /// The tables of `region`: every cell the region allows, at least the lattice's reach inside
+    /// the map and passable, plus `always` (start and goal) when they are inside the region.
+    pub fn new(
+        map: &TravelCostMap,
+        lattice: &StateLattice,
+        region: &SearchRegion,
+        always: [(usize, usize); 2],
+    ) -> Self {
+        let g = map.grid();
+        let (mw, mh) = (g.width, g.height);
+        // Padding around the region's window: the longest translation reaches this far.
+        let pad = lattice
+            .translations
+            .iter()
+            .map(|t| t.dcol.unsigned_abs().max(t.drow.unsigned_abs()) as usize)
+            .max()
+            .unwrap_or(0)
+            + 1;
+        let col0 = region.col0 as i64 - pad as i64;
+        let row0 = region.row0 as i64 - pad as i64;
+        let width = region.width + 2 * pad;
+        let height = region.height + 2 * pad;
+        let n = width * height;
+        let mut stands = vec![false; n];
+        // (window cell, map cell) of every cell the search may stand on.
+        let mut cells = Vec::new();
+        let blocked = map.blocked();
+        for r in 0..region.height {
+            let row = region.row0 + r;
+            for c in 0..region.width {
+                let col = region.col0 + c;
+                let allowed = region
+                    .allowed
+                    .as_ref()
+                    .is_none_or(|a| a[r * region.width + c]);
+                let free = blocked[row * mw + col] == 0 || always.contains(&(col, row));
+                if allowed && free && lattice.inside(mw, mh, col, row) {
+                    let w = (r + pad) * width + c + pad;
+                    stands[w] = true;
+                    cells.push((w, row * mw + col));
+                }
+            }
+        }
+        let mut pose = vec![0f32; n * HEADING_COUNT];
+        for &(w, at) in &cells {
+            for (k, points) in lattice.pose_points.iter().enumerate() {
+                pose[w * HEADING_COUNT + k] = StateLattice::points_cost(map, mw, at, points);
+            }
+        }
+        let unit_moves = &lattice.translations[lattice.unit_moves.clone()];
+        let moves = unit_moves.len().min(MAX_UNIT_MOVES);
+        let mut unit_step = [0isize; MAX_UNIT_MOVES];
+        let mut unit_m = [0f32; MAX_UNIT_MOVES];
+        for (d, t) in unit_moves.iter().take(moves).enumerate() {
+            unit_step[d] = t.drow as isize * width as isize + t.dcol as isize;
+            unit_m[d] = t.length_m as f32;
+        }
+        let mut unit = vec![f32::INFINITY; n * moves];
+        for (d, t) in unit_moves.iter().take(moves).enumerate() {
+            let plane = &mut unit[d * n..(d + 1) * n];
+            for &(w, at) in &cells {
+                let end = (w as isize + unit_step[d]) as usize;
+                if !stands[end] {
+                    continue;
+                }
+                let clear = t.centre_cells.iter().all(|&(dc, dr)| {
+                    blocked[(at as isize + dr as isize * mw as isize + dc as isize) as usize] == 0
+                });
+                if clear {
+                    plane[w] = t.fixed_cost + t.sample_m * pose[end * HEADING_COUNT + t.heading];
+                }
+            }
+        }
+        let unit_of = |heading: usize, reverse: bool| {
+            unit_moves
+                .iter()
+                .take(moves)
+                .position(|u| u.heading == heading && u.reverse == reverse)
+        };
+        let translations = lattice.translations[..lattice.unit_moves.start]
+            .iter()
+            .filter_map(|t| {
+                let d = unit_of(t.heading, t.reverse)?;
+                let step = t.drow as isize * width as isize + t.dcol as isize;
+                Some((d, t.samples.len() as u32, step, t.heading))
+            })
+            .collect();
+        Self {
+            col0,
+            row0,
+            width,
+            height,
+            stands,
+            pose,
+            unit,
+            moves,
+            unit_step,
+            unit_m,
+            translations,
+        }
+    }
+
+    /// Number of window cells.
+    pub fn len(&self) -> usize {
+        self.stands.len()
+    }
+
+    /// Window cell of map cell (col, row), if the search may stand there.
+    pub fn cell(&self, col: usize, row: usize) -> Option<usize> {
+        let (c, r) = (col as i64 - self.col0, row as i64 - self.row0);
+        if c < 0 || r < 0 || c >= self.width as i64 || r >= self.height as i64 {
+            return None;
+        }
+        let w = r as usize * self.width + c as usize;
+        self.stands[w].then_some(w)
+    }
+
+    /// Map (col, row) of window cell `w` (of a cell the search may stand on).
+    #[inline]
+    pub fn col_row(&self, w: usize) -> (usize, usize) {
+        (
+            (self.col0 + (w % self.width) as i64) as usize,
+            (self.row0 + (w / self.width) as i64) as usize,
+        )
+    }
+
+    /// Cost of `units` unit moves `d` in a row from window cell `w` and the cell it ends on;
+    /// `None` when one of them is impassable.
+    #[inline]
+    pub fn chain(&self, w: usize, d: usize, units: u32) -> Option<(f32, usize)> {
+        let plane = &self.unit[d * self.len()..(d + 1) * self.len()];
+        let (mut at, mut acc) = (w as isize, 0f32);
+        for _ in 0..units {
+            let u = plane[at as usize];
+            if !u.is_finite() {
+                return None;
+            }
+            acc += u;
+            at += self.unit_step[d];
+        }
+        Some((acc, at as usize))
+    }
+
+    /// Cost-to-go from every cell to `goal` over the lattice's translations alone, heading and
+    /// turning ignored (the relaxed problem of the search's heuristic: every operator is a
+    /// rotation, which costs no less than nothing, and one of these translations); infinite
+    /// where the goal cannot be reached.
+    pub fn cost_to_go(&self, goal: usize) -> Vec<f32> {
+        let mut d = vec![f32::INFINITY; self.len()];
+        if goal >= d.len() || !self.stands[goal] {
+            return d;
+        }
+        d[goal] = 0.0;
+        let mut open = BinaryHeap::new();
+        open.push(Reverse(pack(0.0, goal)));
+        while let Some(Reverse(key)) = open.pop() {
+            let (db, b) = unpack(key);
+            if db > d[b] {
+                continue;
+            }
+            for &(unit, units, step, _) in &self.translations {
+                let a = (b as isize - step) as usize;
+                if !self.stands[a] {
+                    continue;
+                }
+                let Some((c, _)) = self.chain(a, unit, units) else {
+                    continue;
+                };
+                let da = db + c;
+                if da < d[a] {
+                    d[a] = da;
+                    open.push(Reverse(pack(da, a)));
+                }
+            }
+        }
+        d
+    }
+
+    /// The least cost per metre of any unit move of the region (the slope of the Euclidean
+    /// heuristic); the energy per metre alone when no move is passable.
+    pub fn least_cost_per_m(&self, energy_per_m: f32) -> f32 {
+        let n = self.len();
+        let mut least = f32::INFINITY;
+        for m in 0..self.moves {
+            for &u in &self.unit[m * n..(m + 1) * n] {
+                least = least.min(u / self.unit_m[m]);
+            }
+        }
+        if least.is_finite() {
+            least
+        } else {
+            energy_per_m
+        }
+    }
+}
+
+/// A non-negative cost and a cell packed into one heap key (non-negative floats order as their
+/// bits).
+#[inline]
+fn pack(cost: f32, cell: usize) -> u64 {
+    (u64::from(cost.to_bits()) << 32) | cell as u64
+}
+
+#[inline]
+fn unpack(key: u64) -> (f32, usize) {
+    (
+        f32::from_bits((key >> 32) as u32),
+        (key & 0xFFFF_FFFF) as usize,
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dem_raster::GridGeometry;
+    use crate::plan::lattice::LatticeConfig;
+    use crate::plan::rover::RoverModel;
+
+    #[test]
+    fn translation_chains_cost_what_the_lattice_scores_and_stop_at_blocked_cells() {
+        let n = 64;
+        let g = GridGeometry::new(0.0, 0.0, 0.02, n, n).unwrap();
+        let cost: Vec<f32> = (0..n * n)
+            .map(|i| ((i * 7919) % 97) as f32 / 40.0)
+            .collect();
+        let mut blocked = vec![0u8; n * n];
+        for r in 20..44 {
+            blocked[r * n + 33] = 2;
+        }
+        let map = TravelCostMap::from_costs(g, cost, blocked).unwrap();
+        let lattice = StateLattice::new(&RoverModel::default(), &LatticeConfig::default(), 0.02);
+        let region = SearchRegion::whole(&map);
+        let costs = RegionCosts::new(&map, &lattice, &region, [(0, 0); 2]);
+        let (mut compared, mut refused) = (0, 0);
+        for (row, col) in (14..50)
+            .step_by(3)
+            .flat_map(|r| (14..50).map(move |c| (r, c)))
+        {
+            let Some(w) = costs.cell(col, row) else {
+                continue;
+            };
+            for (ti, t) in lattice.translations[..lattice.unit_moves.start]
+                .iter()
+                .enumerate()
+            {
+                let (d, units, step, heading) = costs.translations[ti];
+                assert_eq!(heading, t.heading);
+                let expect = lattice.translation_cost(&map, t, col, row);
+                let end = (
+                    col as i64 + i64::from(t.dcol),
+                    row as i64 + i64::from(t.drow),
+                );
+                let end_ok = lattice.inside(n, n, end.0 as usize, end.1 as usize);
+                match (costs.chain(w, d, units), expect) {
+                    (Some((c, at)), Some(e)) => {
+                        assert!((c - e).abs() <= 1e-4 * e.max(1.0), "{c} vs {e}");
+                        assert_eq!(at as isize, w as isize + step);
+                        assert_eq!(costs.col_row(at), (end.0 as usize, end.1 as usize));
+                        compared += 1;
+                    }
+                    (None, Some(_)) => assert!(!end_ok, "a passable move refused"),
+                    (None, None) => refused += 1,
+                    (Some(_), None) => panic!("a blocked move at ({col}, {row}) was allowed"),
+                }
+            }
+        }
+        assert!(compared > 1000 && refused > 20, "{compared} / {refused}");
+    }
+}
