@@ -20,8 +20,9 @@
 //! from the right camera has no left disparity (the matcher's left–right check) and stays unseen.
 //!
 //! Cells behind small relief are hidden without any disparity jump the matcher could show (at
-//! 15 m a 2 cm bump hides 25 cm of ground behind it, a 0.3 px disparity step smoothed over the
-//! matching window): the reconstructed surface there lies nearly along the ray. Crossings where
+//! grazing sight lines a bump of centimetres hides decimetres of ground behind a sub-pixel
+//! disparity step, smoothed over the matching window): the reconstructed surface there lies
+//! nearly along the ray. Crossings where
 //! the sight meets the reconstructed surface at less than [`MIN_GRAZING_RAD`] are refused.
 //!
 //! Height sigma ([`height_sigma`]): a disparity error δ moves the crossing by δ / |dg/dz|, with the
