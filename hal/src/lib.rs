@@ -15,7 +15,8 @@
 //! in the rover frame R (x forward, y left, z up; positive turn is counter-clockwise seen from
 //! above).
 //!
-//! [`Hardware`] bundles one of each device so the lander can borrow them independently.
+//! [`Hardware`] bundles one of each device so the lander can borrow them independently; it is a
+//! [`Board`], the one bound the lander names.
 #![no_std]
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
@@ -24,6 +25,7 @@
     deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
 )]
 
+mod board;
 mod camera;
 mod error;
 mod link;
@@ -32,6 +34,7 @@ mod pan_tilt;
 mod rover;
 mod time;
 
+pub use board::{Board, Devices};
 pub use camera::{CameraSide, ImageFormat, Roi, StereoCamera};
 pub use error::{Error, ErrorKind, ErrorType};
 pub use link::Link;

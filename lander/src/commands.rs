@@ -3,9 +3,7 @@
 //! Each handler checks everything first and changes state only when the whole command is valid;
 //! the result is the acknowledgement: accepted, or rejected with a specific reason.
 
-use hal::{
-    Hardware, Instant, Link, MassMemory, PanTiltUnit, RoverDrive, RoverLeds, StereoCamera, Tether,
-};
+use hal::{Board, Instant, MassMemory, PanTiltUnit, StereoCamera, Tether};
 use heapless::Vec;
 use nalgebra::{Point3, Vector3};
 use protocol::{
@@ -21,21 +19,12 @@ use crate::survey::{SurveyRun, default_plan};
 
 impl Lander<'_> {
     /// Validates and executes one authenticated telecommand.
-    pub(crate) fn execute<P, C, L, D, T, M, N>(
+    pub(crate) fn execute<B: Board>(
         &mut self,
         command: Telecommand,
-        hw: &mut Hardware<P, C, L, D, T, M, N>,
+        hw: &mut B,
         _now: Instant,
-    ) -> Result<(), RejectReason>
-    where
-        P: PanTiltUnit,
-        C: StereoCamera,
-        L: RoverLeds,
-        D: RoverDrive,
-        T: Tether,
-        M: MassMemory,
-        N: Link,
-    {
+    ) -> Result<(), RejectReason> {
         match command {
             Telecommand::Ping { token } => {
                 self.outbox.push(crate::outbox::Queued::Pong(token));
@@ -44,7 +33,7 @@ impl Lander<'_> {
             Telecommand::SurveyPlan(plan) => {
                 self.require_idle()?;
                 let positions = if plan.positions.is_empty() {
-                    default_plan(&hw.pan_tilt.limits())
+                    default_plan(&hw.pan_tilt().limits())
                 } else {
                     plan.positions
                 };
@@ -84,7 +73,7 @@ impl Lander<'_> {
                 if matches!(self.mode, Mode::Localising | Mode::Driving) {
                     return Err(RejectReason::WrongMode);
                 }
-                let head = head_from_calibration(&calibration, hw.camera.format())
+                let head = head_from_calibration(&calibration, hw.camera().format())
                     .ok_or(RejectReason::InvalidParameter)?;
                 self.config.head = Some(head);
                 self.event(Severity::Info, EventCode::CalibrationUpdated, &[]);
@@ -94,7 +83,7 @@ impl Lander<'_> {
                 if self.mode == Mode::Driving {
                     return Err(RejectReason::WrongMode);
                 }
-                self.accept_path_chunk(&chunk, hw.tether.max_length_m())
+                self.accept_path_chunk(&chunk, hw.tether().max_length_m())
             }
             Telecommand::ExecutePath { path_id } => {
                 self.require_idle()?;
@@ -115,9 +104,12 @@ impl Lander<'_> {
                     .windows(2)
                     .map(|w| libm::hypotf(w[1].x - w[0].x, w[1].y - w[0].y))
                     .sum();
-                let payout = hw.tether.read().map_err(|_| RejectReason::HardwareFault)?;
+                let payout = hw
+                    .tether()
+                    .read()
+                    .map_err(|_| RejectReason::HardwareFault)?;
                 let allowed = hw
-                    .tether
+                    .tether()
                     .max_length_m()
                     .min(self.config.limits.max_tether_payout_m);
                 if payout.payout_m + length > allowed || !length.is_finite() {
@@ -168,7 +160,7 @@ impl Lander<'_> {
                 self.downlink
                     .acknowledge(image_id)
                     .map_err(|_| RejectReason::UnknownImage)?;
-                self.delete_image(&mut hw.memory, image_id);
+                self.delete_image(hw.memory(), image_id);
                 Ok(())
             }
             Telecommand::SetHousekeepingPeriod { period_ms } => {
@@ -201,18 +193,13 @@ impl Lander<'_> {
     }
 
     /// A capture plan must stay within the pan-tilt limits and fit the memory and the scratch.
-    fn check_capture<P, C, L, D, T, M, N>(
+    fn check_capture<B: Board>(
         &self,
         positions: &[SurveyPosition],
         images_per_position: usize,
-        hw: &mut Hardware<P, C, L, D, T, M, N>,
-    ) -> Result<(), RejectReason>
-    where
-        P: PanTiltUnit,
-        C: StereoCamera,
-        M: MassMemory,
-    {
-        let limits = hw.pan_tilt.limits();
+        hw: &mut B,
+    ) -> Result<(), RejectReason> {
+        let limits = hw.pan_tilt().limits();
         let inside = positions.iter().all(|p| {
             limits.contains(hal::PanTilt {
                 pan: p.pan_tilt.pan,
@@ -222,14 +209,14 @@ impl Lander<'_> {
         if positions.is_empty() || !inside {
             return Err(RejectReason::InvalidParameter);
         }
-        let format = hw.camera.format();
+        let format = hw.camera().format();
         if self.scratch.len() < format.pixels() {
             return Err(RejectReason::InvalidParameter);
         }
         // Worst case a compressed image is as large as the raw one.
         let raw = (format.pixels() as u64) * u64::from(format.bits).div_ceil(8);
         let images = (positions.len() * images_per_position) as u64;
-        let free = u64::from(hw.memory.free_bytes());
+        let free = u64::from(hw.memory().free_bytes());
         let slots = (crate::downlink::MAX_STORED_IMAGES - self.downlink.stored()) as u64;
         if raw.saturating_mul(images) > free || images > slots {
             return Err(RejectReason::InvalidParameter);

@@ -7,8 +7,8 @@
 //! device failed and how. Telecommand handling is in [`crate::commands`].
 
 use hal::{
-    Hardware, Instant, Link, MassMemory, ObjectId, PanTilt, PanTiltUnit, RoverDrive, RoverLeds,
-    StereoCamera, Tether, TetherReading,
+    Board, Instant, Link, MassMemory, ObjectId, PanTilt, PanTiltUnit, RoverDrive, RoverLeds,
+    Tether, TetherReading,
 };
 use heapless::Vec;
 use nalgebra::Point3;
@@ -155,19 +155,7 @@ impl<'s> Lander<'s> {
     }
 
     /// One bounded step of everything.
-    pub fn poll<P, C, L, D, T, M, N>(
-        &mut self,
-        hw: &mut Hardware<P, C, L, D, T, M, N>,
-        now: Instant,
-    ) where
-        P: PanTiltUnit,
-        C: StereoCamera,
-        L: RoverLeds,
-        D: RoverDrive,
-        T: Tether,
-        M: MassMemory,
-        N: Link,
-    {
+    pub fn poll<B: Board>(&mut self, hw: &mut B, now: Instant) {
         self.clock = self.clock.max(now);
         self.receive(hw, now);
         self.step_activity(hw, now);
@@ -186,32 +174,24 @@ impl<'s> Lander<'s> {
         }
         let time = MissionTime::from_micros(now.micros);
         let downlink = &mut self.downlink;
-        let memory = &mut hw.memory;
+        let devices = hw.devices();
+        let memory = devices.memory;
         if let Err(e) = self
             .outbox
-            .flush(&mut hw.link, time, || downlink.next_chunk(memory, now))
+            .flush(devices.link, time, || downlink.next_chunk(memory, now))
         {
             let fault = HardwareFault::of(Device::Link, &e);
             self.enter_safe(hw, fault);
         }
     }
 
-    fn receive<P, C, L, D, T, M, N>(&mut self, hw: &mut Hardware<P, C, L, D, T, M, N>, now: Instant)
-    where
-        P: PanTiltUnit,
-        C: StereoCamera,
-        L: RoverLeds,
-        D: RoverDrive,
-        T: Tether,
-        M: MassMemory,
-        N: Link,
-    {
+    fn receive<B: Board>(&mut self, hw: &mut B, now: Instant) {
         let mut bytes = [0u8; 256];
         let mut packet = [0u8; MTU];
         let mut budget = RX_BYTES_PER_POLL;
         while budget > 0 {
             let want = budget.min(bytes.len());
-            let n = match hw.link.read(bytes.get_mut(..want).unwrap_or_default()) {
+            let n = match hw.link().read(bytes.get_mut(..want).unwrap_or_default()) {
                 Ok(n) => n.min(want),
                 Err(e) => {
                     let fault = HardwareFault::of(Device::Link, &e);
@@ -238,20 +218,7 @@ impl<'s> Lander<'s> {
         }
     }
 
-    fn handle_packet<P, C, L, D, T, M, N>(
-        &mut self,
-        bytes: &[u8],
-        hw: &mut Hardware<P, C, L, D, T, M, N>,
-        now: Instant,
-    ) where
-        P: PanTiltUnit,
-        C: StereoCamera,
-        L: RoverLeds,
-        D: RoverDrive,
-        T: Tether,
-        M: MassMemory,
-        N: Link,
-    {
+    fn handle_packet<B: Board>(&mut self, bytes: &[u8], hw: &mut B, now: Instant) {
         let mut then_completed = None;
         let (sequence_count, counter, status) =
             match protocol::parse_telecommand(bytes, &mut self.verifier) {
@@ -315,19 +282,7 @@ impl<'s> Lander<'s> {
         }
     }
 
-    fn step_activity<P, C, L, D, T, M, N>(
-        &mut self,
-        hw: &mut Hardware<P, C, L, D, T, M, N>,
-        now: Instant,
-    ) where
-        P: PanTiltUnit,
-        C: StereoCamera,
-        L: RoverLeds,
-        D: RoverDrive,
-        T: Tether,
-        M: MassMemory,
-        N: Link,
-    {
+    fn step_activity<B: Board>(&mut self, hw: &mut B, now: Instant) {
         match &mut self.activity {
             Activity::None => {}
             Activity::Survey(run) => {
@@ -337,25 +292,27 @@ impl<'s> Lander<'s> {
                 };
                 let next_id = &mut self.next_image_id;
                 let room = self.downlink.has_room();
+                let d = hw.devices();
                 let outcome = run.poll(
                     &config,
-                    &mut hw.pan_tilt,
-                    &mut hw.camera,
-                    &mut hw.memory,
+                    d.pan_tilt,
+                    d.camera,
+                    d.memory,
                     self.scratch,
-                    |memory: &mut M| allocate_image_id(next_id, memory, room),
+                    |memory: &mut B::Memory| allocate_image_id(next_id, memory, room),
                     now,
                 );
                 let plan_id = u32::from(run.plan_id());
                 self.on_survey(outcome, plan_id, hw);
             }
             Activity::Localise(localisation) => {
+                let d = hw.devices();
                 let outcome = localisation.poll(
                     self.config.head.as_ref(),
                     &self.config.localise,
-                    &mut hw.pan_tilt,
-                    &mut hw.camera,
-                    &mut hw.leds,
+                    d.pan_tilt,
+                    d.camera,
+                    d.leds,
                     self.scratch,
                     now,
                 );
@@ -380,13 +337,14 @@ impl<'s> Lander<'s> {
                 let timeout = self.config.drive_timeout;
                 let mut fixed: Option<RoverFix> = None;
                 let mut lost: Option<LocaliseError> = None;
+                let d = hw.devices();
                 let request = match localisation {
                     Some(l) => match l.poll(
                         self.config.head.as_ref(),
                         &self.config.localise,
-                        &mut hw.pan_tilt,
-                        &mut hw.camera,
-                        &mut hw.leds,
+                        &mut *d.pan_tilt,
+                        &mut *d.camera,
+                        &mut *d.leds,
                         self.scratch,
                         now,
                     ) {
@@ -394,19 +352,19 @@ impl<'s> Lander<'s> {
                         LocaliseOutcome::Fixed(fix, _) => {
                             fixed = Some(fix);
                             *localisation = None;
-                            Some(run.on_fix(Some(&fix), &limits, &mut hw.drive, timeout, now))
+                            Some(run.on_fix(Some(&fix), &limits, &mut *d.drive, timeout, now))
                         }
                         LocaliseOutcome::Failed(error) => match hardware_of(error) {
                             Some(fault) => Some(PathRequest::Fault(fault)),
                             None => {
                                 *localisation = None;
                                 lost = Some(error);
-                                Some(run.on_fix(None, &limits, &mut hw.drive, timeout, now))
+                                Some(run.on_fix(None, &limits, &mut *d.drive, timeout, now))
                             }
                         },
                     },
                     None => {
-                        Some(run.poll_motion(&limits, &mut hw.drive, &mut hw.tether, timeout, now))
+                        Some(run.poll_motion(&limits, &mut *d.drive, &mut *d.tether, timeout, now))
                     }
                 };
                 let progress = PathProgress {
@@ -431,20 +389,7 @@ impl<'s> Lander<'s> {
         }
     }
 
-    fn on_survey<P, C, L, D, T, M, N>(
-        &mut self,
-        outcome: SurveyOutcome,
-        plan_id: u32,
-        hw: &mut Hardware<P, C, L, D, T, M, N>,
-    ) where
-        P: PanTiltUnit,
-        C: StereoCamera,
-        L: RoverLeds,
-        D: RoverDrive,
-        T: Tether,
-        M: MassMemory,
-        N: Link,
-    {
+    fn on_survey<B: Board>(&mut self, outcome: SurveyOutcome, plan_id: u32, hw: &mut B) {
         match outcome {
             SurveyOutcome::Busy => {}
             SurveyOutcome::Stored(manifest) => {
@@ -491,20 +436,12 @@ impl<'s> Lander<'s> {
         }
     }
 
-    fn on_path_request<P, C, L, D, T, M, N>(
+    fn on_path_request<B: Board>(
         &mut self,
         request: PathRequest,
         mut progress: PathProgress,
-        hw: &mut Hardware<P, C, L, D, T, M, N>,
-    ) where
-        P: PanTiltUnit,
-        C: StereoCamera,
-        L: RoverLeds,
-        D: RoverDrive,
-        T: Tether,
-        M: MassMemory,
-        N: Link,
-    {
+        hw: &mut B,
+    ) {
         match request {
             PathRequest::Moving => {}
             PathRequest::Localise(pose) => {
@@ -528,7 +465,7 @@ impl<'s> Lander<'s> {
                 self.finish_activity(ActivityOutcome::Completed);
             }
             PathRequest::Stop(reason) => {
-                let _ = hw.drive.stop();
+                let _ = hw.drive().stop();
                 progress.state = PathState::Stopped(reason);
                 self.outbox.push(Queued::Progress(progress));
                 self.event(
@@ -548,32 +485,20 @@ impl<'s> Lander<'s> {
         }
     }
 
-    fn housekeeping<P, C, L, D, T, M, N>(
-        &mut self,
-        hw: &mut Hardware<P, C, L, D, T, M, N>,
-        now: Instant,
-    ) where
-        P: PanTiltUnit,
-        C: StereoCamera,
-        L: RoverLeds,
-        D: RoverDrive,
-        T: Tether,
-        M: MassMemory,
-        N: Link,
-    {
+    fn housekeeping<B: Board>(&mut self, hw: &mut B, now: Instant) {
         let period = self.config.housekeeping_period;
         if period.micros == 0 || now < self.next_housekeeping {
             return;
         }
         self.next_housekeeping = now + period;
-        match hw.pan_tilt.read_angles() {
+        match hw.pan_tilt().read_angles() {
             Ok(a) => self.last_encoder = a,
             Err(e) => {
                 let fault = HardwareFault::of(Device::PanTilt, &e);
                 self.enter_safe(hw, fault);
             }
         }
-        match hw.tether.read() {
+        match hw.tether().read() {
             Ok(t) => self.last_tether = t,
             Err(e) => {
                 let fault = HardwareFault::of(Device::Tether, &e);
@@ -591,7 +516,7 @@ impl<'s> Lander<'s> {
             },
             tether_payout_m: self.last_tether.payout_m,
             tether_tension_n: self.last_tether.tension_n,
-            free_memory_bytes: hw.memory.free_bytes(),
+            free_memory_bytes: hw.memory().free_bytes(),
             images_stored: self.downlink.stored().min(usize::from(u16::MAX)) as u16,
             commands_accepted: self.accepted,
             commands_rejected: self.rejected,
@@ -604,19 +529,7 @@ impl<'s> Lander<'s> {
     }
 
     /// Stops every mechanism, drops the activity and enters safe mode with an event.
-    pub(crate) fn enter_safe<P, C, L, D, T, M, N>(
-        &mut self,
-        hw: &mut Hardware<P, C, L, D, T, M, N>,
-        fault: HardwareFault,
-    ) where
-        P: PanTiltUnit,
-        C: StereoCamera,
-        L: RoverLeds,
-        D: RoverDrive,
-        T: Tether,
-        M: MassMemory,
-        N: Link,
-    {
+    pub(crate) fn enter_safe<B: Board>(&mut self, hw: &mut B, fault: HardwareFault) {
         self.stop_mechanisms(hw);
         if let Activity::Path { run, .. } = &self.activity {
             self.outbox.push(Queued::Progress(PathProgress {
@@ -651,21 +564,10 @@ impl<'s> Lander<'s> {
 
     /// Stops the drive and the pan-tilt and switches the LEDs off; errors are ignored (this is
     /// what is done when something has already failed).
-    pub(crate) fn stop_mechanisms<P, C, L, D, T, M, N>(
-        &mut self,
-        hw: &mut Hardware<P, C, L, D, T, M, N>,
-    ) where
-        P: PanTiltUnit,
-        C: StereoCamera,
-        L: RoverLeds,
-        D: RoverDrive,
-        T: Tether,
-        M: MassMemory,
-        N: Link,
-    {
-        let _ = hw.drive.stop();
-        let _ = hw.pan_tilt.stop();
-        let _ = hw.leds.all_off();
+    pub(crate) fn stop_mechanisms<B: Board>(&mut self, hw: &mut B) {
+        let _ = hw.drive().stop();
+        let _ = hw.pan_tilt().stop();
+        let _ = hw.leds().all_off();
     }
 
     /// Ends the running activity with `outcome` and returns to idle.
