@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use ground::image::GreyImage;
-use ground::stereo::{DisparityMap, Matcher, SgmPaths, StereoParams, match_pair};
+use ground::stereo::{DisparityMap, Matcher, RightMap, SgmPaths, StereoParams, match_pair};
 
 /// OpenCV StereoSGBM's bad-2.0 on this pair with the README's parameters, measured with
 /// `scripts/bench_stereo.py` (4.604 %).
@@ -86,6 +86,21 @@ fn sgm_eight_paths_bad2_on_cones_at_most_opencv_sgbm() {
     let disp = match_pair(&c.left, &c.right, &params).unwrap();
     let (bad, missing) = bad2(&c, &disp.left);
     println!("SGM 8 paths bad-2.0 {bad:.2} % (missing {missing:.2} %)");
+    assert!(
+        bad <= OPENCV_SGBM_BAD2_PERCENT,
+        "bad-2.0 {bad:.2} % > {OPENCV_SGBM_BAD2_PERCENT} %"
+    );
+}
+
+#[test]
+fn sgm_second_match_check_bad2_on_cones_at_most_opencv_sgbm() {
+    // The stricter left-right check against an independent right-referenced match.
+    let c = cones();
+    let mut params = StereoParams::new(0, 63);
+    params.sgm.right_map = RightMap::SecondMatch;
+    let disp = match_pair(&c.left, &c.right, &params).unwrap();
+    let (bad, missing) = bad2(&c, &disp.left);
+    println!("SGM second-match check bad-2.0 {bad:.2} % (missing {missing:.2} %)");
     assert!(
         bad <= OPENCV_SGBM_BAD2_PERCENT,
         "bad-2.0 {bad:.2} % > {OPENCV_SGBM_BAD2_PERCENT} %"

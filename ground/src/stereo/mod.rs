@@ -25,7 +25,7 @@ pub use disparity::DisparityMap;
 use crate::image::{GreyImage, ImageError};
 pub use ncc_dp::NccDpParams;
 use plane::IntensityPlane;
-pub use sgm::{SgmParams, SgmPaths};
+pub use sgm::{RightMap, SgmParams, SgmPaths};
 
 /// Largest number of disparities a search may span.
 pub const MAX_DISPARITIES: usize = 1024;

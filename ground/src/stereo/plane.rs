@@ -36,6 +36,21 @@ impl IntensityPlane {
         }
     }
 
+    /// The plane mirrored left to right: matching the mirrored right image against the mirrored
+    /// left one gives the right image's disparities with the same sign convention.
+    pub fn mirrored(&self) -> Self {
+        let values = self
+            .values
+            .chunks_exact(self.width)
+            .flat_map(|row| row.iter().rev().copied())
+            .collect();
+        Self {
+            width: self.width,
+            height: self.height,
+            values,
+        }
+    }
+
     /// Width in pixels.
     pub fn width(&self) -> usize {
         self.width
@@ -56,5 +71,12 @@ impl IntensityPlane {
         let u = u.clamp(0, self.width as isize - 1) as usize;
         let v = v.clamp(0, self.height as isize - 1) as usize;
         self.values[v * self.width + u]
+    }
+}
+
+/// Mirrors each row of a row-major raster in place.
+pub fn mirror_rows(width: usize, values: &mut [f32]) {
+    for row in values.chunks_exact_mut(width) {
+        row.reverse();
     }
 }

@@ -22,7 +22,7 @@ use rayon::prelude::*;
 use super::StereoError;
 use super::census::{CensusWindow, census_transform, hamming_cost_row, reverse_rows};
 use super::paths::{BackwardPath, ForwardPaths, ForwardPenalties, LANES, RightCandidates};
-use super::plane::IntensityPlane;
+use super::plane::{IntensityPlane, mirror_rows};
 use super::select::RowSelection;
 
 /// Which set of aggregation paths to use.
@@ -50,6 +50,20 @@ pub struct SgmParams {
     pub paths: SgmPaths,
     /// Rows each strip runs before its first output row, to warm up the vertical paths.
     pub strip_overlap: usize,
+    /// Where the right-image disparities for the left-right check come from.
+    pub right_map: RightMap,
+}
+
+/// Source of the right-image disparities that the left-right check compares against.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum RightMap {
+    /// Read along the diagonal of the left image's aggregated costs (as OpenCV): no second
+    /// match, integer disparities.
+    #[default]
+    CostDiagonal,
+    /// A second, independent match of the mirrored pair (right image as reference): twice the
+    /// time, a stricter check where the left costs are ambiguous.
+    SecondMatch,
 }
 
 impl Default for SgmParams {
@@ -61,6 +75,7 @@ impl Default for SgmParams {
             p2_gamma: 12.0,
             paths: SgmPaths::Five,
             strip_overlap: 48,
+            right_map: RightMap::CostDiagonal,
         }
     }
 }
@@ -110,10 +125,38 @@ impl PairContext<'_> {
     }
 }
 
-/// Left disparities (sub-pixel) and right disparities (integer) before consistency checks and
-/// filtering, from one aggregation over the left image: the right ones are read along the
-/// diagonal of the same aggregated costs.
+/// Left disparities (sub-pixel) and right disparities before consistency checks and filtering.
+/// With [`RightMap::CostDiagonal`] both come from one aggregation over the left image, the right
+/// ones (integer) read along the diagonal of the same aggregated costs; with
+/// [`RightMap::SecondMatch`] the right ones come from a second match of the mirrored pair.
 pub fn sgm_disparities(
+    left: &IntensityPlane,
+    right: &IntensityPlane,
+    min_disp: i32,
+    nd: usize,
+    params: SgmParams,
+    uniqueness_percent: u32,
+) -> Result<(Vec<f32>, Vec<f32>), StereoError> {
+    let (disp_left, disp_right) = one_match(left, right, min_disp, nd, params, uniqueness_percent)?;
+    if params.right_map == RightMap::CostDiagonal {
+        return Ok((disp_left, disp_right));
+    }
+    let mut second = one_match(
+        &right.mirrored(),
+        &left.mirrored(),
+        min_disp,
+        nd,
+        params,
+        uniqueness_percent,
+    )?
+    .0;
+    mirror_rows(left.width(), &mut second);
+    Ok((disp_left, second))
+}
+
+/// One aggregation over the reference image `left`: its disparities and the right image's read
+/// along the cost diagonal.
+fn one_match(
     left: &IntensityPlane,
     right: &IntensityPlane,
     min_disp: i32,
