@@ -71,8 +71,7 @@ impl RegularStats {
     /// which puts the more likely sign first.
     #[inline(always)]
     fn inverted_mapping(&self, k: u32) -> bool {
-        // `&` rather than `&&`: no branch.
-        (k == 0) & (2 * self.b <= -i32::from(self.n))
+        k == 0 && 2 * self.b <= -i32::from(self.n)
     }
 
     /// Maps a reduced error to a non-negative code value (T.87 A.5.2).
@@ -94,21 +93,24 @@ impl RegularStats {
         let (mut a, mut b, mut c, mut n) = (self.a, self.b, i32::from(self.c), u32::from(self.n));
         b += errval;
         a += errval.unsigned_abs();
-        // Halve at RESET, as a shift by 0 or 1 (no branch, it is hard to predict).
-        let halve = u32::from(n == RESET);
-        a >>= halve;
-        b >>= halve; // arithmetic shift: the floor division T.87 asks for
-        n >>= halve;
+        if n == RESET {
+            a >>= 1;
+            b >>= 1; // arithmetic shift: the floor division T.87 asks for
+            n >>= 1;
+        }
         n += 1;
-        // Bias correction (T.87 A.6.2) without branches, which would be unpredictable: when
-        // B ≤ −N, C falls by one and B rises by N; when B > 0, C rises and B falls by N. Then
-        // C is kept in MIN_C..=MAX_C and B in (−N, 0]. The clamps change B only where A.6.2
-        // clamps it (otherwise B is already inside), and C only where A.6.2 leaves it unchanged.
+        // Bias correction, written as selects: the branches are unpredictable.
         let ni = n as i32;
-        let low = -i32::from(b <= -ni);
-        let high = -i32::from(b > 0);
-        c += i32::from((high != 0) & (c < MAX_C)) - i32::from((low != 0) & (c > MIN_C));
-        b = (b + (ni & low) - (ni & high)).max(1 - ni).min(0);
+        let low = b <= -ni;
+        let high = b > 0;
+        c += i32::from(high && c < MAX_C) - i32::from(low && c > MIN_C);
+        b = if low {
+            (b + ni).max(-ni + 1)
+        } else if high {
+            (b - ni).min(0)
+        } else {
+            b
+        };
         // The bounds above keep every value in its field's range: n ≤ RESET, |c| ≤ 128.
         *self = Self {
             a,
@@ -390,13 +392,14 @@ fn shift_line<S: Sample>(line: &mut [u16], row: &[S]) {
     line[w + 1] = line[w];
 }
 
-/// Smallest k with n · 2^k ≥ a, at most [`MAX_GOLOMB_K`]; n ≥ 1. No branch: it is taken on
-/// every sample and its outcome is unpredictable on noisy images.
+/// Smallest k with n · 2^k ≥ a, at most [`MAX_GOLOMB_K`]; n ≥ 1.
 #[inline(always)]
 fn golomb_k(n: u32, a: u32) -> u32 {
-    // Line the top bits up (none to line up when a ≤ n, and then k = 0), then one more if that
-    // still falls short. n ≤ RESET and k ≤ MAX_GOLOMB_K, so n << k does not overflow.
-    let k = n.leading_zeros().saturating_sub(a.leading_zeros());
+    if a <= n {
+        return 0;
+    }
+    // Line the top bits up, then one more if that still falls short.
+    let k = n.leading_zeros() - a.leading_zeros();
     let k = k + u32::from((n << k) < a);
     k.min(MAX_GOLOMB_K)
 }
