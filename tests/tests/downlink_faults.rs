@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use ground::archive::{Archive, ImageState};
 use protocol::{CommandStatus, Mode};
-use tests::{Hil, scene, survey_of};
+use tests::{Hil, scene, survey_of, test_station_config};
 
 const SIZE: u32 = 96;
 const POSITIONS: usize = 4;
@@ -125,4 +125,40 @@ fn pan_tilt_stall_puts_lander_in_safe_mode_with_reason_archived_and_keeps_acknow
         .count();
     assert!((2..16).contains(&acknowledged), "{acknowledged}");
     assert_eq!(hil.images_identical(), Ok(stored));
+}
+
+/// A lander that goes silent mid-image for longer than the daemon's quiet wait (the simulation
+/// frozen, as a full-size capture on a loaded machine freezes it) must not be asked for the
+/// chunks still queued behind the silence: on a clean link the images then come down with no
+/// retransmission request and no chunk twice (the link-efficiency fix of issue 8).
+#[test]
+fn lander_silent_mid_image_is_not_asked_for_the_chunks_it_has_not_sent_yet() {
+    let mut scene = scene(512);
+    scene.link.loss = 0.0;
+    scene.link.bit_error_rate = 0.0;
+    scene.link.duplication = 0.0;
+    scene.link.reorder = 0.0;
+    // A slower downlink (16 kbit/s): an image takes seconds of wall time, so the silence
+    // surely starts in the middle of the first one.
+    scene.link.downlink_bps = 16_000.0;
+    let mut hil = Hil::start(&scene);
+    run_survey(&mut hil, 1, &scene);
+    // A few chunks of the first image are in; most of it is still queued on the lander.
+    let started = hil.wait_until(Duration::from_secs(60), |s, _| {
+        s.stats.image_payload_bytes > 8_000
+    });
+    assert!(started, "no image data: {:?}", hil.lander.view());
+    let before = hil.daemon().snapshot().expect("snapshot");
+    assert_eq!(before.images_complete, 0, "{before:?}");
+    let silence = 2 * test_station_config().nak_idle + Duration::from_millis(500);
+    hil.change(Box::new(move |_| std::thread::sleep(silence)));
+    wait_all_acknowledged(&mut hil, 2, Duration::from_secs(90));
+    assert_eq!(hil.images_identical(), Ok(2));
+    let stats = hil.stop_daemon();
+    eprintln!("after a silence of {silence:?} from {before:?}: {stats:?}");
+    assert_eq!(
+        (stats.duplicate_chunks, stats.chunks_requested),
+        (0, 0),
+        "{stats:?}"
+    );
 }
