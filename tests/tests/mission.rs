@@ -91,9 +91,10 @@ fn whole_mission_at_256_px_surveys_calibrates_maps_plans_and_drives_to_each_por_
         let truth = leg.deviation_truth.expect("true track recorded");
         assert!(truth.max_m < 0.12 && truth.mean_m < 0.08, "{leg:?}");
         assert!(leg.final_error_truth_m.unwrap() < 0.15, "{leg:?}");
-        // The planned POR is where the leg ended.
+        // The leg ends over its POR (on it, or within the 15 cm the planner may move the goal
+        // when the rover cannot stand exactly there, plus the lattice's cell).
         let por_miss = (leg.goal.x_m - leg.por_m.0).hypot(leg.goal.y_m - leg.por_m.1);
-        assert!(por_miss < 0.05, "{leg:?}");
+        assert!(por_miss < 0.2, "{leg:?}");
     }
     // Consecutive legs join.
     let (a, b) = (&t.legs[0], &t.legs[1]);

@@ -22,7 +22,7 @@ use crate::dem_raster::ElevationMap;
 use crate::mission::MissionFile;
 use crate::plan::path_file::PathFile;
 use crate::plan::render::{cost_map_image, path_image, save_png};
-use crate::plan::{PlanarPose, Planner, PlannerConfig, SearchMode};
+use crate::plan::{PlanError, PlanarPose, Planner, PlannerConfig, SearchMode};
 
 /// Longest wall time of one leg's execution, or of the start fix, before the demo gives up.
 const LEG_TIMEOUT: Duration = Duration::from_secs(600);
@@ -41,6 +41,11 @@ const ROVER_SHADOW_M: f64 = 0.6;
 const ROVER_RING_M: f64 = 0.5;
 /// Margin of the planning window around the start and the goals, metres.
 const PLAN_MARGIN_M: f64 = 1.5;
+/// Farthest from a POR the leg's goal may move when the rover cannot stand on the POR itself,
+/// metres (under the rover's half length: it still stands over the POR).
+const GOAL_SEARCH_M: f64 = 0.15;
+/// Rings of eight candidate goals searched out to [`GOAL_SEARCH_M`].
+const GOAL_RINGS: u8 = 3;
 /// Wall time to wait after a leg ends for its last telemetry, seconds.
 const TAIL_WAIT: Duration = Duration::from_millis(500);
 
@@ -212,7 +217,33 @@ pub fn run(
         leg_config.tether.paid_out_at_start_m = Some(paid_out);
         let t0 = Instant::now();
         let planner = Planner::new(&window, leg_config);
-        let result = planner.plan(from, goal, SearchMode::Hierarchical);
+        // A POR marks a place of interest, not a cell: when the rover cannot stand exactly
+        // there (a step or an unseen cell under its footprint), the nearest place around it
+        // that it can reach will do, within GOAL_SEARCH_M.
+        let mut result = planner.plan(from, goal, SearchMode::Hierarchical);
+        'around: for ring in 1..=GOAL_RINGS {
+            if !matches!(
+                result,
+                Err(PlanError::Impassable { which: "goal", .. }
+                    | PlanError::Unseen { which: "goal", .. })
+            ) {
+                break;
+            }
+            let r = GOAL_SEARCH_M * f64::from(ring) / f64::from(GOAL_RINGS);
+            for k in 0..8 {
+                let a = f64::from(k) * std::f64::consts::FRAC_PI_4;
+                let nearby = PlanarPose {
+                    x: goal.x + r * a.cos(),
+                    y: goal.y + r * a.sin(),
+                    ..goal
+                };
+                let attempt = planner.plan(from, nearby, SearchMode::Hierarchical);
+                if attempt.is_ok() {
+                    result = attempt;
+                    break 'around;
+                }
+            }
+        }
         let plan_wall_s = t0.elapsed().as_secs_f64();
         let stem = format!("path_leg{}", k + 1);
         save_png(
