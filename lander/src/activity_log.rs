@@ -124,6 +124,13 @@ impl ActivityLog {
         Duplicate::No
     }
 
+    /// A command that changes what an activity would do (a path chunk, a calibration, limits)
+    /// was accepted: a later copy of the ended activity's command is a new command again, run
+    /// on the new state. (The running activity keeps its copies.)
+    pub fn forget_ended(&mut self) {
+        self.ended = None;
+    }
+
     /// `command`, accepted as `id`, started its activity.
     pub fn begin(&mut self, command: ActivityCommand, id: CommandId) {
         self.running = Some(Ticket {

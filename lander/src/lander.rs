@@ -228,6 +228,12 @@ impl<'s> Lander<'s> {
                         counter: header.counter,
                     };
                     let activity = ActivityCommand::of(&command, telecommand_payload(bytes));
+                    let changes_state = matches!(
+                        command,
+                        protocol::Telecommand::UploadPathChunk(_)
+                            | protocol::Telecommand::SetCalibration(_)
+                            | protocol::Telecommand::SetLimits(_)
+                    );
                     let window = self.config.duplicate_window;
                     let duplicate = match &activity {
                         Some(a) => self.activities.check(a, id, now, window),
@@ -244,6 +250,8 @@ impl<'s> Lander<'s> {
                         Duplicate::No => self.execute(command, hw, now).inspect(|()| {
                             if let Some(a) = activity {
                                 self.activities.begin(a, id);
+                            } else if changes_state {
+                                self.activities.forget_ended();
                             }
                         }),
                     };

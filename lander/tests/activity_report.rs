@@ -226,3 +226,38 @@ fn aborted_survey_is_reported_stopped_in_every_housekeeping_sample() {
         );
     }
 }
+
+#[test]
+fn same_capture_after_new_limits_is_a_new_command_and_runs_again() {
+    let (world, mut hw, mut ground) = setup();
+    let mut scratch = vec![0u16; 4 * 64 * 48];
+    let mut lander = Lander::new(lander_config(), &mut scratch, Instant::from_micros(0));
+    let now = Instant::from_micros(0);
+    ground.send(&mut hw.link, &capture(0.3), now);
+    run(
+        &mut lander,
+        &mut hw,
+        &world,
+        &mut ground,
+        10,
+        100_000,
+        |l, g| l.mode() == Mode::Idle && g.acks().len() >= 2,
+    );
+    assert_eq!(world.borrow().frames.len(), 1);
+    // New limits change what the lander would do: the ended capture's copy window closes.
+    let now = world.borrow().now;
+    let limits = lander::config::DEFAULT_LIMITS;
+    let set = ground.creator.next_counter().unwrap();
+    ground.send(&mut hw.link, &Telecommand::SetLimits(limits), now);
+    run_for(&mut lander, &mut hw, &world, &mut ground, 2);
+    assert_eq!(statuses_of(&ground, set), [CommandStatus::Accepted]);
+    let now = world.borrow().now;
+    ground.send(&mut hw.link, &capture(0.3), now);
+    run_for(&mut lander, &mut hw, &world, &mut ground, 20);
+    assert_eq!(
+        world.borrow().frames.len(),
+        2,
+        "the same capture after new limits runs again"
+    );
+    assert_eq!(last_report(&ground).unwrap().sequence, 2);
+}

@@ -101,8 +101,8 @@ pub struct ActivityReport {
     pub kind: ActivityKind,
     /// The survey's plan id or the path's id (0 for a capture or a localisation).
     pub id: u16,
-    /// Anti-replay counter of the telecommand that started it (the counter its
-    /// [`CommandAck`] carried).
+    /// Anti-replay counter of the latest accepted copy of the telecommand that started it (a
+    /// resent copy, recognised as the same command, replaces the first copy's counter).
     pub counter: u32,
     /// How it ended.
     pub outcome: ActivityOutcome,
