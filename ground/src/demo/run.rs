@@ -22,7 +22,9 @@ use crate::daemon::{LinkSpec, RunningDaemon, StationConfig, StationNotice, write
 use crate::dem::{DemParams, build_dem};
 use crate::head::HeadModel as GroundHead;
 use crate::head::{CalibrationFile, HeadModel};
-use crate::mission::{MISSION_FORMAT, MissionFile, PorSpec, SurveyPositionSpec, SurveySpec};
+use crate::mission::{
+    LimitsSpec, MISSION_FORMAT, MissionFile, PorSpec, SurveyPositionSpec, SurveySpec,
+};
 use crate::products::{ProductOptions, orthophoto_from_survey, write_products};
 use crate::survey::Survey;
 
@@ -134,7 +136,10 @@ fn demo_mission(scene: &sim_hw::Scene, max_pairs: Option<usize>) -> MissionFile 
             .iter()
             .map(|&(x_m, y_m)| PorSpec { x_m, y_m })
             .collect(),
-        limits: Default::default(),
+        limits: LimitsSpec {
+            max_deviation_m: Some(0.2),
+            ..LimitsSpec::default()
+        },
         daemon: crate::mission::DaemonSpec {
             command_timeout_s: 3.0,
             command_attempts: 6,
@@ -246,9 +251,20 @@ impl DemoArgs {
                         survey_done |= e.code == EventCode::SurveyCompleted;
                     }
                     StationNotice::Housekeeping(_, hk) => {
-                        survey_done |= hk.last_activity.is_some_and(|a| {
-                            a.kind == protocol::ActivityKind::Survey && a.id == plan_id
-                        });
+                        if let Some(a) = hk.last_activity
+                            && a.kind == protocol::ActivityKind::Survey
+                            && a.id == plan_id
+                        {
+                            // A survey that failed or stopped is acknowledged `Completed` too
+                            // (it ended); only housekeeping says how, so stop waiting here.
+                            if a.outcome != protocol::ActivityOutcome::Completed {
+                                return Err(DemoError::Stage {
+                                    stage: "survey",
+                                    why: format!("the survey ended {:?}", a.outcome),
+                                });
+                            }
+                            survey_done = true;
+                        }
                     }
                     StationNotice::CommandAnswered {
                         kind: "SurveyPlan",

@@ -156,6 +156,28 @@ pub fn run(
     stages: &mut Stages,
 ) -> Result<TraverseRecord, DemoError> {
     let now = || lander.view().now_s;
+    stages.begin("uplink-limits", 0, now());
+    let limits = mission.limits.over(lander::config::DEFAULT_LIMITS);
+    let answer = daemon.command(Telecommand::SetLimits(limits))?;
+    if answer != Some(CommandStatus::Accepted) {
+        return Err(stage_error(
+            "uplink-limits",
+            format!("the lander answered {answer:?} to SetLimits {limits:?}"),
+        ));
+    }
+    stages.end(
+        "uplink-limits",
+        now(),
+        format!(
+            "deviation {} m, heading {:.1}°, tether {} m / {} N, {} lost fixes, step {} m: accepted",
+            limits.max_deviation_m,
+            limits.max_heading_error_rad.to_degrees(),
+            limits.max_tether_payout_m,
+            limits.max_tether_tension_n,
+            limits.max_lost_fixes,
+            limits.max_drive_step_m
+        ),
+    );
     let expected = mission.rover_start();
     stages.begin("localise-rover", 0, now());
     let fix = start_fix(daemon, expected)?;
@@ -526,13 +548,9 @@ fn execute(
                 StationNotice::Event(_, e) if e.code == EventCode::PathStopped => {
                     outcome.get_or_insert_with(|| "Stopped (event)".to_string());
                 }
-                StationNotice::CommandAnswered {
-                    kind: "ExecutePath",
-                    status: CommandStatus::Completed,
-                    ..
-                } => {
-                    outcome.get_or_insert_with(|| "Completed".to_string());
-                }
+                // A `Completed` acknowledgement of ExecutePath says only that the path ended,
+                // not how (a stopped path is acknowledged so too): the outcome comes from the
+                // progress report, the event or housekeeping below.
                 // The one progress report, event and acknowledgement that say so can all be
                 // lost; every housekeeping sample repeats the last finished activity.
                 StationNotice::Housekeeping(_, hk) => {

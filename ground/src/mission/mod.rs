@@ -159,6 +159,31 @@ pub struct LimitsSpec {
     pub max_drive_step_m: Option<f64>,
 }
 
+impl LimitsSpec {
+    /// The limits to uplink: each field the mission sets, the rest from `base` (the lander's
+    /// defaults, or what was uplinked before).
+    pub fn over(&self, base: protocol::SafetyLimits) -> protocol::SafetyLimits {
+        protocol::SafetyLimits {
+            max_deviation_m: self
+                .max_deviation_m
+                .map_or(base.max_deviation_m, |v| v as f32),
+            max_heading_error_rad: self
+                .max_heading_error_deg
+                .map_or(base.max_heading_error_rad, |v| v.to_radians() as f32),
+            max_tether_payout_m: self
+                .max_tether_payout_m
+                .map_or(base.max_tether_payout_m, |v| v as f32),
+            max_tether_tension_n: self
+                .max_tether_tension_n
+                .map_or(base.max_tether_tension_n, |v| v as f32),
+            max_lost_fixes: self.max_lost_fixes.unwrap_or(base.max_lost_fixes),
+            max_drive_step_m: self
+                .max_drive_step_m
+                .map_or(base.max_drive_step_m, |v| v as f32),
+        }
+    }
+}
+
 /// The daemon's timing (defaults suit a link with a few seconds of round trip).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -287,6 +312,31 @@ impl MissionFile {
                 "within ±100 m of the lander, heading within ±360°",
             )?;
         }
+        let l = &self.limits;
+        for (name, v) in [
+            ("limits.max_deviation_m", l.max_deviation_m),
+            ("limits.max_heading_error_deg", l.max_heading_error_deg),
+            ("limits.max_tether_payout_m", l.max_tether_payout_m),
+            ("limits.max_tether_tension_n", l.max_tether_tension_n),
+            ("limits.max_drive_step_m", l.max_drive_step_m),
+        ] {
+            if let Some(v) = v {
+                range(
+                    name.into(),
+                    v,
+                    v.is_finite() && v > 0.0 && v <= 1000.0,
+                    "a positive number (at most 1000)",
+                )?;
+            }
+        }
+        if let Some(n) = l.max_lost_fixes {
+            range(
+                "limits.max_lost_fixes".into(),
+                f64::from(n),
+                n >= 1,
+                "at least 1",
+            )?;
+        }
         let d = &self.daemon;
         for (name, v) in [
             ("daemon.command_timeout_s", d.command_timeout_s),
@@ -412,5 +462,34 @@ command_timeout_s = 2.0
         .unwrap_err()
         .to_string();
         assert!(e.contains("rover.x_m"), "{e}");
+    }
+
+    #[test]
+    fn limits_override_only_the_fields_the_mission_sets_and_reject_bad_values_by_name() {
+        let text = format!("{GOOD}[limits]\nmax_deviation_m = 0.1\nmax_heading_error_deg = 10.0\n");
+        let m = MissionFile::parse(&text, Path::new("m.toml")).unwrap();
+        let base = protocol::SafetyLimits {
+            max_deviation_m: 0.25,
+            max_heading_error_rad: 0.35,
+            max_tether_payout_m: 30.0,
+            max_tether_tension_n: 20.0,
+            max_lost_fixes: 3,
+            max_drive_step_m: 0.5,
+        };
+        let l = m.limits.over(base);
+        assert_eq!(l.max_deviation_m, 0.1);
+        assert!((l.max_heading_error_rad - 10f32.to_radians()).abs() < 1e-6);
+        assert_eq!(l.max_tether_payout_m, 30.0, "kept from the base");
+        assert_eq!(l.max_lost_fixes, 3, "kept from the base");
+        let bad = format!("{GOOD}[limits]\nmax_tether_payout_m = -1.0\n");
+        let e = MissionFile::parse(&bad, Path::new("m.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("limits.max_tether_payout_m"), "{e}");
+        let bad = format!("{GOOD}[limits]\nmax_lost_fixes = 0\n");
+        let e = MissionFile::parse(&bad, Path::new("m.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("limits.max_lost_fixes"), "{e}");
     }
 }
