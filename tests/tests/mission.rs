@@ -4,18 +4,20 @@
 //! reference, path uplink and execution by the lander on sim-hw, and the executed track against
 //! the plan — each judged against the simulator's truth.
 //!
-//! Tolerances are for 256 × 256 images, a quarter of the paper's 1024: the focal length is
-//! 629 px instead of 2517, so stereo height errors are about 4× the full-size ones and the
-//! lander's LED fix (one pixel is 8 mm at 5 m) is about 4× coarser.
+//! Images are 384 × 384, 3/8 of the paper's 1024: the focal length is 944 px instead of 2517,
+//! so stereo height errors are about 2.7× the full-size ones and the lander's LED fix is about
+//! 2.7× coarser. The tolerances were set for 256 px (4×) and are kept. At 256 px the 5 cm DEM's
+//! height noise made spurious steps that blocked a leg in 5 of 7 runs (measured 2026-12-13);
+//! at 384 px 8 of 8 runs passed, in 21–27 s each.
 
 use ground::demo::DemoArgs;
 
 #[test]
-fn whole_mission_at_256_px_surveys_calibrates_maps_plans_and_drives_to_each_por_within_tolerance() {
+fn whole_mission_at_384_px_surveys_calibrates_maps_plans_and_drives_to_each_por_within_tolerance() {
     let dir = tempfile::tempdir().unwrap();
     let args = DemoArgs {
         out: dir.path().to_path_buf(),
-        image_size: 256,
+        image_size: 384,
         speedup: 1000.0,
         dem_cell: 0.05,
         max_pairs: None,
