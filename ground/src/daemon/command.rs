@@ -9,8 +9,8 @@ use crate::archive::Archive;
 /// Arguments of `ground serve`.
 #[derive(Clone, Debug, clap::Args)]
 pub struct ServeArgs {
-    /// The link: tcp://HOST:PORT (a modem or the simulator's relay) or serial:/dev/PATH (a
-    /// serial line already set up with stty: baud rate, raw mode).
+    /// The link: tcp://HOST:PORT (a modem or the simulator's relay) or serial:/dev/PATH[?baud=N]
+    /// (a serial line, 8N1 raw, 115200 baud unless given).
     #[arg(long)]
     pub link: LinkSpec,
     /// File holding the 32-byte telecommand key (raw, or 64 hex digits). Never logged or archived.

@@ -29,9 +29,19 @@ pub enum LinkSpec {
     /// `tcp://HOST:PORT`: the daemon connects to a TCP server (the radio's modem, or the
     /// simulated lander's link relay).
     Tcp(String),
-    /// `serial:/dev/PATH`: a serial line, already configured (baud rate, raw mode; with `stty`).
-    Serial(PathBuf),
+    /// `serial:/dev/PATH` or `serial:/dev/PATH?baud=N`: a serial line opened through
+    /// tokio-serial in raw mode, 8 data bits, no parity, one stop bit, no flow control, at `baud`
+    /// ([`DEFAULT_BAUD`] when not given).
+    Serial {
+        /// The device.
+        path: PathBuf,
+        /// Bits per second.
+        baud: u32,
+    },
 }
+
+/// Baud rate of a serial link that does not name one.
+pub const DEFAULT_BAUD: u32 = 115_200;
 
 impl FromStr for LinkSpec {
     type Err = String;
@@ -46,11 +56,30 @@ impl FromStr for LinkSpec {
             }
             return Err(format!("link {s:?}: expected tcp://HOST:PORT"));
         }
-        if let Some(path) = s.strip_prefix("serial:").filter(|p| !p.is_empty()) {
-            return Ok(LinkSpec::Serial(PathBuf::from(path)));
+        if let Some(rest) = s.strip_prefix("serial:").filter(|p| !p.is_empty()) {
+            let (path, baud) = match rest.split_once('?') {
+                None => (rest, DEFAULT_BAUD),
+                Some((path, query)) => {
+                    let baud = query
+                        .strip_prefix("baud=")
+                        .and_then(|b| b.parse::<u32>().ok())
+                        .filter(|&b| b > 0)
+                        .ok_or_else(|| {
+                            format!("link {s:?}: expected serial:/dev/PATH?baud=N, N > 0")
+                        })?;
+                    (path, baud)
+                }
+            };
+            if path.is_empty() {
+                return Err(format!("link {s:?}: the serial device path is empty"));
+            }
+            return Ok(LinkSpec::Serial {
+                path: PathBuf::from(path),
+                baud,
+            });
         }
         Err(format!(
-            "link {s:?}: expected tcp://HOST:PORT or serial:/dev/PATH"
+            "link {s:?}: expected tcp://HOST:PORT or serial:/dev/PATH[?baud=N]"
         ))
     }
 }
@@ -209,18 +238,13 @@ async fn open_link(link: &LinkSpec) -> Result<LinkHalves, DaemonError> {
             let (r, w) = stream.into_split();
             Ok((Box::new(r), Box::new(w)))
         }
-        LinkSpec::Serial(path) => {
-            // A tty opened twice: one handle reads, one writes, so neither waits on the other.
-            let r = tokio::fs::OpenOptions::new()
-                .read(true)
-                .open(path)
-                .await
-                .map_err(err)?;
-            let w = tokio::fs::OpenOptions::new()
-                .write(true)
-                .open(path)
-                .await
-                .map_err(err)?;
+        LinkSpec::Serial { path, baud } => {
+            let port = tokio_serial::SerialPortBuilderExt::open_native_async(tokio_serial::new(
+                path.to_string_lossy(),
+                *baud,
+            ))
+            .map_err(|e| err(std::io::Error::from(e)))?;
+            let (r, w) = tokio::io::split(port);
             Ok((Box::new(r), Box::new(w)))
         }
     }
@@ -336,4 +360,50 @@ fn serve_request(
         Request::Shutdown => {}
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn link_specs_parse_and_bad_ones_name_what_is_wrong() {
+        assert_eq!(
+            "tcp://127.0.0.1:7000".parse::<LinkSpec>(),
+            Ok(LinkSpec::Tcp("127.0.0.1:7000".into()))
+        );
+        assert_eq!(
+            "serial:/dev/ttyUSB0".parse::<LinkSpec>(),
+            Ok(LinkSpec::Serial {
+                path: "/dev/ttyUSB0".into(),
+                baud: DEFAULT_BAUD
+            })
+        );
+        assert_eq!(
+            "serial:/dev/ttyS1?baud=9600".parse::<LinkSpec>(),
+            Ok(LinkSpec::Serial {
+                path: "/dev/ttyS1".into(),
+                baud: 9600
+            })
+        );
+        let e = "serial:/dev/ttyS1?baud=fast"
+            .parse::<LinkSpec>()
+            .unwrap_err();
+        assert!(e.contains("baud=N"), "{e}");
+        let e = "serial:?baud=9600".parse::<LinkSpec>().unwrap_err();
+        assert!(e.contains("path is empty"), "{e}");
+        let e = "tcp://nohost".parse::<LinkSpec>().unwrap_err();
+        assert!(e.contains("tcp://HOST:PORT"), "{e}");
+        let e = "udp://x:1".parse::<LinkSpec>().unwrap_err();
+        assert!(e.contains("serial:/dev/PATH"), "{e}");
+    }
+
+    #[tokio::test]
+    async fn a_missing_serial_device_is_a_link_error_naming_it() {
+        let spec: LinkSpec = "serial:/dev/robust-no-such-tty".parse().unwrap();
+        let Err(e) = open_link(&spec).await else {
+            panic!("opened a missing device");
+        };
+        assert!(e.to_string().contains("robust-no-such-tty"), "{e}");
+    }
 }
