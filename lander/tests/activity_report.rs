@@ -85,6 +85,22 @@ fn count_events(ground: &Ground, code: EventCode) -> usize {
 }
 
 /// Polls for `seconds` of simulated time in 10 ms steps.
+/// Sends a capture at `tilt` and polls until the lander is idle again with its acceptance and
+/// completion acknowledged.
+fn capture_to_its_end(
+    lander: &mut Lander<'_>,
+    hw: &mut Hw,
+    world: &Shared,
+    ground: &mut Ground,
+    tilt: f32,
+) {
+    let now = world.borrow().now;
+    ground.send(&mut hw.link, &capture(tilt), now);
+    run(lander, hw, world, ground, 10, 100_000, |l, g| {
+        l.mode() == Mode::Idle && g.acks().len() >= 2
+    });
+}
+
 fn run_for(lander: &mut Lander<'_>, hw: &mut Hw, world: &Shared, ground: &mut Ground, s: u64) {
     run(lander, hw, world, ground, 10, (s * 100) as usize, |_, _| {
         false
@@ -142,17 +158,7 @@ fn resent_capture_after_it_ended_is_acknowledged_completed_without_capturing() {
     let (world, mut hw, mut ground) = setup();
     let mut scratch = vec![0u16; 4 * 64 * 48];
     let mut lander = Lander::new(lander_config(), &mut scratch, Instant::from_micros(0));
-    let now = Instant::from_micros(0);
-    ground.send(&mut hw.link, &capture(0.3), now);
-    run(
-        &mut lander,
-        &mut hw,
-        &world,
-        &mut ground,
-        10,
-        100_000,
-        |l, g| l.mode() == Mode::Idle && g.acks().len() >= 2,
-    );
+    capture_to_its_end(&mut lander, &mut hw, &world, &mut ground, 0.3);
     assert_eq!(world.borrow().frames.len(), 1);
     // The copy arrives after the capture ended: accepted, completed at once, not captured.
     // (The ground's image acknowledgements took counters in between.)
@@ -232,17 +238,7 @@ fn same_capture_after_new_limits_is_a_new_command_and_runs_again() {
     let (world, mut hw, mut ground) = setup();
     let mut scratch = vec![0u16; 4 * 64 * 48];
     let mut lander = Lander::new(lander_config(), &mut scratch, Instant::from_micros(0));
-    let now = Instant::from_micros(0);
-    ground.send(&mut hw.link, &capture(0.3), now);
-    run(
-        &mut lander,
-        &mut hw,
-        &world,
-        &mut ground,
-        10,
-        100_000,
-        |l, g| l.mode() == Mode::Idle && g.acks().len() >= 2,
-    );
+    capture_to_its_end(&mut lander, &mut hw, &world, &mut ground, 0.3);
     assert_eq!(world.borrow().frames.len(), 1);
     // New limits change what the lander would do: the ended capture's copy window closes.
     let now = world.borrow().now;

@@ -472,19 +472,24 @@ mod tests {
         out
     }
 
-    #[test]
-    fn banded_response_equals_the_direct_convolution_at_every_pixel() {
-        // Odd sizes, several bands, and borders on all sides.
-        let (w, h) = (77, 150);
-        let mut state = 99u64;
-        let img: Vec<f32> = (0..w * h)
+    /// A `w × h` image of uniform noise in [0, 1) from a 64-bit LCG seeded with `seed`.
+    fn uniform_noise(w: usize, h: usize, seed: u64) -> Vec<f32> {
+        let mut state = seed;
+        (0..w * h)
             .map(|_| {
                 state = state
                     .wrapping_mul(6364136223846793005)
                     .wrapping_add(1442695040888963407);
                 (state >> 40) as f32 / (1u64 << 24) as f32
             })
-            .collect();
+            .collect()
+    }
+
+    #[test]
+    fn banded_response_equals_the_direct_convolution_at_every_pixel() {
+        // Odd sizes, several bands, and borders on all sides.
+        let (w, h) = (77, 150);
+        let img = uniform_noise(w, h, 99);
         let config = HarrisConfig::default();
         let fast = harris_response(&img, w, h, &config);
         let slow = direct_response(&img, w, h, &config);
@@ -502,15 +507,7 @@ mod tests {
         // Random texture: every 32 × 32 cell must hold at most `per_cell` corners and most cells
         // must hold some.
         let (w, h) = (256, 256);
-        let mut state = 12345u64;
-        let noise: Vec<f32> = (0..w * h)
-            .map(|_| {
-                state = state
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                (state >> 40) as f32 / (1u64 << 24) as f32
-            })
-            .collect();
+        let noise = uniform_noise(w, h, 12345);
         let config = HarrisConfig::default();
         let corners = detect_corners(&noise, w, h, &config);
         let mut counts = vec![0usize; 64];
