@@ -7,21 +7,8 @@ use protocol::codec::{
     line_buffer_len, max_encoded_len, max_row_len,
 };
 
-/// Small deterministic generator (SplitMix64), so every test image is reproducible.
-struct SplitMix(u64);
-
-impl SplitMix {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-    fn below(&mut self, n: u64) -> u64 {
-        self.next() % n
-    }
-}
+mod split_mix;
+use split_mix::SplitMix;
 
 fn max_of(bits: u8) -> u32 {
     (1u32 << bits) - 1

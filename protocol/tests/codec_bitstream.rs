@@ -8,21 +8,8 @@
 use protocol::codec::{MAX_WIDTH, decode, encode, max_encoded_len};
 use sha2::{Digest, Sha256};
 
-/// Small deterministic generator (SplitMix64), so every image is reproducible.
-struct SplitMix(u64);
-
-impl SplitMix {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-    fn below(&mut self, n: u64) -> u64 {
-        self.next() % n
-    }
-}
+mod split_mix;
+use split_mix::SplitMix;
 
 /// A test image: shape, depth and samples.
 struct Image {
