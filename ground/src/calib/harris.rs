@@ -25,7 +25,9 @@ pub struct HarrisConfig {
     /// the rest of the image (on the rocky survey a rock's shadow made the strongest response
     /// 4,000 times the 99.9th percentile and left 35 corners in an image of fine regolith).
     pub relative_threshold: f32,
-    /// Quantile of the response the reference is capped against, 0…1.
+    /// Quantile of the positive (corner-like) responses the reference is capped against, 0…1.
+    /// Only positive responses count, so an image that is almost all flat (a textured patch on
+    /// a blank frame) still gets a reference from its texture instead of zero.
     pub reference_quantile: f32,
     /// Largest ratio of the reference to that quantile.
     pub reference_cap: f32,
@@ -139,12 +141,20 @@ pub fn detect_corners(
     corners
 }
 
-/// Every this many-th response sample enters the reference quantile (a 1024² image gives 65,536).
-const QUANTILE_STRIDE: usize = 16;
+/// Every this many-th response sample enters the reference quantile (a 1024² image gives
+/// 61,681). Odd and prime, so the samples do not fall in the same few columns of an image whose
+/// width is a power of two.
+const QUANTILE_STRIDE: usize = 17;
 
-/// The `q` quantile of a subsample of the response (0 for an empty one).
+/// The `q` quantile of the positive samples of a subsample of the response (0 when none is
+/// positive).
 fn response_quantile(response: &[f32], q: f32) -> f32 {
-    let mut sample: Vec<f32> = response.iter().step_by(QUANTILE_STRIDE).copied().collect();
+    let mut sample: Vec<f32> = response
+        .iter()
+        .step_by(QUANTILE_STRIDE)
+        .copied()
+        .filter(|&r| r > 0.0)
+        .collect();
     if sample.is_empty() {
         return 0.0;
     }
@@ -523,6 +533,38 @@ mod tests {
         assert!(
             counts.iter().filter(|&&n| n > 0).count() >= 60,
             "{counts:?}"
+        );
+    }
+
+    #[test]
+    fn finds_the_corner_of_a_patch_on_an_almost_blank_frame() {
+        // One saddle with compact support (radius 10 px) in a 1024 × 1024 frame: outside a few
+        // pixels around it the response is exactly zero, so over 99.9 % of the samples are flat
+        // and the 99.9th percentile of the whole response is zero. The detector must still
+        // find the saddle.
+        let (w, h) = (1024, 1024);
+        let (cu, cv, radius) = (400.4f64, 600.6f64, 10.0f64);
+        let mut img = vec![0.5f32; w * h];
+        for y in 580..620 {
+            for x in 380..420 {
+                let (du, dv) = (x as f64 - cu, y as f64 - cv);
+                let r2 = (du * du + dv * dv) / (radius * radius);
+                if r2 < 1.0 {
+                    let v = (du / 1.5).tanh() * (dv / 1.5).tanh() * (1.0 - r2).powi(2);
+                    img[y * w + x] += 0.4 * v as f32;
+                }
+            }
+        }
+        let config = HarrisConfig::default();
+        let response = harris_response(&img, w, h, &config);
+        let flat = response.iter().filter(|&&r| r == 0.0).count();
+        assert!(flat as f64 > 0.999 * (w * h) as f64, "{flat} flat samples");
+        let corners = detect_corners(&img, w, h, &config);
+        assert!(
+            corners
+                .iter()
+                .any(|c| (c.u - cu).abs() < 0.1 && (c.v - cv).abs() < 0.1),
+            "{corners:?}"
         );
     }
 }
