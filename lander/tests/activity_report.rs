@@ -20,16 +20,7 @@ const FORMAT: ImageFormat = ImageFormat {
 };
 
 fn setup() -> (Shared, Hw, Ground) {
-    let world = World::new(
-        FORMAT,
-        RoverTruth {
-            x: 5.0,
-            y: 0.0,
-            heading: 0.0,
-        },
-    );
-    let hw = hardware(&world, 10_000_000, 1 << 20);
-    (world, hw, Ground::new())
+    rover_at_5_m(FORMAT, 10_000_000, 1 << 20)
 }
 
 fn lander_config() -> lander::LanderConfig {

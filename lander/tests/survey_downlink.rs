@@ -39,17 +39,8 @@ fn plan() -> Telecommand {
 
 #[test]
 fn survey_over_lossy_link_delivers_every_image_byte_identical() {
-    let world = World::new(
-        FORMAT,
-        RoverTruth {
-            x: 5.0,
-            y: 0.0,
-            heading: 0.0,
-        },
-    );
     // ≈ 2.5 kB per 10 ms poll: a few chunks a poll.
-    let mut hw = hardware(&world, 4_000_000, 2500);
-    let mut ground = Ground::new();
+    let (world, mut hw, mut ground) = rover_at_5_m(FORMAT, 4_000_000, 2500);
     ground.loss = 0.05;
     ground.bit_error = 0.05;
     let mut scratch = vec![0u16; FORMAT.pixels()];
@@ -141,16 +132,7 @@ fn survey_over_lossy_link_delivers_every_image_byte_identical() {
 
 #[test]
 fn unacknowledged_image_is_announced_a_bounded_number_of_times_then_given_up() {
-    let world = World::new(
-        FORMAT,
-        RoverTruth {
-            x: 5.0,
-            y: 0.0,
-            heading: 0.0,
-        },
-    );
-    let mut hw = hardware(&world, 4_000_000, 1 << 20);
-    let mut ground = Ground::new();
+    let (world, mut hw, mut ground) = rover_at_5_m(FORMAT, 4_000_000, 1 << 20);
     let mut scratch = vec![0u16; FORMAT.pixels()];
     let mut lander = Lander::new(config(), &mut scratch, Instant::from_micros(0));
     ground.send(
@@ -226,16 +208,7 @@ fn lose_frames(link: &mut MockLink, mut lose: impl FnMut(&Telemetry) -> bool) {
 
 #[test]
 fn lost_manifest_and_lost_final_chunks_are_recovered_by_bounded_reannouncement() {
-    let world = World::new(
-        FORMAT,
-        RoverTruth {
-            x: 5.0,
-            y: 0.0,
-            heading: 0.0,
-        },
-    );
-    let mut hw = hardware(&world, 4_000_000, 2500);
-    let mut ground = Ground::new();
+    let (world, mut hw, mut ground) = rover_at_5_m(FORMAT, 4_000_000, 2500);
     let mut scratch = vec![0u16; FORMAT.pixels()];
     let mut lander = Lander::new(config(), &mut scratch, Instant::from_micros(0));
     ground.send(

@@ -578,6 +578,26 @@ pub fn hardware(world: &Shared, memory_bytes: u32, credit_per_poll: usize) -> Hw
     )
 }
 
+/// A world with the rover 5 m east of the lander heading east (where the command and downlink
+/// tests keep it), its hardware (`memory_bytes` of mass memory, `credit_per_poll` link bytes a
+/// poll) and a fresh ground station.
+pub fn rover_at_5_m(
+    format: ImageFormat,
+    memory_bytes: u32,
+    credit_per_poll: usize,
+) -> (Shared, Hw, Ground) {
+    let world = World::new(
+        format,
+        RoverTruth {
+            x: 5.0,
+            y: 0.0,
+            heading: 0.0,
+        },
+    );
+    let hw = hardware(&world, memory_bytes, credit_per_poll);
+    (world, hw, Ground::new())
+}
+
 /// The lander's default configuration with the test key and layout.
 pub fn config() -> LanderConfig {
     let mut c = LanderConfig::new(
