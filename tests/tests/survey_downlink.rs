@@ -34,17 +34,6 @@ fn survey_downlink_is_byte_identical_and_acknowledged() {
     );
 }
 
-/// The demo's daemon timing (`ground demo`'s mission file) on a link sped up `speedup` times.
-fn demo_station_config() -> ground::daemon::StationConfig {
-    ground::daemon::StationConfig {
-        command_timeout: Duration::from_secs(3),
-        command_attempts: 6,
-        nak_idle: Duration::from_secs(4),
-        nak_grace: Duration::from_millis(50),
-        max_orphan_chunks: 4096,
-    }
-}
-
 /// Link efficiency at the paper's image size on the default link (1 % loss, 1e-6 bit errors,
 /// 1 % reordering), with the demo's speed-up and daemon timing: the useful share of the bytes
 /// on the downlink (image bytes counted once plus telemetry payload) must reach 95 %, i.e. the
@@ -58,7 +47,11 @@ fn full_size_downlink_useful_share_at_least_95_percent() {
         .unwrap_or(6);
     let scene = scene(1024);
     let (survey, positions) = survey_of(&scene, positions);
-    let mut hil = Hil::start_with(&scene, 200.0, demo_station_config());
+    let mut hil = Hil::start_with(
+        &scene,
+        200.0,
+        ground::demo::run::DEMO_DAEMON.station_config(),
+    );
     let answer = hil.daemon().command(survey).expect("daemon");
     assert_eq!(answer, Some(protocol::CommandStatus::Accepted));
     let images = 2 * positions;

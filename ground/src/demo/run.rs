@@ -140,15 +140,19 @@ fn demo_mission(scene: &sim_hw::Scene, max_pairs: Option<usize>) -> MissionFile 
             max_deviation_m: Some(0.2),
             ..LimitsSpec::default()
         },
-        daemon: crate::mission::DaemonSpec {
-            command_timeout_s: 3.0,
-            command_attempts: 6,
-            nak_idle_s: 4.0,
-            // The link runs `speedup` times faster: its 0.5 s reorder delay is a few ms here.
-            nak_grace_s: 0.05,
-        },
+        daemon: DEMO_DAEMON,
     }
 }
+
+/// The demo's daemon timing: a quicker command timeout and one more attempt than the default,
+/// and a short reorder grace because the simulated link runs `speedup` times faster (its 0.5 s
+/// reorder delay is a few ms here). The hardware-in-the-loop tests use it too.
+pub const DEMO_DAEMON: crate::mission::DaemonSpec = crate::mission::DaemonSpec {
+    command_timeout_s: 3.0,
+    command_attempts: 6,
+    nak_idle_s: 4.0,
+    nak_grace_s: 0.05,
+};
 
 /// The ground's calibration in the uplink's form (f32, DESIGN section 8 fields).
 pub fn uplink_calibration(model: &HeadModel) -> protocol::Calibration {

@@ -198,6 +198,19 @@ pub struct DaemonSpec {
     pub nak_grace_s: f64,
 }
 
+impl DaemonSpec {
+    /// The daemon configuration of this timing (the rest at the daemon's defaults).
+    pub fn station_config(&self) -> StationConfig {
+        StationConfig {
+            command_timeout: Duration::from_secs_f64(self.command_timeout_s),
+            command_attempts: self.command_attempts,
+            nak_idle: Duration::from_secs_f64(self.nak_idle_s),
+            nak_grace: Duration::from_secs_f64(self.nak_grace_s),
+            ..StationConfig::default()
+        }
+    }
+}
+
 impl Default for DaemonSpec {
     fn default() -> Self {
         Self {
@@ -361,13 +374,7 @@ impl MissionFile {
 
     /// The daemon configuration the file asks for.
     pub fn station_config(&self) -> StationConfig {
-        StationConfig {
-            command_timeout: Duration::from_secs_f64(self.daemon.command_timeout_s),
-            command_attempts: self.daemon.command_attempts,
-            nak_idle: Duration::from_secs_f64(self.daemon.nak_idle_s),
-            nak_grace: Duration::from_secs_f64(self.daemon.nak_grace_s),
-            ..StationConfig::default()
-        }
+        self.daemon.station_config()
     }
 
     /// The rover's expected start pose, in the uplink's form.
