@@ -38,6 +38,11 @@ PRESET = os.path.join(tempfile.gettempdir(), "ground-calib-bench-1024", "calibra
                       "pair_000_left.png")
 
 
+# The peer's exact versions, so that its timings are reproducible (the figures in BENCHMARKS.md
+# were taken with these).
+PEER_PACKAGES = ["opencv-python-headless==5.1.0.95", "numpy==2.4.6"]
+
+
 def ensure_opencv():
     """Imports cv2 and numpy, re-running this script in a cached venv when they are missing."""
     try:
@@ -53,7 +58,7 @@ def ensure_opencv():
         sys.exit("opencv-python-headless is not importable even in " + venv)
     if not os.path.exists(python):
         subprocess.check_call([sys.executable, "-m", "venv", venv])
-    subprocess.check_call([python, "-m", "pip", "install", "-q", "opencv-python-headless", "numpy"])
+    subprocess.check_call([python, "-m", "pip", "install", "-q", *PEER_PACKAGES])
     os.execv(python, [python] + sys.argv)
 
 
