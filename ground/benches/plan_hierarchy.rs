@@ -13,7 +13,9 @@
 //! Run: `cargo bench -p ground --bench plan_hierarchy -- --pairs 8` (`--weight W` weights the
 //! hierarchical search's heuristic, default the planner's default; `--margin N` and `--block M`
 //! set its corridor's margin in low-resolution cells and their side in metres; `--no-euclid`
-//! skips the slow Euclidean reference).
+//! skips the slow Euclidean reference, `--no-full-heading` the full search with the
+//! heading-aware heuristic; `--hier-h heading|relaxed|euclid` picks the hierarchical search's
+//! heuristic, default the planner's).
 
 use std::time::Instant;
 
@@ -30,6 +32,7 @@ struct Row {
     hier: (f64, f64, usize),
     full: (f64, f64, usize),
     euclid: Option<(f64, f64, usize)>,
+    heading: Option<(f64, f64, usize)>,
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -63,13 +66,26 @@ fn main() -> anyhow::Result<()> {
     let defaults = PlannerConfig::default();
     let weight: f64 = arg(&args, "--weight").unwrap_or(defaults.lattice.heuristic_weight);
     let euclid = !args.iter().any(|a| a == "--no-euclid");
+    let full_heading = !args.iter().any(|a| a == "--no-full-heading");
+    let hier_h = match args
+        .iter()
+        .position(|a| a == "--hier-h")
+        .and_then(|i| args.get(i + 1))
+        .map(String::as_str)
+    {
+        None => defaults.corridor.heuristic,
+        Some("heading") => HeuristicKind::HeadingDijkstra,
+        Some("relaxed") => HeuristicKind::RelaxedDijkstra,
+        Some("euclid") => HeuristicKind::Euclidean,
+        Some(other) => anyhow::bail!("--hier-h {other}: expected heading, relaxed or euclid"),
+    };
     let margin: usize = arg(&args, "--margin").unwrap_or(defaults.corridor.margin_cells);
     let block_m: f64 = arg(&args, "--block").unwrap_or(defaults.corridor.cell_m);
     let scene = Scene::default();
     let t0 = Instant::now();
     let terrain = build_terrain(&scene)?;
     println!(
-        "sim-hw default scene (seed {}): terrain {:.1} s; hierarchical: heuristic weight {weight}, corridor margin {margin} × {block_m} m",
+        "sim-hw default scene (seed {}): terrain {:.1} s; hierarchical: heuristic {hier_h:?}, weight {weight}, corridor margin {margin} × {block_m} m",
         scene.seed,
         t0.elapsed().as_secs_f64()
     );
@@ -101,8 +117,10 @@ fn main() -> anyhow::Result<()> {
         let mut hier_config = hier.config().clone();
         hier_config.corridor.margin_cells = margin;
         hier_config.corridor.cell_m = block_m;
+        hier_config.corridor.heuristic = hier_h;
         hier = Planner::with_cost_map(&dem, full.cost_map().clone(), hier_config);
         let textbook = with(1.0, HeuristicKind::Euclidean);
+        let heading_full = with(1.0, HeuristicKind::HeadingDijkstra);
         let map = full.cost_map();
         let g = *map.grid();
         let passable: Vec<(f64, f64)> = (0..g.len())
@@ -161,11 +179,20 @@ fn main() -> anyhow::Result<()> {
             } else {
                 None
             };
+            let hd = if full_heading {
+                heading_full
+                    .plan(start, goal, SearchMode::FullResolution)
+                    .ok()
+                    .map(|p| summary(&p))
+            } else {
+                None
+            };
             let row = Row {
                 scene: name,
                 hier: summary(&hp),
                 full: summary(&fp),
                 euclid: ep,
+                heading: hd,
             };
             print!(
                 "  ({:.2},{:.2}) → ({:.2},{:.2}) {:.2} m: hierarchical {:.3} s cost {:.3} ({} states, {:?}); full {:.3} s cost {:.3} ({} states) → {:.1}× faster, cost ×{:.4}",
@@ -184,47 +211,55 @@ fn main() -> anyhow::Result<()> {
                 row.full.0 / row.hier.0,
                 row.hier.1 / row.full.1
             );
-            match row.euclid {
-                Some(e) => println!(
-                    "; euclidean {:.3} s cost {:.3} ({} states) → {:.1}×",
-                    e.0,
-                    e.1,
-                    e.2,
-                    e.0 / row.hier.0
-                ),
-                None => println!(),
+            for (label, r) in [("euclidean", row.euclid), ("heading-dijkstra", row.heading)] {
+                if let Some(e) = r {
+                    print!(
+                        "; {label} {:.3} s cost {:.3} ({} states) → {:.1}×",
+                        e.0,
+                        e.1,
+                        e.2,
+                        e.0 / row.hier.0
+                    );
+                }
             }
+            println!();
             rows.push(row);
             done += 1;
         }
     }
     println!();
     println!(
-        "| area | pairs | hierarchical time (median, max) | full time, relaxed-Dijkstra h (median) | speed-up (median, min) | full time, Euclidean h (median) | speed-up (median, min) | cost ratio hier/full (median, max) |"
+        "| area | pairs | hierarchical time (median, max) | full, relaxed-Dijkstra h: time (median); speed-up (median, min) | full, Euclidean h | full, heading-Dijkstra h | cost ratio hier/full (median, max) |"
     );
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|");
+    let peer = |r: &[&Row], get: &dyn Fn(&Row) -> Option<(f64, f64, usize)>| {
+        let t: Vec<f64> = r.iter().filter_map(|x| get(x).map(|e| e.0)).collect();
+        if t.is_empty() {
+            return "not run".to_string();
+        }
+        let sp: Vec<f64> = r
+            .iter()
+            .filter_map(|x| get(x).map(|e| e.0 / x.hier.0))
+            .collect();
+        format!(
+            "{:.3} s; {:.1}×, {:.1}×",
+            median(t),
+            median(sp.clone()),
+            sp.iter().cloned().fold(f64::INFINITY, f64::min)
+        )
+    };
     for name in ["7x7 m @ 1 cm", "20x20 m @ 2 cm"] {
         let r: Vec<&Row> = rows.iter().filter(|r| r.scene == name).collect();
         let hs: Vec<f64> = r.iter().map(|r| r.hier.0).collect();
-        let fs: Vec<f64> = r.iter().map(|r| r.full.0).collect();
-        let sp: Vec<f64> = r.iter().map(|r| r.full.0 / r.hier.0).collect();
-        let es: Vec<f64> = r.iter().filter_map(|r| r.euclid.map(|e| e.0)).collect();
-        let esp: Vec<f64> = r
-            .iter()
-            .filter_map(|r| r.euclid.map(|e| e.0 / r.hier.0))
-            .collect();
         let cr: Vec<f64> = r.iter().map(|r| r.hier.1 / r.full.1).collect();
         println!(
-            "| {name} | {} | {:.3} s, {:.3} s | {:.3} s | {:.1}×, {:.1}× | {:.2} s | {:.1}×, {:.1}× | {:.4}, {:.4} |",
+            "| {name} | {} | {:.3} s, {:.3} s | {} | {} | {} | {:.4}, {:.4} |",
             r.len(),
             median(hs.clone()),
             hs.iter().cloned().fold(0.0, f64::max),
-            median(fs),
-            median(sp.clone()),
-            sp.iter().cloned().fold(f64::INFINITY, f64::min),
-            median(es),
-            median(esp.clone()),
-            esp.iter().cloned().fold(f64::INFINITY, f64::min),
+            peer(&r, &|x| Some(x.full)),
+            peer(&r, &|x| x.euclid),
+            peer(&r, &|x| x.heading),
             median(cr.clone()),
             cr.iter().cloned().fold(0.0, f64::max),
         );

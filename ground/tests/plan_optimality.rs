@@ -7,9 +7,11 @@ use std::collections::BinaryHeap;
 
 use ground::dem_raster::GridGeometry;
 use ground::plan::cost_map::TravelCostMap;
-use ground::plan::lattice::{HEADING_COUNT, LatticeConfig, StateLattice};
+use ground::plan::lattice::{HEADING_COUNT, HeuristicKind, LatticeConfig, StateLattice};
 use ground::plan::rover::RoverModel;
-use ground::plan::search::{LatticeState, SearchRegion, TetherLimit, lattice_a_star};
+use ground::plan::search::{
+    LatticeState, SearchRegion, TetherLimit, lattice_a_star, lattice_a_star_with,
+};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -129,6 +131,19 @@ fn random_passable_state(
 
 #[test]
 fn refinement_without_corridor_matches_dijkstra_oracle_on_random_cost_maps() {
+    compare_with_oracle(None);
+}
+
+/// The heading-aware relaxation (the corridor search's heuristic) is admissible and consistent:
+/// over the whole map it returns the oracle's cost too.
+#[test]
+fn heading_aware_heuristic_search_matches_dijkstra_oracle_on_random_cost_maps() {
+    compare_with_oracle(Some(HeuristicKind::HeadingDijkstra));
+}
+
+/// A* over the whole map (the configured heuristic, or `kind`) against the oracle on 6 random
+/// maps × 3 pose pairs.
+fn compare_with_oracle(kind: Option<HeuristicKind>) {
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     let rover = RoverModel::default();
     let config = LatticeConfig::default();
@@ -145,8 +160,11 @@ fn refinement_without_corridor_matches_dijkstra_oracle_on_random_cost_maps() {
                 anchor_cell: anchor,
                 budget_m: 1e6,
             };
-            let astar =
-                lattice_a_star(&map, &lattice, &SearchRegion::whole(&map), s, goal, &tether);
+            let region = SearchRegion::whole(&map);
+            let astar = match kind {
+                None => lattice_a_star(&map, &lattice, &region, s, goal, &tether),
+                Some(k) => lattice_a_star_with(&map, &lattice, &region, s, goal, &tether, k),
+            };
             let oracle = dijkstra_oracle(&map, &lattice, s, goal, anchor);
             match (astar, oracle) {
                 (Ok(found), Some(best)) => {

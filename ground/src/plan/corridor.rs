@@ -8,6 +8,7 @@ use std::collections::BinaryHeap;
 use serde::{Deserialize, Serialize};
 
 use super::cost_map::TravelCostMap;
+use super::lattice::HeuristicKind;
 
 /// Shape of the corridor.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -21,6 +22,10 @@ pub struct CorridorConfig {
     pub margin_cells: usize,
     /// Energy cost per metre in the low-resolution search (the soft cost is added to it).
     pub energy_per_m: f64,
+    /// The heuristic of the lattice search inside the corridor (the full-resolution search uses
+    /// the lattice's own, [`super::lattice::LatticeConfig::heuristic`]): the corridor is small,
+    /// so the heading-aware relaxation, 16 × its cells, is affordable there.
+    pub heuristic: HeuristicKind,
 }
 
 impl Default for CorridorConfig {
@@ -30,6 +35,7 @@ impl Default for CorridorConfig {
             min_passable_fraction: 0.5,
             margin_cells: 1,
             energy_per_m: 1.0,
+            heuristic: HeuristicKind::HeadingDijkstra,
         }
     }
 }

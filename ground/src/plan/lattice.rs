@@ -117,6 +117,13 @@ pub enum HeuristicKind {
     /// Straight distance to the goal times the least cost per metre of any unit move in the
     /// region (the textbook A* heuristic): free to compute, much weaker.
     Euclidean,
+    /// Exact cost-to-go of the lattice relaxed to one-unit steps: a Dijkstra from the goal pose
+    /// over the region's (cell, heading) states whose moves are the one-unit translations and the
+    /// one-heading turns in place, both at their full cost (terrain, energy, turning, sweep).
+    /// Every operator is a chain of these at the same cost, so it is admissible and consistent;
+    /// it prices the turning the cell-only relaxation ignores. Costs 16 × the cells of the region,
+    /// so it pays inside a corridor.
+    HeadingDijkstra,
 }
 
 impl Default for LatticeConfig {
@@ -407,6 +414,29 @@ impl StateLattice {
         r.sweep
             .iter()
             .fold(r.fixed_cost, |acc, &(k, swept)| acc + swept * pose_cost(k))
+    }
+
+    /// Fixed (turning) cost and swept metres of a one-heading turn in place from heading `from`
+    /// by `dir` (±1): every rotation of the lattice costs exactly its one-heading turns. `None`
+    /// when the lattice has no rotations (it cannot turn in place).
+    pub fn heading_step_turn(&self, from: usize, dir: i32) -> Option<(f32, f32)> {
+        let to = turn_heading(from, dir);
+        let a = wrap_angle(heading_angle(to) - heading_angle(from)).abs();
+        // The first step of a rotation from `from` that way sweeps exactly this; else scale the
+        // sweep of any rotation's first step by the angle.
+        let swept = self
+            .rotations
+            .iter()
+            .find(|r| r.from == from && r.sweep.first().is_some_and(|s| s.0 == to))
+            .and_then(|r| r.sweep.first().map(|s| s.1))
+            .or_else(|| {
+                self.rotations.iter().find_map(|r| {
+                    let &(k, swept) = r.sweep.first()?;
+                    let b = wrap_angle(heading_angle(k) - heading_angle(r.from)).abs();
+                    (b > 0.0).then(|| (f64::from(swept) / b * a) as f32)
+                })
+            })?;
+        Some(((self.config.turn_per_rad * a) as f32, swept))
     }
 
     /// True when every operator from `(col, row)` stays on a `width × height` map.

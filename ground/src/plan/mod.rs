@@ -17,6 +17,7 @@ pub mod corridor;
 pub mod cost_map;
 pub mod lattice;
 pub mod path_file;
+mod radix_queue;
 mod region_costs;
 pub mod render;
 pub mod rover;
@@ -38,6 +39,7 @@ use lattice::{LatticeConfig, StateLattice, heading_angle, nearest_heading};
 use rover::{RoverLimits, RoverModel, TetherModel};
 use search::{
     LatticeState, SearchFailure, SearchOutcome, SearchRegion, TetherLimit, lattice_a_star,
+    lattice_a_star_with,
 };
 use simulate::{Attitude, LimitBreach, PathSimulation, simulate_path};
 
@@ -387,7 +389,8 @@ impl<'a> Planner<'a> {
                     return Err(PlanError::Unreachable);
                 };
                 let t0 = Instant::now();
-                let r = lattice_a_star(map, &self.lattice, &region, s, g, limit);
+                let kind = self.config.corridor.heuristic;
+                let r = lattice_a_star_with(map, &self.lattice, &region, s, g, limit, kind);
                 *refine_s += t0.elapsed().as_secs_f64();
                 if let Ok(outcome) = r {
                     return Ok((outcome, SearchMode::Hierarchical, Some(corridor)));

@@ -8,11 +8,9 @@
 //! unit moves plane by plane, so a translation is a strided walk through one plane with no
 //! indirection: the window of the whole 7 × 7 m map at 1 cm holds 69 MB of unit-move costs.
 
-use std::cmp::Reverse;
-use std::collections::BinaryHeap;
-
 use super::cost_map::TravelCostMap;
 use super::lattice::{HEADING_COUNT, StateLattice};
+use super::radix_queue::RadixQueue;
 use super::search::SearchRegion;
 
 /// Most unit moves from a cell: forward and reverse at every heading.
@@ -45,6 +43,8 @@ pub(crate) struct RegionCosts {
     /// The lattice's translations as chains: (unit move, units, window step of the whole
     /// translation, rover heading).
     pub translations: Vec<(usize, u32, isize, usize)>,
+    /// Unit move index of heading k forward (`[k][0]`) and in reverse (`[k][1]`).
+    unit_of: [[Option<usize>; 2]; HEADING_COUNT],
 }
 
 impl RegionCosts {
@@ -127,6 +127,7 @@ impl RegionCosts {
                 .take(moves)
                 .position(|u| u.heading == heading && u.reverse == reverse)
         };
+        let unit_of_heading = std::array::from_fn(|k| [unit_of(k, false), unit_of(k, true)]);
         let translations = lattice.translations[..lattice.unit_moves.start]
             .iter()
             .filter_map(|t| {
@@ -147,6 +148,7 @@ impl RegionCosts {
             unit_step,
             unit_m,
             translations,
+            unit_of: unit_of_heading,
         }
     }
 
@@ -201,13 +203,16 @@ impl RegionCosts {
             return d;
         }
         d[goal] = 0.0;
-        let mut open = BinaryHeap::new();
-        open.push(Reverse(pack(0.0, goal)));
-        while let Some(Reverse(key)) = open.pop() {
-            let (db, b) = unpack(key);
-            if db > d[b] {
+        let mut done = vec![false; self.len()];
+        let mut open = RadixQueue::new();
+        open.push(0, goal as u32);
+        while let Some((_, b)) = open.pop() {
+            let b = b as usize;
+            if done[b] {
                 continue;
             }
+            done[b] = true;
+            let db = d[b];
             for &(unit, units, step, _) in &self.translations {
                 let a = (b as isize - step) as usize;
                 if !self.stands[a] {
@@ -219,7 +224,72 @@ impl RegionCosts {
                 let da = db + c;
                 if da < d[a] {
                     d[a] = da;
-                    open.push(Reverse(pack(da, a)));
+                    open.push(u64::from(da.to_bits()), a as u32);
+                }
+            }
+        }
+        d
+    }
+
+    /// Cost-to-go from every (window cell, heading), index `cell · 16 + heading`, to the goal
+    /// pose over the lattice relaxed to one-unit steps (the heading-aware relaxation): its moves
+    /// are every one-unit translation at the heading it faces (forward, and reverse when the
+    /// lattice reverses) and every one-heading turn in place, each at its full cost. Every
+    /// operator of the lattice is a turn of some heading steps (each costs its steps exactly)
+    /// then a chain of unit moves (likewise), so this is a lower bound of the lattice's
+    /// cost-to-go and satisfies its Bellman inequality; infinite where the goal is unreachable.
+    pub fn heading_cost_to_go(
+        &self,
+        lattice: &StateLattice,
+        goal: usize,
+        goal_heading: usize,
+    ) -> Vec<f32> {
+        let n = self.len();
+        let mut d = vec![f32::INFINITY; n * HEADING_COUNT];
+        if goal >= n || !self.stands[goal] || goal_heading >= HEADING_COUNT {
+            return d;
+        }
+        // Turns into heading k: (heading before, fixed cost, swept metres at the pose of k).
+        let turns_into: [Vec<(usize, f32, f32)>; HEADING_COUNT] = std::array::from_fn(|k| {
+            [1i32, -1]
+                .iter()
+                .filter_map(|&dir| {
+                    let from = (k as i32 - dir).rem_euclid(HEADING_COUNT as i32) as usize;
+                    let (fixed, swept) = lattice.heading_step_turn(from, dir)?;
+                    Some((from, fixed, swept))
+                })
+                .collect()
+        });
+        let mut done = vec![false; n * HEADING_COUNT];
+        let mut open = RadixQueue::new();
+        let s0 = goal * HEADING_COUNT + goal_heading;
+        d[s0] = 0.0;
+        open.push(0, s0 as u32);
+        while let Some((_, s)) = open.pop() {
+            let s = s as usize;
+            if done[s] {
+                continue;
+            }
+            done[s] = true;
+            let (b, k, db) = (s / HEADING_COUNT, s % HEADING_COUNT, d[s]);
+            let mut relax = |a: usize, c: f32| {
+                let da = db + c;
+                if da < d[a] {
+                    d[a] = da;
+                    open.push(u64::from(da.to_bits()), a as u32);
+                }
+            };
+            for &(from, fixed, swept) in &turns_into[k] {
+                relax(
+                    b * HEADING_COUNT + from,
+                    fixed + swept * self.pose[b * HEADING_COUNT + k],
+                );
+            }
+            for unit in self.unit_of[k].iter().flatten() {
+                let a = (b as isize - self.unit_step[*unit]) as usize;
+                let c = self.unit[unit * n + a];
+                if self.stands[a] && c.is_finite() {
+                    relax(a * HEADING_COUNT + k, c);
                 }
             }
         }
@@ -242,21 +312,6 @@ impl RegionCosts {
             energy_per_m
         }
     }
-}
-
-/// A non-negative cost and a cell packed into one heap key (non-negative floats order as their
-/// bits).
-#[inline]
-fn pack(cost: f32, cell: usize) -> u64 {
-    (u64::from(cost.to_bits()) << 32) | cell as u64
-}
-
-#[inline]
-fn unpack(key: u64) -> (f32, usize) {
-    (
-        f32::from_bits((key >> 32) as u32),
-        (key & 0xFFFF_FFFF) as usize,
-    )
 }
 
 #[cfg(test)]

@@ -18,13 +18,11 @@
 //! one; the search then reports the goal out of tether reach rather than return a path that is
 //! too long.)
 
-use std::cmp::Reverse;
-use std::collections::BinaryHeap;
-
 use super::cost_map::TravelCostMap;
 use super::lattice::{
     HEADING_COUNT, HeuristicKind, Operator, StateLattice, heading_angle, wrap_angle,
 };
+use super::radix_queue::RadixQueue;
 use super::region_costs::RegionCosts;
 
 /// A lattice state: a cell of the cost map and a heading index.
@@ -243,6 +241,21 @@ pub fn lattice_a_star(
     goal: LatticeState,
     tether: &TetherLimit,
 ) -> Result<SearchOutcome, SearchFailure> {
+    let kind = lattice.config.heuristic;
+    lattice_a_star_with(map, lattice, region, start, goal, tether, kind)
+}
+
+/// [`lattice_a_star`] with the heuristic `kind` instead of the lattice configuration's (the
+/// weight is still the configuration's).
+pub fn lattice_a_star_with(
+    map: &TravelCostMap,
+    lattice: &StateLattice,
+    region: &SearchRegion,
+    start: LatticeState,
+    goal: LatticeState,
+    tether: &TetherLimit,
+    kind: HeuristicKind,
+) -> Result<SearchOutcome, SearchFailure> {
     let g_map = map.grid();
     let (mw, mh) = (g_map.width, g_map.height);
     if region.cell(start.col as i64, start.row as i64).is_none()
@@ -280,14 +293,27 @@ pub fn lattice_a_star(
     let radius = metres_to(tether.anchor_cell);
     let to_goal_m = metres_to((goal.col as f64, goal.row as f64));
     let r_goal = radius[gc];
-    let h2d = match config.heuristic {
-        HeuristicKind::RelaxedDijkstra => costs.cost_to_go(gc),
-        HeuristicKind::Euclidean => {
-            let per_m = costs.least_cost_per_m(config.energy_per_m as f32);
-            to_goal_m.iter().map(|d| d * per_m).collect()
-        }
-    };
-    if !h2d[sc].is_finite() {
+    let mut heuristic =
+        match kind {
+            HeuristicKind::RelaxedDijkstra => Heuristic::LookAhead(Box::new(
+                HeadingHeuristic::new(lattice, &costs, costs.cost_to_go(gc), gc, goal.heading),
+            )),
+            HeuristicKind::Euclidean => {
+                let per_m = costs.least_cost_per_m(config.energy_per_m as f32);
+                let h2d = to_goal_m.iter().map(|d| d * per_m).collect();
+                Heuristic::LookAhead(Box::new(HeadingHeuristic::new(
+                    lattice,
+                    &costs,
+                    h2d,
+                    gc,
+                    goal.heading,
+                )))
+            }
+            HeuristicKind::HeadingDijkstra => {
+                Heuristic::Exact(costs.heading_cost_to_go(lattice, gc, goal.heading))
+            }
+        };
+    if !heuristic.at(&costs, sc, start.heading).is_finite() {
         return Err(SearchFailure::Unreachable);
     }
     let weight = config.heuristic_weight.max(1.0) as f32;
@@ -295,7 +321,6 @@ pub fn lattice_a_star(
         .iter()
         .map(|r| tether_w * (r_goal - r).max(0.0))
         .collect();
-    let mut heuristic = HeadingHeuristic::new(lattice, &costs, h2d, gc, goal.heading);
     let program = compile(lattice);
     let n_states = costs.len() * HEADING_COUNT;
     // Zeroed tables are allocated lazily by the system: only the states the search touches cost.
@@ -308,13 +333,13 @@ pub fn lattice_a_star(
     let goal_index = gc * HEADING_COUNT + goal.heading;
     let budget = tether.budget_m as f32 + 1e-4;
     parent[s0] = ROOT;
-    let mut open = BinaryHeap::new();
+    let mut open = RadixQueue::new();
     let h0 = weight * (heuristic.at(&costs, sc, start.heading) + tether_lb[sc]);
-    open.push(Reverse((heap_key(h0, 0.0), s0 as u32)));
+    open.push(heap_key(h0, 0.0), s0 as u32);
     let mut expanded = 0usize;
     let mut pruned_by_tether = false;
     let mut rotation_cost = vec![0f32; lattice.rotations.len()];
-    while let Some(Reverse((_, s))) = open.pop() {
+    while let Some((_, s)) = open.pop() {
         let s = s as usize;
         if closed[s] {
             continue;
@@ -361,7 +386,7 @@ pub fn lattice_a_star(
                 len[ns] = nlen;
                 parent[ns] = s as u32 + 1;
                 parent_op[ns] = op;
-                open.push(Reverse((heap_key(ng + hn, ng), ns as u32)));
+                open.push(heap_key(ng + hn, ng), ns as u32);
             }
         };
         for &(ri, to, oi) in &prog.turns {
@@ -398,6 +423,24 @@ pub fn lattice_a_star(
     } else {
         SearchFailure::Unreachable
     })
+}
+
+/// The search's heuristic per state, without the tether term and the weight.
+enum Heuristic {
+    /// A cell-only relaxation seen one translation ahead.
+    LookAhead(Box<HeadingHeuristic>),
+    /// The heading-aware relaxation's cost-to-go per window cell × heading.
+    Exact(Vec<f32>),
+}
+
+impl Heuristic {
+    #[inline]
+    fn at(&mut self, costs: &RegionCosts, n: usize, k: usize) -> f32 {
+        match self {
+            Self::LookAhead(h) => h.at(costs, n, k),
+            Self::Exact(d) => d[n * HEADING_COUNT + k],
+        }
+    }
 }
 
 /// The heuristic per state: the relaxed cost-to-go seen one translation ahead, plus the least
