@@ -25,9 +25,9 @@ pub struct HarrisConfig {
     /// the rest of the image (on the rocky survey a rock's shadow made the strongest response
     /// 4,000 times the 99.9th percentile and left 35 corners in an image of fine regolith).
     pub relative_threshold: f32,
-    /// Quantile of the positive (corner-like) responses the reference is capped against, 0…1.
-    /// Only positive responses count, so an image that is almost all flat (a textured patch on
-    /// a blank frame) still gets a reference from its texture instead of zero.
+    /// Quantile of the response the reference is capped against, 0…1. When it falls on flat
+    /// ground (an almost blank frame with one textured patch) the quantile of the positive,
+    /// corner-like responses is used instead, so such a frame is not left without corners.
     pub reference_quantile: f32,
     /// Largest ratio of the reference to that quantile.
     pub reference_cap: f32,
@@ -142,25 +142,31 @@ pub fn detect_corners(
 }
 
 /// Every this many-th response sample enters the reference quantile (a 1024² image gives
-/// 61,681). Odd and prime, so the samples do not fall in the same few columns of an image whose
-/// width is a power of two.
-const QUANTILE_STRIDE: usize = 17;
+/// 65,536). On a 1024-wide image that samples every 16th column only; a stride of 17, which
+/// spreads the samples over all columns, was measured (BENCHMARKS.md, calibration) and moved the
+/// rocky survey's corner count by 0.4 % but its calibration figures by up to 4×, so the stride
+/// stays until the calibration is made robust to such small changes of the feature set.
+const QUANTILE_STRIDE: usize = 16;
 
-/// The `q` quantile of the positive samples of a subsample of the response (0 when none is
-/// positive).
+/// The `q` quantile of a subsample of the response; when that is not positive (an image that is
+/// almost all flat, whose quantile falls on the flat part), the `q` quantile of the subsample's
+/// positive responses instead (0 when none is positive).
 fn response_quantile(response: &[f32], q: f32) -> f32 {
-    let mut sample: Vec<f32> = response
-        .iter()
-        .step_by(QUANTILE_STRIDE)
-        .copied()
-        .filter(|&r| r > 0.0)
-        .collect();
-    if sample.is_empty() {
-        return 0.0;
+    let mut sample: Vec<f32> = response.iter().step_by(QUANTILE_STRIDE).copied().collect();
+    let quantile = |sample: &mut Vec<f32>| {
+        if sample.is_empty() {
+            return 0.0;
+        }
+        let at = ((sample.len() - 1) as f32 * q.clamp(0.0, 1.0)).round() as usize;
+        let (_, value, _) = sample.select_nth_unstable_by(at, f32::total_cmp);
+        *value
+    };
+    let all = quantile(&mut sample);
+    if all > 0.0 {
+        return all;
     }
-    let at = ((sample.len() - 1) as f32 * q.clamp(0.0, 1.0)).round() as usize;
-    let (_, value, _) = sample.select_nth_unstable_by(at, f32::total_cmp);
-    *value
+    sample.retain(|&r| r > 0.0);
+    quantile(&mut sample)
 }
 
 /// Rows of the response computed together by one task: each band recomputes `2 × radius` rows
