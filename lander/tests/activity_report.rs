@@ -6,21 +6,15 @@
 mod common;
 
 use common::*;
-use hal::{ImageFormat, Instant};
+use hal::Instant;
 use lander::Lander;
 use protocol::{
     ActivityKind, ActivityOutcome, ActivityReport, CameraSelection, CaptureAt, CommandStatus,
     EventCode, Mode, PanTilt, StopReason, SurveyPlan, SurveyPosition, Telecommand, Telemetry,
 };
 
-const FORMAT: ImageFormat = ImageFormat {
-    width: 64,
-    height: 48,
-    bits: 12,
-};
-
 fn setup() -> (Shared, Hw, Ground) {
-    rover_at_5_m(FORMAT, 10_000_000, 1 << 20)
+    rover_at_5_m(TINY_FORMAT, 10_000_000, 1 << 20)
 }
 
 fn lander_config() -> lander::LanderConfig {

@@ -4,21 +4,15 @@
 mod common;
 
 use common::*;
-use hal::{ImageFormat, Instant};
+use hal::Instant;
 use lander::Lander;
 use protocol::{
     AuthKey, CommandStatus, Mode, PanTilt, PlanarPose, RejectReason, SurveyPlan, SurveyPosition,
     Telecommand, TelecommandCreator, frame_packet,
 };
 
-const FORMAT: ImageFormat = ImageFormat {
-    width: 64,
-    height: 48,
-    bits: 12,
-};
-
 fn setup() -> (Shared, Hw, Ground) {
-    rover_at_5_m(FORMAT, 10_000_000, 1 << 20)
+    rover_at_5_m(TINY_FORMAT, 10_000_000, 1 << 20)
 }
 
 fn poll_once(lander: &mut Lander<'_>, hw: &mut Hw, world: &Shared, ground: &mut Ground) {

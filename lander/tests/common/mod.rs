@@ -578,6 +578,13 @@ pub fn hardware(world: &Shared, memory_bytes: u32, credit_per_poll: usize) -> Hw
     )
 }
 
+/// The 64 × 48, 12-bit frames of the command and activity tests (small, so a survey is quick).
+pub const TINY_FORMAT: ImageFormat = ImageFormat {
+    width: 64,
+    height: 48,
+    bits: 12,
+};
+
 /// A world with the rover 5 m east of the lander heading east (where the command and downlink
 /// tests keep it), its hardware (`memory_bytes` of mass memory, `credit_per_poll` link bytes a
 /// poll) and a fresh ground station.
