@@ -12,6 +12,7 @@
 mod census;
 pub mod command;
 mod disparity;
+mod fill;
 mod filter;
 mod ncc_dp;
 mod paths;
@@ -132,6 +133,10 @@ pub struct StereoParams {
     pub speckle_area: usize,
     /// Largest disparity step inside one speckle region, pixels.
     pub speckle_step: f32,
+    /// Treat blank areas (exact 0 samples, the fill that rectification writes outside the
+    /// original image) as no data: disparities of pixels in or within a census window of them
+    /// are made unknown in both maps before the left-right check.
+    pub mask_fill: bool,
 }
 
 impl StereoParams {
@@ -148,6 +153,7 @@ impl StereoParams {
             median: true,
             speckle_area: 100,
             speckle_step: 2.0,
+            mask_fill: true,
         }
     }
 
@@ -192,6 +198,15 @@ pub fn match_pair(
         });
     }
     let w = left.width;
+    let (fill_left, fill_right) = if params.mask_fill {
+        let r = params.sgm.census.width.max(params.sgm.census.height) / 2;
+        rayon::join(
+            || fill::fill_mask(&left.pixels, w, r),
+            || fill::fill_mask(&right.pixels, w, r),
+        )
+    } else {
+        (None, None)
+    };
     let (left, right) = (
         IntensityPlane::from_grey(left),
         IntensityPlane::from_grey(right),
@@ -205,11 +220,14 @@ pub fn match_pair(
             nd,
             params.sgm,
             params.uniqueness_percent,
+            (fill_left.as_deref(), fill_right.as_deref()),
         )?,
         Matcher::NccDp => {
             ncc_dp::ncc_dp_disparities(left, right, params.min_disp, nd, params.ncc_dp)
         }
     };
+    fill::clear_masked(&mut dl, fill_left.as_deref());
+    fill::clear_masked(&mut dr, fill_right.as_deref());
     if params.median {
         rayon::join(
             || filter::median3(w, &mut dl),

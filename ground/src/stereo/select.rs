@@ -44,6 +44,12 @@ impl RowSelection {
         let (lo, hi) = (range.k_lo as usize, range.k_hi as usize);
         let kb = best.index;
         let min = best.cost;
+        // A least cost at either end of the reachable range is not bracketed: the true minimum
+        // may lie beyond it (outside the search range, or with its match beyond the image
+        // border, where the range is cut), so the pixel is left unknown.
+        if kb == lo || kb == hi {
+            return f32::NAN;
+        }
         let fold = |s: &[i16]| s.iter().copied().fold(i16::MAX, i16::min);
         let below = if kb >= lo + 2 {
             fold(&totals[lo..kb - 1])

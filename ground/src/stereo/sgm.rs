@@ -21,6 +21,7 @@ use rayon::prelude::*;
 
 use super::StereoError;
 use super::census::{CensusWindow, census_transform, hamming_cost_row, reverse_rows};
+use super::fill::FILL_COST;
 use super::paths::{BackwardPath, ForwardPaths, ForwardPenalties, LANES, RightCandidates};
 use super::plane::{IntensityPlane, mirror_rows};
 use super::select::RowSelection;
@@ -95,6 +96,9 @@ struct PairContext<'a> {
     params: SgmParams,
     outside_cost: i16,
     selection: RowSelection,
+    /// Fill mask of the matched (non-reference) image, each row reversed as its census strings,
+    /// and which rows have any fill; `None` when it has no fill.
+    fill_reversed: Option<(Vec<bool>, Vec<bool>)>,
 }
 
 impl PairContext<'_> {
@@ -110,6 +114,17 @@ impl PairContext<'_> {
             self.outside_cost,
             cost,
         );
+        if let Some((fill, rows)) = &self.fill_reversed
+            && rows[v]
+        {
+            fill_costs(
+                &fill[v * w..(v + 1) * w],
+                self.min_disp,
+                self.nd,
+                self.stride,
+                cost,
+            );
+        }
     }
 
     /// P2 along a path step between two left-image intensities.
@@ -125,10 +140,35 @@ impl PairContext<'_> {
     }
 }
 
+/// Gives every disparity of a row that lands on a fill pixel of the matched image (`fill`
+/// reversed, as the census strings of [`hamming_cost_row`]) the cost [`FILL_COST`].
+fn fill_costs(fill: &[bool], min_disp: i32, nd: usize, stride: usize, cost: &mut [i16]) {
+    let w = fill.len();
+    for (u, cell) in cost.chunks_exact_mut(stride).enumerate().take(w) {
+        let base = u as i64 - i64::from(min_disp);
+        let k_hi = base.min(nd as i64 - 1);
+        let k_lo = (base - w as i64 + 1).max(0);
+        if k_hi < k_lo {
+            continue;
+        }
+        let (k_lo, k_hi) = (k_lo as usize, k_hi as usize);
+        let j_lo = (w as i64 - 1 - base) as usize + k_lo;
+        let run = &fill[j_lo..j_lo + (k_hi - k_lo) + 1];
+        for (c, &f) in cell[k_lo..=k_hi].iter_mut().zip(run) {
+            if f {
+                *c = FILL_COST;
+            }
+        }
+    }
+}
+
 /// Left disparities (sub-pixel) and right disparities before consistency checks and filtering.
 /// With [`RightMap::CostDiagonal`] both come from one aggregation over the left image, the right
 /// ones (integer) read along the diagonal of the same aggregated costs; with
 /// [`RightMap::SecondMatch`] the right ones come from a second match of the mirrored pair.
+///
+/// `fill` holds the fill masks of the left and right images ([`super::fill`]), if any: a
+/// disparity landing on a fill pixel of the matched image costs [`FILL_COST`].
 pub fn sgm_disparities(
     left: &IntensityPlane,
     right: &IntensityPlane,
@@ -136,8 +176,27 @@ pub fn sgm_disparities(
     nd: usize,
     params: SgmParams,
     uniqueness_percent: u32,
+    fill: (Option<&[bool]>, Option<&[bool]>),
 ) -> Result<(Vec<f32>, Vec<f32>), StereoError> {
-    let (disp_left, disp_right) = one_match(left, right, min_disp, nd, params, uniqueness_percent)?;
+    let w = left.width();
+    let reversed = |mask: Option<&[bool]>| {
+        mask.map(|m| {
+            let mut m = m.to_vec();
+            for row in m.chunks_exact_mut(w) {
+                row.reverse();
+            }
+            m
+        })
+    };
+    let (disp_left, disp_right) = one_match(
+        left,
+        right,
+        min_disp,
+        nd,
+        params,
+        uniqueness_percent,
+        reversed(fill.1),
+    )?;
     if params.right_map == RightMap::CostDiagonal {
         return Ok((disp_left, disp_right));
     }
@@ -148,6 +207,8 @@ pub fn sgm_disparities(
         nd,
         params,
         uniqueness_percent,
+        // The mirrored left image's rows reversed are the left image's own.
+        fill.0.map(<[bool]>::to_vec),
     )?
     .0;
     mirror_rows(left.width(), &mut second);
@@ -155,7 +216,8 @@ pub fn sgm_disparities(
 }
 
 /// One aggregation over the reference image `left`: its disparities and the right image's read
-/// along the cost diagonal.
+/// along the cost diagonal. `right_fill_reversed` is the right image's fill mask with each row
+/// reversed.
 fn one_match(
     left: &IntensityPlane,
     right: &IntensityPlane,
@@ -163,6 +225,7 @@ fn one_match(
     nd: usize,
     params: SgmParams,
     uniqueness_percent: u32,
+    right_fill_reversed: Option<Vec<bool>>,
 ) -> Result<(Vec<f32>, Vec<f32>), StereoError> {
     if !params.census.is_valid() {
         return Err(StereoError::BadParameter(format!(
@@ -199,6 +262,10 @@ fn one_match(
             stride,
             uniqueness_percent,
         },
+        fill_reversed: right_fill_reversed.map(|m| {
+            let rows = m.chunks_exact(w).map(|r| r.contains(&true)).collect();
+            (m, rows)
+        }),
     };
     let strips = strip_bounds(h, rayon::current_num_threads(), params.strip_overlap);
     let mut disp_left = vec![f32::NAN; w * h];
