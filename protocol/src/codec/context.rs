@@ -202,8 +202,14 @@ impl Quantizer {
     /// The signed context number of a sample from its neighbours (a left, b above, c
     /// above-left, d above-right): in −364..=364, 0 for run mode.
     #[inline(always)]
-    fn signed_context<const WIDE: bool>(&self, ra: i32, rb: i32, rc: i32, rd: i32) -> i16 {
-        if BLOCKS_IN_LANES {
+    fn signed_context<const WIDE: bool, const LANES: bool>(
+        &self,
+        ra: i32,
+        rb: i32,
+        rc: i32,
+        rd: i32,
+    ) -> i16 {
+        if LANES {
             let t = self.thresholds;
             let (q1, q2, q3) = (
                 quantize_in_lanes(lane_gradient::<WIDE>(rd, rb), t),
@@ -222,8 +228,8 @@ impl Quantizer {
 
     /// The part of a context number from the row above, 81·Q(Rd − Rb) + 9·Q(Rb − Rc).
     #[inline(always)]
-    fn upper_context<const WIDE: bool>(&self, rb: i32, rc: i32, rd: i32) -> i16 {
-        if BLOCKS_IN_LANES {
+    fn upper_context<const WIDE: bool, const LANES: bool>(&self, rb: i32, rc: i32, rd: i32) -> i16 {
+        if LANES {
             let t = self.thresholds;
             81 * quantize_in_lanes(lane_gradient::<WIDE>(rd, rb), t)
                 + 9 * quantize_in_lanes(lane_gradient::<WIDE>(rb, rc), t)
@@ -246,12 +252,25 @@ impl Quantizer {
         x0: usize,
         out: &mut [i16],
     ) {
+        self.row_contexts_by::<S, WIDE, BLOCKS_IN_LANES>(line, row, x0, out);
+    }
+
+    /// [`Self::row_contexts`] by 16-bit lanes (`LANES`) or by table lookups, whichever the
+    /// target compiles; the tests run both on the host.
+    #[inline(always)]
+    fn row_contexts_by<S: Sample, const WIDE: bool, const LANES: bool>(
+        &self,
+        line: &[u16],
+        row: &[S],
+        x0: usize,
+        out: &mut [i16],
+    ) {
         let (x0, out) = if x0 == 0 {
             // The first sample: its left neighbour is the one above.
             let (Some(first), Some(&[rc, rb, rd])) = (out.first_mut(), line.get(..3)) else {
                 return;
             };
-            *first = self.signed_context::<WIDE>(
+            *first = self.signed_context::<WIDE, LANES>(
                 i32::from(rb),
                 i32::from(rb),
                 i32::from(rc),
@@ -268,7 +287,7 @@ impl Quantizer {
         };
         let (c, b, d) = (&above[..n], &above[1..n + 1], &above[2..]);
         for ((((q, a), &c), &b), &d) in out.iter_mut().zip(left).zip(c).zip(b).zip(d) {
-            *q = self.signed_context::<WIDE>(
+            *q = self.signed_context::<WIDE, LANES>(
                 i32::from(a.to_u16()),
                 i32::from(b),
                 i32::from(c),
@@ -287,13 +306,24 @@ impl Quantizer {
         x0: usize,
         out: &mut [i16],
     ) {
+        self.upper_contexts_by::<WIDE, BLOCKS_IN_LANES>(line, x0, out);
+    }
+
+    /// [`Self::upper_contexts`] by 16-bit lanes (`LANES`) or by table lookups.
+    #[inline(always)]
+    fn upper_contexts_by<const WIDE: bool, const LANES: bool>(
+        &self,
+        line: &[u16],
+        x0: usize,
+        out: &mut [i16],
+    ) {
         let n = out.len();
         let Some(above) = line.get(x0..x0 + n + 2) else {
             return;
         };
         let (c, b, d) = (&above[..n], &above[1..n + 1], &above[2..]);
         for (((q, &c), &b), &d) in out.iter_mut().zip(c).zip(b).zip(d) {
-            *q = self.upper_context::<WIDE>(i32::from(b), i32::from(c), i32::from(d));
+            *q = self.upper_context::<WIDE, LANES>(i32::from(b), i32::from(c), i32::from(d));
         }
     }
 
@@ -379,6 +409,16 @@ mod tests {
 
     #[test]
     fn block_contexts_match_the_per_sample_definition() {
+        block_contexts_match::<true>();
+    }
+
+    /// The table-lookup path is what the lander's Cortex-M4 compiles: run it here too.
+    #[test]
+    fn table_block_contexts_match_the_per_sample_definition() {
+        block_contexts_match::<false>();
+    }
+
+    fn block_contexts_match<const LANES: bool>() {
         const W: usize = 150;
         // Contexts of every sample of a row from the T.87 A.3 definition, against the block
         // passes at every block offset, at a narrow and a wide bit depth.
@@ -414,14 +454,33 @@ mod tests {
                 let n = (W - x0).min(CONTEXT_BLOCK);
                 let mut full = [0i16; CONTEXT_BLOCK];
                 let mut upper = [0i16; CONTEXT_BLOCK];
-                quantizer.row_contexts::<u16, true>(&line, &row, x0, &mut full[..n]);
-                quantizer.upper_contexts::<true>(&line, x0, &mut upper[..n]);
+                quantizer.row_contexts_by::<u16, true, LANES>(&line, &row, x0, &mut full[..n]);
+                quantizer.upper_contexts_by::<true, LANES>(&line, x0, &mut upper[..n]);
+                // Narrow samples (8 bits) also take the unclamped path the coder uses for them.
+                let (mut narrow_full, mut narrow_upper) =
+                    ([0i16; CONTEXT_BLOCK], [0i16; CONTEXT_BLOCK]);
+                let narrow = params.maxval <= NARROW_MAXVAL;
+                if narrow {
+                    quantizer.row_contexts_by::<u16, false, LANES>(
+                        &line,
+                        &row,
+                        x0,
+                        &mut narrow_full[..n],
+                    );
+                    quantizer.upper_contexts_by::<false, LANES>(&line, x0, &mut narrow_upper[..n]);
+                }
                 for i in 0..n {
                     let x = x0 + i;
                     assert_eq!(i32::from(full[i]), expected[x], "bits {bits} x {x}");
                     let ra = i32::from(if x == 0 { line[1] } else { row[x - 1] });
                     let q = quantizer.with_left::<true>(upper[i], i32::from(line[x]), ra);
                     assert_eq!(q, expected[x], "bits {bits} x {x}");
+                    if narrow {
+                        assert_eq!(i32::from(narrow_full[i]), expected[x], "bits {bits} x {x}");
+                        let q =
+                            quantizer.with_left::<false>(narrow_upper[i], i32::from(line[x]), ra);
+                        assert_eq!(q, expected[x], "bits {bits} x {x}");
+                    }
                 }
             }
         }
