@@ -15,7 +15,8 @@
 //! set its corridor's margin in low-resolution cells and their side in metres; `--no-euclid`
 //! skips the slow Euclidean reference, `--no-full-heading` the full search with the
 //! heading-aware heuristic; `--hier-h heading|relaxed|euclid` picks the hierarchical search's
-//! heuristic, default the planner's).
+//! heuristic, default the planner's; `--diagonal` / `--four` make the low-resolution search 8-
+//! or 4-connected; `--alt X` adds a second low-resolution route within 1 + X of the first).
 
 use std::time::Instant;
 
@@ -26,6 +27,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sim_hw::Scene;
 use sim_hw::terrain::build_terrain;
+
+/// (search seconds, cost, states expanded) of a plan.
+type Summary = (f64, f64, usize);
 
 struct Row {
     scene: &'static str,
@@ -67,6 +71,8 @@ fn main() -> anyhow::Result<()> {
     let weight: f64 = arg(&args, "--weight").unwrap_or(defaults.lattice.heuristic_weight);
     let euclid = !args.iter().any(|a| a == "--no-euclid");
     let full_heading = !args.iter().any(|a| a == "--no-full-heading");
+    let diagonal = (defaults.corridor.diagonal_moves || args.iter().any(|a| a == "--diagonal"))
+        && !args.iter().any(|a| a == "--four");
     let hier_h = match args
         .iter()
         .position(|a| a == "--hier-h")
@@ -85,7 +91,7 @@ fn main() -> anyhow::Result<()> {
     let t0 = Instant::now();
     let terrain = build_terrain(&scene)?;
     println!(
-        "sim-hw default scene (seed {}): terrain {:.1} s; hierarchical: heuristic {hier_h:?}, weight {weight}, corridor margin {margin} × {block_m} m",
+        "sim-hw default scene (seed {}): terrain {:.1} s; hierarchical: heuristic {hier_h:?}, weight {weight}, corridor margin {margin} × {block_m} m, 8-connected {diagonal}",
         scene.seed,
         t0.elapsed().as_secs_f64()
     );
@@ -118,6 +124,10 @@ fn main() -> anyhow::Result<()> {
         hier_config.corridor.margin_cells = margin;
         hier_config.corridor.cell_m = block_m;
         hier_config.corridor.heuristic = hier_h;
+        hier_config.corridor.diagonal_moves = diagonal;
+        if let Some(a) = arg::<f64>(&args, "--alt") {
+            hier_config.corridor.alternative_within = a;
+        }
         hier = Planner::with_cost_map(&dem, full.cost_map().clone(), hier_config);
         let textbook = with(1.0, HeuristicKind::Euclidean);
         let heading_full = with(1.0, HeuristicKind::HeadingDijkstra);
@@ -195,7 +205,7 @@ fn main() -> anyhow::Result<()> {
                 heading: hd,
             };
             print!(
-                "  ({:.2},{:.2}) → ({:.2},{:.2}) {:.2} m: hierarchical {:.3} s cost {:.3} ({} states, {:?}); full {:.3} s cost {:.3} ({} states) → {:.1}× faster, cost ×{:.4}",
+                "  ({:.2},{:.2}) → ({:.2},{:.2}) {:.2} m: hierarchical {:.3} s cost {:.3} ({} states, {:?}, {} replans); full {:.3} s cost {:.3} ({} states, {} replans) → {:.1}× faster, cost ×{:.4}",
                 start.x,
                 start.y,
                 goal.x,
@@ -205,9 +215,11 @@ fn main() -> anyhow::Result<()> {
                 row.hier.1,
                 row.hier.2,
                 hp.mode,
+                hp.replans,
                 row.full.0,
                 row.full.1,
                 row.full.2,
+                fp.replans,
                 row.full.0 / row.hier.0,
                 row.hier.1 / row.full.1
             );
@@ -232,7 +244,7 @@ fn main() -> anyhow::Result<()> {
         "| area | pairs | hierarchical time (median, max) | full, relaxed-Dijkstra h: time (median); speed-up (median, min) | full, Euclidean h | full, heading-Dijkstra h | cost ratio hier/full (median, max) |"
     );
     println!("|---|---|---|---|---|---|---|");
-    let peer = |r: &[&Row], get: &dyn Fn(&Row) -> Option<(f64, f64, usize)>| {
+    let peer = |r: &[&Row], get: &dyn Fn(&Row) -> Option<Summary>| {
         let t: Vec<f64> = r.iter().filter_map(|x| get(x).map(|e| e.0)).collect();
         if t.is_empty() {
             return "not run".to_string();

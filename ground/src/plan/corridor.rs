@@ -22,6 +22,15 @@ pub struct CorridorConfig {
     pub margin_cells: usize,
     /// Energy cost per metre in the low-resolution search (the soft cost is added to it).
     pub energy_per_m: f64,
+    /// Moves of the low-resolution search: `false`, the paper's 4 (forward, backward, left,
+    /// right); `true`, also the 4 diagonals at √2 the cost, so that the search's metric is
+    /// within 8 % of straight distance and a detour around an obstacle costs what it drives
+    /// (with 4 moves every staircase between two blocks costs the same, and the search may pick
+    /// the wrong side of a rock field).
+    pub diagonal_moves: bool,
+    /// When positive, a second low-resolution route outside the first one's corridor joins the
+    /// corridor if it costs at most `1 + alternative_within` times the first (0: one route).
+    pub alternative_within: f64,
     /// The heuristic of the lattice search inside the corridor (the full-resolution search uses
     /// the lattice's own, [`super::lattice::LatticeConfig::heuristic`]): the corridor is small,
     /// so the heading-aware relaxation, 16 × its cells, is affordable there.
@@ -36,6 +45,8 @@ impl Default for CorridorConfig {
             margin_cells: 1,
             energy_per_m: 1.0,
             heuristic: HeuristicKind::HeadingDijkstra,
+            diagonal_moves: true,
+            alternative_within: 0.0,
         }
     }
 }
@@ -45,7 +56,8 @@ impl Default for CorridorConfig {
 pub struct Corridor {
     /// Full-resolution cells inside the corridor (row-major over the map).
     pub mask: Vec<bool>,
-    /// The low-resolution path, (block col, block row), start first.
+    /// The low-resolution path, (block col, block row), start first (then the alternative
+    /// route's, if one joined).
     pub blocks: Vec<(usize, usize)>,
     /// Fine cells per low-resolution cell side.
     pub block: usize,
@@ -92,10 +104,78 @@ pub fn find_corridor(
             }
         })
         .collect();
-    let path = grid_a_star(&step_cost, bw, bh, sb, gb, block_m * config.energy_per_m)?;
+    let path = grid_a_star(
+        &step_cost,
+        bw,
+        bh,
+        sb,
+        gb,
+        block_m * config.energy_per_m,
+        config.diagonal_moves,
+    )?;
     let mut in_corridor = vec![false; bw * bh];
     let m = margin_cells as i64;
-    for &(c, r) in &path {
+    mark_corridor(&path, m, bw, bh, &mut in_corridor);
+    let mut blocks = path.clone();
+    if config.alternative_within > 0.0 {
+        // A second route outside the first one's corridor (but for near the ends): when the
+        // low-resolution costs cannot tell the two apart, the fine search chooses.
+        let route_cost = |p: &[(usize, usize)]| {
+            p[1..]
+                .iter()
+                .map(|&(c, r)| step_cost[r * bw + c])
+                .sum::<f64>()
+        };
+        let first = route_cost(&path);
+        let near_end = |c: usize, r: usize| {
+            let d = |b: (usize, usize)| c.abs_diff(b.0).max(r.abs_diff(b.1)) as i64;
+            d(sb) <= m + 1 || d(gb) <= m + 1
+        };
+        let mut other = step_cost.clone();
+        for (b, x) in other.iter_mut().enumerate() {
+            if in_corridor[b] && !near_end(b % bw, b / bw) {
+                *x = f64::INFINITY;
+            }
+        }
+        let second = grid_a_star(
+            &other,
+            bw,
+            bh,
+            sb,
+            gb,
+            block_m * config.energy_per_m,
+            config.diagonal_moves,
+        );
+        if let Some(second) = second
+            && route_cost(&second) <= (1.0 + config.alternative_within) * first
+        {
+            mark_corridor(&second, m, bw, bh, &mut in_corridor);
+            blocks.extend(second);
+        }
+    }
+    let mask = (0..g.len())
+        .map(|i| in_corridor[((i / g.width) / block) * bw + (i % g.width) / block])
+        .collect();
+    Some(Corridor {
+        mask,
+        blocks,
+        block,
+    })
+}
+
+/// Marks the low-resolution cells of `path`, widened by `m` on every side, in `in_corridor`.
+fn mark_corridor(path: &[(usize, usize)], m: i64, bw: usize, bh: usize, in_corridor: &mut [bool]) {
+    // A diagonal step passes the corner of its two side blocks: keep them when there is no margin.
+    if m == 0 {
+        for w in path.windows(2) {
+            let ((c0, r0), (c1, r1)) = (w[0], w[1]);
+            if c0 != c1 && r0 != r1 {
+                in_corridor[r0 * bw + c1] = true;
+                in_corridor[r1 * bw + c0] = true;
+            }
+        }
+    }
+    for &(c, r) in path {
         for dr in -m..=m {
             for dc in -m..=m {
                 let (cc, rr) = (c as i64 + dc, r as i64 + dr);
@@ -105,18 +185,11 @@ pub fn find_corridor(
             }
         }
     }
-    let mask = (0..g.len())
-        .map(|i| in_corridor[((i / g.width) / block) * bw + (i % g.width) / block])
-        .collect();
-    Some(Corridor {
-        mask,
-        blocks: path,
-        block,
-    })
 }
 
 /// 4-connected A* over a grid of per-cell entry costs, Manhattan heuristic times the least cost
-/// of a step.
+/// of a step; with `diagonal`, 8-connected (a diagonal step costs √2 × the entry cost and needs
+/// one of its side cells passable), octile heuristic.
 fn grid_a_star(
     cost: &[f64],
     w: usize,
@@ -124,10 +197,17 @@ fn grid_a_star(
     start: (usize, usize),
     goal: (usize, usize),
     min_step: f64,
+    diagonal: bool,
 ) -> Option<Vec<(usize, usize)>> {
     let idx = |(c, r): (usize, usize)| r * w + c;
-    let heuristic =
-        |(c, r): (usize, usize)| (c.abs_diff(goal.0) + r.abs_diff(goal.1)) as f64 * min_step;
+    let heuristic = |(c, r): (usize, usize)| {
+        let (dc, dr) = (c.abs_diff(goal.0) as f64, r.abs_diff(goal.1) as f64);
+        if diagonal {
+            (dc.max(dr) - dc.min(dr) + std::f64::consts::SQRT_2 * dc.min(dr)) * min_step
+        } else {
+            (dc + dr) * min_step
+        }
+    };
     let mut g = vec![f64::INFINITY; w * h];
     let mut parent = vec![usize::MAX; w * h];
     let mut open = BinaryHeap::new();
@@ -145,14 +225,34 @@ fn grid_a_star(
             path.reverse();
             return Some(path);
         }
-        let moves: [(i64, i64); 4] = [(1, 0), (-1, 0), (0, 1), (0, -1)];
-        for (dc, dr) in moves {
+        let moves: [(i64, i64); 8] = [
+            (1, 0),
+            (-1, 0),
+            (0, 1),
+            (0, -1),
+            (1, 1),
+            (1, -1),
+            (-1, 1),
+            (-1, -1),
+        ];
+        for &(dc, dr) in &moves[..if diagonal { 8 } else { 4 }] {
             let (c, r) = (here.0 as i64 + dc, here.1 as i64 + dr);
             if c < 0 || r < 0 || c as usize >= w || r as usize >= h {
                 continue;
             }
             let n = (c as usize, r as usize);
-            let ng = g[i] + cost[idx(n)];
+            let step = if dc != 0 && dr != 0 {
+                // Through the corner: one of the two side cells must be passable.
+                let side_a = cost[idx((c as usize, here.1))];
+                let side_b = cost[idx((here.0, r as usize))];
+                if !side_a.is_finite() && !side_b.is_finite() {
+                    continue;
+                }
+                std::f64::consts::SQRT_2 * cost[idx(n)]
+            } else {
+                cost[idx(n)]
+            };
+            let ng = g[i] + step;
             if ng < g[idx(n)] {
                 g[idx(n)] = ng;
                 parent[idx(n)] = i;
@@ -179,7 +279,13 @@ mod tests {
             }
         }
         let map = TravelCostMap::from_costs(g, vec![0.1; g.len()], blocked).unwrap();
-        let c = find_corridor(&map, (5, 5), (5, 55), &CorridorConfig::default(), 1).unwrap();
+        // The paper's corridor: 0.4 m cells, 4-connected.
+        let config = CorridorConfig {
+            cell_m: 0.4,
+            diagonal_moves: false,
+            ..CorridorConfig::default()
+        };
+        let c = find_corridor(&map, (5, 5), (5, 55), &config, 1).unwrap();
         assert!(c.mask[5 * 60 + 5] && c.mask[55 * 60 + 5]);
         assert!(
             c.mask[30 * 60 + 55],
@@ -192,5 +298,50 @@ mod tests {
             "{:?}",
             c.blocks
         );
+    }
+
+    #[test]
+    fn diagonal_moves_take_the_straight_way_across_open_ground() {
+        let g = GridGeometry::new(0.0, 0.0, 0.1, 60, 60).unwrap();
+        let map = TravelCostMap::from_costs(g, vec![0.1; g.len()], vec![0; g.len()]).unwrap();
+        let config = |diagonal_moves| CorridorConfig {
+            cell_m: 0.4,
+            diagonal_moves,
+            ..CorridorConfig::default()
+        };
+        // Blocks (1, 1) → (13, 13): 12 diagonal steps, or 24 staircase steps with 4 moves.
+        let eight = find_corridor(&map, (5, 5), (55, 55), &config(true), 0).unwrap();
+        let four = find_corridor(&map, (5, 5), (55, 55), &config(false), 0).unwrap();
+        assert_eq!(eight.blocks.len(), 13, "{:?}", eight.blocks);
+        assert_eq!(four.blocks.len(), 25);
+        assert!(eight.blocks.iter().all(|b| b.0 == b.1));
+        // Without a margin the side blocks of each diagonal step stay in the corridor.
+        let side = (3 * 4 + 1) * 60 + 2 * 4 + 1;
+        assert!(eight.mask[side], "side block of the step (2,2) → (3,3)");
+    }
+
+    #[test]
+    fn an_alternative_route_adds_the_other_gap_of_a_wall() {
+        let g = GridGeometry::new(0.0, 0.0, 0.1, 60, 60).unwrap();
+        let mut blocked = vec![0u8; g.len()];
+        // A wall across the middle with a gap near each side; start and goal in the middle.
+        for col in (8..52).chain(0..2).chain(58..60) {
+            for row in 28..32 {
+                blocked[row * 60 + col] = 2;
+            }
+        }
+        let map = TravelCostMap::from_costs(g, vec![0.1; g.len()], blocked).unwrap();
+        let config = |alternative_within| CorridorConfig {
+            cell_m: 0.4,
+            diagonal_moves: true,
+            alternative_within,
+            ..CorridorConfig::default()
+        };
+        let gaps = |c: &Corridor| (c.mask[30 * 60 + 4], c.mask[30 * 60 + 55]);
+        let one = find_corridor(&map, (30, 5), (30, 55), &config(0.0), 1).unwrap();
+        let two = find_corridor(&map, (30, 5), (30, 55), &config(0.3), 1).unwrap();
+        let (l, r) = gaps(&one);
+        assert!(l != r, "one route passes one gap: {:?}", gaps(&one));
+        assert_eq!(gaps(&two), (true, true));
     }
 }

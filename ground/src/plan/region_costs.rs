@@ -260,17 +260,17 @@ impl RegionCosts {
                 })
                 .collect()
         });
-        let mut done = vec![false; n * HEADING_COUNT];
         let mut open = RadixQueue::new();
         let s0 = goal * HEADING_COUNT + goal_heading;
         d[s0] = 0.0;
         open.push(0, s0 as u32);
-        while let Some((_, s)) = open.pop() {
+        // Costs are non-negative, so no key is raised by the queue: an entry is stale exactly when
+        // its key is not the state's distance any more.
+        while let Some((key, s)) = open.pop() {
             let s = s as usize;
-            if done[s] {
+            if key != u64::from(d[s].to_bits()) {
                 continue;
             }
-            done[s] = true;
             let (b, k, db) = (s / HEADING_COUNT, s % HEADING_COUNT, d[s]);
             let mut relax = |a: usize, c: f32| {
                 let da = db + c;
