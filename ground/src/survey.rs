@@ -61,9 +61,21 @@ pub enum SurveyError {
         /// The missing file.
         path: PathBuf,
     },
-    /// Two pairs share an id.
-    #[error("pair id {0} appears twice")]
+    /// Two pairs share an id (compared ignoring ASCII case: the ids name per-pair files, and
+    /// some file systems fold case).
+    #[error("pair id {0:?} appears twice")]
     DuplicateId(String),
+    /// A pair id is not safe as part of a file name (products name per-pair files after it).
+    #[error(
+        "pair id {id:?} is not a safe file-name part: {why} (allowed: 1 to {MAX_PAIR_ID_LEN} of \
+         A-Z a-z 0-9 - _ ., not starting with .)"
+    )]
+    UnsafeId {
+        /// The id as found.
+        id: String,
+        /// What is wrong with it.
+        why: &'static str,
+    },
     /// A number in the file is out of its physical range.
     #[error("{field} = {value} is out of range ({why})")]
     OutOfRange {
@@ -101,6 +113,37 @@ pub enum SurveyError {
         /// The I/O error.
         source: std::io::Error,
     },
+}
+
+/// Longest pair id accepted, characters.
+pub const MAX_PAIR_ID_LEN: usize = 64;
+
+/// Checks that a pair id can be part of a file name on any common file system: 1 to
+/// [`MAX_PAIR_ID_LEN`] ASCII letters, digits, `-`, `_` or `.`, not starting with `.` (no path
+/// separators, no `..`, no hidden files, no control or shell characters).
+pub fn check_pair_id(id: &str) -> Result<(), SurveyError> {
+    let bad = |why| {
+        Err(SurveyError::UnsafeId {
+            id: id.to_string(),
+            why,
+        })
+    };
+    if id.is_empty() {
+        return bad("it is empty");
+    }
+    if id.len() > MAX_PAIR_ID_LEN {
+        return bad("it is too long");
+    }
+    if id.starts_with('.') {
+        return bad("it starts with a dot");
+    }
+    if !id
+        .bytes()
+        .all(|b| b.is_ascii_alphanumeric() || matches!(b, b'-' | b'_' | b'.'))
+    {
+        return bad("it holds a character other than a letter, digit, -, _ or .");
+    }
+    Ok(())
 }
 
 /// One stereo pair of the survey, as `survey.json` lists it.
@@ -167,8 +210,9 @@ fn id_from_number_or_string<'de, D: Deserializer<'de>>(d: D) -> Result<String, D
 }
 
 impl Survey {
-    /// Reads `DIR/survey.json` and checks it: known format, at least one pair, unique ids,
-    /// physical ranges, and that every named image file exists.
+    /// Reads `DIR/survey.json` and checks it: known format, at least one pair, ids safe for file
+    /// names ([`check_pair_id`]) and unique (ignoring ASCII case), physical ranges, and that every
+    /// named image file exists.
     pub fn load(dir: &Path) -> Result<Self, SurveyError> {
         let path = dir.join(SURVEY_FILE);
         let text = std::fs::read_to_string(&path).map_err(|source| SurveyError::Io {
@@ -278,7 +322,8 @@ impl SurveyFile {
         }
         let mut seen = std::collections::HashSet::new();
         for pair in &self.pairs {
-            if !seen.insert(pair.id.as_str()) {
+            check_pair_id(&pair.id)?;
+            if !seen.insert(pair.id.to_ascii_lowercase()) {
                 return Err(SurveyError::DuplicateId(pair.id.clone()));
             }
             for (name, value) in [
@@ -386,6 +431,46 @@ mod tests {
         let survey = Survey::load(dir.path()).unwrap();
         let err = survey.load_images(&survey.pairs()[0]).unwrap_err();
         assert!(matches!(err, SurveyError::ImageSize { width: 5, .. }));
+    }
+
+    #[test]
+    fn ids_unsafe_for_file_names_are_rejected_naming_the_id() {
+        let dir = tempfile::tempdir().unwrap();
+        write_images(dir.path(), 4);
+        for id in [
+            r#""../x""#,
+            r#""a/b""#,
+            r#""""#,
+            r#"".hidden""#,
+            r#""a b""#,
+            r#""a\b""#,
+            r#""é""#,
+        ] {
+            write_survey(dir.path(), SURVEY_FORMAT, &pair(id));
+            let err = Survey::load(dir.path()).unwrap_err();
+            assert!(matches!(err, SurveyError::UnsafeId { .. }), "{id}: {err}");
+            let shown: String = serde_json::from_str(id).unwrap();
+            assert!(err.to_string().contains(&format!("{shown:?}")), "{err}");
+        }
+        let long = format!("\"{}\"", "a".repeat(MAX_PAIR_ID_LEN + 1));
+        write_survey(dir.path(), SURVEY_FORMAT, &pair(&long));
+        let err = Survey::load(dir.path()).unwrap_err().to_string();
+        assert!(err.contains("too long"), "{err}");
+        // Ids differing only in case would name the same file on a case-folding file system.
+        write_survey(
+            dir.path(),
+            SURVEY_FORMAT,
+            &format!("{},{}", pair(r#""Ring0.a""#), pair(r#""ring0.A""#)),
+        );
+        let err = Survey::load(dir.path()).unwrap_err().to_string();
+        assert!(err.contains("ring0.A") && err.contains("twice"), "{err}");
+        // Numbers, letters, - _ . are fine.
+        write_survey(
+            dir.path(),
+            SURVEY_FORMAT,
+            &format!("{},{}", pair("12"), pair(r#""r1-s2_v.3""#)),
+        );
+        assert_eq!(Survey::load(dir.path()).unwrap().pairs().len(), 2);
     }
 
     #[test]

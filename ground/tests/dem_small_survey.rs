@@ -17,7 +17,10 @@
 
 use std::path::Path;
 
-use ground::dem::{Construction, DemParams, DemResult, build_dem};
+use ground::dem::{
+    Candidate, Construction, DemParams, DemResult, Refusal, build_dem, combine_candidates,
+    pair_line_outcomes,
+};
 use ground::dem_raster::ElevationMap;
 use ground::geotiff::read_dem;
 use ground::head::HeadModel;
@@ -54,6 +57,34 @@ fn render_scene(scene: &Scene, dir: &Path) -> Rendered {
         world,
         true_angles: out.true_angles,
     }
+}
+
+/// [`render_scene`] into `dir`, or, when `dir` already holds a survey of this scene (its
+/// truth.json seed matches), the world and the true angles read back from its truth.json.
+fn render_or_reuse(scene: &Scene, dir: &Path) -> Rendered {
+    let truth: Option<serde_json::Value> = std::fs::read_to_string(dir.join("truth.json"))
+        .ok()
+        .and_then(|s| serde_json::from_str(&s).ok());
+    if let Some(truth) = truth.filter(|t| t["seed"].as_u64() == Some(scene.seed)) {
+        let true_angles = truth["pairs_true"]
+            .as_array()
+            .expect("pairs_true")
+            .iter()
+            .map(|p| {
+                (
+                    p["pan_rad"].as_f64().unwrap(),
+                    p["tilt_rad"].as_f64().unwrap(),
+                )
+            })
+            .collect();
+        eprintln!("reusing the survey in {}", dir.display());
+        return Rendered {
+            world: World::new(scene).expect("world"),
+            true_angles,
+        };
+    }
+    std::fs::create_dir_all(dir).unwrap();
+    render_scene(scene, dir)
 }
 
 /// Per band figures over the truth-visible cells, and over the hidden ones.
@@ -190,10 +221,29 @@ fn figures(
         .collect()
 }
 
-/// The truth's visibility of every DEM cell from the survey's pairs.
-fn truth_visibility(rendered: &Rendered, params: &DemParams) -> Vec<Visibility> {
+/// A rendered survey loaded for the DEM, with its truth: heights and visibility of every cell.
+struct Prepared {
+    survey: Survey,
+    model: HeadModel,
+    truth: ElevationMap,
+    params: DemParams,
+    visibility: Vec<Visibility>,
+}
+
+/// Renders `scene` into `dir` (or reuses the survey there, [`render_or_reuse`]) and loads it
+/// with the true calibration, the true DEM and the truth's visibility of every DEM cell from the
+/// pairs at their true angles.
+fn prepare(scene: &Scene, dir: &Path) -> Prepared {
+    let t0 = std::time::Instant::now();
+    let rendered = render_or_reuse(scene, dir);
+    let t_render = t0.elapsed();
+    let survey = Survey::load(dir).unwrap();
+    let model = HeadModel::load(&dir.join("truth.json")).unwrap();
+    let truth = read_dem(&dir.join("truth_dem.tif")).unwrap();
+    let params = DemParams::around_head(HALF_EXTENT_M, CELL_M).unwrap();
+    let t1 = std::time::Instant::now();
     let g = params.grid;
-    grid_visibility(
+    let visibility = grid_visibility(
         &rendered.world,
         &rendered.true_angles,
         g.x_min,
@@ -201,66 +251,59 @@ fn truth_visibility(rendered: &Rendered, params: &DemParams) -> Vec<Visibility> 
         g.cell_m,
         g.width,
         g.height,
-    )
-}
-
-/// Builds the DEM by `construction` and prints its figures and time.
-fn measured(
-    survey: &Survey,
-    model: &HeadModel,
-    params: &DemParams,
-    construction: Construction,
-    truth: &ElevationMap,
-    visibility: &[Visibility],
-) -> (DemResult, Vec<BandFigures>) {
-    let params = DemParams {
-        construction,
-        ..*params
-    };
-    let t = std::time::Instant::now();
-    let result = build_dem(survey, model, &params).expect("dem");
-    eprintln!("{construction:?}: DEM built in {:?}", t.elapsed());
-    let figures = figures(&result, truth, visibility);
-    for f in &figures {
-        eprintln!("{construction:?} {}", f.row());
-    }
-    (result, figures)
-}
-
-#[test]
-fn dem_at_384_px_meets_scaled_rmse_completeness_and_3_sigma_per_range_band() {
-    let dir = tempfile::tempdir().unwrap();
-    let t0 = std::time::Instant::now();
-    let rendered = render_scene(&small_scene(), dir.path());
-    let t_render = t0.elapsed();
-    let survey = Survey::load(dir.path()).unwrap();
-    let model = HeadModel::load(&dir.path().join("truth.json")).unwrap();
-    let truth = read_dem(&dir.path().join("truth_dem.tif")).unwrap();
-    let params = DemParams::around_head(HALF_EXTENT_M, CELL_M).unwrap();
-    let t1 = std::time::Instant::now();
-    let visibility = truth_visibility(&rendered, &params);
+    );
     eprintln!(
         "{} pairs, render {t_render:?}, truth visibility {:?}",
         survey.pairs().len(),
         t1.elapsed()
     );
-    let (result, figures) = measured(
-        &survey,
-        &model,
-        &params,
-        Construction::VerticalLine,
-        &truth,
-        &visibility,
-    );
+    Prepared {
+        survey,
+        model,
+        truth,
+        params,
+        visibility,
+    }
+}
+
+/// The directory of the full-size survey: `DEM_FULL_SURVEY_DIR` when set (kept between runs,
+/// rendering takes minutes), else `temp`.
+fn full_survey_dir(temp: &Path) -> std::path::PathBuf {
+    std::env::var_os("DEM_FULL_SURVEY_DIR")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| temp.to_owned())
+}
+
+fn full_scene() -> Scene {
+    let mut scene = Scene::preset("default").unwrap();
+    scene.rover.present = false;
+    scene
+}
+
+/// Builds the DEM by `construction` and prints its figures and time.
+fn measured(p: &Prepared, construction: Construction) -> (DemResult, Vec<BandFigures>, f64) {
+    let params = DemParams {
+        construction,
+        ..p.params
+    };
+    let t = std::time::Instant::now();
+    let result = build_dem(&p.survey, &p.model, &params).expect("dem");
+    let seconds = t.elapsed().as_secs_f64();
+    eprintln!("{construction:?}: DEM built in {seconds:.1} s");
+    let figures = figures(&result, &p.truth, &p.visibility);
+    for f in &figures {
+        eprintln!("{construction:?} {}", f.row());
+    }
+    (result, figures, seconds)
+}
+
+#[test]
+fn dem_at_384_px_meets_its_rmse_completeness_and_sigma_limits_per_range_band() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = prepare(&small_scene(), dir.path());
+    let (result, figures, _) = measured(&p, Construction::VerticalLine);
     // The peer: the forward construction on the same survey, same truth.
-    let (_, splat) = measured(
-        &survey,
-        &model,
-        &params,
-        Construction::Splat,
-        &truth,
-        &visibility,
-    );
+    let (_, splat, _) = measured(&p, Construction::Splat);
     // Every pair looks forward (pan within ±12°), so nothing behind the head is seen.
     let grid = *result.dem.grid();
     let behind_filled = (0..grid.height)
@@ -269,28 +312,22 @@ fn dem_at_384_px_meets_scaled_rmse_completeness_and_3_sigma_per_range_band() {
         .filter(|&(col, row)| result.dem.height(col, row).is_some_and(f32::is_finite))
         .count();
     assert_eq!(behind_filled, 0, "cells behind the head are filled");
-    // Per band: (RMSE m, completeness of the truth-visible cells, share beyond 3σ, median
-    // |error|/σ range). The issue's full-size RMSE targets (1, 3, 10 cm) scaled by 1024 / 384
-    // are 2.7, 8 and 27 cm; the limits here are about twice what this build measures (0.42, 1.1,
-    // 2.3 cm), so a regression shows. Completeness at 10–20 m is 93 % here (the issue's 95 % is
-    // for 1024²); σ is honest when the median |error|/σ is near 0.674.
-    let limits = LIMITS;
-    for (f, (rmse, completeness, beyond, ratio)) in figures.iter().zip(limits) {
-        assert!(f.rmse_m <= rmse, "RMSE {f:?}");
-        assert!(f.completeness >= completeness, "completeness {f:?}");
-        assert!(f.beyond_3_sigma <= beyond, "3 sigma {f:?}");
+    for (f, limit) in figures.iter().zip(LIMITS) {
+        assert!(f.rmse_m <= limit.rmse_m, "RMSE {f:?}");
+        assert!(f.completeness >= limit.completeness, "completeness {f:?}");
+        assert!(f.beyond_3_sigma <= limit.beyond_3_sigma, "3 sigma {f:?}");
         assert!(
-            (ratio.0..=ratio.1).contains(&f.median_ratio),
+            (limit.median_ratio.0..=limit.median_ratio.1).contains(&f.median_ratio),
             "sigma calibration (Gaussian {GAUSSIAN_MEDIAN_RATIO}) {f:?}"
         );
         assert!(f.filled > 1000 && f.filled <= f.visible, "{f:?}");
-        // No hidden cell filled with a height more than 3σ off (a few boundary cells allowed).
         assert!(
             f.hidden.2 as f64 <= HIDDEN_BEYOND_3_SIGMA * f.hidden.0.max(1) as f64,
             "hidden cells filled beyond 3σ {f:?}"
         );
     }
-    // The peer fills the same kind of map: no band more than 10 points less complete.
+    // The peer fills at least 85 % of the visible cells in every band (a sanity floor: a
+    // broken shared stage, rectification or matching, shows in both constructions).
     for s in &splat {
         assert!(
             s.completeness >= 0.85 && s.filled <= s.visible,
@@ -299,14 +336,47 @@ fn dem_at_384_px_meets_scaled_rmse_completeness_and_3_sigma_per_range_band() {
     }
 }
 
-/// Per band (2–5, 5–10, 10–20 m): RMSE m, completeness, share beyond 3σ, median |e|/σ range.
-const LIMITS: [(f64, f64, f64, (f64, f64)); 3] = [
-    (0.01, 0.97, 0.04, (0.45, 0.9)),
-    (0.02, 0.97, 0.04, (0.45, 0.9)),
-    (0.045, 0.92, 0.06, (0.45, 0.9)),
+/// One band's limits in the 384² test.
+struct BandLimits {
+    /// Largest RMSE, metres.
+    rmse_m: f64,
+    /// Least completeness over the truth-visible cells.
+    completeness: f64,
+    /// Largest share of the filled visible cells more than 3σ off.
+    beyond_3_sigma: f64,
+    /// Range the median |error|/σ must fall in (0.674 for an honest Gaussian σ).
+    median_ratio: (f64, f64),
+}
+
+/// Per band (2–5, 5–10, 10–20 m). RMSE: about twice what this build measures (LIMITS_NOTE),
+/// so a regression shows; far below the issue's full-size targets scaled by 1024 / 384 (2.7, 8,
+/// 27 cm). Completeness: a few points under the measured. Share beyond 3σ: about twice the
+/// measured. σ calibration: median |error|/σ within ±0.2 of the Gaussian 0.674; the σ model's
+/// constants were fitted on scene seed 2 (`sigma_terms_of_the_small_survey_as_csv`), this test
+/// renders seed 1, so the check is not on the data it was fitted to.
+const LIMITS: [BandLimits; 3] = [
+    BandLimits {
+        rmse_m: 0.01,
+        completeness: 0.97,
+        beyond_3_sigma: 0.04,
+        median_ratio: (0.474, 0.874),
+    },
+    BandLimits {
+        rmse_m: 0.02,
+        completeness: 0.97,
+        beyond_3_sigma: 0.04,
+        median_ratio: (0.474, 0.874),
+    },
+    BandLimits {
+        rmse_m: 0.045,
+        completeness: 0.92,
+        beyond_3_sigma: 0.06,
+        median_ratio: (0.474, 0.874),
+    },
 ];
 
-/// Largest share of a band's hidden cells filled more than 3σ off the truth.
+/// Largest share of a band's hidden cells filled more than 3σ off the truth (the issue asks for
+/// none; not met, see BENCHMARKS.md DEM: this bounds the regression).
 const HIDDEN_BEYOND_3_SIGMA: f64 = 0.2;
 
 #[test]
@@ -331,48 +401,164 @@ fn dem_parameters_with_a_non_positive_cell_are_rejected_naming_the_cell() {
 }
 
 /// The full-size default survey (1024², every ring and segment): figures and time of the whole
-/// DEM, against the issue's targets. Heavy (minutes on the shared 2-core machine): run by hand,
-/// `cargo test --release -p ground --test dem_small_survey -- --ignored --nocapture`.
+/// DEM by both constructions, against the issue's targets (RMSE 1 / 3 / 10 cm, completeness
+/// ≥ 95 % of the truth-visible cells, DEM < 60 s). Heavy (minutes on the shared 2-core machine):
+/// run by hand, `cargo test --release -p ground --test dem_small_survey full_size -- --ignored --nocapture`.
 #[test]
 #[ignore]
 fn dem_of_the_full_size_default_survey_figures_and_time() {
-    let dir = tempfile::tempdir().unwrap();
-    let t0 = std::time::Instant::now();
-    let mut scene = Scene::preset("default").unwrap();
-    scene.rover.present = false;
-    let rendered = render_scene(&scene, dir.path());
-    let t_render = t0.elapsed();
-    let survey = Survey::load(dir.path()).unwrap();
-    let model = HeadModel::load(&dir.path().join("truth.json")).unwrap();
-    let truth = read_dem(&dir.path().join("truth_dem.tif")).unwrap();
-    let params = DemParams::around_head(HALF_EXTENT_M, CELL_M).unwrap();
-    let t1 = std::time::Instant::now();
-    let visibility = truth_visibility(&rendered, &params);
-    eprintln!(
-        "{} pairs, render {t_render:?}, truth visibility {:?}",
-        survey.pairs().len(),
-        t1.elapsed()
-    );
-    let t2 = std::time::Instant::now();
-    let (_, figures) = measured(
-        &survey,
-        &model,
-        &params,
-        Construction::VerticalLine,
-        &truth,
-        &visibility,
-    );
-    let t_dem = t2.elapsed();
-    let (_, _splat) = measured(
-        &survey,
-        &model,
-        &params,
-        Construction::Splat,
-        &truth,
-        &visibility,
-    );
+    let temp = tempfile::tempdir().unwrap();
+    let p = prepare(&full_scene(), &full_survey_dir(temp.path()));
+    let (_, figures, seconds) = measured(&p, Construction::VerticalLine);
+    let _ = measured(&p, Construction::Splat);
     for (f, rmse) in figures.iter().zip([0.01, 0.03, 0.10]) {
         assert!(f.rmse_m <= rmse && f.completeness >= 0.95, "{f:?}");
     }
-    assert!(t_dem.as_secs_f64() < 60.0, "DEM took {t_dem:?}");
+    assert!(seconds < 60.0, "DEM took {seconds:.1} s");
+}
+
+/// Vertical-line settings compared on the same matched pairs of the full-size survey, per band:
+/// completeness, hidden cells filled and filled more than 3σ off, median |e|/σ, and where the
+/// truth-visible cells left unseen are lost (for each such cell the furthest step of the walk
+/// any pair reached, [`Refusal`] being ordered by the walk). By hand (reuses DEM_FULL_SURVEY_DIR
+/// when set): `cargo test --release -p ground --test dem_small_survey settings -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn vertical_line_settings_compared_at_full_size() {
+    let temp = tempfile::tempdir().unwrap();
+    let p = prepare(&full_scene(), &full_survey_dir(temp.path()));
+    let (survey, model, truth, base, visibility) =
+        (&p.survey, &p.model, &p.truth, p.params, &p.visibility);
+    let variants: Vec<(String, DemParams)> = [false, true]
+        .into_iter()
+        .map(|on| {
+            let p = DemParams {
+                surface_from_line: on,
+                ..base
+            };
+            (format!("surface from line {on}"), p)
+        })
+        .collect();
+    let params: Vec<DemParams> = variants.iter().map(|v| v.1).collect();
+    let n = base.grid.len();
+    let mut furthest = vec![vec![None::<Result<(), Refusal>>; n]; params.len()];
+    let mut candidates = vec![Vec::new(); params.len()];
+    for pair in survey.pairs() {
+        let outcomes = pair_line_outcomes(survey, model, pair, &params).unwrap();
+        for (v, outcomes) in outcomes.into_iter().enumerate() {
+            for (i, outcome) in outcomes {
+                if let Ok(h) = outcome {
+                    candidates[v].push(Candidate {
+                        index: i,
+                        z: h.z as f32,
+                        sigma: h.sigma as f32,
+                    });
+                }
+                let slot = &mut furthest[v][i as usize];
+                *slot = match (*slot, outcome) {
+                    (Some(Ok(())), _) | (_, Ok(_)) => Some(Ok(())),
+                    (Some(Err(a)), Err(b)) => Some(Err(a.max(b))),
+                    (None, Err(b)) => Some(Err(b)),
+                };
+            }
+        }
+    }
+    for (v, (name, params)) in variants.iter().enumerate() {
+        let (heights, sigma) = combine_candidates(std::mem::take(&mut candidates[v]), n);
+        let result = DemResult {
+            dem: ElevationMap::new(params.grid, heights).unwrap(),
+            sigma: ElevationMap::new(params.grid, sigma).unwrap(),
+            pairs: Vec::new(),
+        };
+        for f in figures(&result, truth, visibility) {
+            eprintln!("{name} {}", f.row());
+        }
+        let grid = params.grid;
+        for band in BANDS {
+            let mut causes = std::collections::BTreeMap::new();
+            for row in 0..grid.height {
+                for col in 0..grid.width {
+                    let (x, y) = grid.cell_centre(col, row);
+                    let r = x.hypot(y);
+                    let i = grid.index(col, row).unwrap();
+                    if r < band.0 || r >= band.1 || visibility[i] != Visibility::Visible {
+                        continue;
+                    }
+                    let key = match furthest[v][i] {
+                        Some(Ok(())) => continue,
+                        Some(Err(e)) => format!("{e:?}"),
+                        None => "no pair's footprint".to_string(),
+                    };
+                    *causes.entry(key).or_insert(0usize) += 1;
+                }
+            }
+            eprintln!(
+                "{name}: {}–{} m visible cells lost: {causes:?}",
+                band.0, band.1
+            );
+        }
+    }
+}
+
+/// The two terms of the vertical line's sigma and the error against the truth, per truth-visible
+/// or hidden cell (the best-seeing pair's), as CSV for fitting the unresolved-relief model: the 384²
+/// small survey of scene seed `DEM_SEED` (default 2, not the seed the CI test checks) into
+/// `DEM_SIGMA_CSV`. By hand:
+/// `DEM_SIGMA_CSV=/tmp/terms.csv cargo test --release -p ground --test dem_small_survey sigma_terms -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn sigma_terms_of_the_small_survey_as_csv() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut scene = small_scene();
+    scene.seed = std::env::var("DEM_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(2);
+    if let Some(size) = std::env::var("DEM_SIZE").ok().and_then(|s| s.parse().ok()) {
+        scene = scene.with_image_size(size);
+    }
+    let Prepared {
+        survey,
+        model,
+        truth,
+        params,
+        visibility,
+    } = prepare(&scene, dir.path());
+    let mut best: Vec<Option<ground::dem::LineHeight>> = vec![None; params.grid.len()];
+    for pair in survey.pairs() {
+        let outcomes = pair_line_outcomes(&survey, &model, pair, &[params]).unwrap();
+        for (i, outcome) in outcomes.into_iter().flatten() {
+            if let Ok(h) = outcome {
+                let slot = &mut best[i as usize];
+                if slot.is_none_or(|b| h.sigma < b.sigma) {
+                    *slot = Some(h);
+                }
+            }
+        }
+    }
+    let grid = params.grid;
+    let mut csv = String::from("r,error,stereo_sigma,footprint,hidden\n");
+    for row in 0..grid.height {
+        for col in 0..grid.width {
+            let i = grid.index(col, row).unwrap();
+            let (x, y) = grid.cell_centre(col, row);
+            let z_true = truth.height_bilinear(x, y);
+            let hidden = match visibility[i] {
+                Visibility::Visible => 0,
+                Visibility::Hidden => 1,
+                Visibility::Outside => continue,
+            };
+            if let (Some(h), true) = (best[i], z_true.is_finite()) {
+                csv.push_str(&format!(
+                    "{:.3},{:.5},{:.5},{:.5},{hidden}\n",
+                    x.hypot(y),
+                    h.z - z_true,
+                    h.stereo_sigma,
+                    h.footprint_m
+                ));
+            }
+        }
+    }
+    let path = std::env::var_os("DEM_SIGMA_CSV").expect("DEM_SIGMA_CSV");
+    std::fs::write(path, csv).unwrap();
 }

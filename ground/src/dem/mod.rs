@@ -33,7 +33,13 @@ use crate::stereo::{DisparityMap, StereoError, StereoParams};
 use crate::survey::{Survey, SurveyError, SurveyPair};
 
 pub use combine::{Candidate, combine_candidates};
-pub use pair_points::pair_candidates;
+pub use pair_points::{pair_candidates, pair_line_outcomes};
+pub use vertical_line::{LineHeight, LineOutcome, Refusal};
+
+/// Default one-sigma disparity uncertainty of the matcher, pixels: fitted with the vertical
+/// line's relief law ([`vertical_line::RELIEF_AT_1_M`]) on the small surveys of scene seed 2 at
+/// 384² and 1024² (session 2 assumed 0.25 px, which made the near band's σ 1.4× pessimistic).
+pub const DISPARITY_SIGMA_PX: f64 = 0.15;
 
 /// How a pair's disparities become heights of DEM cells.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
@@ -60,6 +66,10 @@ pub struct DemParams {
     pub disparity_sigma_px: f64,
     /// Largest disparity step between neighbouring pixels still taken as one surface, pixels.
     pub continuity_px: f32,
+    /// Where no disparity is known across rows at a vertical-line crossing, take the surface's
+    /// direction (for the grazing test and the footprint) from the line's own samples around the
+    /// crossing instead of leaving the cell unseen (default true; false is session 2's).
+    pub surface_from_line: bool,
     /// Dense-stereo settings; `min_disp` and `max_disp` are replaced per pair.
     pub stereo: StereoParams,
     /// How disparities become cell heights.
@@ -68,7 +78,8 @@ pub struct DemParams {
 
 impl DemParams {
     /// A square grid of cells of `cell_m` metres covering |x|, |y| ≤ `half_extent_m` around the
-    /// pan axis, with defaults for the rest (relief −0.5…0.5 m, slant distance 1.5…25 m, 0.25 px).
+    /// pan axis, with defaults for the rest (relief −0.5…0.5 m, slant distance 1.5…25 m,
+    /// [`DISPARITY_SIGMA_PX`]).
     pub fn around_head(half_extent_m: f64, cell_m: f64) -> Result<Self, DemError> {
         if !(cell_m.is_finite() && cell_m > 0.0 && half_extent_m.is_finite() && half_extent_m > 0.0)
         {
@@ -87,8 +98,9 @@ impl DemParams {
             },
             relief_m: (-0.5, 0.5),
             distance_m: (1.5, 25.0),
-            disparity_sigma_px: 0.25,
+            disparity_sigma_px: DISPARITY_SIGMA_PX,
             continuity_px: 1.0,
+            surface_from_line: true,
             stereo: StereoParams::new(0, 1),
             construction: Construction::default(),
         })

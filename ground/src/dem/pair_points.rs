@@ -5,11 +5,12 @@
 
 use nalgebra::{Point3, Vector3};
 
+use super::vertical_line::LineOutcome;
 use super::{Candidate, Construction, DemError, DemParams, PairContribution, PairObserver};
 use crate::dem_raster::GridGeometry;
 use crate::head::HeadModel;
 use crate::rectify::{RectifiedPair, disparity_ranges};
-use crate::stereo::{DisparityMap, StereoParams, match_pair};
+use crate::stereo::{DisparityMap, StereoDisparities, StereoParams, match_pair};
 use crate::survey::{Survey, SurveyPair};
 
 /// Most points interpolated between two neighbouring pixels.
@@ -50,6 +51,58 @@ pub fn pair_candidates(
     params: &DemParams,
     on_pair: &PairObserver<'_>,
 ) -> Result<(PairContribution, Vec<Candidate>), DemError> {
+    let (rp, disparities, search) = matched_pair(survey, model, pair, params)?;
+    on_pair(pair, &disparities.left)?;
+    let candidates = match params.construction {
+        Construction::VerticalLine => {
+            super::vertical_line::line_candidates(&rp, &disparities.left, params)
+        }
+        Construction::Splat => {
+            let points = site_points(&rp, &disparities.left, params);
+            splat(&points, disparities.left.width(), &params.grid, params)
+        }
+    };
+    Ok((
+        PairContribution {
+            id: pair.id.clone(),
+            search_range: search,
+            density: disparities.left.density(),
+            cells: candidates.len(),
+        },
+        candidates,
+    ))
+}
+
+/// The vertical-line outcome of every cell of one pair's footprint (cell index, height and
+/// sigma or why none) under each of `variants` (the pair matched once, with the first's
+/// settings), to find where cells are lost and compare settings on the same disparities;
+/// [`pair_candidates`] builds the DEM.
+pub fn pair_line_outcomes(
+    survey: &Survey,
+    model: &HeadModel,
+    pair: &SurveyPair,
+    variants: &[DemParams],
+) -> Result<Vec<Vec<LineOutcome>>, DemError> {
+    let Some(first) = variants.first() else {
+        return Err(DemError::BadParams(
+            "no parameter variants to compare".into(),
+        ));
+    };
+    let (rp, disparities, _) = matched_pair(survey, model, pair, first)?;
+    Ok(variants
+        .iter()
+        .map(|params| super::vertical_line::line_outcomes(&rp, &disparities.left, params))
+        .collect())
+}
+
+/// Rectifies a pair with the ground-plane transform and matches it over the search range the
+/// relief and distance bands predict (returned with the disparities).
+fn matched_pair(
+    survey: &Survey,
+    model: &HeadModel,
+    pair: &SurveyPair,
+    params: &DemParams,
+) -> Result<(RectifiedPair, StereoDisparities, (i32, i32)), DemError> {
     let (left, right) = survey.load_images(pair)?;
     let rectify_err = |source| DemError::Rectify {
         pair: pair.id.clone(),
@@ -81,25 +134,7 @@ pub fn pair_candidates(
             pair: pair.id.clone(),
             source,
         })?;
-    on_pair(pair, &disparities.left)?;
-    let candidates = match params.construction {
-        Construction::VerticalLine => {
-            super::vertical_line::line_candidates(&rp, &disparities.left, params)
-        }
-        Construction::Splat => {
-            let points = site_points(&rp, &disparities.left, params);
-            splat(&points, disparities.left.width(), &params.grid, params)
-        }
-    };
-    Ok((
-        PairContribution {
-            id: pair.id.clone(),
-            search_range: search,
-            density: disparities.left.density(),
-            cells: candidates.len(),
-        },
-        candidates,
-    ))
+    Ok((rp, disparities, search))
 }
 
 /// Triangulates every valid disparity inside the distance band (row-major, `None` elsewhere).

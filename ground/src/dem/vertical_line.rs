@@ -23,14 +23,18 @@
 //! grazing sight lines a bump of centimetres hides decimetres of ground behind a sub-pixel
 //! disparity step, smoothed over the matching window): the reconstructed surface there lies
 //! nearly along the ray. Crossings where
-//! the sight meets the reconstructed surface at less than [`MIN_GRAZING_RAD`] are refused.
+//! the sight meets the reconstructed surface at less than [`MIN_GRAZING_RAD`] are refused. The
+//! surface's direction comes from the disparities just above and below the crossing's pixel, or,
+//! where those are unknown (next to an invalid band), from the line's own samples around the
+//! crossing (`DemParams::surface_from_line`). Every refusal has its cause ([`Refusal`],
+//! [`line_outcomes`]) so that lost cells can be counted by cause (BENCHMARKS.md, DEM).
 //!
 //! Height sigma ([`height_sigma`]): a disparity error δ moves the crossing by δ / |dg/dz|, with the
 //! slope dg/dz measured on the curve itself over ± [`SLOPE_SPAN_PX`] (it holds both the line's own
 //! disparity rate and the terrain's slope as seen by this pair), δ the matcher's
 //! `DemParams::disparity_sigma_px`; in quadrature, the relief the matching window cannot resolve
-//! over the pixel's ground footprint along the sight ([`UNRESOLVED_RELIEF_PER_M`] ×
-//! [`pixel_footprint_m`]), which grows as the sight grazes the terrain.
+//! over the pixel's ground footprint along the sight ([`unresolved_relief_m`] of
+//! [`pixel_footprint_m`], a self-affine power law), which grows as the sight grazes the terrain.
 //!
 //! The line is sampled at the cell centre whatever the cell size (the construction makes regular
 //! DEMs at any resolution, interpolating in the disparity map when cells are finer than pixels).
@@ -77,13 +81,48 @@ const FOOTPRINT_STEP_PX: usize = 16;
 /// Margin added around a pair's footprint, metres.
 const FOOTPRINT_MARGIN_M: f64 = 0.5;
 
-/// Relief the matcher cannot resolve, metres of height per metre of the ground footprint of one
-/// pixel along the line of sight: a matching window spans several pixels, and where the sight
-/// grazes the terrain each pixel covers a long strip of it, whose relief the window smooths into
-/// one disparity. Added to the height sigma in quadrature as `k · F`, `F = range / (f · sin θ)`
-/// (θ the angle between sight and reconstructed surface). Fitted to the far band (10–20 m) of the
-/// 384² survey test; checked on the full-size survey (BENCHMARKS.md, DEM).
-pub const UNRESOLVED_RELIEF_PER_M: f64 = 0.10;
+/// Relief the matcher cannot resolve over a ground footprint of 1 m along the sight, metres:
+/// a matching window spans several pixels, and where the sight grazes the terrain each pixel
+/// covers a long strip of it, whose relief the window smooths into one disparity. The relief of
+/// natural (self-affine) terrain over a length `F` grows as `F^H` ([`RELIEF_EXPONENT`]), so the
+/// term is `RELIEF_AT_1_M · (F / 1 m)^H` with `F` = [`pixel_footprint_m`], added to the height
+/// sigma in quadrature. Fitted with [`RELIEF_EXPONENT`] and `DemParams::disparity_sigma_px` on
+/// the 384² and 1024² small surveys of scene seed 2 (median |error|/σ in every band near 0.674);
+/// checked on seed 1 (the CI test at 384², the full-size survey at 1024², BENCHMARKS.md DEM).
+/// Session 2's linear law (0.10 · F, fitted on one resolution) was 1.3× optimistic at 1024².
+pub const RELIEF_AT_1_M: f64 = 0.082;
+
+/// Exponent H of the unresolved relief's growth with footprint length (self-affine terrain;
+/// the simulator's fractal relief, amplitude ratio 0.55 per octave, has H = log2(1/0.55) ≈ 0.86).
+pub const RELIEF_EXPONENT: f64 = 0.8;
+
+/// Why a pair gives no height for a cell on its vertical line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Refusal {
+    /// The line's projection misses the pair's left image.
+    OffImage,
+    /// No sample of the line has a usable disparity (unknown, left–right invalid, at an edge).
+    NoDisparity,
+    /// The first usable sample is already under the surface.
+    StartsBelow,
+    /// The line stays above the surface as far as its samples have disparities.
+    NoCrossing,
+    /// The sign change of g bridges more than [`MAX_GAP_SAMPLES`] unknown samples.
+    LongGap,
+    /// The sign change of g is across a disparity step (a silhouette).
+    DisparityStep,
+    /// The crossing lies outside the slant distance band.
+    OutOfRange,
+    /// The curve's slope dg/dz at the crossing is unknown or too small.
+    NoSlope,
+    /// The reconstructed surface's direction at the crossing is unknown.
+    NoSurface,
+    /// The sight meets the reconstructed surface at less than [`MIN_GRAZING_RAD`].
+    Grazing,
+}
+
+/// What the vertical line gives for one cell: its index and the height, or why none.
+pub type LineOutcome = (u32, Result<LineHeight, Refusal>);
 
 /// A pair's geometry as the vertical-line walk needs it: S → rectified left frame, the rectified
 /// camera and the ground-plane transform.
@@ -133,12 +172,27 @@ impl LineCamera {
     }
 }
 
-/// One sample of the line: height, g, measured residual disparity.
+/// One sample of the line: height, g, measured residual disparity, and its left pixel.
 #[derive(Debug, Clone, Copy)]
 struct Sample {
     z: f64,
     g: f64,
     measured: f64,
+    u: f64,
+    v: f64,
+}
+
+/// A height the vertical line gives for a cell, with its sigma and the sigma's two terms.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LineHeight {
+    /// Height, metres in S.
+    pub z: f64,
+    /// One-sigma uncertainty, metres ([`height_sigma`] of the terms below).
+    pub sigma: f64,
+    /// The disparity sigma moved through the curve's slope, metres.
+    pub stereo_sigma: f64,
+    /// The pixel's ground footprint along the sight ([`pixel_footprint_m`]), metres.
+    pub footprint_m: f64,
 }
 
 /// Length of terrain along the line of sight that one pixel covers, metres: `range / (f · sin θ)`
@@ -149,10 +203,17 @@ pub fn pixel_footprint_m(range_m: f64, f_px: f64, grazing_sin: f64) -> f64 {
 }
 
 /// Height sigma of a crossing: the disparity sigma moved through the curve's slope `dg/dz`
-/// (pixels per metre), and the unresolved relief over the pixel footprint, in quadrature.
+/// (pixels per metre), and the unresolved relief over the pixel footprint
+/// ([`unresolved_relief_m`]), in quadrature.
 pub fn height_sigma(sigma_d_px: f64, slope_px_per_m: f64, footprint_m: f64) -> f64 {
     let stereo = sigma_d_px / slope_px_per_m.abs();
-    stereo.hypot(UNRESOLVED_RELIEF_PER_M * footprint_m)
+    stereo.hypot(unresolved_relief_m(footprint_m))
+}
+
+/// Relief the matcher cannot resolve over a footprint of `footprint_m` along the sight, metres:
+/// [`RELIEF_AT_1_M`] · footprint^[`RELIEF_EXPONENT`].
+pub fn unresolved_relief_m(footprint_m: f64) -> f64 {
+    RELIEF_AT_1_M * footprint_m.max(0.0).powf(RELIEF_EXPONENT)
 }
 
 /// The height candidates of one pair for the cells of `params.grid` whose vertical line it sees
@@ -173,12 +234,37 @@ pub fn line_candidates(
             let camera = &camera;
             (c0..c1).filter_map(move |col| {
                 let (x, y) = grid.cell_centre(col, row);
-                let (z, sigma) = cell_height(camera, disp, x, y, params)?;
+                let h = cell_height(camera, disp, x, y, params).ok()?;
                 Some(Candidate {
                     index: (row * grid.width + col) as u32,
-                    z: z as f32,
-                    sigma: (sigma as f32).max(f32::MIN_POSITIVE),
+                    z: h.z as f32,
+                    sigma: (h.sigma as f32).max(f32::MIN_POSITIVE),
                 })
+            })
+        })
+        .collect()
+}
+
+/// What the vertical line gives for every cell of the pair's footprint: (cell index, height
+/// and sigma or why none), for diagnosing lost cells; [`line_candidates`] keeps the heights.
+pub fn line_outcomes(
+    rp: &RectifiedPair,
+    disp: &DisparityMap,
+    params: &DemParams,
+) -> Vec<LineOutcome> {
+    let camera = LineCamera::new(rp);
+    let grid = &params.grid;
+    let Some((c0, c1, r0, r1)) = footprint_cells(rp, grid, params) else {
+        return Vec::new();
+    };
+    (r0..r1)
+        .into_par_iter()
+        .flat_map_iter(|row| {
+            let camera = &camera;
+            (c0..c1).map(move |col| {
+                let (x, y) = grid.cell_centre(col, row);
+                let index = (row * grid.width + col) as u32;
+                (index, cell_height(camera, disp, x, y, params))
             })
         })
         .collect()
@@ -282,20 +368,20 @@ fn cell_height(
     x: f64,
     y: f64,
     params: &DemParams,
-) -> Option<(f64, f64)> {
+) -> Result<LineHeight, Refusal> {
     let (z_lo, z_hi) = params.relief_m;
     let base = camera.rect_from_site * Point3::new(x, y, 0.0);
     let up = camera.rect_from_site.rotation * Vector3::z();
     let at = |z: f64| base + up * z;
-    let (ut, vt, _) = camera.project(&at(z_hi))?;
-    let (ub, vb, _) = camera.project(&at(z_lo))?;
+    let (ut, vt, _) = camera.project(&at(z_hi)).ok_or(Refusal::OffImage)?;
+    let (ub, vb, _) = camera.project(&at(z_lo)).ok_or(Refusal::OffImage)?;
     let (w, h) = (camera.width, camera.height);
     if (ut < 0.0 && ub < 0.0)
         || (vt < 0.0 && vb < 0.0)
         || (ut >= w && ub >= w)
         || (vt >= h && vb >= h)
     {
-        return None;
+        return Err(Refusal::OffImage);
     }
     let length = (ut - ub).hypot(vt - vb);
     let n = ((length / LINE_STEP_PX).ceil() as usize + 1).clamp(2, MAX_LINE_SAMPLES);
@@ -308,6 +394,8 @@ fn cell_height(
             z,
             g: r - measured,
             measured,
+            u,
+            v,
         })
     };
     let mut last: Option<(usize, Sample)> = None;
@@ -315,21 +403,27 @@ fn cell_height(
         let Some(s) = sample(k) else { continue };
         match last {
             Some((j, prev)) if prev.g > 0.0 && s.g <= 0.0 => {
-                let continuous = k - j <= MAX_GAP_SAMPLES + 1
-                    && (s.measured - prev.measured).abs()
-                        <= f64::from(params.continuity_px) * (k - j) as f64;
-                if !continuous {
-                    return None;
+                if k - j > MAX_GAP_SAMPLES + 1 {
+                    return Err(Refusal::LongGap);
+                }
+                if (s.measured - prev.measured).abs()
+                    > f64::from(params.continuity_px) * (k - j) as f64
+                {
+                    return Err(Refusal::DisparityStep);
                 }
                 let t = prev.g / (prev.g - s.g);
                 let z = prev.z + (s.z - prev.z) * t;
                 return finish(camera, disp, params, &at, z, (j, k), &sample);
             }
-            None if s.g <= 0.0 => return None,
+            None if s.g <= 0.0 => return Err(Refusal::StartsBelow),
             _ => last = Some((k, s)),
         }
     }
-    None
+    Err(if last.is_some() {
+        Refusal::NoCrossing
+    } else {
+        Refusal::NoDisparity
+    })
 }
 
 /// Checks the distance band at the crossing height `z` (between samples `j` and `k`) and turns
@@ -342,11 +436,11 @@ fn finish(
     z: f64,
     (j, k): (usize, usize),
     sample: &impl Fn(usize) -> Option<Sample>,
-) -> Option<(f64, f64)> {
+) -> Result<LineHeight, Refusal> {
     let p = at(z);
     let range = p.coords.norm();
     if range < params.distance_m.0 || range > params.distance_m.1 {
-        return None;
+        return Err(Refusal::OutOfRange);
     }
     // Slope of g over ± SLOPE_SPAN_PX around the crossing, falling back to the bracket.
     let span = (SLOPE_SPAN_PX / LINE_STEP_PX).ceil() as usize;
@@ -355,20 +449,68 @@ fn finish(
         .and_then(|a| Some((sample(a)?, sample(k + span)?)));
     let (a, b) = match wide {
         Some(pair) => pair,
-        None => (sample(j)?, sample(k)?),
+        None => (
+            sample(j).ok_or(Refusal::NoSlope)?,
+            sample(k).ok_or(Refusal::NoSlope)?,
+        ),
     };
     let slope = (a.g - b.g) / (a.z - b.z);
     if slope.is_nan() || slope.abs() < MIN_SLOPE_PX_PER_M {
-        return None;
+        return Err(Refusal::NoSlope);
     }
+    // The surface direction across rows at the crossing's pixel, or else between the line's own
+    // samples around the crossing (the same surface points, sampled along the line's projection).
     let grazing_sin = GRAZING_SPANS_PX
         .iter()
-        .find_map(|&span| grazing_sine(camera, disp, params.continuity_px, &p, span))?;
+        .find_map(|&span| grazing_sine(camera, disp, params, &p, span))
+        .or_else(|| {
+            params
+                .surface_from_line
+                .then(|| sight_surface_sine(camera, &p, &a, &b))
+                .flatten()
+        })
+        .ok_or(Refusal::NoSurface)?;
     if grazing_sin < MIN_GRAZING_RAD.sin() {
-        return None;
+        return Err(Refusal::Grazing);
     }
     let footprint = pixel_footprint_m(range, camera.f, grazing_sin);
-    Some((z, height_sigma(params.disparity_sigma_px, slope, footprint)))
+    let stereo_sigma = params.disparity_sigma_px / slope.abs();
+    Ok(LineHeight {
+        z,
+        sigma: height_sigma(params.disparity_sigma_px, slope, footprint),
+        stereo_sigma,
+        footprint_m: footprint,
+    })
+}
+
+/// The point of the rectified frame that left pixel (u, v) with measured residual disparity
+/// `r` triangulates to.
+fn rectified_point(camera: &LineCamera, u: f64, v: f64, r: f64) -> Option<Point3<f64>> {
+    let d = camera.warp.map_or(r, |w| w.rectified_disparity(u, v, r)) - camera.dcx;
+    if d.is_nan() || d <= 0.0 {
+        return None;
+    }
+    let z = camera.fb / d;
+    Some(Point3::new(
+        (u - camera.cx) * z / camera.f,
+        (v - camera.cy) * z / camera.f,
+        z,
+    ))
+}
+
+/// Sine of the angle between the sight to `p` and the chord between two triangulated points.
+fn chord_sine(p: &Point3<f64>, a: &Point3<f64>, b: &Point3<f64>) -> Option<f64> {
+    let tangent = b - a;
+    let norm = tangent.norm();
+    (norm > 0.0).then(|| tangent.cross(&p.coords.normalize()).norm() / norm)
+}
+
+/// Sine of the angle between the sight to `p` and the surface through the terrain points the
+/// line's samples `a` and `b` measure (their own pixels and disparities).
+fn sight_surface_sine(camera: &LineCamera, p: &Point3<f64>, a: &Sample, b: &Sample) -> Option<f64> {
+    let pa = rectified_point(camera, a.u, a.v, a.measured)?;
+    let pb = rectified_point(camera, b.u, b.v, b.measured)?;
+    chord_sine(p, &pa, &pb)
 }
 
 /// Sine of the angle between the line of sight to `p` (rectified frame, camera at the origin)
@@ -378,28 +520,14 @@ fn finish(
 fn grazing_sine(
     camera: &LineCamera,
     disp: &DisparityMap,
-    continuity: f32,
+    params: &DemParams,
     p: &Point3<f64>,
     span: f64,
 ) -> Option<f64> {
     let (u, v, _) = camera.project(p)?;
-    let point = |v: f64| -> Option<Point3<f64>> {
-        let r = disparity_at(disp, u, v, continuity)?;
-        let d = camera.warp.map_or(r, |w| w.rectified_disparity(u, v, r)) - camera.dcx;
-        if d.is_nan() || d <= 0.0 {
-            return None;
-        }
-        let z = camera.fb / d;
-        Some(Point3::new(
-            (u - camera.cx) * z / camera.f,
-            (v - camera.cy) * z / camera.f,
-            z,
-        ))
-    };
-    let tangent = point(v + span)? - point(v - span)?;
-    let ray = p.coords.normalize();
-    let norm = tangent.norm();
-    (norm > 0.0).then(|| tangent.cross(&ray).norm() / norm)
+    let continuity = params.continuity_px;
+    let point = |v: f64| rectified_point(camera, u, v, disparity_at(disp, u, v, continuity)?);
+    chord_sine(p, &point(v - span)?, &point(v + span)?)
 }
 
 #[cfg(test)]
@@ -431,12 +559,14 @@ mod tests {
     #[test]
     fn height_sigma_grows_with_grazing_footprint() {
         // Facing the sight (sin θ = 1) at 10 m with f = 1000 px: 1 cm footprint, stereo term
-        // 0.25 px / 50 px/m = 5 mm dominates.
+        // 0.25 px / 50 px/m = 5 mm dominates the relief over 1 cm (0.082 · 0.01^0.8 = 2 mm).
         let facing = height_sigma(0.25, 50.0, pixel_footprint_m(10.0, 1000.0, 1.0));
-        assert!((facing - 0.005).abs() < 2e-4, "{facing}");
+        let stereo_only = 0.005f64.hypot(unresolved_relief_m(0.01));
+        assert!((facing - stereo_only).abs() < 1e-9, "{facing}");
+        assert!((facing - 0.005).abs() < 6e-4, "{facing}");
         // Grazing at sin θ = 0.05: 20 cm footprint, relief term 2 cm dominates.
         let grazing = height_sigma(0.25, 50.0, pixel_footprint_m(10.0, 1000.0, 0.05));
-        let relief = UNRESOLVED_RELIEF_PER_M * 0.2;
+        let relief = RELIEF_AT_1_M * 0.2f64.powf(RELIEF_EXPONENT);
         assert!((grazing - 0.005f64.hypot(relief)).abs() < 1e-9, "{grazing}");
         assert!(grazing > 3.0 * facing);
     }
