@@ -30,17 +30,31 @@ const FILL_CORE_RADIUS: usize = 1;
 /// pixels (Chebyshev distance) of a fill pixel, a pixel whose 3 × 3 neighbourhood is all 0. `None`
 /// when the image has no fill (the common case of an unrectified pair), at the cost of one scan.
 pub fn fill_mask(pixels: &[u16], width: usize, radius: usize) -> Option<Vec<bool>> {
-    if width == 0 || !pixels.contains(&0) {
+    if width == 0 {
         return None;
     }
     let height = pixels.len() / width;
+    // Quick test first: real images have few zero samples and no all-zero 3 × 3.
+    let blank = |u: isize, v: isize| {
+        u < 0
+            || v < 0
+            || u >= width as isize
+            || v >= height as isize
+            || pixels[v as usize * width + u as usize] == 0
+    };
+    let has_core = pixels.iter().enumerate().any(|(i, &p)| {
+        p == 0 && {
+            let (u, v) = ((i % width) as isize, (i / width) as isize);
+            (-1..=1).all(|dv| (-1..=1).all(|du| blank(u + du, v + dv)))
+        }
+    });
+    if !has_core {
+        return None;
+    }
     let zero: Vec<bool> = pixels.iter().map(|&p| p == 0).collect();
     // Fill core = all-zero 3 × 3 (erosion), then grown by core radius + `radius` (dilation), each
     // separable: along rows, then along columns.
     let core = erode_or_dilate(&zero, width, height, FILL_CORE_RADIUS, true);
-    if !core.contains(&true) {
-        return None;
-    }
     Some(erode_or_dilate(
         &core,
         width,
