@@ -11,8 +11,10 @@
 //!
 //! Images are 384 × 384 (0.375 of the paper's 1024, so the focal length and the disparity per
 //! metre of depth are 0.375 of the paper's and stereo height errors about 2.7 times larger); the
-//! tolerances below are the full-size targets scaled by that factor, with margin for the
-//! 5 cm cells (relief finer than a cell is not resolved).
+//! CI test's limits ([`LIMITS`]) are set from what this build measures, so that a regression
+//! shows, and are not the targets. The issue's own targets are checked on the
+//! full-size survey by hand (`--ignored`), with a comparison of vertical-line settings and a
+//! count of lost cells by cause, and the σ model's fit data come from another scene seed.
 #![cfg(feature = "sim")]
 
 use std::path::Path;
@@ -104,6 +106,9 @@ struct BandFigures {
     visible: usize,
     /// Hidden cells, hidden cells filled, hidden cells filled more than 3σ off.
     hidden: (usize, usize, usize),
+    /// Of the hidden cells filled more than 3σ off, those above the truth (an occluder's shadow
+    /// read as terrain gives a height above the hidden ground).
+    hidden_beyond_above: usize,
     /// RMSE and median |error|/σ over the filled hidden cells.
     hidden_rmse_ratio: (f64, f64),
     median_sigma_m: f64,
@@ -147,6 +152,7 @@ fn figures(
         .map(|&band| {
             let (mut se, mut filled, mut visible, mut beyond) = (0.0, 0usize, 0usize, 0usize);
             let mut hidden = (0usize, 0usize, 0usize);
+            let mut hidden_above = 0usize;
             let mut sigmas = Vec::new();
             let mut ratios = Vec::new();
             let (mut hidden_se, mut hidden_ratios) = (0.0, Vec::new());
@@ -186,6 +192,7 @@ fn figures(
                                 hidden_ratios.push(e.abs() / s);
                                 if e.abs() > 3.0 * s {
                                     hidden.2 += 1;
+                                    hidden_above += usize::from(e > 0.0);
                                 }
                             }
                         }
@@ -208,6 +215,7 @@ fn figures(
                 filled,
                 visible,
                 hidden,
+                hidden_beyond_above: hidden_above,
                 hidden_rmse_ratio: (
                     (hidden_se / hidden.1.max(1) as f64).sqrt(),
                     hidden_ratios
@@ -294,6 +302,15 @@ fn measured(p: &Prepared, construction: Construction) -> (DemResult, Vec<BandFig
     for f in &figures {
         eprintln!("{construction:?} {}", f.row());
     }
+    for f in &figures {
+        eprintln!(
+            "{construction:?} {}–{} m: hidden cells beyond 3σ {} above / {} below the truth",
+            f.band.0,
+            f.band.1,
+            f.hidden_beyond_above,
+            f.hidden.2 - f.hidden_beyond_above
+        );
+    }
     (result, figures, seconds)
 }
 
@@ -348,12 +365,15 @@ struct BandLimits {
     median_ratio: (f64, f64),
 }
 
-/// Per band (2–5, 5–10, 10–20 m). RMSE: about twice what this build measures (LIMITS_NOTE),
-/// so a regression shows; far below the full-size targets scaled by 1024 / 384 (2.7, 8,
-/// 27 cm). Completeness: a few points under the measured. Share beyond 3σ: about twice the
-/// measured. σ calibration: median |error|/σ within ±0.2 of the Gaussian 0.674; the σ model's
-/// constants were fitted on scene seed 2 (`sigma_terms_of_the_small_survey_as_csv`), this test
-/// renders seed 1, so the check is not on the data it was fitted to.
+/// Per band (2–5, 5–10, 10–20 m), against what this build measures on seed 1 (BENCHMARKS.md,
+/// DEM: RMSE 0.45 / 1.1 / 2.3 cm, completeness 98.9 / 99.3 / 92.9 %, beyond 3σ 1.8 / 1.2 /
+/// 3.1 %, median |e|/σ 0.64 / 0.67 / 0.80). RMSE: about twice the measured, so a regression
+/// shows (the full-size targets scaled by 1024 / 384, 2.7, 8 and 27 cm, are far looser).
+/// Completeness: one or two points under the measured (the 95 % is for 1024²; the far
+/// band's own figure at 384² is 93 %). Beyond 3σ: about twice the measured. σ calibration:
+/// median |error|/σ within ±0.2 of the Gaussian 0.674; the σ model's constants were fitted on
+/// scene seed 2 (`sigma_terms_of_the_small_survey_as_csv`) and this test renders seed 1, so the
+/// check is not on the data it was fitted to.
 const LIMITS: [BandLimits; 3] = [
     BandLimits {
         rmse_m: 0.01,
@@ -429,16 +449,24 @@ fn vertical_line_settings_compared_at_full_size() {
     let p = prepare(&full_scene(), &full_survey_dir(temp.path()));
     let (survey, model, truth, base, visibility) =
         (&p.survey, &p.model, &p.truth, p.params, &p.visibility);
-    let variants: Vec<(String, DemParams)> = [false, true]
-        .into_iter()
-        .map(|on| {
-            let p = DemParams {
-                surface_from_line: on,
-                ..base
-            };
-            (format!("surface from line {on}"), p)
-        })
-        .collect();
+    let variant = |name: &str, surface_from_line: bool, min_grazing_rad: f64| {
+        let p = DemParams {
+            surface_from_line,
+            min_grazing_rad,
+            ..base
+        };
+        (name.to_string(), p)
+    };
+    let variants = vec![
+        variant(
+            "session 2 (no surface from the line)",
+            false,
+            base.min_grazing_rad,
+        ),
+        variant("default", true, base.min_grazing_rad),
+        variant("no grazing test", true, 0.0),
+        variant("grazing test 0.04 rad", true, 0.04),
+    ];
     let params: Vec<DemParams> = variants.iter().map(|v| v.1).collect();
     let n = base.grid.len();
     let mut furthest = vec![vec![None::<Result<(), Refusal>>; n]; params.len()];

@@ -70,6 +70,9 @@ pub struct DemParams {
     /// direction (for the grazing test and the footprint) from the line's own samples around the
     /// crossing instead of leaving the cell unseen (default true; false is session 2's).
     pub surface_from_line: bool,
+    /// Least angle between the sight and the reconstructed surface at a vertical-line crossing,
+    /// radians (default [`vertical_line::MIN_GRAZING_RAD`]).
+    pub min_grazing_rad: f64,
     /// Dense-stereo settings; `min_disp` and `max_disp` are replaced per pair.
     pub stereo: StereoParams,
     /// How disparities become cell heights.
@@ -101,6 +104,7 @@ impl DemParams {
             disparity_sigma_px: DISPARITY_SIGMA_PX,
             continuity_px: 1.0,
             surface_from_line: true,
+            min_grazing_rad: vertical_line::MIN_GRAZING_RAD,
             stereo: StereoParams::new(0, 1),
             construction: Construction::default(),
         })

@@ -63,7 +63,9 @@ pub const SLOPE_SPAN_PX: f64 = 2.0;
 /// Least share of the bilinear weight that known disparities must carry at a sample.
 pub const MIN_KNOWN_WEIGHT: f64 = 0.25;
 
-/// Least angle between the line of sight and the reconstructed surface at the crossing, radians.
+/// Default least angle between the line of sight and the reconstructed surface at the crossing
+/// (`DemParams::min_grazing_rad`), radians; also the floor of the grazing angle in
+/// [`pixel_footprint_m`].
 /// Behind a rock the matcher interpolates the disparity across the occlusion edge, which
 /// reconstructs a surface lying along the grazing ray (within a few pixel angles of it); real
 /// terrain seen from the head meets the ray at least at the depression angle less its back slope.
@@ -117,7 +119,7 @@ pub enum Refusal {
     NoSlope,
     /// The reconstructed surface's direction at the crossing is unknown.
     NoSurface,
-    /// The sight meets the reconstructed surface at less than [`MIN_GRAZING_RAD`].
+    /// The sight meets the reconstructed surface at less than `DemParams::min_grazing_rad`.
     Grazing,
 }
 
@@ -470,7 +472,7 @@ fn finish(
                 .flatten()
         })
         .ok_or(Refusal::NoSurface)?;
-    if grazing_sin < MIN_GRAZING_RAD.sin() {
+    if grazing_sin < params.min_grazing_rad.sin() {
         return Err(Refusal::Grazing);
     }
     let footprint = pixel_footprint_m(range, camera.f, grazing_sin);

@@ -1,8 +1,10 @@
 //! The demo's DEM against the simulator's true terrain, per range band from the pan axis: RMSE
 //! over the filled cells and completeness over the cells the survey could see (the footprint:
-//! cells whose true surface point projects into both images of some pair through the true head),
-//! as `ground/tests/dem_small_survey.rs` measures it. Cells near the rover, which stood in the
-//! survey and is not part of the true terrain, are left out.
+//! cells whose true surface point projects into both images of some pair through the true head
+//! and is not occluded by the true terrain from either camera of that pair), as
+//! `ground/tests/dem_small_survey.rs` measures it with `sim_hw::visibility` (here the sight
+//! lines are marched over the true height function, [`SIGHT_STEP_M`]). Cells near the rover,
+//! which stood in the survey and is not part of the true terrain, are left out.
 
 use nalgebra::Point3;
 use rayon::prelude::*;
@@ -17,6 +19,18 @@ pub const RANGE_BANDS_M: [(f64, f64); 3] = [(2.0, 5.0), (5.0, 10.0), (10.0, 20.0
 /// Checked cells are this far apart along each axis, metres (the footprint test projects each
 /// checked cell into every pair; a 10 cm lattice is plenty for the figures).
 pub const CHECK_SPACING_M: f64 = 0.1;
+
+/// Horizontal step of the march along a sight line over the true terrain, metres (the truth's
+/// heightfield has 2 cm posts).
+pub const SIGHT_STEP_M: f64 = 0.02;
+
+/// A sight line may pass this far under the true terrain and still count as clear, metres (the
+/// march samples the bilinear surface between posts).
+const SIGHT_TOLERANCE_M: f64 = 1e-3;
+
+/// The last stretch of a sight line before its point that is not checked, metres (the surface
+/// around the point itself).
+const SIGHT_END_MARGIN_M: f64 = 0.02;
 
 /// The DEM's figures in one range band.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -37,13 +51,44 @@ pub struct DemBandRecord {
     pub filled_cells: usize,
 }
 
-/// Whether the survey saw the point: it projects into both images of some pair.
-fn in_footprint(truth: &HeadModel, survey: &Survey, p: &Point3<f64>) -> bool {
+/// Whether the survey saw the point: it projects into both images of some pair, and the true
+/// terrain occludes it from neither camera of that pair.
+fn in_footprint(
+    truth: &HeadModel,
+    survey: &Survey,
+    true_height: &(dyn Fn(f64, f64) -> f64 + Sync),
+    p: &Point3<f64>,
+) -> bool {
     survey.pairs().iter().any(|pair| {
+        let (pan, tilt) = (pair.pan_rad, pair.tilt_rad);
         let inside =
             |q: Option<nalgebra::Point2<f64>>| q.is_some_and(|q| truth.camera.contains(&q));
-        inside(truth.project_left(pair.pan_rad, pair.tilt_rad, p))
-            && inside(truth.project_right(pair.pan_rad, pair.tilt_rad, p))
+        let centre = |iso: nalgebra::Isometry3<f64>| Point3::from(iso.translation.vector);
+        inside(truth.project_left(pan, tilt, p))
+            && inside(truth.project_right(pan, tilt, p))
+            && sight_clear(&centre(truth.site_from_left(pan, tilt)), p, true_height)
+            && sight_clear(&centre(truth.site_from_right(pan, tilt)), p, true_height)
+    })
+}
+
+/// Whether the segment from the camera centre `from` to the surface point `to` stays above the
+/// true terrain (NaN heights, off the terrain, do not occlude), marched every [`SIGHT_STEP_M`]
+/// horizontally up to [`SIGHT_END_MARGIN_M`] before `to`.
+fn sight_clear(
+    from: &Point3<f64>,
+    to: &Point3<f64>,
+    true_height: &(dyn Fn(f64, f64) -> f64 + Sync),
+) -> bool {
+    let run = (to.x - from.x).hypot(to.y - from.y);
+    if run <= SIGHT_END_MARGIN_M {
+        return true;
+    }
+    let steps = ((run - SIGHT_END_MARGIN_M) / SIGHT_STEP_M).floor() as usize;
+    (1..=steps).all(|k| {
+        let t = k as f64 * SIGHT_STEP_M / run;
+        let q = from + (to - from) * t;
+        let ground = true_height(q.x, q.y);
+        ground.is_nan() || q.z >= ground - SIGHT_TOLERANCE_M
     })
 }
 
@@ -72,7 +117,8 @@ pub fn dem_figures(
                     return None;
                 }
                 let z_true = true_height(x, y);
-                if !z_true.is_finite() || !in_footprint(truth, survey, &Point3::new(x, y, z_true)) {
+                let p = Point3::new(x, y, z_true);
+                if !z_true.is_finite() || !in_footprint(truth, survey, true_height, &p) {
                     return None;
                 }
                 let z = f64::from(dem.height(col, row)?);
@@ -152,5 +198,31 @@ mod tests {
         // Nothing behind the head is in the footprint of a forward-looking pair.
         let all = dem_figures(&dem, &survey, &truth, &truth_z, &|x, _| x > 0.0);
         assert_eq!(all[0].footprint_cells, 0, "{:?}", all[0]);
+    }
+
+    #[test]
+    fn a_point_behind_a_wall_is_out_of_the_footprint_and_an_open_one_in() {
+        // One pair looking ahead at flat ground, then a 1 m wall at x = 3 m.
+        let dir = tempfile::tempdir().unwrap();
+        let mut scene = sim_hw::Scene::default().with_image_size(64);
+        scene.survey.pairs_deg = Some(vec![[0.0, 25.0]]);
+        let world = sim_hw::World::new(&scene).unwrap();
+        sim_hw::write_survey(
+            dir.path(),
+            &world,
+            &sim_hw::SurveyPlan::from_scene(&scene),
+            0.5,
+        )
+        .unwrap();
+        let survey = Survey::load(dir.path()).unwrap();
+        let truth = HeadModel::load(&dir.path().join("truth.json")).unwrap();
+        let flat = |_: f64, _: f64| 0.0;
+        let wall = |x: f64, _: f64| if (3.0..3.1).contains(&x) { 1.0 } else { 0.0 };
+        let p = Point3::new(4.0, 0.0, 0.0);
+        assert!(in_footprint(&truth, &survey, &flat, &p));
+        assert!(!in_footprint(&truth, &survey, &wall, &p));
+        // In front of the wall the point is seen.
+        let q = Point3::new(2.9, 0.0, 0.0);
+        assert!(in_footprint(&truth, &survey, &wall, &q));
     }
 }
