@@ -457,7 +457,7 @@ fn vertical_line_settings_compared_at_full_size() {
         };
         (name.to_string(), p)
     };
-    let variants = vec![
+    let variants = [
         variant(
             "session 2 (no surface from the line)",
             false,
