@@ -1,6 +1,8 @@
 //! The first stage of the hierarchical planner (paper section 4.2.1): a low-resolution travel cost
-//! map with cells larger than the rover, a 4-connected A* (forward, backward, left, right) across
-//! it, and the path widened into the corridor that the refinement stage may search.
+//! map with cells larger than the rover, an A* across it — the paper's 4 moves (forward,
+//! backward, left, right), and by default also the 4 diagonals ([`CorridorConfig::diagonal_moves`])
+//! — and the path widened into the corridor that the refinement stage may search, optionally
+//! joined by a second route ([`CorridorConfig::alternative_within`]).
 
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
@@ -64,7 +66,7 @@ pub struct Corridor {
 }
 
 /// Finds the corridor between two full-resolution cells; `None` when the low-resolution map has
-/// no 4-connected path between them.
+/// no path between them.
 pub fn find_corridor(
     map: &TravelCostMap,
     start: (usize, usize),

@@ -3,7 +3,7 @@
 //! by simulation on the DEM before it is uplinked.
 //!
 //! 1. [`cost_map`]: the travel cost map, named weighted layers and hard limits (section 4.1);
-//! 2. [`corridor`]: low-resolution 4-connected A* and the corridor around its path (4.2.1);
+//! 2. [`corridor`]: low-resolution A* (4- or 8-connected) and the corridor around its path (4.2.1);
 //! 3. [`lattice`] and [`search`]: A* over (x, y, heading) with rotate-then-translate operators
 //!    scored at the rover's cost evaluation points, inside the corridor (4.2.2);
 //! 4. [`simulate`]: the rover placed on the DEM at every pose, refusing a path that breaks a limit;
@@ -382,11 +382,13 @@ impl<'a> Planner<'a> {
                     margin,
                 );
                 *corridor_s += t0.elapsed().as_secs_f64();
+                // No low-resolution route (its cells are coarser than the gaps the rover fits
+                // through) or an empty corridor: the full search decides.
                 let Some(corridor) = corridor else {
-                    return Err(PlanError::Unreachable);
+                    break;
                 };
                 let Some(region) = SearchRegion::from_mask(map, &corridor.mask) else {
-                    return Err(PlanError::Unreachable);
+                    break;
                 };
                 let t0 = Instant::now();
                 let kind = self.config.corridor.heuristic;

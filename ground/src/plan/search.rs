@@ -11,6 +11,12 @@
 //! consistent, and A* returns a cheapest path of the lattice; the tether term adds
 //! `tether_per_m · max(0, r_goal − r)`, also a lower bound. The Euclidean variant replaces the
 //! relaxed cost-to-go by straight distance × least cost per metre (the textbook reference).
+//! The heading-aware variant (the corridor search's default) is the exact cost-to-go of the
+//! lattice relaxed to one-unit steps and one-heading turns, a Dijkstra over (cell, heading) that
+//! prices turning too; it is so close to the lattice's cost that A* expands little more than the
+//! path, and its cost is 16 × the region's cells, which a corridor keeps small.
+//!
+//! The open list is a radix heap (`radix_queue.rs`): keys are f = g + h as `f32` bits.
 //!
 //! The tether length is a hard limit on the path length: a state is pruned when the length of its
 //! path plus the straight distance to the goal exceeds the budget. (The budget is checked along
