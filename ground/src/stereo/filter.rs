@@ -189,7 +189,9 @@ pub fn remove_speckles(width: usize, disp: &mut [f32], min_area: usize, max_step
         }
     }
     // Every parent precedes its child, so one forward pass resolves each pixel to its root.
+    // Runs of one root are counted in a register (a memory increment per pixel would chain).
     let mut size = vec![0u32; n];
+    let (mut run_root, mut run_len) = (NONE, 0u32);
     for p in 0..n {
         let q = parent[p];
         if q == NONE {
@@ -201,11 +203,20 @@ pub fn remove_speckles(width: usize, disp: &mut [f32], min_area: usize, max_step
             parent[q as usize]
         };
         parent[p] = root;
-        size[root as usize] += 1;
+        if root != run_root {
+            if run_root != NONE {
+                size[run_root as usize] += run_len;
+            }
+            (run_root, run_len) = (root, 0);
+        }
+        run_len += 1;
     }
-    for (p, d) in disp.iter_mut().enumerate() {
-        let root = parent[p];
-        if root != NONE && (size[root as usize] as usize) < min_area {
+    if run_root != NONE {
+        size[run_root as usize] += run_len;
+    }
+    let small = |root: u32| root != NONE && (size[root as usize] as usize) < min_area;
+    for (d, &root) in disp.iter_mut().zip(&parent) {
+        if small(root) {
             *d = f32::NAN;
         }
     }

@@ -493,51 +493,38 @@ fn strip(
             continue;
         }
         let r = v - rows.start;
-        let (out_l, out_r) = match job {
-            Strip::EightDown => (None, None),
-            _ => (
-                Some(&mut left[r * w..(r + 1) * w]),
-                Some(&mut right[r * w..(r + 1) * w]),
-            ),
-        };
-        match job {
-            Strip::Five => {
-                if let (Some(l), Some(rr)) = (out_l, out_r) {
-                    let along = &pen.along_row;
-                    backward_row(
-                        sel,
-                        &cost,
-                        along,
-                        p1,
-                        &mut sums,
-                        &mut backward,
-                        &mut candidates,
-                        Some(l),
-                    );
-                    sel.right_row(&mut candidates, rr);
+        let row_sums = r * w * stride..(r + 1) * w * stride;
+        // The eight-path downward sweep has no disparity output (empty slices).
+        let outputs = (job != Strip::EightDown).then(|| {
+            (
+                &mut left[r * w..(r + 1) * w],
+                &mut right[r * w..(r + 1) * w],
+            )
+        });
+        match (job, outputs) {
+            (Strip::EightUp, Some((out_l, out_r))) => {
+                for (s, &p) in sums.iter_mut().zip(&sums_store[row_sums]) {
+                    *s += p;
                 }
+                sel.select_row(&sums, &mut candidates, out_l, out_r);
             }
-            Strip::EightDown => {
-                let along = &pen.along_row;
+            (_, outputs) => {
+                // ← into the sums, with the selection of both maps in the five-path mode; the
+                // eight-path downward sweep stores the sums for the upward one instead.
+                let (out_l, out_r) = outputs.unzip();
                 backward_row(
                     sel,
                     &cost,
-                    along,
+                    &pen.along_row,
                     p1,
                     &mut sums,
                     &mut backward,
                     &mut candidates,
-                    None,
+                    out_l,
                 );
-                sums_store[r * w * stride..(r + 1) * w * stride].copy_from_slice(&sums);
-            }
-            Strip::EightUp => {
-                if let (Some(l), Some(rr)) = (out_l, out_r) {
-                    let stored = &sums_store[r * w * stride..(r + 1) * w * stride];
-                    for (s, &p) in sums.iter_mut().zip(stored) {
-                        *s += p;
-                    }
-                    sel.select_row(&sums, &mut candidates, l, rr);
+                match out_r {
+                    Some(out_r) => sel.right_row(&mut candidates, out_r),
+                    None => sums_store[row_sums].copy_from_slice(&sums),
                 }
             }
         }
