@@ -275,7 +275,7 @@ const HEADER: &str = "| right map | valid of matched (pixels) | > 1 px | > 3 px 
 #[test]
 fn sgm_gross_outliers_under_0_2_percent_on_rendered_near_ring() {
     // The nearest ring of the default survey at 256² (terrain 2–5 m: the band where a splat DEM
-    // showed the outliers), two segments. Measured 0.056 % for both right maps; before the fill
+    // showed the outliers), two segments. Measured 0.057 % (cost diagonal) and 0.056 % (second match); before the fill
     // of the rectified right image was masked, 5.0 % with the cost-diagonal right map (valid
     // disparities of left pixels whose point is off the right sensor) and 0.055 % with the
     // second match.

@@ -13,14 +13,19 @@
 
 use rayon::prelude::*;
 
-/// Matching cost of a disparity that lands on fill in the other image, on the census scale (5 × 5:
-/// 0–24): about that of a true match, so that a pixel whose true match is off the other sensor
-/// settles in the fill (where its disparity is then made unknown) instead of on a wrong match
-/// beside it, while a pixel with a true match elsewhere keeps it. Measured on rendered survey
-/// pairs (`ground/tests/stereo_sim_truth.rs`, 256² near ring): 0 leaves 44 % of the pixels valid;
-/// 4 gives 0.056 % gross outliers at 97.0 % valid; 8 the same outliers at 97.5 % but more
-/// 1-px errors; the raw census against blank (≈ 12) 0.25 %.
-pub const FILL_COST: i16 = 4;
+/// Matching cost of a disparity that lands on fill in the other image, as a fraction of the
+/// census length (5 × 5: 24 / 6 = 4): about that of a true match, so that a pixel whose true match
+/// is off the other sensor settles in the fill (where its disparity is then made unknown) instead
+/// of on a wrong match beside it, while a pixel with a true match elsewhere keeps it. Measured on
+/// rendered survey pairs (`ground/tests/stereo_sim_truth.rs`, 256² near ring, 5 × 5): a cost of 0
+/// leaves 44 % of the pixels valid; 4 gives ≈ 0.06 % gross outliers at 97.0 % valid; 8 the same
+/// outliers at 97.5 % but more 1-px errors; the raw census against blank (≈ 12) 0.25 %.
+const FILL_COST_DIVISOR: usize = 6;
+
+/// The cost of a disparity landing on fill for census strings of `bits` bits.
+pub fn fill_cost(bits: usize) -> i16 {
+    (bits / FILL_COST_DIVISOR) as i16
+}
 
 /// The fill test: a pixel belongs to the fill when it and its 8 neighbours are exactly 0 (an
 /// isolated black pixel of a real image is not fill).

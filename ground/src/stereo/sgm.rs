@@ -21,7 +21,7 @@ use rayon::prelude::*;
 
 use super::StereoError;
 use super::census::{CensusWindow, census_transform, hamming_cost_row, reverse_rows};
-use super::fill::FILL_COST;
+use super::fill::fill_cost;
 use super::paths::{BackwardPath, ForwardPaths, ForwardPenalties, LANES, RightCandidates};
 use super::plane::{IntensityPlane, mirror_rows};
 use super::select::RowSelection;
@@ -122,6 +122,7 @@ impl PairContext<'_> {
                 self.min_disp,
                 self.nd,
                 self.stride,
+                fill_cost(self.params.census.bits()),
                 cost,
             );
         }
@@ -141,8 +142,15 @@ impl PairContext<'_> {
 }
 
 /// Gives every disparity of a row that lands on a fill pixel of the matched image (`fill`
-/// reversed, as the census strings of [`hamming_cost_row`]) the cost [`FILL_COST`].
-fn fill_costs(fill: &[bool], min_disp: i32, nd: usize, stride: usize, cost: &mut [i16]) {
+/// reversed, as the census strings of [`hamming_cost_row`]) the cost `fill_cost`.
+fn fill_costs(
+    fill: &[bool],
+    min_disp: i32,
+    nd: usize,
+    stride: usize,
+    fill_cost: i16,
+    cost: &mut [i16],
+) {
     let w = fill.len();
     for (u, cell) in cost.chunks_exact_mut(stride).enumerate().take(w) {
         let base = u as i64 - i64::from(min_disp);
@@ -156,7 +164,7 @@ fn fill_costs(fill: &[bool], min_disp: i32, nd: usize, stride: usize, cost: &mut
         let run = &fill[j_lo..j_lo + (k_hi - k_lo) + 1];
         for (c, &f) in cell[k_lo..=k_hi].iter_mut().zip(run) {
             if f {
-                *c = FILL_COST;
+                *c = fill_cost;
             }
         }
     }
@@ -168,7 +176,7 @@ fn fill_costs(fill: &[bool], min_disp: i32, nd: usize, stride: usize, cost: &mut
 /// [`RightMap::SecondMatch`] the right ones come from a second match of the mirrored pair.
 ///
 /// `fill` holds the fill masks of the left and right images ([`super::fill`]), if any: a
-/// disparity landing on a fill pixel of the matched image costs [`FILL_COST`].
+/// disparity landing on a fill pixel of the matched image costs [`fill_cost`].
 pub fn sgm_disparities(
     left: &IntensityPlane,
     right: &IntensityPlane,
