@@ -41,6 +41,9 @@ pub use vertical_line::{LineHeight, LineOutcome, Refusal};
 /// 384² and 1024² (session 2 assumed 0.25 px, which made the near band's σ 1.4× pessimistic).
 pub const DISPARITY_SIGMA_PX: f64 = 0.15;
 
+/// Default [`DemParams::frame_padding_px`], pixels.
+pub const FRAME_PADDING_PX: usize = 16;
+
 /// How a pair's disparities become heights of DEM cells.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
 pub enum Construction {
@@ -77,6 +80,11 @@ pub struct DemParams {
     pub stereo: StereoParams,
     /// How disparities become cell heights.
     pub construction: Construction,
+    /// Blank border added around each original image before rectification, pixels (default
+    /// [`FRAME_PADDING_PX`]; 0 is session 2's): the rectifying rotation moves parts of the
+    /// original frame outside a rectified frame of the same size, and the far edge of the top
+    /// ring lost its cells there. The per-pair disparity maps are this much larger on each side.
+    pub frame_padding_px: usize,
 }
 
 impl DemParams {
@@ -107,6 +115,7 @@ impl DemParams {
             min_grazing_rad: vertical_line::MIN_GRAZING_RAD,
             stereo: StereoParams::new(0, 1),
             construction: Construction::default(),
+            frame_padding_px: FRAME_PADDING_PX,
         })
     }
 

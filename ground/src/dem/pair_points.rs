@@ -9,6 +9,7 @@ use super::vertical_line::LineOutcome;
 use super::{Candidate, Construction, DemError, DemParams, PairContribution, PairObserver};
 use crate::dem_raster::GridGeometry;
 use crate::head::HeadModel;
+use crate::image::GreyImage;
 use crate::rectify::{RectifiedPair, disparity_ranges};
 use crate::stereo::{DisparityMap, StereoDisparities, StereoParams, match_pair};
 use crate::survey::{Survey, SurveyPair};
@@ -108,7 +109,10 @@ fn matched_pair(
         pair: pair.id.clone(),
         source,
     };
-    let rp = RectifiedPair::new(model, pair.pan_rad, pair.tilt_rad, &left, &right, true)
+    let pad = params.frame_padding_px;
+    let padded = padded_model(model, pad);
+    let (left, right) = (padded_image(&left, pad), padded_image(&right, pad));
+    let rp = RectifiedPair::new(&padded, pair.pan_rad, pair.tilt_rad, &left, &right, true)
         .map_err(rectify_err)?;
     let ranges = disparity_ranges(
         &rp.rectification,
@@ -135,6 +139,34 @@ fn matched_pair(
             source,
         })?;
     Ok((rp, disparities, search))
+}
+
+/// `model` with its camera's sensor grown by `pad` pixels on every side (the principal point
+/// moved with it), the camera of [`padded_image`]'s images.
+fn padded_model(model: &HeadModel, pad: usize) -> HeadModel {
+    let mut padded = model.clone();
+    let grow = u32::try_from(2 * pad).unwrap_or(u32::MAX);
+    padded.camera.width = padded.camera.width.saturating_add(grow);
+    padded.camera.height = padded.camera.height.saturating_add(grow);
+    padded.camera.cx += pad as f64;
+    padded.camera.cy += pad as f64;
+    padded
+}
+
+/// `image` inside a border of `pad` blank (0) pixels on every side: rectification rotates the
+/// image, and without the border the rectified frame would cut off the original's corners and
+/// edges (the matcher treats blank samples as fill, not texture).
+fn padded_image(image: &GreyImage, pad: usize) -> GreyImage {
+    if pad == 0 {
+        return image.clone();
+    }
+    let w = image.width + 2 * pad;
+    let mut out = GreyImage::zeros(w, image.height + 2 * pad, image.bits);
+    for (row, src) in image.pixels.chunks_exact(image.width.max(1)).enumerate() {
+        let start = (row + pad) * w + pad;
+        out.pixels[start..start + image.width].copy_from_slice(src);
+    }
+    out
 }
 
 /// Triangulates every valid disparity inside the distance band (row-major, `None` elsewhere).
