@@ -372,18 +372,19 @@ impl<'a> Planner<'a> {
         };
         if mode == SearchMode::Hierarchical {
             let base = self.config.corridor.margin_cells;
+            let mut config = self.config.corridor.clone();
             for margin in [base, base + 1, base + 3] {
                 let t0 = Instant::now();
-                let corridor = find_corridor(
-                    map,
-                    (s.col, s.row),
-                    (g.col, g.row),
-                    &self.config.corridor,
-                    margin,
-                );
+                let ends = ((s.col, s.row), (g.col, g.row));
+                let mut corridor = find_corridor(map, ends.0, ends.1, &config, margin);
+                if corridor.is_none() && config.min_passable_fraction > 0.0 {
+                    // The low-resolution cells are coarser than the gaps the rover fits through:
+                    // let in every cell with a passable fine cell.
+                    config.min_passable_fraction = 0.0;
+                    corridor = find_corridor(map, ends.0, ends.1, &config, margin);
+                }
                 *corridor_s += t0.elapsed().as_secs_f64();
-                // No low-resolution route (its cells are coarser than the gaps the rover fits
-                // through) or an empty corridor: the full search decides.
+                // No low-resolution route even so, or an empty corridor: the full search decides.
                 let Some(corridor) = corridor else {
                     break;
                 };
