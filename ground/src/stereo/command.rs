@@ -44,6 +44,11 @@ pub struct StereoArgs {
     /// Run the matcher this many times and print each run's time (for benchmarks).
     #[arg(long, default_value_t = 1)]
     pub repeat: usize,
+    /// Match blank areas too. By default an all-zero area (the fill a rectifier writes where a
+    /// rectified pixel falls outside the original image) is no data: disparities landing on it
+    /// cost little and come out NaN, as do those of pixels in or beside it.
+    #[arg(long)]
+    pub keep_blank: bool,
 }
 
 impl StereoArgs {
@@ -57,6 +62,7 @@ impl StereoArgs {
             MatcherArg::Sgm => Matcher::Sgm,
             MatcherArg::NccDp => Matcher::NccDp,
         };
+        params.mask_fill = !self.keep_blank;
         params.sgm.paths = match self.paths {
             5 => SgmPaths::Five,
             8 => SgmPaths::Eight,

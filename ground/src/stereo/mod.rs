@@ -133,9 +133,10 @@ pub struct StereoParams {
     pub speckle_area: usize,
     /// Largest disparity step inside one speckle region, pixels.
     pub speckle_step: f32,
-    /// Treat blank areas (exact 0 samples, the fill that rectification writes outside the
-    /// original image) as no data: disparities of pixels in or within a census window of them
-    /// are made unknown in both maps before the left-right check.
+    /// Treat blank areas (all-zero 3 × 3 neighbourhoods, the fill that rectification writes
+    /// outside the original image) as no data: with SGM a disparity landing on fill costs about
+    /// a true match, and disparities of pixels in or within a census window of the fill are made
+    /// unknown in both maps before the left-right check.
     pub mask_fill: bool,
 }
 
