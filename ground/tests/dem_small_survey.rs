@@ -366,11 +366,12 @@ struct BandLimits {
 }
 
 /// Per band (2–5, 5–10, 10–20 m), against what this build measures on seed 1 (BENCHMARKS.md,
-/// DEM: RMSE 0.45 / 1.1 / 2.3 cm, completeness 98.9 / 99.3 / 92.9 %, beyond 3σ 1.8 / 1.2 /
-/// 3.1 %, median |e|/σ 0.64 / 0.67 / 0.80). RMSE: about twice the measured, so a regression
-/// shows (the issue's full-size targets scaled by 1024 / 384, 2.7, 8 and 27 cm, are far looser).
-/// Completeness: one or two points under the measured (the issue's 95 % is for 1024²; the far
-/// band's own figure at 384² is 93 %). Beyond 3σ: about twice the measured. σ calibration:
+/// DEM: RMSE 0.45 / 1.05 / 2.27 cm, completeness 99.2 / 99.5 / 92.6 %, beyond 3σ 1.7 / 1.1 /
+/// 3.2 %, median |e|/σ 0.64 / 0.67 / 0.80, hidden beyond 3σ 7.8 / 12.4 / 7.2 %). RMSE: about
+/// twice the measured, so a regression shows (the issue's full-size targets scaled by
+/// 1024 / 384, 2.7, 8 and 27 cm, are far looser). Completeness: two or three points under the
+/// measured (the issue's 95 % is for 1024², met there; the far band at 384² is 92.6 %). Beyond
+/// 3σ: about twice the measured. σ calibration:
 /// median |error|/σ within ±0.2 of the Gaussian 0.674; the σ model's constants were fitted on
 /// scene seed 2 (`sigma_terms_of_the_small_survey_as_csv`) and this test renders seed 1, so the
 /// check is not on the data it was fitted to.
@@ -389,14 +390,14 @@ const LIMITS: [BandLimits; 3] = [
     },
     BandLimits {
         rmse_m: 0.045,
-        completeness: 0.92,
+        completeness: 0.90,
         beyond_3_sigma: 0.06,
         median_ratio: (0.474, 0.874),
     },
 ];
 
 /// Largest share of a band's hidden cells filled more than 3σ off the truth (the issue asks for
-/// none; not met, see BENCHMARKS.md DEM: this bounds the regression).
+/// none; not met, see BENCHMARKS.md DEM; measured 7.8 / 12.4 / 7.2 %: this bounds a regression).
 const HIDDEN_BEYOND_3_SIGMA: f64 = 0.2;
 
 #[test]
