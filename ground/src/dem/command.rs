@@ -1,7 +1,8 @@
 //! `ground dem`: a survey directory and its calibration in, the terrain products out (DESIGN
 //! section 6, stages 2–5): `dem.tif` with its JSON, `sigma.tif`, `hillshade.png`, `ortho.png`,
-//! `mesh.glb` and `disparity/pair_NNN.png` (one 8-bit view per pair, legend in
-//! `disparity/ranges.json`), through [`build_dem_observed`] and [`write_products`]. A progress
+//! `mesh.glb` and `disparity/pair_NNN.png` (one 8-bit view per pair in its rectified frame,
+//! which is the image grown by `DemParams::frame_padding_px` on every side; legend in
+//! `disparity/ranges.json`; pair ids are checked safe for file names by `Survey::load`), through [`build_dem_observed`] and [`write_products`]. A progress
 //! bar counts the matched pairs (pairs run in parallel, rayon).
 
 use std::collections::BTreeMap;

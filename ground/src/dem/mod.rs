@@ -1,6 +1,8 @@
 //! The digital elevation map from a survey (paper, section 3.2).
 //!
-//! Each stereo pair is rectified with the ground-plane transform of section 3.1 and matched densely
+//! Each stereo pair is rectified (inside a blank border, [`DemParams::frame_padding_px`], so the
+//! rectifying rotation loses none of the original frame) with the ground-plane transform of
+//! section 3.1 and matched densely
 //! (the default matcher of [`crate::stereo`]); its left disparity map then gives one height
 //! candidate per DEM cell it sees, by one of two constructions ([`Construction`]):
 //!
