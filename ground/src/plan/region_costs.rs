@@ -31,8 +31,10 @@ pub(crate) struct RegionCosts {
     pub stands: Vec<bool>,
     /// Window cell × heading: cost of the rover standing there (unit point weights).
     pub pose: Vec<f32>,
-    /// Unit move × window cell: its full cost from that cell, infinite when it crosses a blocked
-    /// cell or ends where the search may not stand.
+    /// Unit move × window cell: its full cost from that cell (at least the least positive
+    /// float), 0 when it crosses a blocked cell or ends where the search may not stand. Zero
+    /// marks the refused moves so that the table starts as zeroed memory, which the system
+    /// hands out lazily: only the pages of the cells the search may stand on cost anything.
     pub unit: Vec<f32>,
     /// Unit moves per cell (16, or 32 with reverse moves).
     pub moves: usize,
@@ -105,7 +107,7 @@ impl RegionCosts {
             unit_step[d] = t.drow as isize * width as isize + t.dcol as isize;
             unit_m[d] = t.length_m as f32;
         }
-        let mut unit = vec![f32::INFINITY; n * moves];
+        let mut unit = vec![0f32; n * moves];
         for (d, t) in unit_moves.iter().take(moves).enumerate() {
             let plane = &mut unit[d * n..(d + 1) * n];
             for &(w, at) in &cells {
@@ -117,7 +119,8 @@ impl RegionCosts {
                     blocked[(at as isize + dr as isize * mw as isize + dc as isize) as usize] == 0
                 });
                 if clear {
-                    plane[w] = t.fixed_cost + t.sample_m * pose[end * HEADING_COUNT + t.heading];
+                    plane[w] = (t.fixed_cost + t.sample_m * pose[end * HEADING_COUNT + t.heading])
+                        .max(f32::MIN_POSITIVE);
                 }
             }
         }
@@ -184,7 +187,7 @@ impl RegionCosts {
         let (mut at, mut acc) = (w as isize, 0f32);
         for _ in 0..units {
             let u = plane[at as usize];
-            if !u.is_finite() {
+            if u <= 0.0 {
                 return None;
             }
             acc += u;
@@ -243,11 +246,11 @@ impl RegionCosts {
         lattice: &StateLattice,
         goal: usize,
         goal_heading: usize,
-    ) -> Vec<f32> {
+    ) -> StateCosts {
         let n = self.len();
-        let mut d = vec![f32::INFINITY; n * HEADING_COUNT];
+        let mut d = vec![0u32; n * HEADING_COUNT];
         if goal >= n || !self.stands[goal] || goal_heading >= HEADING_COUNT {
-            return d;
+            return StateCosts(d);
         }
         // Turns into heading k: (heading before, fixed cost, swept metres at the pose of k).
         let turns_into: [Vec<(usize, f32, f32)>; HEADING_COUNT] = std::array::from_fn(|k| {
@@ -262,20 +265,21 @@ impl RegionCosts {
         });
         let mut open = RadixQueue::new();
         let s0 = goal * HEADING_COUNT + goal_heading;
-        d[s0] = 0.0;
+        d[s0] = StateCosts::encode(0.0);
         open.push(0, s0 as u32);
         // Costs are non-negative, so no key is raised by the queue: an entry is stale exactly when
         // its key is not the state's distance any more.
         while let Some((key, s)) = open.pop() {
             let s = s as usize;
-            if key != u64::from(d[s].to_bits()) {
+            if key + 1 != u64::from(d[s]) {
                 continue;
             }
-            let (b, k, db) = (s / HEADING_COUNT, s % HEADING_COUNT, d[s]);
+            let (b, k) = (s / HEADING_COUNT, s % HEADING_COUNT);
+            let db = StateCosts::decode(d[s]);
             let mut relax = |a: usize, c: f32| {
                 let da = db + c;
-                if da < d[a] {
-                    d[a] = da;
+                if da < StateCosts::decode(d[a]) {
+                    d[a] = StateCosts::encode(da);
                     open.push(u64::from(da.to_bits()), a as u32);
                 }
             };
@@ -288,12 +292,12 @@ impl RegionCosts {
             for unit in self.unit_of[k].iter().flatten() {
                 let a = (b as isize - self.unit_step[*unit]) as usize;
                 let c = self.unit[unit * n + a];
-                if self.stands[a] && c.is_finite() {
+                if c > 0.0 {
                     relax(a * HEADING_COUNT + k, c);
                 }
             }
         }
-        d
+        StateCosts(d)
     }
 
     /// The least cost per metre of any unit move of the region (the slope of the Euclidean
@@ -302,7 +306,7 @@ impl RegionCosts {
         let n = self.len();
         let mut least = f32::INFINITY;
         for m in 0..self.moves {
-            for &u in &self.unit[m * n..(m + 1) * n] {
+            for &u in self.unit[m * n..(m + 1) * n].iter().filter(|u| **u > 0.0) {
                 least = least.min(u / self.unit_m[m]);
             }
         }
@@ -311,6 +315,32 @@ impl RegionCosts {
         } else {
             energy_per_m
         }
+    }
+}
+
+/// Non-negative costs per state, stored as their `f32` bits + 1 with 0 for "not reached"
+/// (infinite), so that the table starts as zeroed memory, which the system hands out lazily: a
+/// Dijkstra over a corridor pays only for the pages of the states it reaches.
+pub(crate) struct StateCosts(Vec<u32>);
+
+impl StateCosts {
+    #[inline]
+    fn encode(cost: f32) -> u32 {
+        cost.to_bits() + 1
+    }
+
+    #[inline]
+    fn decode(e: u32) -> f32 {
+        match e {
+            0 => f32::INFINITY,
+            e => f32::from_bits(e - 1),
+        }
+    }
+
+    /// Cost of state `i`, infinite when not reached.
+    #[inline]
+    pub fn get(&self, i: usize) -> f32 {
+        Self::decode(self.0[i])
     }
 }
 

@@ -29,7 +29,7 @@ use super::lattice::{
     HEADING_COUNT, HeuristicKind, Operator, StateLattice, heading_angle, wrap_angle,
 };
 use super::radix_queue::RadixQueue;
-use super::region_costs::RegionCosts;
+use super::region_costs::{RegionCosts, StateCosts};
 
 /// A lattice state: a cell of the cost map and a heading index.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -404,7 +404,7 @@ pub fn lattice_a_star_with(
             for &(stop, oi) in &c.stops {
                 while units < stop {
                     let u = costs.unit[c.unit * plane_len + at];
-                    if !u.is_finite() {
+                    if u <= 0.0 {
                         break;
                     }
                     acc += u;
@@ -436,7 +436,7 @@ enum Heuristic {
     /// A cell-only relaxation seen one translation ahead.
     LookAhead(Box<HeadingHeuristic>),
     /// The heading-aware relaxation's cost-to-go per window cell × heading.
-    Exact(Vec<f32>),
+    Exact(StateCosts),
 }
 
 impl Heuristic {
@@ -444,7 +444,7 @@ impl Heuristic {
     fn at(&mut self, costs: &RegionCosts, n: usize, k: usize) -> f32 {
         match self {
             Self::LookAhead(h) => h.at(costs, n, k),
-            Self::Exact(d) => d[n * HEADING_COUNT + k],
+            Self::Exact(d) => d.get(n * HEADING_COUNT + k),
         }
     }
 }
