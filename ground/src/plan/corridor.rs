@@ -122,10 +122,19 @@ pub fn find_corridor(
     if config.alternative_within > 0.0 {
         // A second route outside the first one's corridor (but for near the ends): when the
         // low-resolution costs cannot tell the two apart, the fine search chooses.
+        // Priced as `grid_a_star` prices it: a diagonal step costs √2 × its entry cost.
         let route_cost = |p: &[(usize, usize)]| {
-            p[1..]
-                .iter()
-                .map(|&(c, r)| step_cost[r * bw + c])
+            p.windows(2)
+                .map(|s| {
+                    let ((c0, r0), (c, r)) = (s[0], s[1]);
+                    let diagonal = c0 != c && r0 != r;
+                    let factor = if diagonal {
+                        std::f64::consts::SQRT_2
+                    } else {
+                        1.0
+                    };
+                    factor * step_cost[r * bw + c]
+                })
                 .sum::<f64>()
         };
         let first = route_cost(&path);

@@ -104,8 +104,9 @@ pub struct LatticeConfig {
     pub heuristic: HeuristicKind,
 }
 
-/// The admissible heuristic of the refinement A* (both are lower bounds of the cost-to-go; both
-/// add the net turn to the goal heading and the tether term).
+/// The admissible heuristic of the refinement A* (each is a lower bound of the cost-to-go; the
+/// two cell-only kinds are looked at one translation ahead and add the least turning and the
+/// tether term, the heading-aware kind prices turning itself).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum HeuristicKind {

@@ -7,10 +7,13 @@
 //! binary heap's log₂ n comparisons and cache misses.
 //!
 //! The search's keys are non-negative `f32` costs in their bit pattern (which orders like the
-//! values), so the queue orders exactly like a binary heap on the same keys. A key below the last
-//! one popped (float rounding of f = g + h, a weighted heuristic, or a deeper state of equal f
-//! under the search's tie-break) is raised to it: it is popped next, which is the order a binary
-//! heap would give it among the keys still queued. Among equal keys the last pushed comes first.
+//! values), so the queue pops keys in the same order as a binary heap on the same keys; only ties
+//! may come out in another order. A key below the last one popped (float rounding of f = g + h, a
+//! weighted heuristic, or a deeper state of equal f under the search's tie-break) is raised to
+//! it and popped among the keys equal to the last popped, not in its own order. Among equal keys
+//! the last pushed comes first (a binary heap of `(key, state)` pops the lowest state). Neither
+//! difference changes the cost an optimal search returns; it may change which of several
+//! equal-cost paths it returns and how many states it expands.
 
 /// Buckets: one for keys equal to the last popped key, one per bit of difference.
 const BUCKETS: usize = 65;

@@ -26,7 +26,8 @@ pub struct StereoArgs {
     /// Least disparity searched (left u minus right u), pixels.
     #[arg(long, allow_hyphen_values = true)]
     pub min_disp: i32,
-    /// Largest disparity searched, pixels (inclusive).
+    /// Largest disparity searched, pixels (inclusive). SGM keeps a pixel only when its least
+    /// cost lies strictly inside the range, so both ends are never output.
     #[arg(long, allow_hyphen_values = true)]
     pub max_disp: i32,
     /// Matcher.

@@ -66,11 +66,8 @@ impl RowSelection {
         if i64::from(others) * (100 - u_pct) < i64::from(min) * 100 {
             return f32::NAN;
         }
-        let offset = if kb > lo && kb < hi {
-            parabola_offset(totals[kb - 1], min, totals[kb + 1])
-        } else {
-            0.0
-        };
+        // Bracketed (the ends were refused above), so both neighbours exist.
+        let offset = parabola_offset(totals[kb - 1], min, totals[kb + 1]);
         self.min_disp as f32 + kb as f32 + offset
     }
 

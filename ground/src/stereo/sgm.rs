@@ -141,8 +141,9 @@ impl PairContext<'_> {
     }
 }
 
-/// Gives every disparity of a row that lands on a fill pixel of the matched image (`fill`
-/// reversed, as the census strings of [`hamming_cost_row`]) the cost `fill_cost`.
+/// Gives every disparity of a row that lands on a masked pixel of the matched image (`fill`: the
+/// fill grown by the census radius, see [`super::fill::fill_mask`]; reversed, as the census
+/// strings of [`hamming_cost_row`]) the cost `fill_cost`.
 fn fill_costs(
     fill: &[bool],
     min_disp: i32,
