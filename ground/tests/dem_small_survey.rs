@@ -20,8 +20,8 @@
 use std::path::Path;
 
 use ground::dem::{
-    Candidate, Construction, DemParams, DemResult, Refusal, build_dem, combine_candidates,
-    pair_line_outcomes,
+    Candidate, Construction, DemParams, DemResult, Refusal, ShadowParams, build_dem,
+    combine_candidates, eye_of, pair_line_outcomes, shadow_sigma,
 };
 use ground::dem_raster::ElevationMap;
 use ground::geotiff::read_dem;
@@ -288,30 +288,119 @@ fn full_scene() -> Scene {
     scene
 }
 
-/// Builds the DEM by `construction` and prints its figures and time.
+/// Builds the DEM by `construction` and prints its figures and time; the shadow post-pass
+/// (`DemParams::shadow`, default on) is timed on its own and its peer, the DEM without it, is
+/// printed from the same matched pairs, with the count of truth-visible cells whose σ it raised.
+/// With `DEM_SHADOW_SWEEP` set, shadow settings around the default are printed too.
 fn measured(p: &Prepared, construction: Construction) -> (DemResult, Vec<BandFigures>, f64) {
     let params = DemParams {
         construction,
+        shadow: None,
         ..p.params
     };
     let t = std::time::Instant::now();
-    let result = build_dem(&p.survey, &p.model, &params).expect("dem");
-    let seconds = t.elapsed().as_secs_f64();
-    eprintln!("{construction:?}: DEM built in {seconds:.1} s");
+    let plain = build_dem(&p.survey, &p.model, &params).expect("dem");
+    let seconds_plain = t.elapsed().as_secs_f64();
+    let shadow = p.params.shadow.expect("shadow pass on by default");
+    let eye = eye_of(&p.survey, &p.model);
+    let with_shadow = |shadow: &ShadowParams| {
+        let (sigma, raised) = shadow_sigma(
+            plain.dem.heights(),
+            plain.sigma.heights(),
+            &params.grid,
+            eye,
+            shadow,
+        );
+        let result = DemResult {
+            dem: plain.dem.clone().with_sigma(sigma.clone()).unwrap(),
+            sigma: ElevationMap::new(params.grid, sigma).unwrap(),
+            pairs: plain.pairs.clone(),
+        };
+        (result, raised)
+    };
+    let t = std::time::Instant::now();
+    let (result, raised) = with_shadow(&shadow);
+    let seconds_shadow = t.elapsed().as_secs_f64();
+    let seconds = seconds_plain + seconds_shadow;
+    eprintln!(
+        "{construction:?}: DEM built in {seconds:.1} s (shadow pass {seconds_shadow:.2} s, \
+         {raised} cells' σ raised, eye at {:.3} m)",
+        eye[2]
+    );
+    for f in figures(&plain, &p.truth, &p.visibility) {
+        eprintln!("{construction:?} no shadow pass {}", f.row());
+    }
     let figures = figures(&result, &p.truth, &p.visibility);
     for f in &figures {
         eprintln!("{construction:?} {}", f.row());
     }
-    for f in &figures {
+    for (f, n) in figures
+        .iter()
+        .zip(raised_visible(&plain, &result, &p.visibility))
+    {
         eprintln!(
-            "{construction:?} {}–{} m: hidden cells beyond 3σ {} above / {} below the truth",
+            "{construction:?} {}–{} m: hidden cells beyond 3σ {} above / {} below the truth; \
+             σ raised on {n} of {} filled visible cells",
             f.band.0,
             f.band.1,
             f.hidden_beyond_above,
-            f.hidden.2 - f.hidden_beyond_above
+            f.hidden.2 - f.hidden_beyond_above,
+            f.filled
         );
     }
+    if std::env::var_os("DEM_SHADOW_SWEEP").is_some() {
+        for gap_m in [0.05, 0.1] {
+            for clearance_sigmas in [2.0, 3.0] {
+                for sigmas_to_ground in [2.0, 3.0] {
+                    for ground_window_m in [0.15, 0.25, 0.5] {
+                        let s = ShadowParams {
+                            gap_m,
+                            clearance_sigmas,
+                            sigmas_to_ground,
+                            ground_window_m,
+                            ..shadow
+                        };
+                        let (r, _) = with_shadow(&s);
+                        let raised = raised_visible(&plain, &r, &p.visibility);
+                        for (f, n) in figures_of(&r, p).iter().zip(raised) {
+                            eprintln!(
+                                "sweep gap {gap_m} clear {clearance_sigmas} k {sigmas_to_ground} \
+                                 win {ground_window_m} raised {n} {}",
+                                f.row()
+                            );
+                        }
+                    }
+                }
+            }
+        }
+    }
     (result, figures, seconds)
+}
+
+fn figures_of(result: &DemResult, p: &Prepared) -> Vec<BandFigures> {
+    figures(result, &p.truth, &p.visibility)
+}
+
+/// Per band, the filled truth-visible cells whose σ is larger in `after` than in `before`.
+fn raised_visible(before: &DemResult, after: &DemResult, visibility: &[Visibility]) -> Vec<usize> {
+    let grid = *before.dem.grid();
+    BANDS
+        .iter()
+        .map(|&band| {
+            (0..grid.height)
+                .flat_map(|row| (0..grid.width).map(move |col| (col, row)))
+                .filter(|&(col, row)| {
+                    let (x, y) = grid.cell_centre(col, row);
+                    let r = x.hypot(y);
+                    let i = grid.index(col, row).unwrap();
+                    r >= band.0
+                        && r < band.1
+                        && visibility[i] == Visibility::Visible
+                        && after.sigma.heights()[i] > before.sigma.heights()[i]
+                })
+                .count()
+        })
+        .collect()
 }
 
 #[test]
@@ -366,8 +455,9 @@ struct BandLimits {
 }
 
 /// Per band (2–5, 5–10, 10–20 m), against what this build measures on seed 1 (BENCHMARKS.md,
-/// DEM: RMSE 0.45 / 1.05 / 2.27 cm, completeness 99.2 / 99.5 / 92.6 %, beyond 3σ 1.7 / 1.1 /
-/// 3.2 %, median |e|/σ 0.64 / 0.67 / 0.80, hidden beyond 3σ 7.8 / 12.4 / 7.2 %). RMSE: about
+/// DEM: RMSE 0.45 / 1.05 / 2.27 cm, completeness 99.2 / 99.5 / 92.6 %, beyond 3σ 1.7 / 0.7 /
+/// 0.8 %, median |e|/σ 0.64 / 0.63 / 0.76, with the shadow pass; without it beyond 3σ 1.7 / 1.1 /
+/// 3.2 % and median |e|/σ 0.64 / 0.67 / 0.80). RMSE: about
 /// twice the measured, so a regression shows (the issue's full-size targets scaled by
 /// 1024 / 384, 2.7, 8 and 27 cm, are far looser). Completeness: two or three points under the
 /// measured (the issue's 95 % is for 1024², met there; the far band at 384² is 92.6 %). Beyond
@@ -397,8 +487,9 @@ const LIMITS: [BandLimits; 3] = [
 ];
 
 /// Largest share of a band's hidden cells filled more than 3σ off the truth (the issue asks for
-/// none; not met, see BENCHMARKS.md DEM; measured 7.8 / 12.4 / 7.2 %: this bounds a regression).
-const HIDDEN_BEYOND_3_SIGMA: f64 = 0.2;
+/// none; with the shadow pass measured 2.8 / 1.4 / 2.2 % on seed 1, 7.8 / 12.4 / 7.2 % without
+/// it, see BENCHMARKS.md DEM): about twice the worst band, so a regression shows.
+const HIDDEN_BEYOND_3_SIGMA: f64 = 0.06;
 
 #[test]
 fn dem_parameters_with_a_non_positive_cell_are_rejected_naming_the_cell() {
@@ -436,6 +527,23 @@ fn dem_of_the_full_size_default_survey_figures_and_time() {
         assert!(f.rmse_m <= rmse && f.completeness >= 0.95, "{f:?}");
     }
     assert!(seconds < 60.0, "DEM took {seconds:.1} s");
+}
+
+/// The shadow pass's figures (with its peer, the DEM without it, from the same matched pairs) on
+/// the 384² small survey of scene seed `DEM_SEED` (default 2: the CI test renders seed 1, on
+/// which the pass's defaults were chosen). By hand:
+/// `cargo test --release -p ground --test dem_small_survey another_scene_seed -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn shadow_pass_figures_on_another_scene_seed() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut scene = small_scene();
+    scene.seed = std::env::var("DEM_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(2);
+    let p = prepare(&scene, dir.path());
+    let _ = measured(&p, Construction::VerticalLine);
 }
 
 /// Vertical-line settings compared on the same matched pairs of the full-size survey, per band:

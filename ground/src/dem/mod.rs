@@ -24,6 +24,7 @@
 pub mod combine;
 pub mod command;
 pub mod pair_points;
+pub mod shadow;
 pub mod vertical_line;
 
 use rayon::prelude::*;
@@ -36,6 +37,7 @@ use crate::survey::{Survey, SurveyError, SurveyPair};
 
 pub use combine::{Candidate, combine_candidates};
 pub use pair_points::{pair_candidates, pair_line_outcomes};
+pub use shadow::{ShadowParams, shadow_sigma};
 pub use vertical_line::{LineHeight, LineOutcome, Refusal};
 
 /// Default one-sigma disparity uncertainty of the matcher, pixels: fitted with the vertical
@@ -87,6 +89,10 @@ pub struct DemParams {
     /// original frame outside a rectified frame of the same size, and the far edge of the top
     /// ring lost its cells there. The per-pair disparity maps are this much larger on each side.
     pub frame_padding_px: usize,
+    /// The shadow post-pass ([`shadow`]): cells the DEM itself puts in the sight shadow of a
+    /// point nearer the head get a σ down to the local ground, their height being only an upper
+    /// bound (default on; `None` is the behaviour before it).
+    pub shadow: Option<ShadowParams>,
 }
 
 impl DemParams {
@@ -118,6 +124,7 @@ impl DemParams {
             stereo: StereoParams::new(0, 1),
             construction: Construction::default(),
             frame_padding_px: FRAME_PADDING_PX,
+            shadow: Some(ShadowParams::default()),
         })
     }
 
@@ -219,6 +226,24 @@ pub fn build_dem(
     build_dem_observed(survey, model, params, &|_, _| Ok(()))
 }
 
+/// The viewpoint of the shadow test ([`shadow_sigma`]): on the pan axis (x = y = 0 of S) at the
+/// mean height of the survey's left camera centres.
+pub fn eye_of(survey: &Survey, model: &HeadModel) -> [f64; 3] {
+    let pairs = survey.pairs();
+    let z = pairs
+        .iter()
+        .map(|p| {
+            model
+                .site_from_left(p.pan_rad, p.tilt_rad)
+                .translation
+                .vector
+                .z
+        })
+        .sum::<f64>()
+        / pairs.len().max(1) as f64;
+    [0.0, 0.0, z]
+}
+
 /// What [`build_dem_observed`] calls once per pair with its left disparity map (residual
 /// disparities on the ground-plane transformed pair), from rayon worker threads; an error stops
 /// the build.
@@ -244,7 +269,17 @@ pub fn build_dem_observed(
         pairs.push(contribution);
         all.extend(candidates);
     }
-    let (heights, sigma) = combine_candidates(all, params.grid.len());
+    let (heights, mut sigma) = combine_candidates(all, params.grid.len());
+    if let Some(shadow) = &params.shadow {
+        sigma = shadow_sigma(
+            &heights,
+            &sigma,
+            &params.grid,
+            eye_of(survey, model),
+            shadow,
+        )
+        .0;
+    }
     let dem = ElevationMap::new(params.grid, heights)?.with_sigma(sigma.clone())?;
     let sigma = ElevationMap::new(params.grid, sigma)?;
     Ok(DemResult { dem, sigma, pairs })

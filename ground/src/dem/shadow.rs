@@ -1,0 +1,254 @@
+//! Honest σ for cells in the sight shadow of an occluder (paper, section 3.2, the shadow curve).
+//!
+//! Every pair sees from the pan axis, so a cell behind a crest nearer the camera is hidden in all
+//! of them; the matcher smooths the silhouette's disparity step, and the vertical line then meets
+//! the sight line passing over the crest: the cell is filled with a height between the crest's
+//! tangent and the ground beyond, an upper bound of the true height, with the σ of a well-seen
+//! cell. This post-pass, run on the built DEM, walks the sight from the eye to each filled cell
+//! over the reconstructed DEM; when some point nearer the eye (more than
+//! [`ShadowParams::gap_m`] before the cell) comes within [`ShadowParams::clearance_sigmas`] σ of
+//! the sight line to the cell's own height, the cell may lie in that point's shadow, and its σ
+//! is raised to cover the distance down to the local ground (the lowest filled height within
+//! [`ShadowParams::ground_window_m`]): σ = max(σ, (h − h_ground) / [`ShadowParams::sigmas_to_ground`]).
+//! Heights are never changed and no cell is removed.
+
+use rayon::prelude::*;
+
+use crate::dem_raster::GridGeometry;
+
+/// Settings of the shadow test ([`shadow_sigma`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ShadowParams {
+    /// Points of the sight closer than this to the cell (horizontally) are not tested, metres
+    /// (at least one cell): they are the cell's own surface.
+    pub gap_m: f64,
+    /// A point occludes when the sight line to the cell passes less than this many of the cell's
+    /// σ above it.
+    pub clearance_sigmas: f64,
+    /// Half side of the square window whose lowest filled height is the local ground, metres.
+    pub ground_window_m: f64,
+    /// A shadowed cell's σ becomes at least (height − local ground) / this.
+    pub sigmas_to_ground: f64,
+    /// Points nearer the eye than this are not tested, metres (no terrain is reconstructed
+    /// under the head).
+    pub near_m: f64,
+}
+
+impl Default for ShadowParams {
+    fn default() -> Self {
+        Self {
+            gap_m: DEFAULT_GAP_M,
+            clearance_sigmas: DEFAULT_CLEARANCE_SIGMAS,
+            ground_window_m: DEFAULT_GROUND_WINDOW_M,
+            sigmas_to_ground: DEFAULT_SIGMAS_TO_GROUND,
+            near_m: DEFAULT_NEAR_M,
+        }
+    }
+}
+
+/// Default [`ShadowParams::gap_m`].
+pub const DEFAULT_GAP_M: f64 = 0.05;
+/// Default [`ShadowParams::clearance_sigmas`].
+pub const DEFAULT_CLEARANCE_SIGMAS: f64 = 2.0;
+/// Default [`ShadowParams::ground_window_m`].
+pub const DEFAULT_GROUND_WINDOW_M: f64 = 0.15;
+/// Default [`ShadowParams::sigmas_to_ground`].
+pub const DEFAULT_SIGMAS_TO_GROUND: f64 = 2.0;
+/// Default [`ShadowParams::near_m`].
+pub const DEFAULT_NEAR_M: f64 = 1.0;
+
+/// The new σ of every cell (NaN where unseen) and how many cells were found in a shadow and had
+/// their σ raised. `heights` and `sigma` are row-major on `grid`; `eye` is the viewpoint in S
+/// (x, y, z metres: the left cameras' centre on the pan axis).
+pub fn shadow_sigma(
+    heights: &[f32],
+    sigma: &[f32],
+    grid: &GridGeometry,
+    eye: [f64; 3],
+    params: &ShadowParams,
+) -> (Vec<f32>, usize) {
+    let top = heights
+        .iter()
+        .copied()
+        .filter(|h| h.is_finite())
+        .fold(f32::NEG_INFINITY, f32::max);
+    if heights.len() != grid.len() || sigma.len() != grid.len() || !top.is_finite() {
+        return (sigma.to_vec(), 0);
+    }
+    let window = (params.ground_window_m / grid.cell_m).round().max(0.0) as usize;
+    let rows: Vec<(Vec<f32>, usize)> = (0..grid.height)
+        .into_par_iter()
+        .map(|row| {
+            let mut out = Vec::with_capacity(grid.width);
+            let mut raised = 0usize;
+            for col in 0..grid.width {
+                let i = row * grid.width + col;
+                let (h, s) = (heights[i], sigma[i]);
+                if !(h.is_finite() && s.is_finite()) {
+                    out.push(s);
+                    continue;
+                }
+                let (x, y) = grid.cell_centre(col, row);
+                if !shadowed(heights, grid, eye, (x, y, h, s), f64::from(top), params) {
+                    out.push(s);
+                    continue;
+                }
+                let ground = local_ground(heights, grid, col, row, window);
+                let inflated = (h - ground) / params.sigmas_to_ground as f32;
+                if inflated > s {
+                    raised += 1;
+                    out.push(inflated);
+                } else {
+                    out.push(s);
+                }
+            }
+            (out, raised)
+        })
+        .collect();
+    let raised = rows.iter().map(|r| r.1).sum();
+    (rows.into_iter().flat_map(|r| r.0).collect(), raised)
+}
+
+/// Whether the sight from `eye` to the cell at `(x, y)` of height `h` and σ `s` passes within
+/// the clearance of a DEM point nearer the eye.
+fn shadowed(
+    heights: &[f32],
+    grid: &GridGeometry,
+    eye: [f64; 3],
+    (x, y, h, s): (f64, f64, f32, f32),
+    top: f64,
+    params: &ShadowParams,
+) -> bool {
+    let (dx, dy) = (x - eye[0], y - eye[1]);
+    let r = dx.hypot(dy);
+    let (h, s) = (f64::from(h), f64::from(s));
+    let gap = params.gap_m.max(grid.cell_m);
+    if r - gap <= params.near_m {
+        return false;
+    }
+    let (ux, uy) = (dx / r, dy / r);
+    let step = 0.5 * grid.cell_m;
+    let mut d = r - gap;
+    // Walk from the cell towards the eye; the sight rises towards the eye (the eye is above the
+    // terrain), so the walk ends once it clears the highest point of the DEM.
+    while d > params.near_m {
+        let line = eye[2] + (h - eye[2]) * d / r;
+        let tol = params.clearance_sigmas * s;
+        if line - top > tol {
+            return false;
+        }
+        if let Some((c, rw)) = grid.cell_of(eye[0] + ux * d, eye[1] + uy * d) {
+            let j = rw * grid.width + c;
+            let hp = f64::from(heights[j]);
+            if hp.is_finite() && line - hp < tol {
+                return true;
+            }
+        }
+        d -= step;
+    }
+    false
+}
+
+/// The lowest filled height in the square window of half side `window` cells around the cell.
+fn local_ground(
+    heights: &[f32],
+    grid: &GridGeometry,
+    col: usize,
+    row: usize,
+    window: usize,
+) -> f32 {
+    let (c0, c1) = (
+        col.saturating_sub(window),
+        (col + window).min(grid.width - 1),
+    );
+    let (r0, r1) = (
+        row.saturating_sub(window),
+        (row + window).min(grid.height - 1),
+    );
+    let mut low = f32::INFINITY;
+    for rw in r0..=r1 {
+        for h in &heights[rw * grid.width + c0..=rw * grid.width + c1] {
+            if h.is_finite() {
+                low = low.min(*h);
+            }
+        }
+    }
+    low
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A box 0.3 m high on flat ground, 5.0–5.5 m along x from an eye 1.2 m up at the origin.
+    fn box_scene() -> (GridGeometry, Vec<f32>, Vec<f32>) {
+        let grid = GridGeometry {
+            x_min: 0.0,
+            y_min: -2.0,
+            cell_m: 0.05,
+            width: 200,
+            height: 80,
+        };
+        let mut heights = vec![0.0f32; grid.len()];
+        for row in 0..grid.height {
+            for col in 0..grid.width {
+                let (x, y) = grid.cell_centre(col, row);
+                if (5.0..5.5).contains(&x) && y.abs() < 0.5 {
+                    heights[row * grid.width + col] = 0.3;
+                }
+            }
+        }
+        (grid, heights, vec![0.005f32; 80 * 200])
+    }
+
+    #[test]
+    fn cells_behind_a_box_get_a_large_sigma_and_cells_before_it_do_not() {
+        let (grid, mut heights, sigma) = box_scene();
+        let eye = [0.0, 0.0, 1.2];
+        // The shadow of the box's top edge (tangent at its far edge, 5.5 m) ends at
+        // 5.5 · 1.2 / 0.9 = 7.33 m. The matcher's smoothing puts the first 0.3 m behind the box
+        // on a ramp from its top down to the ground; the deeper shadow is unseen.
+        for row in 0..grid.height {
+            for col in 0..grid.width {
+                let (x, y) = grid.cell_centre(col, row);
+                if y.abs() < 0.5 && (5.5..7.33).contains(&x) {
+                    heights[row * grid.width + col] = if x < 5.8 {
+                        (0.3 * (5.8 - x) / 0.3) as f32
+                    } else {
+                        f32::NAN
+                    };
+                }
+            }
+        }
+        let (new, raised) = shadow_sigma(&heights, &sigma, &grid, eye, &ShadowParams::default());
+        let at = |x: f64, y: f64| {
+            let (c, r) = grid.cell_of(x, y).unwrap();
+            (heights[r * grid.width + c], new[r * grid.width + c])
+        };
+        // On the ramp behind the box (the true ground is at 0): the error is within 3σ.
+        for x in [5.575, 5.625, 5.675, 5.725] {
+            let (h, s) = at(x, 0.0);
+            assert!(h > 0.05 && 3.0 * s >= h, "x {x}: height {h}, σ {s}");
+        }
+        // Before the box, beside it and beyond its shadow: the σ is untouched.
+        for (x, y) in [(2.0, 0.0), (4.5, 0.0), (6.5, 1.5), (9.0, 0.0)] {
+            assert_eq!(at(x, y).1, 0.005, "({x}, {y})");
+        }
+        assert!(raised >= 5 * 20, "{raised}");
+    }
+
+    #[test]
+    fn flat_ground_gets_no_inflated_sigma() {
+        let (grid, _, sigma) = box_scene();
+        let heights = vec![0.0f32; grid.len()];
+        let (new, raised) = shadow_sigma(
+            &heights,
+            &sigma,
+            &grid,
+            [0.0, 0.0, 1.2],
+            &ShadowParams::default(),
+        );
+        assert_eq!(raised, 0);
+        assert_eq!(new, sigma);
+    }
+}
