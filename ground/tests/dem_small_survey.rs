@@ -21,7 +21,7 @@ use std::path::Path;
 
 use ground::dem::{
     Candidate, Construction, DemParams, DemResult, Refusal, ShadowParams, build_dem,
-    combine_candidates, eye_of, pair_line_outcomes, shadow_sigma,
+    combine_candidates, eye_of, pair_line_outcomes, shadow_mask, shadow_sigma,
 };
 use ground::dem_raster::ElevationMap;
 use ground::geotiff::read_dem;
@@ -348,6 +348,17 @@ fn measured(p: &Prepared, construction: Construction) -> (DemResult, Vec<BandFig
             f.filled
         );
     }
+    for (band, (raised, flat, missed)) in BANDS
+        .iter()
+        .zip(hidden_beyond_by_shadow(&plain, &result, p, &shadow))
+    {
+        eprintln!(
+            "{construction:?} {}–{} m: hidden cells still beyond 3σ: {raised} with σ raised (not \
+             enough), {flat} in a shadow with no lower ground in the window, {missed} not found \
+             in a shadow",
+            band.0, band.1
+        );
+    }
     if std::env::var_os("DEM_SHADOW_SWEEP").is_some() {
         for gap_m in [0.05, 0.1] {
             for clearance_sigmas in [2.0, 3.0] {
@@ -399,6 +410,52 @@ fn raised_visible(before: &DemResult, after: &DemResult, visibility: &[Visibilit
                         && after.sigma.heights()[i] > before.sigma.heights()[i]
                 })
                 .count()
+        })
+        .collect()
+}
+
+/// Per band, the hidden cells still more than 3σ off in `after`: (σ raised by the shadow pass,
+/// found in a shadow but σ not raised: no lower ground in the window, not found in a shadow).
+fn hidden_beyond_by_shadow(
+    before: &DemResult,
+    after: &DemResult,
+    p: &Prepared,
+    shadow: &ShadowParams,
+) -> Vec<(usize, usize, usize)> {
+    let grid = *before.dem.grid();
+    let mask = shadow_mask(
+        before.dem.heights(),
+        before.sigma.heights(),
+        &grid,
+        eye_of(&p.survey, &p.model),
+        shadow,
+    );
+    BANDS
+        .iter()
+        .map(|&band| {
+            let mut counts = (0, 0, 0);
+            for row in 0..grid.height {
+                for col in 0..grid.width {
+                    let (x, y) = grid.cell_centre(col, row);
+                    let r = x.hypot(y);
+                    let i = grid.index(col, row).unwrap();
+                    if r < band.0 || r >= band.1 || p.visibility[i] != Visibility::Hidden {
+                        continue;
+                    }
+                    let e = f64::from(after.dem.heights()[i]) - p.truth.height_bilinear(x, y);
+                    let s = after.sigma.heights()[i];
+                    if e.abs() > 3.0 * f64::from(s) {
+                        if s > before.sigma.heights()[i] {
+                            counts.0 += 1;
+                        } else if mask[i] {
+                            counts.1 += 1;
+                        } else {
+                            counts.2 += 1;
+                        }
+                    }
+                }
+            }
+            counts
         })
         .collect()
 }

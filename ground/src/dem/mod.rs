@@ -17,6 +17,8 @@
 //! best (smallest sigma) wins, and the candidates of other pairs (near ring and segment
 //! boundaries) that agree with it within 3σ are merged by inverse-variance weighting. Cells no
 //! pair sees are unseen (NaN). Pairs run in parallel (rayon), and within a pair the grid rows.
+//! A post-pass ([`shadow`], [`DemParams::shadow`]) then raises the σ of cells that the DEM itself
+//! puts in the sight shadow of a point nearer the head: their height is only an upper bound.
 //!
 //! Figures against the simulator's truth (RMSE, completeness over the truth-visible cells, 3σ
 //! shares, σ calibration) are in BENCHMARKS.md, "DEM (section 3.2)".
@@ -37,7 +39,7 @@ use crate::survey::{Survey, SurveyError, SurveyPair};
 
 pub use combine::{Candidate, combine_candidates};
 pub use pair_points::{pair_candidates, pair_line_outcomes};
-pub use shadow::{ShadowParams, shadow_sigma};
+pub use shadow::{ShadowParams, shadow_mask, shadow_sigma};
 pub use vertical_line::{LineHeight, LineOutcome, Refusal};
 
 /// Default one-sigma disparity uncertainty of the matcher, pixels: fitted with the vertical

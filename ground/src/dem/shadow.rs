@@ -67,12 +67,8 @@ pub fn shadow_sigma(
     eye: [f64; 3],
     params: &ShadowParams,
 ) -> (Vec<f32>, usize) {
-    let top = heights
-        .iter()
-        .copied()
-        .filter(|h| h.is_finite())
-        .fold(f32::NEG_INFINITY, f32::max);
-    if heights.len() != grid.len() || sigma.len() != grid.len() || !top.is_finite() {
+    let shadow = shadow_mask(heights, sigma, grid, eye, params);
+    if shadow.len() != sigma.len() {
         return (sigma.to_vec(), 0);
     }
     let window = (params.ground_window_m / grid.cell_m).round().max(0.0) as usize;
@@ -84,12 +80,7 @@ pub fn shadow_sigma(
             for col in 0..grid.width {
                 let i = row * grid.width + col;
                 let (h, s) = (heights[i], sigma[i]);
-                if !(h.is_finite() && s.is_finite()) {
-                    out.push(s);
-                    continue;
-                }
-                let (x, y) = grid.cell_centre(col, row);
-                if !shadowed(heights, grid, eye, (x, y, h, s), f64::from(top), params) {
+                if !shadow[i] {
                     out.push(s);
                     continue;
                 }
@@ -107,6 +98,36 @@ pub fn shadow_sigma(
         .collect();
     let raised = rows.iter().map(|r| r.1).sum();
     (rows.into_iter().flat_map(|r| r.0).collect(), raised)
+}
+
+/// Per cell, whether the shadow test of [`shadow_sigma`] finds the filled cell in the sight
+/// shadow of a DEM point nearer the eye (false where unseen); empty when `heights` or `sigma`
+/// do not match `grid` or nothing is filled.
+pub fn shadow_mask(
+    heights: &[f32],
+    sigma: &[f32],
+    grid: &GridGeometry,
+    eye: [f64; 3],
+    params: &ShadowParams,
+) -> Vec<bool> {
+    let top = heights
+        .iter()
+        .copied()
+        .filter(|h| h.is_finite())
+        .fold(f32::NEG_INFINITY, f32::max);
+    if heights.len() != grid.len() || sigma.len() != grid.len() || !top.is_finite() {
+        return Vec::new();
+    }
+    (0..grid.len())
+        .into_par_iter()
+        .map(|i| {
+            let (h, s) = (heights[i], sigma[i]);
+            let (x, y) = grid.cell_centre(i % grid.width, i / grid.width);
+            h.is_finite()
+                && s.is_finite()
+                && shadowed(heights, grid, eye, (x, y, h, s), f64::from(top), params)
+        })
+        .collect()
 }
 
 /// Whether the sight from `eye` to the cell at `(x, y)` of height `h` and σ `s` passes within
