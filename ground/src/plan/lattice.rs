@@ -143,7 +143,9 @@ impl Default for LatticeConfig {
             end_weight: 0.1,
             corner_weight: 0.05,
             heuristic_weight: 1.0,
-            heuristic: HeuristicKind::RelaxedDijkstra,
+            // The heading-aware relaxation, as in the corridor: on the default scene the full
+            // search is faster with it too (median 0.91 s against 1.16 s at 7 × 7 m).
+            heuristic: HeuristicKind::HeadingDijkstra,
         }
     }
 }
