@@ -603,6 +603,83 @@ fn shadow_pass_figures_on_another_scene_seed() {
     let _ = measured(&p, Construction::VerticalLine);
 }
 
+/// The shadow pass's time and figures on the full-size survey at `ground dem`'s default 2 cm
+/// cells (the figures above are at 5 cm), against the build without it. By hand (reuses
+/// DEM_FULL_SURVEY_DIR when set):
+/// `cargo test --release -p ground --test dem_small_survey pass_time_at_2_cm -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn shadow_pass_time_at_2_cm_cells() {
+    let temp = tempfile::tempdir().unwrap();
+    let p = prepare(&full_scene(), &full_survey_dir(temp.path()));
+    let params = DemParams {
+        shadow: None,
+        ..DemParams::around_head(HALF_EXTENT_M, 0.02).unwrap()
+    };
+    let t = std::time::Instant::now();
+    let plain = build_dem(&p.survey, &p.model, &params).expect("dem");
+    let build = t.elapsed().as_secs_f64();
+    let t = std::time::Instant::now();
+    let (sigma, raised) = shadow_sigma(
+        plain.dem.heights(),
+        plain.sigma.heights(),
+        &params.grid,
+        eye_of(&p.survey, &p.model),
+        &ShadowParams::default(),
+    );
+    let pass = t.elapsed().as_secs_f64();
+    eprintln!(
+        "2 cm cells ({} × {}): DEM without the pass {build:.1} s, shadow pass {pass:.2} s, \
+         {raised} cells' σ raised",
+        params.grid.width, params.grid.height
+    );
+    // The figures at 2 cm: truth visibility on this grid, from the pairs' true angles.
+    let truth_json: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(full_survey_dir(temp.path()).join("truth.json")).unwrap(),
+    )
+    .unwrap();
+    let true_angles: Vec<(f64, f64)> = truth_json["pairs_true"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|q| {
+            (
+                q["pan_rad"].as_f64().unwrap(),
+                q["tilt_rad"].as_f64().unwrap(),
+            )
+        })
+        .collect();
+    let g = params.grid;
+    let world = World::new(&full_scene()).unwrap();
+    let visibility = grid_visibility(
+        &world,
+        &true_angles,
+        g.x_min,
+        g.y_min,
+        g.cell_m,
+        g.width,
+        g.height,
+    );
+    let after = DemResult {
+        dem: plain.dem.clone().with_sigma(sigma.clone()).unwrap(),
+        sigma: ElevationMap::new(g, sigma).unwrap(),
+        pairs: Vec::new(),
+    };
+    for f in figures(&plain, &p.truth, &visibility) {
+        eprintln!("2 cm no shadow pass {}", f.row());
+    }
+    for (f, n) in figures(&after, &p.truth, &visibility)
+        .iter()
+        .zip(raised_visible(&plain, &after, &visibility))
+    {
+        eprintln!("2 cm shadow pass {} raised on {n} visible", f.row());
+    }
+    assert!(
+        raised > 0 && pass < 0.1 * build,
+        "pass {pass:.2} s of {build:.1} s"
+    );
+}
+
 /// Vertical-line settings compared on the same matched pairs of the full-size survey, per band:
 /// completeness, hidden cells filled and filled more than 3σ off, median |e|/σ, and where the
 /// truth-visible cells left unseen are lost (for each such cell the furthest step of the walk
