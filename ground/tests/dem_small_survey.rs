@@ -360,26 +360,23 @@ fn measured(p: &Prepared, construction: Construction) -> (DemResult, Vec<BandFig
         );
     }
     if std::env::var_os("DEM_SHADOW_SWEEP").is_some() {
-        for gap_m in [0.05, 0.1] {
-            for clearance_sigmas in [2.0, 3.0] {
-                for sigmas_to_ground in [2.0, 3.0] {
-                    for ground_window_m in [0.15, 0.25, 0.5] {
-                        let s = ShadowParams {
-                            gap_m,
-                            clearance_sigmas,
-                            sigmas_to_ground,
-                            ground_window_m,
-                            ..shadow
-                        };
-                        let (r, _) = with_shadow(&s);
-                        let raised = raised_visible(&plain, &r, &p.visibility);
-                        for (f, n) in figures_of(&r, p).iter().zip(raised) {
-                            eprintln!(
-                                "sweep gap {gap_m} clear {clearance_sigmas} k {sigmas_to_ground} \
-                                 win {ground_window_m} raised {n} {}",
-                                f.row()
-                            );
-                        }
+        for corner_cells in [false, true] {
+            for clearance_sigmas in [1.0, 2.0] {
+                for ground_window_m in [0.15, 0.25] {
+                    let s = ShadowParams {
+                        corner_cells,
+                        clearance_sigmas,
+                        ground_window_m,
+                        ..shadow
+                    };
+                    let (r, _) = with_shadow(&s);
+                    let raised = raised_visible(&plain, &r, &p.visibility);
+                    for (f, n) in figures_of(&r, p).iter().zip(raised) {
+                        eprintln!(
+                            "sweep corner {corner_cells} clear {clearance_sigmas} win \
+                             {ground_window_m} raised {n} {}",
+                            f.row()
+                        );
                     }
                 }
             }
@@ -512,8 +509,8 @@ struct BandLimits {
 }
 
 /// Per band (2–5, 5–10, 10–20 m), against what this build measures on seed 1 (BENCHMARKS.md,
-/// DEM: RMSE 0.45 / 1.05 / 2.27 cm, completeness 99.2 / 99.5 / 92.6 %, beyond 3σ 1.7 / 0.7 /
-/// 0.8 %, median |e|/σ 0.64 / 0.63 / 0.76, with the shadow pass; without it beyond 3σ 1.7 / 1.1 /
+/// DEM: RMSE 0.45 / 1.05 / 2.27 cm, completeness 99.2 / 99.5 / 92.6 %, beyond 3σ 1.5 / 0.3 /
+/// 0.4 %, median |e|/σ 0.62 / 0.60 / 0.76, with the shadow pass; without it beyond 3σ 1.7 / 1.1 /
 /// 3.2 % and median |e|/σ 0.64 / 0.67 / 0.80). RMSE: about
 /// twice the measured, so a regression shows (the issue's full-size targets scaled by
 /// 1024 / 384, 2.7, 8 and 27 cm, are far looser). Completeness: two or three points under the
@@ -544,9 +541,9 @@ const LIMITS: [BandLimits; 3] = [
 ];
 
 /// Largest share of a band's hidden cells filled more than 3σ off the truth (the issue asks for
-/// none; with the shadow pass measured 2.8 / 1.4 / 2.2 % on seed 1, 7.8 / 12.4 / 7.2 % without
+/// none; with the shadow pass measured 1.4 / 1.2 / 2.2 % on seed 1, 7.8 / 12.4 / 7.2 % without
 /// it, see BENCHMARKS.md DEM): about twice the worst band, so a regression shows.
-const HIDDEN_BEYOND_3_SIGMA: f64 = 0.06;
+const HIDDEN_BEYOND_3_SIGMA: f64 = 0.05;
 
 #[test]
 fn dem_parameters_with_a_non_positive_cell_are_rejected_naming_the_cell() {

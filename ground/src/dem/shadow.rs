@@ -6,7 +6,8 @@
 //! tangent and the ground beyond, an upper bound of the true height, with the σ of a well-seen
 //! cell. This post-pass, run on the built DEM, walks the sight from the eye to each filled cell
 //! over the reconstructed DEM; when some point nearer the eye (more than
-//! [`ShadowParams::gap_m`] before the cell) comes within [`ShadowParams::clearance_sigmas`] σ of
+//! [`ShadowParams::gap_m`] before the cell; the highest of the 2 × 2 cells around it,
+//! [`ShadowParams::corner_cells`]) comes within [`ShadowParams::clearance_sigmas`] σ of
 //! the sight line to the cell's own height, the cell may lie in that point's shadow, and its σ
 //! is raised to cover the distance down to the local ground (the lowest filled height within
 //! [`ShadowParams::ground_window_m`]): σ = max(σ, (h − h_ground) / [`ShadowParams::sigmas_to_ground`]).
@@ -32,6 +33,9 @@ pub struct ShadowParams {
     /// Points nearer the eye than this are not tested, metres (no terrain is reconstructed
     /// under the head).
     pub near_m: f64,
+    /// Test the highest of the 2 × 2 cells around each point of the sight instead of the cell
+    /// containing it (default true: a sight passing between the cells of a crest is caught).
+    pub corner_cells: bool,
 }
 
 impl Default for ShadowParams {
@@ -42,6 +46,7 @@ impl Default for ShadowParams {
             ground_window_m: DEFAULT_GROUND_WINDOW_M,
             sigmas_to_ground: DEFAULT_SIGMAS_TO_GROUND,
             near_m: DEFAULT_NEAR_M,
+            corner_cells: true,
         }
     }
 }
@@ -158,16 +163,43 @@ fn shadowed(
         if line - top > tol {
             return false;
         }
-        if let Some((c, rw)) = grid.cell_of(eye[0] + ux * d, eye[1] + uy * d) {
-            let j = rw * grid.width + c;
-            let hp = f64::from(heights[j]);
-            if hp.is_finite() && line - hp < tol {
-                return true;
-            }
+        let hp = sight_point_height(heights, grid, eye[0] + ux * d, eye[1] + uy * d, params);
+        if hp.is_finite() && line - hp < tol {
+            return true;
         }
         d -= step;
     }
     false
+}
+
+/// The DEM height under the sight at (x, y): the containing cell's, or with
+/// [`ShadowParams::corner_cells`] the highest of the 2 × 2 cells around the point (NaN where
+/// none is filled).
+fn sight_point_height(
+    heights: &[f32],
+    grid: &GridGeometry,
+    x: f64,
+    y: f64,
+    params: &ShadowParams,
+) -> f64 {
+    if !params.corner_cells {
+        return grid
+            .cell_of(x, y)
+            .map_or(f64::NAN, |(c, r)| f64::from(heights[r * grid.width + c]));
+    }
+    let (gc, gr) = grid.grid_coords(x, y);
+    let (c0, r0) = ((gc - 0.5).floor(), (gr - 0.5).floor());
+    let mut high = f64::NAN;
+    for (dc, dr) in [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)] {
+        let (c, r) = (c0 + dc, r0 + dr);
+        if c >= 0.0 && r >= 0.0 && (c as usize) < grid.width && (r as usize) < grid.height {
+            let h = f64::from(heights[r as usize * grid.width + c as usize]);
+            if h.is_finite() && !(h <= high) {
+                high = h;
+            }
+        }
+    }
+    high
 }
 
 /// The lowest filled height in the square window of half side `window` cells around the cell.
