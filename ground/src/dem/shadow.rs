@@ -194,7 +194,7 @@ fn sight_point_height(
         let (c, r) = (c0 + dc, r0 + dr);
         if c >= 0.0 && r >= 0.0 && (c as usize) < grid.width && (r as usize) < grid.height {
             let h = f64::from(heights[r as usize * grid.width + c as usize]);
-            if h.is_finite() && !(h <= high) {
+            if h.is_finite() && (high.is_nan() || h > high) {
                 high = h;
             }
         }
