@@ -52,6 +52,17 @@ fn small_scene() -> Scene {
     scene
 }
 
+/// The small scene with the seed `DEM_SEED` (default 2: not the seed 1 the CI test checks and
+/// the defaults were chosen on).
+fn small_scene_of_another_seed() -> Scene {
+    let mut scene = small_scene();
+    scene.seed = std::env::var("DEM_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(2);
+    scene
+}
+
 fn render_scene(scene: &Scene, dir: &Path) -> Rendered {
     let world = World::new(scene).expect("world");
     let out = write_survey(dir, &world, &SurveyPlan::from_scene(scene), 0.025).expect("survey");
@@ -591,11 +602,7 @@ fn dem_of_the_full_size_default_survey_figures_and_time() {
 #[ignore]
 fn shadow_pass_figures_on_another_scene_seed() {
     let dir = tempfile::tempdir().unwrap();
-    let mut scene = small_scene();
-    scene.seed = std::env::var("DEM_SEED")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(2);
+    let scene = small_scene_of_another_seed();
     let p = prepare(&scene, dir.path());
     let _ = measured(&p, Construction::VerticalLine);
 }
@@ -777,11 +784,7 @@ fn vertical_line_settings_compared_at_full_size() {
 #[ignore]
 fn sigma_terms_of_the_small_survey_as_csv() {
     let dir = tempfile::tempdir().unwrap();
-    let mut scene = small_scene();
-    scene.seed = std::env::var("DEM_SEED")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(2);
+    let mut scene = small_scene_of_another_seed();
     if let Some(size) = std::env::var("DEM_SIZE").ok().and_then(|s| s.parse().ok()) {
         scene = scene.with_image_size(size);
     }

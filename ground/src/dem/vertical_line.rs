@@ -225,26 +225,13 @@ pub fn line_candidates(
     disp: &DisparityMap,
     params: &DemParams,
 ) -> Vec<Candidate> {
-    let camera = LineCamera::new(rp);
-    let grid = &params.grid;
-    let Some((c0, c1, r0, r1)) = footprint_cells(rp, grid, params) else {
-        return Vec::new();
-    };
-    (r0..r1)
-        .into_par_iter()
-        .flat_map_iter(|row| {
-            let camera = &camera;
-            (c0..c1).filter_map(move |col| {
-                let (x, y) = grid.cell_centre(col, row);
-                let h = cell_height(camera, disp, x, y, params).ok()?;
-                Some(Candidate {
-                    index: (row * grid.width + col) as u32,
-                    z: h.z as f32,
-                    sigma: (h.sigma as f32).max(f32::MIN_POSITIVE),
-                })
-            })
+    over_footprint(rp, disp, params, |index, height| {
+        height.ok().map(|h| Candidate {
+            index,
+            z: h.z as f32,
+            sigma: (h.sigma as f32).max(f32::MIN_POSITIVE),
         })
-        .collect()
+    })
 }
 
 /// What the vertical line gives for every cell of the pair's footprint: (cell index, height
@@ -254,6 +241,17 @@ pub fn line_outcomes(
     disp: &DisparityMap,
     params: &DemParams,
 ) -> Vec<LineOutcome> {
+    over_footprint(rp, disp, params, |index, height| Some((index, height)))
+}
+
+/// `keep` of the vertical line's outcome for every cell of the pair's footprint (cell index,
+/// height or why none), rayon across grid rows.
+fn over_footprint<T: Send>(
+    rp: &RectifiedPair,
+    disp: &DisparityMap,
+    params: &DemParams,
+    keep: impl Fn(u32, Result<LineHeight, Refusal>) -> Option<T> + Sync,
+) -> Vec<T> {
     let camera = LineCamera::new(rp);
     let grid = &params.grid;
     let Some((c0, c1, r0, r1)) = footprint_cells(rp, grid, params) else {
@@ -262,11 +260,11 @@ pub fn line_outcomes(
     (r0..r1)
         .into_par_iter()
         .flat_map_iter(|row| {
-            let camera = &camera;
-            (c0..c1).map(move |col| {
+            let (camera, keep) = (&camera, &keep);
+            (c0..c1).filter_map(move |col| {
                 let (x, y) = grid.cell_centre(col, row);
                 let index = (row * grid.width + col) as u32;
-                (index, cell_height(camera, disp, x, y, params))
+                keep(index, cell_height(camera, disp, x, y, params))
             })
         })
         .collect()
