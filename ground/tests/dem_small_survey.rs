@@ -78,7 +78,16 @@ fn render_or_reuse(scene: &Scene, dir: &Path) -> Rendered {
     let truth: Option<serde_json::Value> = std::fs::read_to_string(dir.join("truth.json"))
         .ok()
         .and_then(|s| serde_json::from_str(&s).ok());
-    if let Some(truth) = truth.filter(|t| t["seed"].as_u64() == Some(scene.seed)) {
+    // The same scene: seed, image size and number of pairs (a 384² or partial survey in the
+    // directory must not pass for the full-size one).
+    let same_scene = |t: &serde_json::Value| {
+        t["seed"].as_u64() == Some(scene.seed)
+            && t["camera"]["width"].as_u64() == Some(u64::from(scene.camera.width))
+            && t["camera"]["height"].as_u64() == Some(u64::from(scene.camera.height))
+            && t["pairs_true"].as_array().map(Vec::len)
+                == Some(SurveyPlan::from_scene(scene).positions.len())
+    };
+    if let Some(truth) = truth.filter(same_scene) {
         let true_angles = truth["pairs_true"]
             .as_array()
             .expect("pairs_true")
