@@ -29,6 +29,7 @@ fn dem_command_writes_every_product_and_matches_truth_within_5_cm() {
         cell: 0.1,
         half_extent: 12.0,
         construction: Construction::default(),
+        no_shadow_pass: false,
         out: out.path().to_path_buf(),
     };
     let summary = args.run().expect("ground dem runs");
@@ -81,4 +82,34 @@ fn dem_command_writes_every_product_and_matches_truth_within_5_cm() {
     let rmse = (sum_sq / n as f64).sqrt();
     println!("ground dem at 256 px, 10 cm cells: {n} cells 2–12 m, RMSE {rmse:.4} m; {summary}");
     assert!(rmse < 0.05, "RMSE {rmse:.3} m over {n} cells");
+
+    // `--no-shadow-pass`: the same heights; the shadow pass only ever raises σ, somewhere.
+    let plain = tempfile::tempdir().unwrap();
+    DemArgs {
+        no_shadow_pass: true,
+        out: plain.path().to_path_buf(),
+        ..args
+    }
+    .run()
+    .expect("ground dem --no-shadow-pass runs");
+    let plain_dem = read_dem(&plain.path().join("dem.tif")).unwrap();
+    let sigma = read_dem(&out.path().join("sigma.tif")).unwrap();
+    let plain_sigma = read_dem(&plain.path().join("sigma.tif")).unwrap();
+    let (mut raised, mut filled) = (0usize, 0usize);
+    for row in 0..grid.height {
+        for col in 0..grid.width {
+            let same = |a: Option<f32>, b: Option<f32>| a.map(f32::to_bits) == b.map(f32::to_bits);
+            assert!(same(dem.height(col, row), plain_dem.height(col, row)));
+            let (Some(s), Some(p)) = (sigma.height(col, row), plain_sigma.height(col, row)) else {
+                continue;
+            };
+            if s.is_finite() && p.is_finite() {
+                filled += 1;
+                assert!(s >= p, "σ {s} below {p} without the pass at ({col}, {row})");
+                raised += usize::from(s > p);
+            }
+        }
+    }
+    println!("shadow pass raised σ in {raised} of {filled} cells");
+    assert!(raised > 0 && raised < filled, "{raised} of {filled}");
 }

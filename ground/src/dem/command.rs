@@ -37,6 +37,10 @@ pub struct DemArgs {
     /// How disparities become cell heights.
     #[arg(long, value_enum, default_value_t = Construction::default())]
     pub construction: Construction,
+    /// Skip the shadow pass (cells in the sight shadow of a nearer point keep the σ of their
+    /// own crossing instead of one that reaches the local ground).
+    #[arg(long)]
+    pub no_shadow_pass: bool,
     /// Directory for the products.
     #[arg(long)]
     pub out: PathBuf,
@@ -48,10 +52,13 @@ impl DemArgs {
         let started = Instant::now();
         let survey = Survey::load(&self.survey)?;
         let model = HeadModel::load(&self.calib)?;
-        let params = DemParams {
+        let mut params = DemParams {
             construction: self.construction,
             ..DemParams::around_head(self.half_extent, self.cell)?
         };
+        if self.no_shadow_pass {
+            params.shadow = None;
+        }
         let disparity_dir = self.out.join("disparity");
         std::fs::create_dir_all(&disparity_dir)
             .with_context(|| format!("creating {}", disparity_dir.display()))?;
