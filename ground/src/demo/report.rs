@@ -266,7 +266,8 @@ impl DemoReport {
         line(format!(
             "{} × {} cells of {} m, {:.1} % filled, from the downlinked survey and its own \
              calibration. Footprint = cells whose true surface point projects into both images of \
-             a pair (cells 10 cm apart checked; the rover's start footprint left out).",
+             a pair and is hidden by the true terrain from neither of its cameras (cells 10 cm \
+             apart checked; the rover's start footprint left out).",
             d.width,
             d.height,
             d.cell_m,
