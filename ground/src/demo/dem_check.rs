@@ -158,9 +158,9 @@ mod tests {
     use super::*;
     use crate::dem_raster::GridGeometry;
 
-    #[test]
-    fn band_figures_count_only_footprint_cells_and_measure_the_error() {
-        // One pair looking ahead; a DEM 1 cm above the true terrain, with a hole at 4 m.
+    /// The default world, a survey of one 64² pair looking ahead (pan 0°, tilt 25°) and the
+    /// true head.
+    fn one_pair_looking_ahead() -> (sim_hw::World, Survey, HeadModel) {
         let dir = tempfile::tempdir().unwrap();
         let mut scene = sim_hw::Scene::default().with_image_size(64);
         scene.survey.pairs_deg = Some(vec![[0.0, 25.0]]);
@@ -174,6 +174,13 @@ mod tests {
         .unwrap();
         let survey = Survey::load(dir.path()).unwrap();
         let truth = HeadModel::load(&dir.path().join("truth.json")).unwrap();
+        (world, survey, truth)
+    }
+
+    #[test]
+    fn band_figures_count_only_footprint_cells_and_measure_the_error() {
+        // One pair looking ahead; a DEM 1 cm above the true terrain, with a hole at 4 m.
+        let (world, survey, truth) = one_pair_looking_ahead();
         let g = GridGeometry::new(-6.0, -6.0, 0.05, 240, 240).unwrap();
         let heights = (0..g.len())
             .map(|i| {
@@ -203,19 +210,7 @@ mod tests {
     #[test]
     fn a_point_behind_a_wall_is_out_of_the_footprint_and_an_open_one_in() {
         // One pair looking ahead at flat ground, then a 1 m wall at x = 3 m.
-        let dir = tempfile::tempdir().unwrap();
-        let mut scene = sim_hw::Scene::default().with_image_size(64);
-        scene.survey.pairs_deg = Some(vec![[0.0, 25.0]]);
-        let world = sim_hw::World::new(&scene).unwrap();
-        sim_hw::write_survey(
-            dir.path(),
-            &world,
-            &sim_hw::SurveyPlan::from_scene(&scene),
-            0.5,
-        )
-        .unwrap();
-        let survey = Survey::load(dir.path()).unwrap();
-        let truth = HeadModel::load(&dir.path().join("truth.json")).unwrap();
+        let (world, survey, truth) = one_pair_looking_ahead();
         let flat = |_: f64, _: f64| 0.0;
         let wall = |x: f64, _: f64| if (3.0..3.1).contains(&x) { 1.0 } else { 0.0 };
         let p = Point3::new(4.0, 0.0, 0.0);
