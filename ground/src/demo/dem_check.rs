@@ -210,7 +210,7 @@ mod tests {
     #[test]
     fn a_point_behind_a_wall_is_out_of_the_footprint_and_an_open_one_in() {
         // One pair looking ahead at flat ground, then a 1 m wall at x = 3 m.
-        let (world, survey, truth) = one_pair_looking_ahead();
+        let (_, survey, truth) = one_pair_looking_ahead();
         let flat = |_: f64, _: f64| 0.0;
         let wall = |x: f64, _: f64| if (3.0..3.1).contains(&x) { 1.0 } else { 0.0 };
         let p = Point3::new(4.0, 0.0, 0.0);
