@@ -1,6 +1,7 @@
 //! Dense stereo against the simulator's true disparity on rendered survey pairs of the default
 //! scene: each pair is rendered by `sim-hw` at its true angles, rectified with the ground-plane
-//! transform exactly as the DEM stage does, and matched over the DEM stage's search range. The
+//! transform as the DEM stage does (without its blank frame padding), and matched over the DEM
+//! stage's search range (`dem::pair_points::search_range`). The
 //! true disparity of a rectified left pixel comes from an exact ray cast of its sight line
 //! against the true heightfield, the hit projected into the rectified right camera and expressed
 //! as a residual of the ground-plane transform. Pixels whose true surface point the right camera
@@ -13,17 +14,13 @@
 
 use nalgebra::{Point2, Point3};
 
+use ground::dem::DemParams;
+use ground::dem::pair_points::search_range;
 use ground::head::{CalibrationFile, HeadModel};
 use ground::image::GreyImage;
-use ground::rectify::{RectifiedPair, disparity_ranges};
+use ground::rectify::RectifiedPair;
 use ground::stereo::{RightMap, StereoParams, match_pair};
 use sim_hw::{Scene, Side, SurveyPlan, World, render_pair};
-
-/// Relief and slant distances that set each pair's search range, as `DemParams::around_head`.
-const RELIEF_M: (f64, f64) = (-0.5, 0.5);
-const DISTANCE_M: (f64, f64) = (1.5, 25.0);
-/// Margin added on each side of the predicted range, as the DEM stage.
-const RANGE_MARGIN_PX: i32 = 2;
 
 /// A rendered, rectified pair with the true residual disparity of each left pixel.
 struct TruthPair {
@@ -63,19 +60,9 @@ fn truth_pair(world: &World, model: &HeadModel, pan: f64, tilt: f64, capture: u6
     let (l, r) = render_pair(world, pan, tilt, capture);
     let pair =
         RectifiedPair::new(model, pan, tilt, &ground_image(&l), &ground_image(&r), true).unwrap();
-    let ranges = disparity_ranges(
-        &pair.rectification,
-        &pair.site_from_left,
-        RELIEF_M,
-        DISTANCE_M,
-        8,
-    )
-    .unwrap()
-    .unwrap();
-    let search = (
-        ranges.transformed.0.floor() as i32 - RANGE_MARGIN_PX,
-        ranges.transformed.1.ceil() as i32 + RANGE_MARGIN_PX,
-    );
+    // The search range the DEM stage uses (its default relief and distance bands).
+    let params = DemParams::around_head(20.0, 0.05).unwrap();
+    let search = search_range(&pair, &params).unwrap().unwrap();
     let rect = &pair.rectification;
     let warp = pair.warp.unwrap();
     let site_from_rect =

@@ -10,7 +10,7 @@ use super::{Candidate, Construction, DemError, DemParams, PairContribution, Pair
 use crate::dem_raster::GridGeometry;
 use crate::head::HeadModel;
 use crate::image::GreyImage;
-use crate::rectify::{RectifiedPair, disparity_ranges};
+use crate::rectify::{RectifiedPair, RectifyError, disparity_ranges};
 use crate::stereo::{DisparityMap, StereoDisparities, StereoParams, match_pair};
 use crate::survey::{Survey, SurveyPair};
 
@@ -22,6 +22,29 @@ const RANGE_STEP_PX: usize = 8;
 
 /// Disparities added on each side of the predicted search range, pixels.
 const RANGE_MARGIN_PX: i32 = 2;
+
+/// The disparity search range of a rectified pair with the ground-plane transform: the range
+/// `params`' relief and distance bands predict, widened by [`RANGE_MARGIN_PX`] on each side
+/// (`None` when no terrain of those bands is in view).
+pub fn search_range(
+    rp: &RectifiedPair,
+    params: &DemParams,
+) -> Result<Option<(i32, i32)>, RectifyError> {
+    let ranges = disparity_ranges(
+        &rp.rectification,
+        &rp.site_from_left,
+        params.relief_m,
+        params.distance_m,
+        RANGE_STEP_PX,
+    )?;
+    Ok(ranges.map(|r| {
+        let (lo, hi) = r.transformed;
+        (
+            lo.floor() as i32 - RANGE_MARGIN_PX,
+            hi.ceil() as i32 + RANGE_MARGIN_PX,
+        )
+    }))
+}
 
 /// A triangulated pixel: its point of S, the displacement of that point along its ray for one
 /// sigma of disparity, and the measured disparity.
@@ -114,20 +137,9 @@ fn matched_pair(
     let (left, right) = (padded_image(&left, pad), padded_image(&right, pad));
     let rp = RectifiedPair::new(&padded, pair.pan_rad, pair.tilt_rad, &left, &right, true)
         .map_err(rectify_err)?;
-    let ranges = disparity_ranges(
-        &rp.rectification,
-        &rp.site_from_left,
-        params.relief_m,
-        params.distance_m,
-        RANGE_STEP_PX,
-    )
-    .map_err(rectify_err)?
-    .ok_or_else(|| DemError::NoTerrain(pair.id.clone()))?;
-    let (lo, hi) = ranges.transformed;
-    let search = (
-        lo.floor() as i32 - RANGE_MARGIN_PX,
-        hi.ceil() as i32 + RANGE_MARGIN_PX,
-    );
+    let search = search_range(&rp, params)
+        .map_err(rectify_err)?
+        .ok_or_else(|| DemError::NoTerrain(pair.id.clone()))?;
     let stereo = StereoParams {
         min_disp: search.0,
         max_disp: search.1,
