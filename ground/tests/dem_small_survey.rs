@@ -20,8 +20,8 @@
 use std::path::Path;
 
 use ground::dem::{
-    Candidate, Construction, DemParams, DemResult, Refusal, ShadowParams, build_dem,
-    combine_candidates, eye_of, pair_line_outcomes, shadow_mask, shadow_sigma,
+    Construction, DemParams, DemResult, Refusal, ShadowParams, build_dem, combine_candidates,
+    eye_of, pair_line_outcomes, shadow_mask, shadow_sigma,
 };
 use ground::dem_raster::ElevationMap;
 use ground::geotiff::read_dem;
@@ -732,11 +732,7 @@ fn vertical_line_settings_compared_at_full_size() {
         for (v, outcomes) in outcomes.into_iter().enumerate() {
             for (i, outcome) in outcomes {
                 if let Ok(h) = outcome {
-                    candidates[v].push(Candidate {
-                        index: i,
-                        z: h.z as f32,
-                        sigma: h.sigma as f32,
-                    });
+                    candidates[v].push(h.candidate(i));
                 }
                 let slot = &mut furthest[v][i as usize];
                 *slot = match (*slot, outcome) {

@@ -197,6 +197,17 @@ pub struct LineHeight {
     pub footprint_m: f64,
 }
 
+impl LineHeight {
+    /// The cell candidate of this height for cell `index` (σ kept positive, as combining needs).
+    pub fn candidate(&self, index: u32) -> Candidate {
+        Candidate {
+            index,
+            z: self.z as f32,
+            sigma: (self.sigma as f32).max(f32::MIN_POSITIVE),
+        }
+    }
+}
+
 /// Length of terrain along the line of sight that one pixel covers, metres: `range / (f · sin θ)`
 /// for a camera of focal length `f_px` whose sight meets the surface at an angle of sine
 /// `grazing_sin` (bounded below by the sine of [`MIN_GRAZING_RAD`]).
@@ -226,11 +237,7 @@ pub fn line_candidates(
     params: &DemParams,
 ) -> Vec<Candidate> {
     over_footprint(rp, disp, params, |index, height| {
-        height.ok().map(|h| Candidate {
-            index,
-            z: h.z as f32,
-            sigma: (h.sigma as f32).max(f32::MIN_POSITIVE),
-        })
+        height.ok().map(|h| h.candidate(index))
     })
 }
 
