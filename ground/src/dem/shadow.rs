@@ -77,32 +77,24 @@ pub fn shadow_sigma(
         return (sigma.to_vec(), 0);
     }
     let window = (params.ground_window_m / grid.cell_m).round().max(0.0) as usize;
-    let rows: Vec<(Vec<f32>, usize)> = (0..grid.height)
+    let out: Vec<f32> = (0..grid.len())
         .into_par_iter()
-        .map(|row| {
-            let mut out = Vec::with_capacity(grid.width);
-            let mut raised = 0usize;
-            for col in 0..grid.width {
-                let i = row * grid.width + col;
-                let (h, s) = (heights[i], sigma[i]);
-                if !shadow[i] {
-                    out.push(s);
-                    continue;
-                }
-                let ground = local_ground(heights, grid, col, row, window);
-                let inflated = (h - ground) / params.sigmas_to_ground as f32;
-                if inflated > s {
-                    raised += 1;
-                    out.push(inflated);
-                } else {
-                    out.push(s);
-                }
+        .map(|i| {
+            if !shadow[i] {
+                return sigma[i];
             }
-            (out, raised)
+            let ground = local_ground(heights, grid, i % grid.width, i / grid.width, window);
+            let inflated = (heights[i] - ground) / params.sigmas_to_ground as f32;
+            // A NaN bound (no ground found) leaves σ as it was.
+            if inflated > sigma[i] {
+                inflated
+            } else {
+                sigma[i]
+            }
         })
         .collect();
-    let raised = rows.iter().map(|r| r.1).sum();
-    (rows.into_iter().flat_map(|r| r.0).collect(), raised)
+    let raised = out.iter().zip(sigma).filter(|(new, old)| new > old).count();
+    (out, raised)
 }
 
 /// Per cell, whether the shadow test of [`shadow_sigma`] finds the filled cell in the sight
