@@ -380,11 +380,11 @@ fn measured(p: &Prepared, construction: Construction) -> (DemResult, Vec<BandFig
         );
     }
     if std::env::var_os("DEM_SHADOW_SWEEP").is_some() {
-        for corner_cells in [false, true] {
+        for hole_walk_m in [0.0, 0.5, 1.0] {
             for clearance_sigmas in [1.0, 2.0] {
                 for ground_window_m in [0.15, 0.25] {
                     let s = ShadowParams {
-                        corner_cells,
+                        hole_walk_m,
                         clearance_sigmas,
                         ground_window_m,
                         ..shadow
@@ -393,7 +393,7 @@ fn measured(p: &Prepared, construction: Construction) -> (DemResult, Vec<BandFig
                     let raised = raised_visible(&plain, &r, &p.visibility);
                     for (f, n) in figures_of(&r, p).iter().zip(raised) {
                         eprintln!(
-                            "sweep corner {corner_cells} clear {clearance_sigmas} win \
+                            "sweep hole {hole_walk_m} clear {clearance_sigmas} win \
                              {ground_window_m} raised {n} {}",
                             f.row()
                         );

@@ -9,8 +9,12 @@
 //! [`ShadowParams::gap_m`] before the cell; the highest of the 2 × 2 cells around it,
 //! [`ShadowParams::corner_cells`]) comes within [`ShadowParams::clearance_sigmas`] σ of
 //! the sight line to the cell's own height, the cell may lie in that point's shadow, and its σ
-//! is raised to cover the distance down to the local ground (the lowest filled height within
-//! [`ShadowParams::ground_window_m`]): σ = max(σ, (h − h_ground) / [`ShadowParams::sigmas_to_ground`]).
+//! is raised to cover the distance down to the local ground: σ = max(σ, (h − h_ground) /
+//! [`ShadowParams::sigmas_to_ground`]). The local ground is the lowest filled height within
+//! [`ShadowParams::ground_window_m`], or lower where the sight passes an unseen hole within
+//! [`ShadowParams::hole_walk_m`] of the cell: a hidden hollow is filled only at its edges, with
+//! heights smoothed from its visible rim, and its ground is taken as deep as a slope of
+//! [`ShadowParams::hole_slope`] allows over half the hole's length.
 //! Heights are never changed and no cell is removed.
 
 use rayon::prelude::*;
@@ -36,6 +40,16 @@ pub struct ShadowParams {
     /// Test the highest of the 2 × 2 cells around each point of the sight instead of the cell
     /// containing it (default true: a sight passing between the cells of a crest is caught).
     pub corner_cells: bool,
+    /// How far from a shadowed cell, both ways along the sight, the pass looks for an unseen
+    /// hole in the DEM, metres (0: not at all). A hidden hollow is filled only at its edges,
+    /// with heights smoothed from the visible rim; its ground can be far below them.
+    pub hole_walk_m: f64,
+    /// Steepest slope (rise over run) the hidden ground of a hole is assumed to have: the hole's
+    /// ground lies at most this × half its length (along the sight, at most
+    /// [`ShadowParams::hole_length_cap_m`]) below the filled cell at its edge.
+    pub hole_slope: f64,
+    /// Longest hole length used in the bound of [`ShadowParams::hole_slope`], metres.
+    pub hole_length_cap_m: f64,
 }
 
 impl Default for ShadowParams {
@@ -47,6 +61,9 @@ impl Default for ShadowParams {
             sigmas_to_ground: DEFAULT_SIGMAS_TO_GROUND,
             near_m: DEFAULT_NEAR_M,
             corner_cells: true,
+            hole_walk_m: DEFAULT_HOLE_WALK_M,
+            hole_slope: DEFAULT_HOLE_SLOPE,
+            hole_length_cap_m: DEFAULT_HOLE_LENGTH_CAP_M,
         }
     }
 }
@@ -61,6 +78,12 @@ pub const DEFAULT_GROUND_WINDOW_M: f64 = 0.15;
 pub const DEFAULT_SIGMAS_TO_GROUND: f64 = 2.0;
 /// Default [`ShadowParams::near_m`].
 pub const DEFAULT_NEAR_M: f64 = 1.0;
+/// Default [`ShadowParams::hole_walk_m`].
+pub const DEFAULT_HOLE_WALK_M: f64 = 0.5;
+/// Default [`ShadowParams::hole_slope`].
+pub const DEFAULT_HOLE_SLOPE: f64 = 0.5;
+/// Default [`ShadowParams::hole_length_cap_m`].
+pub const DEFAULT_HOLE_LENGTH_CAP_M: f64 = 2.0;
 
 /// The new σ of every cell (NaN where unseen) and how many cells were found in a shadow and had
 /// their σ raised. `heights` and `sigma` are row-major on `grid`; `eye` is the viewpoint in S
@@ -83,7 +106,14 @@ pub fn shadow_sigma(
             if !shadow[i] {
                 return sigma[i];
             }
-            let ground = local_ground(heights, grid, i % grid.width, i / grid.width, window);
+            let (col, row) = (i % grid.width, i / grid.width);
+            let ground = local_ground(heights, grid, col, row, window).min(hole_ground(
+                heights,
+                grid,
+                eye,
+                (col, row),
+                params,
+            ));
             let inflated = (heights[i] - ground) / params.sigmas_to_ground as f32;
             // A NaN bound (no ground found) leaves σ as it was.
             if inflated > sigma[i] {
@@ -194,6 +224,54 @@ fn sight_point_height(
     high
 }
 
+/// The lowest ground a hidden hole near the cell `(col, row)` allows: walking both ways along
+/// the sight up to [`ShadowParams::hole_walk_m`], at the first unseen cell, the last filled
+/// height before it less [`ShadowParams::hole_slope`] × half the unseen run's length (infinite
+/// when no hole is met).
+fn hole_ground(
+    heights: &[f32],
+    grid: &GridGeometry,
+    eye: [f64; 3],
+    (col, row): (usize, usize),
+    params: &ShadowParams,
+) -> f32 {
+    let (x, y) = grid.cell_centre(col, row);
+    let (dx, dy) = (x - eye[0], y - eye[1]);
+    let r = dx.hypot(dy);
+    if r <= 0.0 || params.hole_walk_m <= 0.0 {
+        return f32::INFINITY;
+    }
+    let step = 0.5 * grid.cell_m;
+    let height_at = |d: f64| {
+        grid.cell_of(x + dx / r * d, y + dy / r * d)
+            .map(|(c, rw)| heights[rw * grid.width + c])
+    };
+    let mut low = f32::INFINITY;
+    for sign in [1.0, -1.0] {
+        let mut edge = heights[row * grid.width + col];
+        let mut walked = step;
+        while walked <= params.hole_walk_m && r + sign * walked > params.near_m {
+            match height_at(sign * walked) {
+                None => break,
+                Some(h) if h.is_finite() => edge = h,
+                Some(_) => {
+                    let start = walked;
+                    while walked - start < params.hole_length_cap_m
+                        && matches!(height_at(sign * walked), Some(h) if h.is_nan())
+                    {
+                        walked += step;
+                    }
+                    let drop = params.hole_slope * 0.5 * (walked - start);
+                    low = low.min(edge - drop as f32);
+                    break;
+                }
+            }
+            walked += step;
+        }
+    }
+    low
+}
+
 /// The lowest filled height in the square window of half side `window` cells around the cell.
 fn local_ground(
     heights: &[f32],
@@ -280,6 +358,37 @@ mod tests {
             assert_eq!(at(x, y).1, 0.005, "({x}, {y})");
         }
         assert!(raised >= 5 * 20, "{raised}");
+    }
+
+    #[test]
+    fn cells_at_the_edge_of_an_unseen_hole_in_a_shadow_reach_the_hole_s_possible_ground() {
+        let (grid, mut heights, sigma) = box_scene();
+        let eye = [0.0, 0.0, 1.2];
+        // The box's shadow (5.5–7.33 m) is unseen up to 7.0 m and filled at the ground level
+        // beyond: a hidden hollow 1.5 m long whose bottom the data cannot bound. Out in the open
+        // at 3.0–3.5 m, a hole with no shadow.
+        for row in 0..grid.height {
+            for col in 0..grid.width {
+                let (x, y) = grid.cell_centre(col, row);
+                if y.abs() < 0.5 && ((5.5..7.0).contains(&x) || (3.0..3.5).contains(&x)) {
+                    heights[row * grid.width + col] = f32::NAN;
+                }
+            }
+        }
+        let params = ShadowParams::default();
+        let (new, _) = shadow_sigma(&heights, &sigma, &grid, eye, &params);
+        let at = |x: f64| {
+            let (c, r) = grid.cell_of(x, 0.0).unwrap();
+            new[r * grid.width + c]
+        };
+        // The hole is 1.5 m long: its ground may lie 0.5 · 1.5 / 2 = 0.375 m down.
+        let bound = (params.hole_slope * 0.5 * 1.5 / params.sigmas_to_ground) as f32;
+        for x in [7.025, 7.125, 7.225] {
+            assert!((at(x) - bound).abs() < 0.02, "x {x}: σ {}", at(x));
+        }
+        for x in [2.925, 3.525, 7.625] {
+            assert_eq!(at(x), 0.005, "x {x}");
+        }
     }
 
     #[test]
