@@ -4,19 +4,22 @@
 //!
 //! Terrain: the true DEM of `sim-hw`'s default scene (`Scene::default()`, the heightfield
 //! `sim-hw scene` writes), sampled on two grids: a 7 × 7 m area east of the lander at 1 cm cells
-//! and a 20 × 20 m area around it at 2 cm, 16 headings. Two references, both admissible and
-//! optimal over the whole map: the full search with the relaxed-Dijkstra heuristic (the
-//! planner's own, one Dijkstra over the whole map per plan), and the textbook A* with the
-//! Euclidean heuristic (straight distance × least cost per metre). Times are the search only
-//! (corridor + heuristic + lattice A*); the cost map is built once per area and timed apart.
+//! and a 20 × 20 m area around it at 2 cm, 16 headings. Three references, all admissible and
+//! optimal over the whole map: the full search with the heading-aware Dijkstra heuristic (the
+//! full-resolution planner's default and the fastest, the goal's reference), with the
+//! cell-only relaxed-Dijkstra heuristic (session 2's), and the textbook A* with the Euclidean
+//! heuristic (straight distance × least cost per metre). Times are the search only (corridor +
+//! tables + heuristic + lattice A*); the cost map is built once per area and timed apart.
 //!
 //! Run: `cargo bench -p ground --bench plan_hierarchy -- --pairs 8` (`--weight W` weights the
 //! hierarchical search's heuristic, default the planner's default; `--margin N` and `--block M`
-//! set its corridor's margin in low-resolution cells and their side in metres; `--no-euclid`
-//! skips the slow Euclidean reference, `--no-full-heading` the full search with the
-//! heading-aware heuristic; `--hier-h heading|relaxed|euclid` picks the hierarchical search's
-//! heuristic, default the planner's; `--diagonal` / `--four` make the low-resolution search 8-
-//! or 4-connected; `--alt X` adds a second low-resolution route within 1 + X of the first).
+//! set its corridor's margin in low-resolution cells and their side in metres; `--refine M` and
+//! `--refine-margin N` the corridor's second level (0: off); `--no-euclid` skips the slow
+//! Euclidean reference, `--no-relaxed` the relaxed-Dijkstra one; `--hier-h
+//! heading|relaxed|euclid` picks the hierarchical search's heuristic, default the planner's;
+//! `--diagonal` / `--four` make the low-resolution search 8- or 4-connected; `--alt X` adds a
+//! second low-resolution route within 1 + X of the first; `--area 0|1` runs one area only;
+//! `--hier-only` plans with the hierarchical search only, for profiling).
 
 use std::time::Instant;
 
@@ -34,9 +37,10 @@ type Summary = (f64, f64, usize);
 struct Row {
     scene: &'static str,
     hier: (f64, f64, usize),
+    /// The goal's reference: the full search with the heading-aware heuristic.
     full: (f64, f64, usize),
     euclid: Option<(f64, f64, usize)>,
-    heading: Option<(f64, f64, usize)>,
+    relaxed: Option<(f64, f64, usize)>,
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -70,7 +74,7 @@ fn main() -> anyhow::Result<()> {
     let defaults = PlannerConfig::default();
     let weight: f64 = arg(&args, "--weight").unwrap_or(defaults.lattice.heuristic_weight);
     let euclid = !args.iter().any(|a| a == "--no-euclid");
-    let full_heading = !args.iter().any(|a| a == "--no-full-heading");
+    let run_relaxed = !args.iter().any(|a| a == "--no-relaxed");
     let diagonal = (defaults.corridor.diagonal_moves || args.iter().any(|a| a == "--diagonal"))
         && !args.iter().any(|a| a == "--four");
     let hier_h = match args
@@ -99,8 +103,13 @@ fn main() -> anyhow::Result<()> {
         ("7x7 m @ 1 cm", [1.0, 8.0, -3.5, 3.5], 0.01, 5.0),
         ("20x20 m @ 2 cm", [-10.0, 10.0, -10.0, 10.0], 0.02, 14.0),
     ];
+    let only_area: Option<usize> = arg(&args, "--area");
+    let hier_only = args.iter().any(|a| a == "--hier-only");
     let mut rows = Vec::new();
     for (si, (name, b, cell, min_dist)) in areas.into_iter().enumerate() {
+        if only_area.is_some_and(|a| a != si) {
+            continue;
+        }
         let w = ((b[1] - b[0]) / cell).round() as usize;
         let h = ((b[3] - b[2]) / cell).round() as usize;
         let grid = GridGeometry::new(b[0], b[2], cell, w, h)?;
@@ -110,6 +119,10 @@ fn main() -> anyhow::Result<()> {
         config.tether.length_m = 100.0;
         // The references are optimal over the whole map (weight 1).
         config.lattice.heuristic_weight = 1.0;
+        if let Some(x) = arg::<f64>(&args, "--stop") {
+            // Offered to every search alike, the references too.
+            config.lattice.heuristic_stop = x;
+        }
         let t0 = Instant::now();
         let full = Planner::new(&dem, config.clone());
         let cost_map_s = t0.elapsed().as_secs_f64();
@@ -119,17 +132,24 @@ fn main() -> anyhow::Result<()> {
             c.lattice.heuristic = heuristic;
             Planner::with_cost_map(&dem, full.cost_map().clone(), c)
         };
-        let mut hier = with(weight, HeuristicKind::RelaxedDijkstra);
+        let mut hier = with(weight, HeuristicKind::HeadingDijkstra);
         let mut hier_config = hier.config().clone();
         hier_config.corridor.margin_cells = margin;
         hier_config.corridor.cell_m = block_m;
         hier_config.corridor.heuristic = hier_h;
         hier_config.corridor.diagonal_moves = diagonal;
+        if let Some(r) = arg::<f64>(&args, "--refine") {
+            hier_config.corridor.refine_cell_m = r;
+        }
+        if let Some(m) = arg::<usize>(&args, "--refine-margin") {
+            hier_config.corridor.refine_margin_cells = m;
+        }
         if let Some(a) = arg::<f64>(&args, "--alt") {
             hier_config.corridor.alternative_within = a;
         }
         hier = Planner::with_cost_map(&dem, full.cost_map().clone(), hier_config);
         let textbook = with(1.0, HeuristicKind::Euclidean);
+        let relaxed_full = with(1.0, HeuristicKind::RelaxedDijkstra);
         let heading_full = with(1.0, HeuristicKind::HeadingDijkstra);
         let map = full.cost_map();
         let g = *map.grid();
@@ -165,7 +185,19 @@ fn main() -> anyhow::Result<()> {
                 continue;
             }
             let hp = hier.plan(start, goal, SearchMode::Hierarchical);
-            let fp = full.plan(start, goal, SearchMode::FullResolution);
+            if hier_only {
+                match &hp {
+                    Ok(p) => println!(
+                        "  hierarchical {:.3} s cost {:.3}",
+                        p.corridor_s + p.refine_s,
+                        p.cost
+                    ),
+                    Err(e) => println!("  hierarchical {e}"),
+                }
+                done += 1;
+                continue;
+            }
+            let fp = heading_full.plan(start, goal, SearchMode::FullResolution);
             let (hp, fp) = match (hp, fp) {
                 (Ok(hp), Ok(fp)) => (hp, fp),
                 (h, f) => {
@@ -189,8 +221,8 @@ fn main() -> anyhow::Result<()> {
             } else {
                 None
             };
-            let hd = if full_heading {
-                heading_full
+            let rd = if run_relaxed {
+                relaxed_full
                     .plan(start, goal, SearchMode::FullResolution)
                     .ok()
                     .map(|p| summary(&p))
@@ -202,7 +234,7 @@ fn main() -> anyhow::Result<()> {
                 hier: summary(&hp),
                 full: summary(&fp),
                 euclid: ep,
-                heading: hd,
+                relaxed: rd,
             };
             print!(
                 "  ({:.2},{:.2}) → ({:.2},{:.2}) {:.2} m: hierarchical {:.3} s cost {:.3} ({} states, {:?}, {} replans); full {:.3} s cost {:.3} ({} states, {} replans) → {:.1}× faster, cost ×{:.4}",
@@ -223,7 +255,7 @@ fn main() -> anyhow::Result<()> {
                 row.full.0 / row.hier.0,
                 row.hier.1 / row.full.1
             );
-            for (label, r) in [("euclidean", row.euclid), ("heading-dijkstra", row.heading)] {
+            for (label, r) in [("euclidean", row.euclid), ("relaxed-dijkstra", row.relaxed)] {
                 if let Some(e) = r {
                     print!(
                         "; {label} {:.3} s cost {:.3} ({} states) → {:.1}×",
@@ -241,7 +273,7 @@ fn main() -> anyhow::Result<()> {
     }
     println!();
     println!(
-        "| area | pairs | hierarchical time (median, max) | full, relaxed-Dijkstra h: time (median); speed-up (median, min) | full, Euclidean h | full, heading-Dijkstra h | cost ratio hier/full (median, max) |"
+        "| area | pairs | hierarchical time (median, max) | full, heading-Dijkstra h (the goal's reference): time (median); speed-up (median, min) | full, relaxed-Dijkstra h | full, Euclidean h | cost ratio hier/full (median, max) |"
     );
     println!("|---|---|---|---|---|---|---|");
     let peer = |r: &[&Row], get: &dyn Fn(&Row) -> Option<Summary>| {
@@ -270,8 +302,8 @@ fn main() -> anyhow::Result<()> {
             median(hs.clone()),
             hs.iter().cloned().fold(0.0, f64::max),
             peer(&r, &|x| Some(x.full)),
+            peer(&r, &|x| x.relaxed),
             peer(&r, &|x| x.euclid),
-            peer(&r, &|x| x.heading),
             median(cr.clone()),
             cr.iter().cloned().fold(0.0, f64::max),
         );

@@ -129,24 +129,42 @@ fn random_passable_state(
     }
 }
 
+/// The planner's default: the heading-aware heuristic with its Dijkstra stopped at the start's
+/// cost-to-go.
 #[test]
 fn refinement_without_corridor_matches_dijkstra_oracle_on_random_cost_maps() {
-    compare_with_oracle(None);
+    compare_with_oracle(None, None);
 }
 
-/// The heading-aware relaxation (the corridor search's heuristic) is admissible and consistent:
-/// over the whole map it returns the oracle's cost too.
+/// The heading-aware relaxation over the whole region (its Dijkstra not stopped) is admissible
+/// and consistent: over the whole map it returns the oracle's cost too.
 #[test]
 fn heading_aware_heuristic_search_matches_dijkstra_oracle_on_random_cost_maps() {
-    compare_with_oracle(Some(HeuristicKind::HeadingDijkstra));
+    compare_with_oracle(Some(HeuristicKind::HeadingDijkstra), Some(-1.0));
 }
 
-/// A* over the whole map (the configured heuristic, or `kind`) against the oracle on 6 random
-/// maps × 3 pose pairs.
-fn compare_with_oracle(kind: Option<HeuristicKind>) {
+/// The heading-aware heuristic capped where its Dijkstra stopped, at 5 % above the start's
+/// cost-to-go, is still admissible.
+#[test]
+fn stopped_heading_dijkstra_search_matches_dijkstra_oracle_on_random_cost_maps() {
+    compare_with_oracle(Some(HeuristicKind::HeadingDijkstra), Some(0.05));
+}
+
+/// The cell-only relaxed-Dijkstra heuristic (session 2's) is admissible too.
+#[test]
+fn relaxed_dijkstra_heuristic_search_matches_dijkstra_oracle_on_random_cost_maps() {
+    compare_with_oracle(Some(HeuristicKind::RelaxedDijkstra), None);
+}
+
+/// A* over the whole map (the configured heuristic, or `kind`; the configured Dijkstra stop, or
+/// `stop`) against the oracle on 6 random maps × 3 pose pairs.
+fn compare_with_oracle(kind: Option<HeuristicKind>, stop: Option<f64>) {
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     let rover = RoverModel::default();
-    let config = LatticeConfig::default();
+    let mut config = LatticeConfig::default();
+    if let Some(x) = stop {
+        config.heuristic_stop = x;
+    }
     let mut compared = 0;
     let mut unreachable_agreed = 0;
     for _ in 0..6 {

@@ -3,6 +3,13 @@
 //! backward, left, right), and by default also the 4 diagonals ([`CorridorConfig::diagonal_moves`])
 //! — and the path widened into the corridor that the refinement stage may search, optionally
 //! joined by a second route ([`CorridorConfig::alternative_within`]).
+//!
+//! By default a second level ([`CorridorConfig::refine_cell_m`]) narrows it: the same search
+//! again at 0.1 m cells (each priced by the terrain around it, about the rover's footprint),
+//! allowed only inside the first level's corridor, and its path widened by 2 of its cells. The
+//! first level picks the way around obstacles; the second places the path inside it, so the
+//! corridor is 0.5 m wide instead of 1.2 m and the lattice search inside it, whose heuristic's
+//! cost grows with the corridor's area, about twice as fast.
 
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
@@ -37,6 +44,13 @@ pub struct CorridorConfig {
     /// the lattice's own, [`super::lattice::LatticeConfig::heuristic`]): the corridor is small,
     /// so the heading-aware relaxation, 16 × its cells, is affordable there.
     pub heuristic: HeuristicKind,
+    /// When positive, a second level: the low-resolution search again with cells of this side
+    /// (metres, smaller than `cell_m`), allowed only inside the first level's corridor, and the
+    /// corridor becomes its path widened by `refine_margin_cells` of these cells (not run when a
+    /// second route joined; the first level's corridor is used when it finds no route).
+    pub refine_cell_m: f64,
+    /// Second-level cells added on every side of the second level's path.
+    pub refine_margin_cells: usize,
 }
 
 impl Default for CorridorConfig {
@@ -49,6 +63,8 @@ impl Default for CorridorConfig {
             heuristic: HeuristicKind::HeadingDijkstra,
             diagonal_moves: true,
             alternative_within: 0.0,
+            refine_cell_m: 0.1,
+            refine_margin_cells: 2,
         }
     }
 }
@@ -63,6 +79,9 @@ pub struct Corridor {
     pub blocks: Vec<(usize, usize)>,
     /// Fine cells per low-resolution cell side.
     pub block: usize,
+    /// The second level's cell side (fine cells) and path, when it ran
+    /// ([`CorridorConfig::refine_cell_m`]); the mask is then its path widened.
+    pub refined: Option<(usize, Vec<(usize, usize)>)>,
 }
 
 /// Finds the corridor between two full-resolution cells; `None` when the low-resolution map has
@@ -76,49 +95,24 @@ pub fn find_corridor(
 ) -> Option<Corridor> {
     let g = map.grid();
     let block = ((config.cell_m / g.cell_m).round() as usize).max(1);
-    let (bw, bh) = (g.width.div_ceil(block), g.height.div_ceil(block));
-    // Low-resolution cost: mean soft cost of the passable cells, infinite when too few are.
-    let mut sum = vec![0f64; bw * bh];
-    let mut passable = vec![0usize; bw * bh];
-    let mut total = vec![0usize; bw * bh];
-    for row in 0..g.height {
-        for col in 0..g.width {
-            let i = row * g.width + col;
-            let b = (row / block) * bw + col / block;
-            total[b] += 1;
-            if map.blocked()[i] == 0 {
-                passable[b] += 1;
-                sum[b] += f64::from(map.costs()[i]);
-            }
-        }
-    }
-    let to_block = |(c, r): (usize, usize)| (c / block, r / block);
-    let (sb, gb) = (to_block(start), to_block(goal));
-    let block_m = block as f64 * g.cell_m;
-    let step_cost: Vec<f64> = (0..bw * bh)
-        .map(|b| {
-            let frac = passable[b] as f64 / total[b].max(1) as f64;
-            let is_end = b == sb.1 * bw + sb.0 || b == gb.1 * bw + gb.0;
-            if passable[b] == 0 || (frac < config.min_passable_fraction && !is_end) {
-                f64::INFINITY
-            } else {
-                block_m * (config.energy_per_m + sum[b] / passable[b] as f64)
-            }
-        })
-        .collect();
+    let coarse = BlockGrid::new(map, block, config, [start, goal]);
+    let (sb, gb) = (coarse.block_of(start), coarse.block_of(goal));
+    let (bw, bh) = (coarse.width, coarse.height);
+    let step_cost = &coarse.cost;
     let path = grid_a_star(
-        &step_cost,
+        step_cost,
         bw,
         bh,
         sb,
         gb,
-        block_m * config.energy_per_m,
+        coarse.min_step,
         config.diagonal_moves,
     )?;
     let mut in_corridor = vec![false; bw * bh];
     let m = margin_cells as i64;
     mark_corridor(&path, m, bw, bh, &mut in_corridor);
     let mut blocks = path.clone();
+    let mut two_routes = false;
     if config.alternative_within > 0.0 {
         // A second route outside the first one's corridor (but for near the ends): when the
         // low-resolution costs cannot tell the two apart, the fine search chooses.
@@ -154,7 +148,7 @@ pub fn find_corridor(
             bh,
             sb,
             gb,
-            block_m * config.energy_per_m,
+            coarse.min_step,
             config.diagonal_moves,
         );
         if let Some(second) = second
@@ -162,16 +156,174 @@ pub fn find_corridor(
         {
             mark_corridor(&second, m, bw, bh, &mut in_corridor);
             blocks.extend(second);
+            two_routes = true;
         }
     }
-    let mask = (0..g.len())
-        .map(|i| in_corridor[((i / g.width) / block) * bw + (i % g.width) / block])
-        .collect();
+    let coarse_mask = |i: usize| in_corridor[((i / g.width) / block) * bw + (i % g.width) / block];
+    let fine_block = ((config.refine_cell_m / g.cell_m).round() as usize).max(1);
+    let refined = (config.refine_cell_m > 0.0 && fine_block < block && !two_routes)
+        .then(|| refine(map, fine_block, config, [start, goal], &coarse_mask))
+        .flatten();
+    let mask = match &refined {
+        Some((_, fine_mask)) => fine_mask.clone(),
+        None => (0..g.len()).map(coarse_mask).collect(),
+    };
     Some(Corridor {
         mask,
         blocks,
         block,
+        refined: refined.map(|(path, _)| (fine_block, path)),
     })
+}
+
+/// The second level of the corridor: the low-resolution search again with cells of `block`
+/// fine cells, allowed only where the first level's corridor is (`inside` of a fine cell), and
+/// its path widened by `refine_margin_cells`; (its path, the map-sized mask), `None` when it
+/// finds no route (the first level's corridor is used then).
+fn refine(
+    map: &TravelCostMap,
+    block: usize,
+    config: &CorridorConfig,
+    ends: [(usize, usize); 2],
+    inside: &dyn Fn(usize) -> bool,
+) -> Option<(BlockPath, Vec<bool>)> {
+    let g = map.grid();
+    let mut grid = BlockGrid::new(map, block, config, ends);
+    let (bw, bh) = (grid.width, grid.height);
+    // At cells smaller than the rover, price each by the terrain under the rover around it.
+    grid.smooth();
+    for (b, cost) in grid.cost.iter_mut().enumerate() {
+        // The block's centre cell decides whether it is inside the first level's corridor.
+        let col = ((b % bw) * block + block / 2).min(g.width - 1);
+        let row = ((b / bw) * block + block / 2).min(g.height - 1);
+        if !inside(row * g.width + col) {
+            *cost = f64::INFINITY;
+        }
+    }
+    let (sb, gb) = (grid.block_of(ends[0]), grid.block_of(ends[1]));
+    let path = grid_a_star(
+        &grid.cost,
+        bw,
+        bh,
+        sb,
+        gb,
+        grid.min_step,
+        config.diagonal_moves,
+    )?;
+    let mut in_corridor = vec![false; bw * bh];
+    mark_corridor(
+        &path,
+        config.refine_margin_cells as i64,
+        bw,
+        bh,
+        &mut in_corridor,
+    );
+    let mask = (0..g.len())
+        .map(|i| in_corridor[((i / g.width) / block) * bw + (i % g.width) / block])
+        .collect();
+    Some((path, mask))
+}
+
+/// A path over low-resolution cells, (block col, block row), start first.
+type BlockPath = Vec<(usize, usize)>;
+
+/// A low-resolution cost map: per block of `block` × `block` fine cells, the cost of entering
+/// it (its side × (energy per metre + the mean soft cost of its passable cells)), infinite when
+/// less than the configured fraction of it is passable (but for the blocks of the two ends).
+struct BlockGrid {
+    block: usize,
+    width: usize,
+    height: usize,
+    cost: Vec<f64>,
+    /// The least cost of a step (energy only), for the search's heuristic.
+    min_step: f64,
+}
+
+impl BlockGrid {
+    fn new(
+        map: &TravelCostMap,
+        block: usize,
+        config: &CorridorConfig,
+        ends: [(usize, usize); 2],
+    ) -> Self {
+        let g = map.grid();
+        let (bw, bh) = (g.width.div_ceil(block), g.height.div_ceil(block));
+        let mut sum = vec![0f64; bw * bh];
+        let mut passable = vec![0usize; bw * bh];
+        let mut total = vec![0usize; bw * bh];
+        for row in 0..g.height {
+            for col in 0..g.width {
+                let i = row * g.width + col;
+                let b = (row / block) * bw + col / block;
+                total[b] += 1;
+                if map.blocked()[i] == 0 {
+                    passable[b] += 1;
+                    sum[b] += f64::from(map.costs()[i]);
+                }
+            }
+        }
+        let end_blocks = ends.map(|(c, r)| (r / block) * bw + c / block);
+        let block_m = block as f64 * g.cell_m;
+        let cost = (0..bw * bh)
+            .map(|b| {
+                let frac = passable[b] as f64 / total[b].max(1) as f64;
+                let is_end = end_blocks.contains(&b);
+                if passable[b] == 0 || (frac < config.min_passable_fraction && !is_end) {
+                    f64::INFINITY
+                } else {
+                    block_m * (config.energy_per_m + sum[b] / passable[b] as f64)
+                }
+            })
+            .collect();
+        Self {
+            block,
+            width: bw,
+            height: bh,
+            cost,
+            min_step: block_m * config.energy_per_m,
+        }
+    }
+
+    /// Each passable block's cost becomes a weighted mean with its passable neighbours, the
+    /// centre weighing as the rover's centre point and the 8 neighbours sharing the others.
+    fn smooth(&mut self) {
+        let (bw, bh) = (self.width, self.height);
+        let (wc, wn) = (0.4, 0.7 / 8.0);
+        let cost = &self.cost;
+        let smoothed = (0..bw * bh)
+            .map(|b| {
+                if !cost[b].is_finite() {
+                    return f64::INFINITY;
+                }
+                let (c, r) = ((b % bw) as i64, (b / bw) as i64);
+                let (mut sum, mut w) = (wc * cost[b], wc);
+                for dr in -1..=1i64 {
+                    for dc in -1..=1i64 {
+                        let (cc, rr) = (c + dc, r + dr);
+                        if (dr, dc) == (0, 0)
+                            || cc < 0
+                            || rr < 0
+                            || cc >= bw as i64
+                            || rr >= bh as i64
+                        {
+                            continue;
+                        }
+                        let x = cost[rr as usize * bw + cc as usize];
+                        if x.is_finite() {
+                            sum += wn * x;
+                            w += wn;
+                        }
+                    }
+                }
+                sum / w
+            })
+            .collect();
+        self.cost = smoothed;
+    }
+
+    fn block_of(&self, (c, r): (usize, usize)) -> (usize, usize) {
+        (c / self.block, r / self.block)
+    }
 }
 
 /// Marks the low-resolution cells of `path`, widened by `m` on every side, in `in_corridor`.
@@ -294,6 +446,7 @@ mod tests {
         let config = CorridorConfig {
             cell_m: 0.4,
             diagonal_moves: false,
+            refine_cell_m: 0.0,
             ..CorridorConfig::default()
         };
         let c = find_corridor(&map, (5, 5), (5, 55), &config, 1).unwrap();
@@ -318,6 +471,7 @@ mod tests {
         let config = |diagonal_moves| CorridorConfig {
             cell_m: 0.4,
             diagonal_moves,
+            refine_cell_m: 0.0,
             ..CorridorConfig::default()
         };
         // Blocks (1, 1) → (13, 13): 12 diagonal steps, or 24 staircase steps with 4 moves.
@@ -329,6 +483,54 @@ mod tests {
         // Without a margin the side blocks of each diagonal step stay in the corridor.
         let side = (3 * 4 + 1) * 60 + 2 * 4 + 1;
         assert!(eight.mask[side], "side block of the step (2,2) → (3,3)");
+    }
+
+    #[test]
+    fn second_level_narrows_the_corridor_and_keeps_the_gap_and_both_ends() {
+        // 4 × 4 m at 2 cm; a 0.8 m wall across the middle (rows 80..120) with a 0.3 m gap.
+        let n = 200;
+        let g = GridGeometry::new(0.0, 0.0, 0.02, n, n).unwrap();
+        let mut blocked = vec![0u8; g.len()];
+        for row in 80..120 {
+            for col in (0..130).chain(145..n) {
+                blocked[row * n + col] = 2;
+            }
+        }
+        let map = TravelCostMap::from_costs(g, vec![0.1; g.len()], blocked).unwrap();
+        let config = |refine_cell_m| CorridorConfig {
+            refine_cell_m,
+            refine_margin_cells: 2,
+            ..CorridorConfig::default()
+        };
+        let (s, e) = ((30, 20), (40, 180));
+        let one = find_corridor(&map, s, e, &config(0.0), 1).unwrap();
+        let two = find_corridor(&map, s, e, &config(0.1), 1).unwrap();
+        assert!(one.refined.is_none());
+
+        let (fine, path) = two.refined.clone().unwrap();
+        assert_eq!(fine, 5);
+        let count = |c: &Corridor| c.mask.iter().filter(|m| **m).count();
+        assert!(
+            count(&two) * 2 < count(&one),
+            "second level {} cells vs first {}",
+            count(&two),
+            count(&one)
+        );
+        for (col, row) in [s, e, (137, 100)] {
+            assert!(two.mask[row * n + col], "({col}, {row}) left out");
+        }
+        // The second level's path stays inside the first level's corridor and crosses the
+        // wall's rows in the gap.
+        for &(c, r) in &path {
+            let (col, row) = (c * fine + 2, r * fine + 2);
+            assert!(
+                one.mask[row * n + col],
+                "block ({c}, {r}) outside the first corridor"
+            );
+            if (80..120).contains(&row) {
+                assert!((130..145).contains(&col), "block ({c}, {r}) in the wall");
+            }
+        }
     }
 
     #[test]
@@ -346,6 +548,7 @@ mod tests {
             cell_m: 0.4,
             diagonal_moves: true,
             alternative_within,
+            refine_cell_m: 0.0,
             ..CorridorConfig::default()
         };
         let gaps = |c: &Corridor| (c.mask[30 * 60 + 4], c.mask[30 * 60 + 55]);

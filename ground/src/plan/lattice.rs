@@ -102,6 +102,10 @@ pub struct LatticeConfig {
     pub heuristic_weight: f64,
     /// The heuristic of the refinement A*.
     pub heuristic: HeuristicKind,
+    /// The heading-aware heuristic's Dijkstra stops once its key exceeds `(1 + x)` × the start's
+    /// cost-to-go, with x this value, and every state it has not settled gets that bound (still
+    /// admissible and consistent); negative: it covers the whole search region.
+    pub heuristic_stop: f64,
 }
 
 /// The admissible heuristic of the refinement A* (each is a lower bound of the cost-to-go; the
@@ -146,6 +150,8 @@ impl Default for LatticeConfig {
             // The heading-aware relaxation, as in the corridor: on the default scene the full
             // search is faster with it too (median 0.91 s against 1.16 s at 7 × 7 m).
             heuristic: HeuristicKind::HeadingDijkstra,
+            // Stop at the start's own cost-to-go: the same states expanded, less Dijkstra.
+            heuristic_stop: 0.0,
         }
     }
 }

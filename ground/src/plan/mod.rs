@@ -3,7 +3,8 @@
 //! by simulation on the DEM before it is uplinked.
 //!
 //! 1. [`cost_map`]: the travel cost map, named weighted layers and hard limits (section 4.1);
-//! 2. [`corridor`]: low-resolution A* (4- or 8-connected) and the corridor around its path (4.2.1);
+//! 2. [`corridor`]: low-resolution A* (4- or 8-connected) and the corridor around its path (4.2.1),
+//!    narrowed by a second, finer level searched inside the first's corridor;
 //! 3. [`lattice`] and [`search`]: A* over (x, y, heading) with rotate-then-translate operators
 //!    scored at the rover's cost evaluation points, inside the corridor (4.2.2);
 //! 4. [`simulate`]: the rover placed on the DEM at every pose, refusing a path that breaks a limit;
@@ -373,7 +374,18 @@ impl<'a> Planner<'a> {
         if mode == SearchMode::Hierarchical {
             let base = self.config.corridor.margin_cells;
             let mut config = self.config.corridor.clone();
-            for margin in [base, base + 1, base + 3] {
+            let refine_m = config.refine_cell_m;
+            // Wider corridors when the search inside one finds no path: first without the
+            // second level (when it is on), then with wider margins.
+            let attempts = [
+                (base, refine_m),
+                (base, 0.0),
+                (base + 1, 0.0),
+                (base + 3, 0.0),
+            ];
+            let skip = usize::from(refine_m <= 0.0);
+            for &(margin, refine_cell_m) in &attempts[skip..] {
+                config.refine_cell_m = refine_cell_m;
                 let t0 = Instant::now();
                 let ends = ((s.col, s.row), (g.col, g.row));
                 let mut corridor = find_corridor(map, ends.0, ends.1, &config, margin);

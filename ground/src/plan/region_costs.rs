@@ -241,17 +241,25 @@ impl RegionCosts {
     /// operator of the lattice is a turn of some heading steps (each costs its steps exactly)
     /// then a chain of unit moves (likewise), so this is a lower bound of the lattice's
     /// cost-to-go and satisfies its Bellman inequality; infinite where the goal is unreachable.
+    ///
+    /// With `stop = Some((state, x))` the Dijkstra stops once its key exceeds `(1 + x)` × the
+    /// cost-to-go of `state` (the search's start) and the states it has not settled get that
+    /// bound B instead: `min(d, B)` is still admissible and consistent (B is a lower bound of
+    /// every unsettled state's cost-to-go, and a minimum of consistent heuristics is
+    /// consistent), and A* expands no state whose path from the start plus B exceeds the optimum.
     pub fn heading_cost_to_go(
         &self,
         lattice: &StateLattice,
         goal: usize,
         goal_heading: usize,
+        stop: Option<(usize, f32)>,
     ) -> StateCosts {
         let n = self.len();
         let mut d = vec![0u32; n * HEADING_COUNT];
         if goal >= n || !self.stands[goal] || goal_heading >= HEADING_COUNT {
-            return StateCosts(d);
+            return StateCosts(d, f32::INFINITY);
         }
+        let mut bound = u64::MAX;
         // Turns into heading k: (heading before, fixed cost, swept metres at the pose of k).
         let turns_into: [Vec<(usize, f32, f32)>; HEADING_COUNT] = std::array::from_fn(|k| {
             [1i32, -1]
@@ -273,6 +281,14 @@ impl RegionCosts {
             let s = s as usize;
             if key + 1 != u64::from(d[s]) {
                 continue;
+            }
+            if key > bound {
+                return StateCosts(d, f32::from_bits(bound as u32));
+            }
+            if let Some((s_stop, x)) = stop
+                && s == s_stop
+            {
+                bound = u64::from((StateCosts::decode(d[s]) * (1.0 + x)).to_bits());
             }
             let (b, k) = (s / HEADING_COUNT, s % HEADING_COUNT);
             let db = StateCosts::decode(d[s]);
@@ -297,7 +313,7 @@ impl RegionCosts {
                 }
             }
         }
-        StateCosts(d)
+        StateCosts(d, f32::INFINITY)
     }
 
     /// The least cost per metre of any unit move of the region (the slope of the Euclidean
@@ -320,8 +336,9 @@ impl RegionCosts {
 
 /// Non-negative costs per state, stored as their `f32` bits + 1 with 0 for "not reached"
 /// (infinite), so that the table starts as zeroed memory, which the system hands out lazily: a
-/// Dijkstra over a corridor pays only for the pages of the states it reaches.
-pub(crate) struct StateCosts(Vec<u32>);
+/// Dijkstra over a corridor pays only for the pages of the states it reaches; and the cap of a
+/// stopped Dijkstra (every state's value is at most it).
+pub(crate) struct StateCosts(Vec<u32>, f32);
 
 impl StateCosts {
     #[inline]
@@ -337,10 +354,11 @@ impl StateCosts {
         }
     }
 
-    /// Cost of state `i`, infinite when not reached.
+    /// Cost of state `i` (at most the cap), infinite when not reached by a Dijkstra that ran
+    /// to the end.
     #[inline]
     pub fn get(&self, i: usize) -> f32 {
-        Self::decode(self.0[i])
+        Self::decode(self.0[i]).min(self.1)
     }
 }
 

@@ -316,7 +316,13 @@ pub fn lattice_a_star_with(
                 )))
             }
             HeuristicKind::HeadingDijkstra => {
-                Heuristic::Exact(costs.heading_cost_to_go(lattice, gc, goal.heading))
+                let stop = (config.heuristic_stop >= 0.0).then(|| {
+                    (
+                        sc * HEADING_COUNT + start.heading,
+                        config.heuristic_stop as f32,
+                    )
+                });
+                Heuristic::Exact(costs.heading_cost_to_go(lattice, gc, goal.heading, stop))
             }
         };
     if !heuristic.at(&costs, sc, start.heading).is_finite() {
