@@ -46,8 +46,9 @@ pub struct CorridorConfig {
     pub heuristic: HeuristicKind,
     /// When positive, a second level: the low-resolution search again with cells of this side
     /// (metres, smaller than `cell_m`), allowed only inside the first level's corridor, and the
-    /// corridor becomes its path widened by `refine_margin_cells` of these cells (not run when a
-    /// second route joined; the first level's corridor is used when it finds no route).
+    /// corridor becomes its path widened by `refine_margin_cells` of these cells (each route's
+    /// inside its own first-level corridor when a second route joined; the first level's
+    /// corridor is used when one finds no route at these cells).
     pub refine_cell_m: f64,
     /// Second-level cells added on every side of the second level's path.
     pub refine_margin_cells: usize,
@@ -62,7 +63,9 @@ impl Default for CorridorConfig {
             energy_per_m: 1.0,
             heuristic: HeuristicKind::HeadingDijkstra,
             diagonal_moves: true,
-            alternative_within: 0.0,
+            // The narrow second level leaves room for a second route: it cuts the 7 × 7 m worst
+            // pair of the bench from +14.5 % to +8.4 % at about 10 % more median time.
+            alternative_within: 0.05,
             refine_cell_m: 0.1,
             refine_margin_cells: 2,
         }
@@ -112,7 +115,8 @@ pub fn find_corridor(
     let m = margin_cells as i64;
     mark_corridor(&path, m, bw, bh, &mut in_corridor);
     let mut blocks = path.clone();
-    let mut two_routes = false;
+    // The first level's corridor of each route (the union is `in_corridor`).
+    let mut routes = vec![in_corridor.clone()];
     if config.alternative_within > 0.0 {
         // A second route outside the first one's corridor (but for near the ends): when the
         // low-resolution costs cannot tell the two apart, the fine search chooses.
@@ -154,44 +158,74 @@ pub fn find_corridor(
         if let Some(second) = second
             && route_cost(&second) <= (1.0 + config.alternative_within) * first
         {
-            mark_corridor(&second, m, bw, bh, &mut in_corridor);
+            let mut own = vec![false; bw * bh];
+            mark_corridor(&second, m, bw, bh, &mut own);
+            for (u, o) in in_corridor.iter_mut().zip(&own) {
+                *u |= *o;
+            }
+            routes.push(own);
             blocks.extend(second);
-            two_routes = true;
         }
     }
-    let coarse_mask = |i: usize| in_corridor[((i / g.width) / block) * bw + (i % g.width) / block];
+    let coarse_at =
+        |blocks: &[bool], i: usize| blocks[((i / g.width) / block) * bw + (i % g.width) / block];
     let fine_block = ((config.refine_cell_m / g.cell_m).round() as usize).max(1);
-    let refined = (config.refine_cell_m > 0.0 && fine_block < block && !two_routes)
-        .then(|| refine(map, fine_block, config, [start, goal], &coarse_mask))
-        .flatten();
-    let mask = match &refined {
-        Some((_, fine_mask)) => fine_mask.clone(),
-        None => (0..g.len()).map(coarse_mask).collect(),
+    let refined = if config.refine_cell_m > 0.0 && fine_block < block {
+        // Every route narrowed inside its own first-level corridor; when one has no route at
+        // the finer cells, the first level's corridor is used.
+        let mut fine = BlockGrid::new(map, fine_block, config, [start, goal]);
+        // At cells smaller than the rover, price each by the terrain under the rover around it.
+        fine.smooth();
+        routes
+            .iter()
+            .map(|route| refine(map, &fine, config, [start, goal], &|i| coarse_at(route, i)))
+            .collect::<Option<Vec<_>>>()
+    } else {
+        None
+    };
+    let (mask, refined) = match refined {
+        Some(levels) => {
+            let mut mask = vec![false; g.len()];
+            let mut path = Vec::new();
+            for (p, m) in levels {
+                for (u, x) in mask.iter_mut().zip(m) {
+                    *u |= x;
+                }
+                path.extend(p);
+            }
+            (mask, Some((fine_block, path)))
+        }
+        None => (
+            (0..g.len()).map(|i| coarse_at(&in_corridor, i)).collect(),
+            None,
+        ),
     };
     Some(Corridor {
         mask,
         blocks,
         block,
-        refined: refined.map(|(path, _)| (fine_block, path)),
+        refined,
     })
 }
 
-/// The second level of the corridor: the low-resolution search again with cells of `block`
-/// fine cells, allowed only where the first level's corridor is (`inside` of a fine cell), and
-/// its path widened by `refine_margin_cells`; (its path, the map-sized mask), `None` when it
-/// finds no route (the first level's corridor is used then).
+/// The second level of the corridor: the low-resolution search again over the finer cells of
+/// `fine`, allowed only where the first level's corridor is (`inside` of a map cell), and its
+/// path widened by `refine_margin_cells`; (its path, the map-sized mask), `None` when it finds
+/// no route.
 fn refine(
     map: &TravelCostMap,
-    block: usize,
+    fine: &BlockGrid,
     config: &CorridorConfig,
     ends: [(usize, usize); 2],
     inside: &dyn Fn(usize) -> bool,
 ) -> Option<(BlockPath, Vec<bool>)> {
     let g = map.grid();
-    let mut grid = BlockGrid::new(map, block, config, ends);
-    let (bw, bh) = (grid.width, grid.height);
-    // At cells smaller than the rover, price each by the terrain under the rover around it.
-    grid.smooth();
+    let block = fine.block;
+    let (bw, bh) = (fine.width, fine.height);
+    let mut grid = BlockGrid {
+        cost: fine.cost.clone(),
+        ..*fine
+    };
     for (b, cost) in grid.cost.iter_mut().enumerate() {
         // The block's centre cell decides whether it is inside the first level's corridor.
         let col = ((b % bw) * block + block / 2).min(g.width - 1);
@@ -447,6 +481,7 @@ mod tests {
             cell_m: 0.4,
             diagonal_moves: false,
             refine_cell_m: 0.0,
+            alternative_within: 0.0,
             ..CorridorConfig::default()
         };
         let c = find_corridor(&map, (5, 5), (5, 55), &config, 1).unwrap();
@@ -472,6 +507,7 @@ mod tests {
             cell_m: 0.4,
             diagonal_moves,
             refine_cell_m: 0.0,
+            alternative_within: 0.0,
             ..CorridorConfig::default()
         };
         // Blocks (1, 1) → (13, 13): 12 diagonal steps, or 24 staircase steps with 4 moves.
@@ -500,6 +536,7 @@ mod tests {
         let config = |refine_cell_m| CorridorConfig {
             refine_cell_m,
             refine_margin_cells: 2,
+            alternative_within: 0.0,
             ..CorridorConfig::default()
         };
         let (s, e) = ((30, 20), (40, 180));
@@ -557,5 +594,16 @@ mod tests {
         let (l, r) = gaps(&one);
         assert!(l != r, "one route passes one gap: {:?}", gaps(&one));
         assert_eq!(gaps(&two), (true, true));
+        // With the second level, each route is narrowed inside its own corridor: both gaps stay.
+        let narrowed = CorridorConfig {
+            refine_cell_m: 0.1,
+            ..config(0.3)
+        };
+        let three = find_corridor(&map, (30, 5), (30, 55), &narrowed, 1).unwrap();
+        let count = |c: &Corridor| c.mask.iter().filter(|m| **m).count();
+        assert!(three.refined.is_some() && count(&three) < count(&two));
+        let in_gap =
+            |cols: std::ops::Range<usize>| cols.into_iter().any(|c| three.mask[30 * 60 + c]);
+        assert!(in_gap(2..8) && in_gap(52..58), "a gap left out");
     }
 }
