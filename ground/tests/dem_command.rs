@@ -30,6 +30,7 @@ fn dem_command_writes_every_product_and_matches_truth_within_5_cm() {
         half_extent: 12.0,
         construction: Construction::default(),
         no_shadow_pass: false,
+        shadow_crest_slope: 0.0,
         out: out.path().to_path_buf(),
     };
     let summary = args.run().expect("ground dem runs");
@@ -88,7 +89,7 @@ fn dem_command_writes_every_product_and_matches_truth_within_5_cm() {
     DemArgs {
         no_shadow_pass: true,
         out: plain.path().to_path_buf(),
-        ..args
+        ..args.clone()
     }
     .run()
     .expect("ground dem --no-shadow-pass runs");
@@ -112,4 +113,44 @@ fn dem_command_writes_every_product_and_matches_truth_within_5_cm() {
     }
     println!("shadow pass raised σ in {raised} of {filled} cells");
     assert!(raised > 0 && raised < filled, "{raised} of {filled}");
+
+    // `--shadow-crest-slope`: a negative slope is refused naming the flag; a positive one keeps
+    // every height and σ at least the default pass's.
+    let message = DemArgs {
+        shadow_crest_slope: -0.1,
+        ..args.clone()
+    }
+    .run()
+    .expect_err("negative crest slope")
+    .to_string();
+    assert!(message.contains("--shadow-crest-slope -0.1"), "{message}");
+    let steep = tempfile::tempdir().unwrap();
+    DemArgs {
+        shadow_crest_slope: 0.3,
+        out: steep.path().to_path_buf(),
+        ..args
+    }
+    .run()
+    .expect("ground dem --shadow-crest-slope 0.3 runs");
+    let steep_sigma = read_dem(&steep.path().join("sigma.tif")).unwrap();
+    let steep_dem = read_dem(&steep.path().join("dem.tif")).unwrap();
+    let mut steeper = 0usize;
+    for row in 0..grid.height {
+        for col in 0..grid.width {
+            let bits = |h: Option<f32>| h.map(f32::to_bits);
+            assert_eq!(bits(dem.height(col, row)), bits(steep_dem.height(col, row)));
+            let (Some(s), Some(d)) = (steep_sigma.height(col, row), sigma.height(col, row)) else {
+                continue;
+            };
+            if s.is_finite() && d.is_finite() {
+                assert!(
+                    s >= d,
+                    "σ {s} below the default pass's {d} at ({col}, {row})"
+                );
+                steeper += usize::from(s > d);
+            }
+        }
+    }
+    println!("crest slope 0.3 raised σ further in {steeper} cells");
+    assert!(steeper > 0, "crest slope 0.3 changed no σ");
 }

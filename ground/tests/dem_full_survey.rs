@@ -10,7 +10,7 @@ mod dem_survey;
 use dem_survey::*;
 use ground::dem::{
     Construction, DemParams, DemResult, Refusal, ShadowParams, build_dem, combine_candidates,
-    eye_of, pair_line_outcomes, shadow_sigma,
+    eyes_of, pair_line_outcomes, shadow_sigma,
 };
 use ground::dem_raster::ElevationMap;
 use sim_hw::World;
@@ -67,7 +67,7 @@ fn shadow_pass_time_at_2_cm_cells() {
         plain.dem.heights(),
         plain.sigma.heights(),
         &params.grid,
-        eye_of(&p.survey, &p.model),
+        &eyes_of(&p.survey, &p.model),
         &ShadowParams::default(),
     );
     let pass = t.elapsed().as_secs_f64();

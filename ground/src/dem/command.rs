@@ -41,6 +41,12 @@ pub struct DemArgs {
     /// own crossing instead of one that reaches the local ground).
     #[arg(long)]
     pub no_shadow_pass: bool,
+    /// In the shadow pass, the steepest slope (rise over run) the hidden ground behind an
+    /// occluder is assumed to fall at; a shadowed cell's σ then reaches that far down
+    /// (`ShadowParams::crest_slope`). 0 (the default) assumes nothing; larger values make the
+    /// far cells' σ pessimistic but cover more of the hidden ground (BENCHMARKS.md, DEM).
+    #[arg(long, default_value_t = 0.0)]
+    pub shadow_crest_slope: f64,
     /// Directory for the products.
     #[arg(long)]
     pub out: PathBuf,
@@ -50,6 +56,12 @@ impl DemArgs {
     /// Builds the DEM and writes every product; returns a one-line summary.
     pub fn run(&self) -> Result<String> {
         let started = Instant::now();
+        if !(self.shadow_crest_slope.is_finite() && self.shadow_crest_slope >= 0.0) {
+            anyhow::bail!(
+                "--shadow-crest-slope {} is not a slope: give a finite value ≥ 0",
+                self.shadow_crest_slope
+            );
+        }
         let survey = Survey::load(&self.survey)?;
         let model = HeadModel::load(&self.calib)?;
         let mut params = DemParams {
@@ -58,6 +70,9 @@ impl DemArgs {
         };
         if self.no_shadow_pass {
             params.shadow = None;
+        }
+        if let Some(shadow) = &mut params.shadow {
+            shadow.crest_slope = self.shadow_crest_slope;
         }
         let disparity_dir = self.out.join("disparity");
         std::fs::create_dir_all(&disparity_dir)

@@ -29,17 +29,18 @@ pub mod pair_points;
 pub mod shadow;
 pub mod vertical_line;
 
+use nalgebra::{Isometry3, Vector3};
 use rayon::prelude::*;
 
 use crate::dem_raster::{ElevationMap, ElevationMapError, GridGeometry};
-use crate::head::HeadModel;
+use crate::head::{HeadModel, pan_rotation};
 use crate::rectify::RectifyError;
 use crate::stereo::{DisparityMap, StereoError, StereoParams};
 use crate::survey::{Survey, SurveyError, SurveyPair};
 
 pub use combine::{Candidate, combine_candidates};
 pub use pair_points::{pair_candidates, pair_line_outcomes};
-pub use shadow::{ShadowParams, shadow_mask, shadow_sigma};
+pub use shadow::{ShadowParams, Viewpoints, shadow_mask, shadow_sigma};
 pub use vertical_line::{LineHeight, LineOutcome, Refusal};
 
 /// Default one-sigma disparity uncertainty of the matcher, pixels: fitted with the vertical
@@ -228,22 +229,21 @@ pub fn build_dem(
     build_dem_observed(survey, model, params, &|_, _| Ok(()))
 }
 
-/// The viewpoint of the shadow test ([`shadow_sigma`]): on the pan axis (x = y = 0 of S) at the
-/// mean height of the survey's left camera centres.
-pub fn eye_of(survey: &Survey, model: &HeadModel) -> [f64; 3] {
+/// The viewpoints of the shadow test ([`shadow_sigma`]): the survey's left and right camera
+/// centres turned back to pan zero, averaged over its pairs.
+pub fn eyes_of(survey: &Survey, model: &HeadModel) -> Viewpoints {
     let pairs = survey.pairs();
-    let z = pairs
-        .iter()
-        .map(|p| {
-            model
-                .site_from_left(p.pan_rad, p.tilt_rad)
-                .translation
-                .vector
-                .z
-        })
-        .sum::<f64>()
-        / pairs.len().max(1) as f64;
-    [0.0, 0.0, z]
+    let n = pairs.len().max(1) as f64;
+    let mean = |pose: &dyn Fn(f64, f64) -> Isometry3<f64>| {
+        let sum = pairs.iter().fold(Vector3::zeros(), |acc, p| {
+            acc + pan_rotation(-p.pan_rad) * pose(p.pan_rad, p.tilt_rad).translation.vector
+        });
+        (sum / n).into()
+    };
+    Viewpoints {
+        left: mean(&|pan, tilt| model.site_from_left(pan, tilt)),
+        right: mean(&|pan, tilt| model.site_from_right(pan, tilt)),
+    }
 }
 
 /// What [`build_dem_observed`] calls once per pair with its left disparity map (residual
@@ -277,7 +277,7 @@ pub fn build_dem_observed(
             &heights,
             &sigma,
             &params.grid,
-            eye_of(survey, model),
+            &eyes_of(survey, model),
             shadow,
         )
         .0;

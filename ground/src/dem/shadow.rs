@@ -50,6 +50,10 @@ pub struct ShadowParams {
     pub hole_slope: f64,
     /// Longest hole length used in the bound of [`ShadowParams::hole_slope`], metres.
     pub hole_length_cap_m: f64,
+    /// Steepest slope the ground behind an occluder is assumed to fall at: a shadowed cell's
+    /// ground may lie this × its distance from where the shadow begins below the occluding
+    /// point (0: not used).
+    pub crest_slope: f64,
 }
 
 impl Default for ShadowParams {
@@ -64,6 +68,7 @@ impl Default for ShadowParams {
             hole_walk_m: DEFAULT_HOLE_WALK_M,
             hole_slope: DEFAULT_HOLE_SLOPE,
             hole_length_cap_m: DEFAULT_HOLE_LENGTH_CAP_M,
+            crest_slope: DEFAULT_CREST_SLOPE,
         }
     }
 }
@@ -82,20 +87,51 @@ pub const DEFAULT_NEAR_M: f64 = 1.0;
 pub const DEFAULT_HOLE_WALK_M: f64 = 0.5;
 /// Default [`ShadowParams::hole_slope`].
 pub const DEFAULT_HOLE_SLOPE: f64 = 0.5;
+/// Default [`ShadowParams::crest_slope`].
+pub const DEFAULT_CREST_SLOPE: f64 = 0.0;
 /// Default [`ShadowParams::hole_length_cap_m`].
 pub const DEFAULT_HOLE_LENGTH_CAP_M: f64 = 2.0;
 
+/// Where the shadow test looks from: the left and right camera centres at pan zero, in S
+/// (metres). Every pair turns the head about the pan axis (the z axis of S), so for a cell at
+/// azimuth φ the pass turns both centres by φ: the cameras of the pair looking at the cell.
+/// A cell is in a shadow when the sight from either camera grazes a nearer point (the DEM
+/// needs it seen by both).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Viewpoints {
+    /// The left camera's centre at pan zero.
+    pub left: [f64; 3],
+    /// The right camera's centre at pan zero.
+    pub right: [f64; 3],
+}
+
+impl Viewpoints {
+    /// One eye on the pan axis at height `z` (both cameras there).
+    pub fn on_axis(z: f64) -> Self {
+        Self {
+            left: [0.0, 0.0, z],
+            right: [0.0, 0.0, z],
+        }
+    }
+
+    /// Both camera centres turned about the pan axis to the azimuth of the point (x, y).
+    fn towards(&self, x: f64, y: f64) -> [[f64; 3]; 2] {
+        let (sin, cos) = y.atan2(x).sin_cos();
+        [self.left, self.right].map(|[ex, ey, ez]| [cos * ex - sin * ey, sin * ex + cos * ey, ez])
+    }
+}
+
 /// The new σ of every cell (NaN where unseen) and how many cells were found in a shadow and had
-/// their σ raised. `heights` and `sigma` are row-major on `grid`; `eye` is the viewpoint in S
-/// (x, y, z metres: the left cameras' centre on the pan axis).
+/// their σ raised. `heights` and `sigma` are row-major on `grid`; `eyes` are the cameras the
+/// survey saw from.
 pub fn shadow_sigma(
     heights: &[f32],
     sigma: &[f32],
     grid: &GridGeometry,
-    eye: [f64; 3],
+    eyes: &Viewpoints,
     params: &ShadowParams,
 ) -> (Vec<f32>, usize) {
-    let shadow = shadow_mask(heights, sigma, grid, eye, params);
+    let shadow = occluders(heights, sigma, grid, eyes, params);
     if shadow.len() != sigma.len() {
         return (sigma.to_vec(), 0);
     }
@@ -103,17 +139,14 @@ pub fn shadow_sigma(
     let out: Vec<f32> = (0..grid.len())
         .into_par_iter()
         .map(|i| {
-            if !shadow[i] {
+            let Some((back, crest)) = shadow[i] else {
                 return sigma[i];
-            }
+            };
             let (col, row) = (i % grid.width, i / grid.width);
-            let ground = local_ground(heights, grid, col, row, window).min(hole_ground(
-                heights,
-                grid,
-                eye,
-                (col, row),
-                params,
-            ));
+            let below_crest = (crest - params.crest_slope * back) as f32;
+            let ground = local_ground(heights, grid, col, row, window)
+                .min(hole_ground(heights, grid, (col, row), params))
+                .min(below_crest);
             let inflated = (heights[i] - ground) / params.sigmas_to_ground as f32;
             // A NaN bound (no ground found) leaves σ as it was.
             if inflated > sigma[i] {
@@ -134,9 +167,25 @@ pub fn shadow_mask(
     heights: &[f32],
     sigma: &[f32],
     grid: &GridGeometry,
-    eye: [f64; 3],
+    eyes: &Viewpoints,
     params: &ShadowParams,
 ) -> Vec<bool> {
+    occluders(heights, sigma, grid, eyes, params)
+        .iter()
+        .map(Option::is_some)
+        .collect()
+}
+
+/// Per cell, the [`occluder`] of the filled cell's sight from either camera (the one where the
+/// shadow begins farther back; None where unseen or clear); empty when `heights` or `sigma` do
+/// not match `grid` or nothing is filled.
+fn occluders(
+    heights: &[f32],
+    sigma: &[f32],
+    grid: &GridGeometry,
+    eyes: &Viewpoints,
+    params: &ShadowParams,
+) -> Vec<Option<(f64, f64)>> {
     let top = heights
         .iter()
         .copied()
@@ -150,48 +199,58 @@ pub fn shadow_mask(
         .map(|i| {
             let (h, s) = (heights[i], sigma[i]);
             let (x, y) = grid.cell_centre(i % grid.width, i / grid.width);
-            h.is_finite()
-                && s.is_finite()
-                && shadowed(heights, grid, eye, (x, y, h, s), f64::from(top), params)
+            if !(h.is_finite() && s.is_finite()) {
+                return None;
+            }
+            let [left, right] = eyes
+                .towards(x, y)
+                .map(|eye| occluder(heights, grid, eye, (x, y, h, s), f64::from(top), params));
+            match (left, right) {
+                (Some(l), Some(r)) => Some(if r.0 > l.0 { r } else { l }),
+                (l, r) => l.or(r),
+            }
         })
         .collect()
 }
 
-/// Whether the sight from `eye` to the cell at `(x, y)` of height `h` and σ `s` passes within
-/// the clearance of a DEM point nearer the eye.
-fn shadowed(
+/// Where the sight from `eye` to the cell at `(x, y)` of height `h` and σ `s` passes within the
+/// clearance of a DEM point nearer the eye: of those points, the nearest the eye (where the
+/// shadow begins), as (its distance back from the cell, its height), metres; `None` when the
+/// sight is clear.
+fn occluder(
     heights: &[f32],
     grid: &GridGeometry,
     eye: [f64; 3],
     (x, y, h, s): (f64, f64, f32, f32),
     top: f64,
     params: &ShadowParams,
-) -> bool {
+) -> Option<(f64, f64)> {
     let (dx, dy) = (x - eye[0], y - eye[1]);
     let r = dx.hypot(dy);
     let (h, s) = (f64::from(h), f64::from(s));
     let gap = params.gap_m.max(grid.cell_m);
     if r - gap <= params.near_m {
-        return false;
+        return None;
     }
     let (ux, uy) = (dx / r, dy / r);
     let step = 0.5 * grid.cell_m;
+    let tol = params.clearance_sigmas * s;
     let mut d = r - gap;
+    let mut found = None;
     // Walk from the cell towards the eye; the sight rises towards the eye (the eye is above the
     // terrain), so the walk ends once it clears the highest point of the DEM.
     while d > params.near_m {
         let line = eye[2] + (h - eye[2]) * d / r;
-        let tol = params.clearance_sigmas * s;
         if line - top > tol {
-            return false;
+            break;
         }
         let hp = sight_point_height(heights, grid, eye[0] + ux * d, eye[1] + uy * d, params);
         if hp.is_finite() && line - hp < tol {
-            return true;
+            found = Some((r - d, hp));
         }
         d -= step;
     }
-    false
+    found
 }
 
 /// The DEM height under the sight at (x, y): the containing cell's, or with
@@ -225,18 +284,18 @@ fn sight_point_height(
 }
 
 /// The lowest ground a hidden hole near the cell `(col, row)` allows: walking both ways along
-/// the sight up to [`ShadowParams::hole_walk_m`], at the first unseen cell, the last filled
+/// the line from the pan axis through the cell up to [`ShadowParams::hole_walk_m`], at the first unseen cell, the last filled
 /// height before it less [`ShadowParams::hole_slope`] × half the unseen run's length (infinite
 /// when no hole is met).
 fn hole_ground(
     heights: &[f32],
     grid: &GridGeometry,
-    eye: [f64; 3],
     (col, row): (usize, usize),
     params: &ShadowParams,
 ) -> f32 {
     let (x, y) = grid.cell_centre(col, row);
-    let (dx, dy) = (x - eye[0], y - eye[1]);
+    // The sight's direction from the pan axis (the cameras are a baseline apart about it).
+    let (dx, dy) = (x, y);
     let r = dx.hypot(dy);
     if r <= 0.0 || params.hole_walk_m <= 0.0 {
         return f32::INFINITY;
@@ -327,7 +386,7 @@ mod tests {
     #[test]
     fn cells_behind_a_box_get_a_large_sigma_and_cells_before_it_do_not() {
         let (grid, mut heights, sigma) = box_scene();
-        let eye = [0.0, 0.0, 1.2];
+        let eye = Viewpoints::on_axis(1.2);
         // The shadow of the box's top edge (tangent at its far edge, 5.5 m) ends at
         // 5.5 · 1.2 / 0.9 = 7.33 m. The matcher's smoothing puts the first 0.3 m behind the box
         // on a ramp from its top down to the ground; the deeper shadow is unseen.
@@ -343,7 +402,7 @@ mod tests {
                 }
             }
         }
-        let (new, raised) = shadow_sigma(&heights, &sigma, &grid, eye, &ShadowParams::default());
+        let (new, raised) = shadow_sigma(&heights, &sigma, &grid, &eye, &ShadowParams::default());
         let at = |x: f64, y: f64| {
             let (c, r) = grid.cell_of(x, y).unwrap();
             (heights[r * grid.width + c], new[r * grid.width + c])
@@ -363,7 +422,7 @@ mod tests {
     #[test]
     fn cells_at_the_edge_of_an_unseen_hole_in_a_shadow_reach_the_hole_s_possible_ground() {
         let (grid, mut heights, sigma) = box_scene();
-        let eye = [0.0, 0.0, 1.2];
+        let eye = Viewpoints::on_axis(1.2);
         // The box's shadow (5.5–7.33 m) is unseen up to 7.0 m and filled at the ground level
         // beyond: a hidden hollow 1.5 m long whose bottom the data cannot bound. Out in the open
         // at 3.0–3.5 m, a hole with no shadow.
@@ -376,7 +435,7 @@ mod tests {
             }
         }
         let params = ShadowParams::default();
-        let (new, _) = shadow_sigma(&heights, &sigma, &grid, eye, &params);
+        let (new, _) = shadow_sigma(&heights, &sigma, &grid, &eye, &params);
         let at = |x: f64| {
             let (c, r) = grid.cell_of(x, 0.0).unwrap();
             new[r * grid.width + c]
@@ -399,7 +458,7 @@ mod tests {
             &heights,
             &sigma,
             &grid,
-            [0.0, 0.0, 1.2],
+            &Viewpoints::on_axis(1.2),
             &ShadowParams::default(),
         );
         assert_eq!(raised, 0);

@@ -13,7 +13,7 @@
 use std::path::Path;
 
 use ground::dem::{
-    Construction, DemParams, DemResult, ShadowParams, build_dem, eye_of, shadow_mask, shadow_sigma,
+    Construction, DemParams, DemResult, ShadowParams, build_dem, eyes_of, shadow_mask, shadow_sigma,
 };
 use ground::dem_raster::ElevationMap;
 use ground::geotiff::read_dem;
@@ -314,13 +314,13 @@ pub fn measured(p: &Prepared, construction: Construction) -> (DemResult, Vec<Ban
     let plain = build_dem(&p.survey, &p.model, &params).expect("dem");
     let seconds_plain = t.elapsed().as_secs_f64();
     let shadow = p.params.shadow.expect("shadow pass on by default");
-    let eye = eye_of(&p.survey, &p.model);
+    let eyes = &eyes_of(&p.survey, &p.model);
     let with_shadow = |shadow: &ShadowParams| {
         let (sigma, raised) = shadow_sigma(
             plain.dem.heights(),
             plain.sigma.heights(),
             &params.grid,
-            eye,
+            eyes,
             shadow,
         );
         let result = DemResult {
@@ -336,8 +336,8 @@ pub fn measured(p: &Prepared, construction: Construction) -> (DemResult, Vec<Ban
     let seconds = seconds_plain + seconds_shadow;
     eprintln!(
         "{construction:?}: DEM built in {seconds:.1} s (shadow pass {seconds_shadow:.2} s, \
-         {raised} cells' σ raised, eye at {:.3} m)",
-        eye[2]
+         {raised} cells' σ raised, cameras at {:.2?} and {:.2?} m at pan 0)",
+        eyes.left, eyes.right
     );
     for f in figures(&plain, &p.truth, &p.visibility) {
         eprintln!("{construction:?} no shadow pass {}", f.row());
@@ -372,11 +372,11 @@ pub fn measured(p: &Prepared, construction: Construction) -> (DemResult, Vec<Ban
         );
     }
     if std::env::var_os("DEM_SHADOW_SWEEP").is_some() {
-        for hole_walk_m in [0.0, 0.5, 1.0] {
+        for crest_slope in [0.0, 0.1, 0.2, 0.4] {
             for clearance_sigmas in [1.0, 2.0] {
-                for ground_window_m in [0.15, 0.25] {
+                for ground_window_m in [0.15] {
                     let s = ShadowParams {
-                        hole_walk_m,
+                        crest_slope,
                         clearance_sigmas,
                         ground_window_m,
                         ..shadow
@@ -385,7 +385,7 @@ pub fn measured(p: &Prepared, construction: Construction) -> (DemResult, Vec<Ban
                     let raised = raised_visible(&plain, &r, &p.visibility);
                     for (f, n) in figures_of(&r, p).iter().zip(raised) {
                         eprintln!(
-                            "sweep hole {hole_walk_m} clear {clearance_sigmas} win \
+                            "sweep crest {crest_slope} clear {clearance_sigmas} win \
                              {ground_window_m} raised {n} {}",
                             f.row()
                         );
@@ -440,7 +440,7 @@ pub fn hidden_beyond_by_shadow(
         before.dem.heights(),
         before.sigma.heights(),
         &grid,
-        eye_of(&p.survey, &p.model),
+        &eyes_of(&p.survey, &p.model),
         shadow,
     );
     BANDS
