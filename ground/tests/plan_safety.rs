@@ -3,6 +3,8 @@
 //! (sampled at 1 cm); none may exceed the rover's tilt, step or tip-over limits. The scenes are
 //! rockier than `sim-hw`'s default (1 rock/m², 15–90 cm) so that driving the straight line between
 //! the same pairs breaks a limit on the true terrain often enough (asserted) for the test to bite.
+//! The measured DEM carries its sigma raster (3 mm), from which the simulation keeps its tilt
+//! margin for DEM error ([`ground::plan::rover::RoverLimits::tilt_sigma_k`]).
 
 mod plan_scene;
 
@@ -24,6 +26,8 @@ fn no_returned_path_breaks_slope_step_or_tip_over_limits_on_true_terrain() {
         crater_count: 3,
         ..Default::default()
     };
+    // The default limits, with their one-sigma tilt margin for DEM error (`tilt_sigma_k`) from
+    // the measured DEM's sigma raster: without it (k = 0) the worst true tilt was 24.9°.
     let config = PlannerConfig {
         max_replans: 10,
         ..Default::default()
@@ -36,11 +40,14 @@ fn no_returned_path_breaks_slope_step_or_tip_over_limits_on_true_terrain() {
     for seed in 0..4 {
         let scene = RockyScene::new(seed, bounds, params);
         let truth = scene.sample(GridGeometry::new(1.0, -2.0, 0.01, 400, 400).unwrap());
-        let measured = scene.measured(
-            GridGeometry::new(1.0, -2.0, 0.02, 200, 200).unwrap(),
-            0.003,
-            seed + 50,
-        );
+        let measured = scene
+            .measured(
+                GridGeometry::new(1.0, -2.0, 0.02, 200, 200).unwrap(),
+                0.003,
+                seed + 50,
+            )
+            .with_sigma(vec![0.003; 200 * 200])
+            .unwrap();
         let planner = Planner::new(&measured, config.clone());
         let map = planner.cost_map();
         let g = *map.grid();

@@ -76,6 +76,12 @@ pub struct RoverLimits {
     pub min_tip_margin_rad: f64,
     /// Smallest clearance between the belly and the terrain, metres.
     pub min_clearance_m: f64,
+    /// Margin for DEM error in the simulation's tilt check, in standard deviations: a pose is
+    /// refused when its tilt on the DEM exceeds `max_tilt_rad − k · σ_tilt`, with σ_tilt =
+    /// atan(√2 · σ_z / track gauge) the tilt error of a rest plane whose two tracks' heights
+    /// are each σ_z off (σ_z: the DEM's sigma at the footprint centre; no margin where the DEM
+    /// has no sigma raster). 0: no margin; default 1.
+    pub tilt_sigma_k: f64,
 }
 
 impl Default for RoverLimits {
@@ -85,6 +91,9 @@ impl Default for RoverLimits {
             max_step_m: 0.06,
             min_tip_margin_rad: 20f64.to_radians(),
             min_clearance_m: 0.0,
+            // One sigma: on the safety test's scenes (3 mm DEM noise) the worst true tilt of a
+            // returned path falls from 24.9° to 23.4° at the same share of planned pairs.
+            tilt_sigma_k: 1.0,
         }
     }
 }

@@ -422,8 +422,9 @@ fn check_pose(
         breach(LimitKind::Unseen, 1.0, 0.5);
         return None;
     };
-    if a.tilt_rad > limits.max_tilt_rad {
-        breach(LimitKind::Tilt, a.tilt_rad, limits.max_tilt_rad);
+    let max_tilt = limits.max_tilt_rad - limits.tilt_sigma_k * tilt_sigma(dem, rover, p);
+    if a.tilt_rad > max_tilt {
+        breach(LimitKind::Tilt, a.tilt_rad, max_tilt);
     }
     if a.step_m > limits.max_step_m {
         breach(LimitKind::Step, a.step_m, limits.max_step_m);
@@ -443,6 +444,18 @@ fn check_pose(
     sim.min_clearance_m = sim.min_clearance_m.min(a.clearance_m);
     sim.max_step_m = sim.max_step_m.max(a.step_m);
     Some(a)
+}
+
+/// The tilt's uncertainty at pose `p` from the DEM's sigma raster ([`RoverLimits::tilt_sigma_k`]):
+/// atan(√2 · σ_z / track gauge), σ_z at the footprint centre; 0 without a sigma raster.
+fn tilt_sigma(dem: &ElevationMap, rover: &RoverModel, p: [f64; 3]) -> f64 {
+    let sigma_z = dem
+        .grid()
+        .cell_of(p[0], p[1])
+        .and_then(|(c, r)| dem.sigma_at(c, r))
+        .filter(|s| s.is_finite())
+        .map_or(0.0, f64::from);
+    (std::f64::consts::SQRT_2 * sigma_z).atan2(rover.track_gauge_m().max(1e-3))
 }
 
 #[cfg(test)]
@@ -484,6 +497,33 @@ mod tests {
             "{a:?}"
         );
         assert!((a.clearance_m - rover.belly_height_m).abs() < 1e-4);
+    }
+
+    #[test]
+    fn tilt_margin_for_dem_error_refuses_a_slope_just_under_the_limit_where_sigma_is_large() {
+        let rover = RoverModel::default();
+        let limits = RoverLimits::default();
+        let pose = [[0.0, 0.0, std::f64::consts::FRAC_PI_2]];
+        let tether = TetherModel::default();
+        // A 24° plane, 1° under the 25° limit: it passes without a sigma raster; with σ_z = 3 mm
+        // (σ_tilt 1.2°, limit 23.8°) it is refused; with 1 mm (σ_tilt 0.4°) or k = 0 it passes.
+        let plane = tilted(24.0, true);
+        let n = plane.grid().len();
+        let tilt_breach = |dem: &ElevationMap, limits: &RoverLimits| {
+            simulate_path(dem, &rover, limits, &tether, &pose)
+                .breaches
+                .iter()
+                .any(|b| b.limit == LimitKind::Tilt)
+        };
+        assert!(!tilt_breach(&plane, &limits));
+        let sigma = |s: f32| plane.clone().with_sigma(vec![s; n]).unwrap();
+        assert!(tilt_breach(&sigma(0.003), &limits));
+        assert!(!tilt_breach(&sigma(0.001), &limits));
+        let no_margin = RoverLimits {
+            tilt_sigma_k: 0.0,
+            ..limits.clone()
+        };
+        assert!(!tilt_breach(&sigma(0.003), &no_margin));
     }
 
     #[test]
