@@ -186,12 +186,11 @@ fn occluders(
     eyes: &Viewpoints,
     params: &ShadowParams,
 ) -> Vec<Option<(f64, f64)>> {
-    let top = heights
-        .iter()
-        .copied()
-        .filter(|h| h.is_finite())
-        .fold(f32::NEG_INFINITY, f32::max);
-    if heights.len() != grid.len() || sigma.len() != grid.len() || !top.is_finite() {
+    if heights.len() != grid.len() || sigma.len() != grid.len() {
+        return Vec::new();
+    }
+    let summits = Summits::new(heights, grid);
+    if !summits.top.is_finite() {
         return Vec::new();
     }
     (0..grid.len())
@@ -202,10 +201,15 @@ fn occluders(
             if !(h.is_finite() && s.is_finite()) {
                 return None;
             }
-            let [left, right] = eyes
-                .towards(x, y)
-                .map(|eye| occluder(heights, grid, eye, (x, y, h, s), f64::from(top), params));
-            match (left, right) {
+            let [left, right] = eyes.towards(x, y);
+            let from = |eye| occluder(heights, grid, eye, (x, y, h, s), &summits, params);
+            let left = from(left);
+            // Only the crest bound needs where the shadow begins; without it one camera's
+            // finding is enough.
+            if left.is_some() && params.crest_slope <= 0.0 {
+                return left;
+            }
+            match (left, from(right)) {
                 (Some(l), Some(r)) => Some(if r.0 > l.0 { r } else { l }),
                 (l, r) => l.or(r),
             }
@@ -215,14 +219,15 @@ fn occluders(
 
 /// Where the sight from `eye` to the cell at `(x, y)` of height `h` and σ `s` passes within the
 /// clearance of a DEM point nearer the eye: of those points, the nearest the eye (where the
-/// shadow begins), as (its distance back from the cell, its height), metres; `None` when the
-/// sight is clear.
+/// shadow begins; with [`ShadowParams::crest_slope`] 0, which needs no more, the nearest the
+/// cell), as (its distance back from the cell, its height), metres; `None` when the sight is
+/// clear.
 fn occluder(
     heights: &[f32],
     grid: &GridGeometry,
     eye: [f64; 3],
     (x, y, h, s): (f64, f64, f32, f32),
-    top: f64,
+    summits: &Summits,
     params: &ShadowParams,
 ) -> Option<(f64, f64)> {
     let (dx, dy) = (x - eye[0], y - eye[1]);
@@ -237,6 +242,11 @@ fn occluder(
     let tol = params.clearance_sigmas * s;
     let mut d = r - gap;
     let mut found = None;
+    let top = f64::from(summits.top);
+    // Below the eye the sight rises towards it, so a stretch under which every cell lies more
+    // than the clearance below the sight can be stepped over whole.
+    let rising = h < eye[2];
+    let stride = (Summits::BLOCK - 2) as f64 * grid.cell_m;
     // Walk from the cell towards the eye; the sight rises towards the eye (the eye is above the
     // terrain), so the walk ends once it clears the highest point of the DEM.
     while d > params.near_m {
@@ -244,13 +254,76 @@ fn occluder(
         if line - top > tol {
             break;
         }
-        let hp = sight_point_height(heights, grid, eye[0] + ux * d, eye[1] + uy * d, params);
+        let (px, py) = (eye[0] + ux * d, eye[1] + uy * d);
+        if rising && line - f64::from(summits.around(grid, px, py)) > tol {
+            d -= stride;
+            continue;
+        }
+        let hp = sight_point_height(heights, grid, px, py, params);
         if hp.is_finite() && line - hp < tol {
             found = Some((r - d, hp));
+            if params.crest_slope <= 0.0 {
+                break;
+            }
         }
         d -= step;
     }
     found
+}
+
+/// The highest filled height near each block of the grid, to step the sight over low ground.
+struct Summits {
+    /// Blocks across the grid.
+    blocks_wide: usize,
+    /// Per block (row-major), the highest filled height in it and its 8 neighbouring blocks
+    /// (−∞ where none is filled): every cell within `BLOCK − 1` cells of a point in the block
+    /// lies under it.
+    around: Vec<f32>,
+    /// The highest filled height of the whole DEM (−∞ where none is filled).
+    top: f32,
+}
+
+impl Summits {
+    /// Side of a block, cells.
+    const BLOCK: usize = 8;
+
+    fn new(heights: &[f32], grid: &GridGeometry) -> Self {
+        let b = Self::BLOCK;
+        let (bw, bh) = (grid.width.div_ceil(b), grid.height.div_ceil(b));
+        let mut own = vec![f32::NEG_INFINITY; bw * bh];
+        for (i, h) in heights.iter().enumerate() {
+            if h.is_finite() {
+                let k = (i / grid.width / b) * bw + (i % grid.width) / b;
+                own[k] = own[k].max(*h);
+            }
+        }
+        let around = (0..bw * bh)
+            .map(|k| {
+                let (bc, br) = (k % bw, k / bw);
+                let mut high = f32::NEG_INFINITY;
+                for r in br.saturating_sub(1)..=(br + 1).min(bh - 1) {
+                    for c in bc.saturating_sub(1)..=(bc + 1).min(bw - 1) {
+                        high = high.max(own[r * bw + c]);
+                    }
+                }
+                high
+            })
+            .collect();
+        let top = own.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        Self {
+            blocks_wide: bw,
+            around,
+            top,
+        }
+    }
+
+    /// The highest filled height near the point (x, y) of S: within `BLOCK − 1` cells of it
+    /// (+∞ outside the grid, so nothing is stepped over there).
+    fn around(&self, grid: &GridGeometry, x: f64, y: f64) -> f32 {
+        grid.cell_of(x, y).map_or(f32::INFINITY, |(c, r)| {
+            self.around[(r / Self::BLOCK) * self.blocks_wide + c / Self::BLOCK]
+        })
+    }
 }
 
 /// The DEM height under the sight at (x, y): the containing cell's, or with
@@ -300,7 +373,7 @@ fn hole_ground(
     if r <= 0.0 || params.hole_walk_m <= 0.0 {
         return f32::INFINITY;
     }
-    let step = 0.5 * grid.cell_m;
+    let step = grid.cell_m;
     let height_at = |d: f64| {
         grid.cell_of(x + dx / r * d, y + dy / r * d)
             .map(|(c, rw)| heights[rw * grid.width + c])
