@@ -17,6 +17,7 @@ pub mod command;
 pub mod corridor;
 pub mod cost_map;
 pub mod lattice;
+mod low_resolution;
 pub mod path_file;
 mod radix_queue;
 mod region_costs;
