@@ -14,7 +14,9 @@
 //! The heading-aware variant (the corridor search's default) is the exact cost-to-go of the
 //! lattice relaxed to one-unit steps and one-heading turns, a Dijkstra over (cell, heading) that
 //! prices turning too; it is so close to the lattice's cost that A* expands little more than the
-//! path, and its cost is 16 × the region's cells, which a corridor keeps small.
+//! path, and its cost is 16 × the region's cells, which a corridor keeps small. By default its
+//! Dijkstra stops at the start state's own cost-to-go B and the states it has not settled get B
+//! ([`super::lattice::LatticeConfig::heuristic_stop`]; still admissible and consistent).
 //!
 //! The open list is a radix heap (`radix_queue.rs`): keys are f = g + h as `f32` bits.
 //!
