@@ -8,9 +8,10 @@
 mod dem_survey;
 
 use dem_survey::*;
+use ground::dem::crease::DEFAULT_CREASE_DIVISOR;
 use ground::dem::{
     Construction, DemParams, DemResult, Refusal, ShadowParams, build_dem, combine_candidates,
-    eyes_of, pair_line_outcomes, shadow_sigma,
+    crease_sigma, eyes_of, pair_line_outcomes, shadow_sigma,
 };
 use ground::dem_raster::ElevationMap;
 use sim_hw::World;
@@ -57,6 +58,7 @@ fn shadow_pass_time_at_2_cm_cells() {
     let p = prepare(&full_scene(), &full_survey_dir(temp.path()));
     let params = DemParams {
         shadow: None,
+        crease_divisor: None,
         ..DemParams::around_head(HALF_EXTENT_M, 0.02).unwrap()
     };
     let t = std::time::Instant::now();
@@ -69,6 +71,12 @@ fn shadow_pass_time_at_2_cm_cells() {
         &params.grid,
         &eyes_of(&p.survey, &p.model),
         &ShadowParams::default(),
+    );
+    let (sigma, _) = crease_sigma(
+        plain.dem.heights(),
+        &sigma,
+        &params.grid,
+        DEFAULT_CREASE_DIVISOR,
     );
     let pass = t.elapsed().as_secs_f64();
     eprintln!(

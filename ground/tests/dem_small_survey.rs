@@ -72,13 +72,13 @@ struct BandLimits {
 }
 
 /// Per band (2–5, 5–10, 10–20 m), against what this build measures on seed 1 (BENCHMARKS.md,
-/// DEM: RMSE 0.45 / 1.05 / 2.27 cm, completeness 99.2 / 99.5 / 92.6 %, beyond 3σ 1.5 / 0.3 /
-/// 0.4 %, median |e|/σ 0.62 / 0.60 / 0.76, with the shadow pass; without it beyond 3σ 1.7 / 1.1 /
-/// 3.2 % and median |e|/σ 0.64 / 0.67 / 0.80). RMSE: about
+/// DEM: RMSE 0.45 / 1.05 / 2.27 cm, completeness 99.2 / 99.5 / 92.6 %, beyond 3σ 0.1 / 0.1 /
+/// 0.3 %, median |e|/σ 0.56 / 0.59 / 0.70, with the shadow pass and the crease term; without
+/// them beyond 3σ 1.7 / 1.1 / 3.2 % and median |e|/σ 0.64 / 0.67 / 0.80). RMSE: about
 /// twice the measured, so a regression shows (the issue's full-size targets scaled by
 /// 1024 / 384, 2.7, 8 and 27 cm, are far looser). Completeness: two or three points under the
 /// measured (the issue's 95 % is for 1024², met there; the far band at 384² is 92.6 %). Beyond
-/// 3σ: about twice the measured. σ calibration:
+/// 3σ: at most 4 / 4 / 6 % (the σ passes took it well under the limits). σ calibration:
 /// median |error|/σ within ±0.2 of the Gaussian 0.674; the σ model's constants were fitted on
 /// scene seed 2 (`sigma_terms_of_the_small_survey_as_csv`) and this test renders seed 1, so the
 /// check is not on the data it was fitted to.
@@ -104,8 +104,9 @@ const LIMITS: [BandLimits; 3] = [
 ];
 
 /// Largest share of a band's hidden cells filled more than 3σ off the truth (the issue asks for
-/// none; with the shadow pass measured 1.4 / 1.2 / 2.2 % on seed 1, 7.8 / 12.4 / 7.2 % without
-/// it, see BENCHMARKS.md DEM): about twice the worst band, so a regression shows.
+/// none; with the shadow pass and the crease term measured 0.0 / 0.6 / 2.2 % on seed 1, 7.8 /
+/// 12.4 / 7.2 % without them, see BENCHMARKS.md DEM): about twice the worst band, so a
+/// regression shows.
 const HIDDEN_BEYOND_3_SIGMA: f64 = 0.05;
 
 #[test]
@@ -127,4 +128,12 @@ fn dem_parameters_with_a_non_positive_cell_are_rejected_naming_the_cell() {
         .expect_err("inverted relief band")
         .to_string();
     assert!(message.contains("relief (0.5, -0.5)"), "{message}");
+    let params = DemParams {
+        crease_divisor: Some(0.0),
+        ..DemParams::around_head(10.0, 0.05).unwrap()
+    };
+    let message = build_dem(&survey, &model, &params)
+        .expect_err("zero crease divisor")
+        .to_string();
+    assert!(message.contains("crease divisor 0"), "{message}");
 }

@@ -25,6 +25,7 @@
 
 pub mod combine;
 pub mod command;
+pub mod crease;
 pub mod pair_points;
 pub mod shadow;
 pub mod vertical_line;
@@ -39,6 +40,7 @@ use crate::stereo::{DisparityMap, StereoError, StereoParams};
 use crate::survey::{Survey, SurveyError, SurveyPair};
 
 pub use combine::{Candidate, combine_candidates};
+pub use crease::crease_sigma;
 pub use pair_points::{pair_candidates, pair_line_outcomes};
 pub use shadow::{ShadowParams, Viewpoints, shadow_mask, shadow_sigma};
 pub use vertical_line::{LineHeight, LineOutcome, Refusal};
@@ -96,6 +98,10 @@ pub struct DemParams {
     /// point nearer the head get a σ down to the local ground, their height being only an upper
     /// bound (default on; `None` is the behaviour before it).
     pub shadow: Option<ShadowParams>,
+    /// The crease term ([`crease`]), applied after the shadow pass: a cell whose height departs
+    /// by δ from the line through its neighbours gets σ ≥ δ / this (default
+    /// [`crease::DEFAULT_CREASE_DIVISOR`]; `None` is the behaviour before it).
+    pub crease_divisor: Option<f64>,
 }
 
 impl DemParams {
@@ -128,6 +134,7 @@ impl DemParams {
             construction: Construction::default(),
             frame_padding_px: FRAME_PADDING_PX,
             shadow: Some(ShadowParams::default()),
+            crease_divisor: Some(crease::DEFAULT_CREASE_DIVISOR),
         })
     }
 
@@ -143,14 +150,18 @@ impl DemParams {
             && self.distance_m.0 < self.distance_m.1
             && self.disparity_sigma_px > 0.0
             && self.disparity_sigma_px.is_finite();
-        if ok {
-            Ok(())
-        } else {
-            Err(DemError::BadParams(format!(
+        if !ok {
+            return Err(DemError::BadParams(format!(
                 "grid {g:?}, relief {:?} m, distances {:?} m, disparity sigma {} px: cells must be \
                  positive, bands increasing, sigma positive",
                 self.relief_m, self.distance_m, self.disparity_sigma_px
-            )))
+            )));
+        }
+        match self.crease_divisor {
+            Some(d) if !(d.is_finite() && d > 0.0) => Err(DemError::BadParams(format!(
+                "crease divisor {d}: must be positive and finite (None turns the term off)"
+            ))),
+            _ => Ok(()),
         }
     }
 }
@@ -281,6 +292,9 @@ pub fn build_dem_observed(
             shadow,
         )
         .0;
+    }
+    if let Some(divisor) = params.crease_divisor {
+        sigma = crease_sigma(&heights, &sigma, &params.grid, divisor).0;
     }
     let dem = ElevationMap::new(params.grid, heights)?.with_sigma(sigma.clone())?;
     let sigma = ElevationMap::new(params.grid, sigma)?;

@@ -13,7 +13,8 @@
 use std::path::Path;
 
 use ground::dem::{
-    Construction, DemParams, DemResult, ShadowParams, build_dem, eyes_of, shadow_mask, shadow_sigma,
+    Construction, DemParams, DemResult, ShadowParams, build_dem, crease_sigma, eyes_of,
+    shadow_mask, shadow_sigma,
 };
 use ground::dem_raster::ElevationMap;
 use ground::geotiff::read_dem;
@@ -300,14 +301,16 @@ pub fn full_scene() -> Scene {
     scene
 }
 
-/// Builds the DEM by `construction` and prints its figures and time; the shadow post-pass
-/// (`DemParams::shadow`, default on) is timed on its own and its peer, the DEM without it, is
-/// printed from the same matched pairs, with the count of truth-visible cells whose σ it raised.
-/// With `DEM_SHADOW_SWEEP` set, shadow settings around the default are printed too.
+/// Builds the DEM by `construction` and prints its figures and time; the σ post-passes (the
+/// shadow pass, `DemParams::shadow`, then the crease term, `DemParams::crease_divisor`, both on
+/// by default) are timed on their own and their peer, the DEM without them, is printed from the
+/// same matched pairs, with the count of truth-visible cells whose σ they raised. With
+/// `DEM_SHADOW_SWEEP` set, shadow settings around the default are printed too.
 pub fn measured(p: &Prepared, construction: Construction) -> (DemResult, Vec<BandFigures>, f64) {
     let params = DemParams {
         construction,
         shadow: None,
+        crease_divisor: None,
         ..p.params
     };
     let t = std::time::Instant::now();
@@ -316,13 +319,19 @@ pub fn measured(p: &Prepared, construction: Construction) -> (DemResult, Vec<Ban
     let shadow = p.params.shadow.expect("shadow pass on by default");
     let eyes = &eyes_of(&p.survey, &p.model);
     let with_shadow = |shadow: &ShadowParams| {
-        let (sigma, raised) = shadow_sigma(
+        let (sigma, _) = shadow_sigma(
             plain.dem.heights(),
             plain.sigma.heights(),
             &params.grid,
             eyes,
             shadow,
         );
+        let (sigma, _) = match p.params.crease_divisor {
+            Some(divisor) => crease_sigma(plain.dem.heights(), &sigma, &params.grid, divisor),
+            None => (sigma, 0),
+        };
+        let before = plain.sigma.heights();
+        let raised = sigma.iter().zip(before).filter(|(a, b)| a > b).count();
         let result = DemResult {
             dem: plain.dem.clone().with_sigma(sigma.clone()).unwrap(),
             sigma: ElevationMap::new(params.grid, sigma).unwrap(),
@@ -335,12 +344,12 @@ pub fn measured(p: &Prepared, construction: Construction) -> (DemResult, Vec<Ban
     let seconds_shadow = t.elapsed().as_secs_f64();
     let seconds = seconds_plain + seconds_shadow;
     eprintln!(
-        "{construction:?}: DEM built in {seconds:.1} s (shadow pass {seconds_shadow:.2} s, \
+        "{construction:?}: DEM built in {seconds:.1} s (σ passes {seconds_shadow:.2} s, \
          {raised} cells' σ raised, cameras at {:.2?} and {:.2?} m at pan 0)",
         eyes.left, eyes.right
     );
     for f in figures(&plain, &p.truth, &p.visibility) {
-        eprintln!("{construction:?} no shadow pass {}", f.row());
+        eprintln!("{construction:?} no σ passes {}", f.row());
     }
     let figures = figures(&result, &p.truth, &p.visibility);
     for f in &figures {
