@@ -18,7 +18,9 @@
 //! Euclidean reference, `--no-relaxed` the relaxed-Dijkstra one; `--hier-h
 //! heading|relaxed|euclid` picks the hierarchical search's heuristic, default the planner's;
 //! `--diagonal` / `--four` make the low-resolution search 8- or 4-connected; `--alt X` adds a
-//! second low-resolution route within 1 + X of the first; `--area 0|1` runs one area only;
+//! second low-resolution route within 1 + X of the first; `--min-passable F` the least passable
+//! fraction of a low-resolution cell; `--seed N` other start/goal pairs (default 5, the pairs of
+//! BENCHMARKS.md); `--area 0|1` runs one area only;
 //! `--hier-only` plans with the hierarchical search only, for profiling).
 
 use std::time::Instant;
@@ -104,6 +106,8 @@ fn main() -> anyhow::Result<()> {
         ("20x20 m @ 2 cm", [-10.0, 10.0, -10.0, 10.0], 0.02, 14.0),
     ];
     let only_area: Option<usize> = arg(&args, "--area");
+    // Seed of the start/goal pairs (5: the pairs of every table in BENCHMARKS.md).
+    let pair_seed: u64 = arg(&args, "--seed").unwrap_or(5);
     let hier_only = args.iter().any(|a| a == "--hier-only");
     let mut rows = Vec::new();
     for (si, (name, b, cell, min_dist)) in areas.into_iter().enumerate() {
@@ -144,6 +148,9 @@ fn main() -> anyhow::Result<()> {
         if let Some(m) = arg::<usize>(&args, "--refine-margin") {
             hier_config.corridor.refine_margin_cells = m;
         }
+        if let Some(f) = arg::<f64>(&args, "--min-passable") {
+            hier_config.corridor.min_passable_fraction = f;
+        }
         if let Some(a) = arg::<f64>(&args, "--alt") {
             hier_config.corridor.alternative_within = a;
         }
@@ -166,7 +173,7 @@ fn main() -> anyhow::Result<()> {
             "{name}: {w} x {h} cells, cost map {cost_map_s:.2} s, {:.0} % passable",
             100.0 * passable.len() as f64 / g.len() as f64
         );
-        let mut rng = ChaCha8Rng::seed_from_u64(5 + si as u64);
+        let mut rng = ChaCha8Rng::seed_from_u64(pair_seed + si as u64);
         let mut done = 0;
         let mut tries = 0;
         while done < pairs && tries < 20 * pairs {
