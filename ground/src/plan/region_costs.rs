@@ -246,7 +246,8 @@ impl RegionCosts {
     /// cost-to-go of `state` (the search's start) and the states it has not settled get that
     /// bound B instead: `min(d, B)` is still admissible and consistent (B is a lower bound of
     /// every unsettled state's cost-to-go, and a minimum of consistent heuristics is
-    /// consistent), and A* expands no state whose path from the start plus B exceeds the optimum.
+    /// consistent), and A* expands an unsettled state only when its path from the start plus B
+    /// is at most the optimum.
     pub fn heading_cost_to_go(
         &self,
         lattice: &StateLattice,
