@@ -148,6 +148,9 @@ fn main() -> anyhow::Result<()> {
         if let Some(m) = arg::<usize>(&args, "--refine-margin") {
             hier_config.corridor.refine_margin_cells = m;
         }
+        if let Some(x) = arg::<f64>(&args, "--slack") {
+            hier_config.corridor.refine_slack = x;
+        }
         if let Some(f) = arg::<f64>(&args, "--min-passable") {
             hier_config.corridor.min_passable_fraction = f;
         }

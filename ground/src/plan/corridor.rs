@@ -11,14 +11,11 @@
 //! corridor is 0.5 m wide instead of 1.2 m and the lattice search inside it, whose heuristic's
 //! cost grows with the corridor's area, about twice as fast.
 
-use std::cmp::Reverse;
-use std::collections::BinaryHeap;
-
 use serde::{Deserialize, Serialize};
 
 use super::cost_map::TravelCostMap;
 use super::lattice::HeuristicKind;
-use super::low_resolution::{BlockGrid, BlockPath};
+use super::low_resolution::{BlockGrid, BlockPath, grid_a_star, grid_distances};
 
 /// Shape of the corridor.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -53,6 +50,9 @@ pub struct CorridorConfig {
     pub refine_cell_m: f64,
     /// Second-level cells added on every side of the second level's path.
     pub refine_margin_cells: usize,
+    /// When positive, the second level's corridor also holds every one of its cells through
+    /// which a path costs at most `1 + refine_slack` times its best (at its cells' costs).
+    pub refine_slack: f64,
 }
 
 impl Default for CorridorConfig {
@@ -69,6 +69,7 @@ impl Default for CorridorConfig {
             alternative_within: 0.05,
             refine_cell_m: 0.1,
             refine_margin_cells: 2,
+            refine_slack: 0.0,
         }
     }
 }
@@ -253,6 +254,18 @@ fn refine(
         bh,
         &mut in_corridor,
     );
+    if config.refine_slack > 0.0 {
+        // Where another way is nearly as cheap (a rock passed on either side), both stay.
+        let diagonal = config.diagonal_moves;
+        let from_start = grid_distances(&grid.cost, bw, bh, sb, diagonal, false);
+        let to_goal = grid_distances(&grid.cost, bw, bh, gb, diagonal, true);
+        let best = from_start[gb.1 * bw + gb.0] * (1.0 + config.refine_slack);
+        for (b, inside) in in_corridor.iter_mut().enumerate() {
+            if from_start[b] + to_goal[b] <= best {
+                *inside = true;
+            }
+        }
+    }
     let mask = (0..g.len())
         .map(|i| in_corridor[((i / g.width) / block) * bw + (i % g.width) / block])
         .collect();
@@ -281,82 +294,6 @@ fn mark_corridor(path: &[(usize, usize)], m: i64, bw: usize, bh: usize, in_corri
             }
         }
     }
-}
-
-/// 4-connected A* over a grid of per-cell entry costs, Manhattan heuristic times the least cost
-/// of a step; with `diagonal`, 8-connected (a diagonal step costs √2 × the entry cost and needs
-/// one of its side cells passable), octile heuristic.
-fn grid_a_star(
-    cost: &[f64],
-    w: usize,
-    h: usize,
-    start: (usize, usize),
-    goal: (usize, usize),
-    min_step: f64,
-    diagonal: bool,
-) -> Option<Vec<(usize, usize)>> {
-    let idx = |(c, r): (usize, usize)| r * w + c;
-    let heuristic = |(c, r): (usize, usize)| {
-        let (dc, dr) = (c.abs_diff(goal.0) as f64, r.abs_diff(goal.1) as f64);
-        if diagonal {
-            (dc.max(dr) - dc.min(dr) + std::f64::consts::SQRT_2 * dc.min(dr)) * min_step
-        } else {
-            (dc + dr) * min_step
-        }
-    };
-    let mut g = vec![f64::INFINITY; w * h];
-    let mut parent = vec![usize::MAX; w * h];
-    let mut open = BinaryHeap::new();
-    g[idx(start)] = 0.0;
-    open.push(Reverse((heuristic(start).to_bits(), idx(start))));
-    while let Some(Reverse((_, i))) = open.pop() {
-        let here = (i % w, i / w);
-        if here == goal {
-            let mut path = vec![goal];
-            let mut j = i;
-            while parent[j] != usize::MAX {
-                j = parent[j];
-                path.push((j % w, j / w));
-            }
-            path.reverse();
-            return Some(path);
-        }
-        let moves: [(i64, i64); 8] = [
-            (1, 0),
-            (-1, 0),
-            (0, 1),
-            (0, -1),
-            (1, 1),
-            (1, -1),
-            (-1, 1),
-            (-1, -1),
-        ];
-        for &(dc, dr) in &moves[..if diagonal { 8 } else { 4 }] {
-            let (c, r) = (here.0 as i64 + dc, here.1 as i64 + dr);
-            if c < 0 || r < 0 || c as usize >= w || r as usize >= h {
-                continue;
-            }
-            let n = (c as usize, r as usize);
-            let step = if dc != 0 && dr != 0 {
-                // Through the corner: one of the two side cells must be passable.
-                let side_a = cost[idx((c as usize, here.1))];
-                let side_b = cost[idx((here.0, r as usize))];
-                if !side_a.is_finite() && !side_b.is_finite() {
-                    continue;
-                }
-                std::f64::consts::SQRT_2 * cost[idx(n)]
-            } else {
-                cost[idx(n)]
-            };
-            let ng = g[i] + step;
-            if ng < g[idx(n)] {
-                g[idx(n)] = ng;
-                parent[idx(n)] = i;
-                open.push(Reverse(((ng + heuristic(n)).to_bits(), idx(n))));
-            }
-        }
-    }
-    None
 }
 
 #[cfg(test)]
@@ -467,6 +404,34 @@ mod tests {
                 assert!((130..145).contains(&col), "block ({c}, {r}) in the wall");
             }
         }
+    }
+
+    #[test]
+    fn second_level_slack_keeps_both_sides_of_a_rock_that_cost_the_same() {
+        // 4 × 4 m at 2 cm; a 0.4 m rock (cells 90..110 both ways) between start and goal; the
+        // first level (0.4 m cells, each at most a quarter rock) goes straight over it.
+        let n = 200;
+        let g = GridGeometry::new(0.0, 0.0, 0.02, n, n).unwrap();
+        let mut blocked = vec![0u8; g.len()];
+        for row in 90..110 {
+            for col in 90..110 {
+                blocked[row * n + col] = 2;
+            }
+        }
+        let map = TravelCostMap::from_costs(g, vec![0.1; g.len()], blocked).unwrap();
+        let config = |refine_slack| CorridorConfig {
+            refine_cell_m: 0.1,
+            refine_margin_cells: 2,
+            refine_slack,
+            alternative_within: 0.0,
+            ..CorridorConfig::default()
+        };
+        let sides = |c: &Corridor| (c.mask[100 * n + 86], c.mask[100 * n + 113]);
+        let tight = find_corridor(&map, (100, 20), (100, 180), &config(0.0), 1).unwrap();
+        let slack = find_corridor(&map, (100, 20), (100, 180), &config(0.05), 1).unwrap();
+        let (l, r) = sides(&tight);
+        assert!(l != r, "one side without slack: {:?}", sides(&tight));
+        assert_eq!(sides(&slack), (true, true));
     }
 
     #[test]
