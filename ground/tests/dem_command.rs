@@ -30,7 +30,7 @@ fn dem_command_writes_every_product_and_matches_truth_within_5_cm() {
         half_extent: 12.0,
         construction: Construction::default(),
         no_shadow_pass: false,
-        shadow_crest_slope: 0.0,
+        shadow_crest_slope: Some(0.0),
         out: out.path().to_path_buf(),
     };
     let summary = args.run().expect("ground dem runs");
@@ -115,9 +115,9 @@ fn dem_command_writes_every_product_and_matches_truth_within_5_cm() {
     assert!(raised > 0 && raised < filled, "{raised} of {filled}");
 
     // `--shadow-crest-slope`: a negative slope is refused naming the flag; a positive one keeps
-    // every height and σ at least the default pass's.
+    // every height and σ at least the pass's without it (0).
     let message = DemArgs {
-        shadow_crest_slope: -0.1,
+        shadow_crest_slope: Some(-0.1),
         ..args.clone()
     }
     .run()
@@ -126,12 +126,12 @@ fn dem_command_writes_every_product_and_matches_truth_within_5_cm() {
     assert!(message.contains("--shadow-crest-slope -0.1"), "{message}");
     let steep = tempfile::tempdir().unwrap();
     DemArgs {
-        shadow_crest_slope: 0.3,
+        shadow_crest_slope: Some(1.0),
         out: steep.path().to_path_buf(),
         ..args
     }
     .run()
-    .expect("ground dem --shadow-crest-slope 0.3 runs");
+    .expect("ground dem --shadow-crest-slope 1 runs");
     let steep_sigma = read_dem(&steep.path().join("sigma.tif")).unwrap();
     let steep_dem = read_dem(&steep.path().join("dem.tif")).unwrap();
     let mut steeper = 0usize;
@@ -145,12 +145,12 @@ fn dem_command_writes_every_product_and_matches_truth_within_5_cm() {
             if s.is_finite() && d.is_finite() {
                 assert!(
                     s >= d,
-                    "σ {s} below the default pass's {d} at ({col}, {row})"
+                    "σ {s} below the pass's without the crest slope {d} at ({col}, {row})"
                 );
                 steeper += usize::from(s > d);
             }
         }
     }
-    println!("crest slope 0.3 raised σ further in {steeper} cells");
-    assert!(steeper > 0, "crest slope 0.3 changed no σ");
+    println!("crest slope 1 raised σ further in {steeper} cells");
+    assert!(steeper > 0, "crest slope 1 changed no σ");
 }

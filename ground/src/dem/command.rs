@@ -42,11 +42,12 @@ pub struct DemArgs {
     #[arg(long)]
     pub no_shadow_pass: bool,
     /// In the shadow pass, the steepest slope (rise over run) the hidden ground behind an
-    /// occluder is assumed to fall at; a shadowed cell's σ then reaches that far down
-    /// (`ShadowParams::crest_slope`). 0 (the default) assumes nothing; larger values make the
-    /// far cells' σ pessimistic but cover more of the hidden ground (BENCHMARKS.md, DEM).
-    #[arg(long, default_value_t = 0.0)]
-    pub shadow_crest_slope: f64,
+    /// occluder is assumed to fall at, past its first 0.3 m; a shadowed cell's σ then reaches
+    /// that far down (`ShadowParams::crest_slope`, default 1). 0 assumes nothing (calibrated
+    /// far σ, more hidden cells beyond 3σ); larger values make the far σ more pessimistic
+    /// (BENCHMARKS.md, DEM).
+    #[arg(long)]
+    pub shadow_crest_slope: Option<f64>,
     /// Directory for the products.
     #[arg(long)]
     pub out: PathBuf,
@@ -56,11 +57,11 @@ impl DemArgs {
     /// Builds the DEM and writes every product; returns a one-line summary.
     pub fn run(&self) -> Result<String> {
         let started = Instant::now();
-        if !(self.shadow_crest_slope.is_finite() && self.shadow_crest_slope >= 0.0) {
-            anyhow::bail!(
-                "--shadow-crest-slope {} is not a slope: give a finite value ≥ 0",
-                self.shadow_crest_slope
-            );
+        if let Some(slope) = self
+            .shadow_crest_slope
+            .filter(|s| !(s.is_finite() && *s >= 0.0))
+        {
+            anyhow::bail!("--shadow-crest-slope {slope} is not a slope: give a finite value ≥ 0");
         }
         let survey = Survey::load(&self.survey)?;
         let model = HeadModel::load(&self.calib)?;
@@ -71,8 +72,8 @@ impl DemArgs {
         if self.no_shadow_pass {
             params.shadow = None;
         }
-        if let Some(shadow) = &mut params.shadow {
-            shadow.crest_slope = self.shadow_crest_slope;
+        if let (Some(shadow), Some(slope)) = (&mut params.shadow, self.shadow_crest_slope) {
+            shadow.crest_slope = slope;
         }
         let disparity_dir = self.out.join("disparity");
         std::fs::create_dir_all(&disparity_dir)

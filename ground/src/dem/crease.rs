@@ -2,7 +2,7 @@
 //! crater's rim, the edge of a shadow) has a height that is ambiguous by about the step, however
 //! well its crossing was measured. The disparity σ and the geometry cannot see this; the DEM's
 //! own heights can. For each filled cell, δ is how far its height departs from the line through
-//! its two neighbours along a row or a column (where one of them is unseen, from the line
+//! its two neighbours along a row or a column ([`CREASE_SPAN_M`] away) (where one of them is unseen, from the line
 //! through the two cells on the seen side: the last cell before a hole may be an edge), and σ
 //! becomes max(σ, δ / divisor). A plane, tilted or not, has δ = 0.
 
@@ -13,6 +13,10 @@ use crate::dem_raster::GridGeometry;
 /// Default divisor of the crease term (`DemParams::crease_divisor`): 3σ covers twice the
 /// departure. Chosen on the full-size survey of scene seed 1 (BENCHMARKS.md, DEM).
 pub const DEFAULT_CREASE_DIVISOR: f64 = 1.5;
+
+/// How far from a cell its neighbours in the crease term are, metres (rounded to whole cells,
+/// at least one): the cell size the divisor was chosen at.
+pub const CREASE_SPAN_M: f64 = 0.05;
 
 /// The new σ of every cell (NaN where unseen) and how many cells had their σ raised.
 /// `heights` and `sigma` are row-major on `grid`; returns `sigma` unchanged when they do not
@@ -31,6 +35,9 @@ pub fn crease_sigma(
         return (sigma.to_vec(), 0);
     }
     let (w, h) = (grid.width, grid.height);
+    // Neighbours CREASE_SPAN_M away (at least the next cell), so the term does not shrink on a
+    // finer grid, where the matcher's smoothing spreads a step over more cells.
+    let span = (CREASE_SPAN_M / grid.cell_m).round().max(1.0) as isize;
     // The height `k` cells from (c, r) along (dc, dr); None off the grid, NaN where unseen.
     let at = |c: usize, r: usize, (dc, dr): (isize, isize), k: isize| {
         let (cc, rr) = (c as isize + k * dc, r as isize + k * dr);
@@ -46,15 +53,18 @@ pub fn crease_sigma(
             }
             let (c, r) = (i % w, i / w);
             // One side seen and the other not: the line through the seen side's two cells.
-            let one_sided = |dir: (isize, isize)| match (at(c, r, dir, 1), at(c, r, dir, 2)) {
-                (Some(a), Some(b)) if a.is_finite() && b.is_finite() => (z - (2.0 * a - b)).abs(),
-                (Some(a), _) if a.is_finite() => (z - a).abs(),
-                _ => 0.0,
-            };
+            let one_sided =
+                |dir: (isize, isize)| match (at(c, r, dir, span), at(c, r, dir, 2 * span)) {
+                    (Some(a), Some(b)) if a.is_finite() && b.is_finite() => {
+                        (z - (2.0 * a - b)).abs()
+                    }
+                    (Some(a), _) if a.is_finite() => (z - a).abs(),
+                    _ => 0.0,
+                };
             let departure = [(1, 0), (0, 1)]
                 .into_iter()
                 .map(|(dc, dr)| {
-                    let (ahead, behind) = (at(c, r, (dc, dr), 1), at(c, r, (-dc, -dr), 1));
+                    let (ahead, behind) = (at(c, r, (dc, dr), span), at(c, r, (-dc, -dr), span));
                     match (ahead, behind) {
                         (Some(a), Some(b)) if a.is_finite() && b.is_finite() => {
                             (z - 0.5 * (a + b)).abs()

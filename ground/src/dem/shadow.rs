@@ -54,6 +54,9 @@ pub struct ShadowParams {
     /// ground may lie this × its distance from where the shadow begins below the occluding
     /// point (0: not used).
     pub crest_slope: f64,
+    /// The first metres behind where a shadow begins that [`ShadowParams::crest_slope`] leaves
+    /// out (a sight grazing the terrain just before a visible cell is no occluder).
+    pub crest_free_m: f64,
 }
 
 impl Default for ShadowParams {
@@ -69,6 +72,7 @@ impl Default for ShadowParams {
             hole_slope: DEFAULT_HOLE_SLOPE,
             hole_length_cap_m: DEFAULT_HOLE_LENGTH_CAP_M,
             crest_slope: DEFAULT_CREST_SLOPE,
+            crest_free_m: DEFAULT_CREST_FREE_M,
         }
     }
 }
@@ -88,7 +92,9 @@ pub const DEFAULT_HOLE_WALK_M: f64 = 0.5;
 /// Default [`ShadowParams::hole_slope`].
 pub const DEFAULT_HOLE_SLOPE: f64 = 0.5;
 /// Default [`ShadowParams::crest_slope`].
-pub const DEFAULT_CREST_SLOPE: f64 = 0.0;
+pub const DEFAULT_CREST_SLOPE: f64 = 1.0;
+/// Default [`ShadowParams::crest_free_m`].
+pub const DEFAULT_CREST_FREE_M: f64 = 0.3;
 /// Default [`ShadowParams::hole_length_cap_m`].
 pub const DEFAULT_HOLE_LENGTH_CAP_M: f64 = 2.0;
 
@@ -143,7 +149,8 @@ pub fn shadow_sigma(
                 return sigma[i];
             };
             let (col, row) = (i % grid.width, i / grid.width);
-            let below_crest = (crest - params.crest_slope * back) as f32;
+            let below_crest =
+                (crest - params.crest_slope * (back - params.crest_free_m).max(0.0)) as f32;
             let ground = local_ground(heights, grid, col, row, window)
                 .min(hole_ground(heights, grid, (col, row), params))
                 .min(below_crest);
@@ -507,7 +514,11 @@ mod tests {
                 }
             }
         }
-        let params = ShadowParams::default();
+        // The hole bound alone (no crest slope).
+        let params = ShadowParams {
+            crest_slope: 0.0,
+            ..ShadowParams::default()
+        };
         let (new, _) = shadow_sigma(&heights, &sigma, &grid, &eye, &params);
         let at = |x: f64| {
             let (c, r) = grid.cell_of(x, 0.0).unwrap();
@@ -521,6 +532,37 @@ mod tests {
         for x in [2.925, 3.525, 7.625] {
             assert_eq!(at(x), 0.005, "x {x}");
         }
+    }
+
+    #[test]
+    fn a_cell_deep_in_a_box_s_shadow_gets_sigma_from_the_crest_slope() {
+        let (grid, heights, sigma) = box_scene();
+        let eye = Viewpoints::on_axis(1.2);
+        // Filled at the ground (0) all through the shadow: at 6.5 m the sight passes through the
+        // box, whose nearest point to the eye (5.0 m, 0.3 m high) is 1.5 m back. The ground
+        // there may lie 1 × (1.5 − 0.3) m under the box's top: σ = (0 − (0.3 − 1.2)) / 2.
+        let at = |new: &[f32]| {
+            let (c, r) = grid.cell_of(6.525, 0.0).unwrap();
+            new[r * grid.width + c]
+        };
+        let params = ShadowParams::default();
+        let (new, _) = shadow_sigma(&heights, &sigma, &grid, &eye, &params);
+        let back = 6.525 - 5.0;
+        let expected = (0.3 - params.crest_slope * (back - params.crest_free_m)).abs() / 2.0;
+        assert!(
+            (f64::from(at(&new)) - expected).abs() < 0.03,
+            "σ {}",
+            at(&new)
+        );
+        // Without the crest slope the window's ground is the cell's own: σ unchanged.
+        let flat = ShadowParams {
+            crest_slope: 0.0,
+            ..params
+        };
+        assert_eq!(
+            at(&shadow_sigma(&heights, &sigma, &grid, &eye, &flat).0),
+            0.005
+        );
     }
 
     #[test]

@@ -381,12 +381,12 @@ pub fn measured(p: &Prepared, construction: Construction) -> (DemResult, Vec<Ban
         );
     }
     if std::env::var_os("DEM_SHADOW_SWEEP").is_some() {
-        for crest_slope in [0.0, 0.1, 0.2, 0.4] {
-            for clearance_sigmas in [1.0, 2.0] {
+        for crest_slope in [1.0, 2.0, 4.0] {
+            for crest_free_m in [0.15, 0.2, 0.3] {
                 for ground_window_m in [0.15] {
                     let s = ShadowParams {
                         crest_slope,
-                        clearance_sigmas,
+                        crest_free_m,
                         ground_window_m,
                         ..shadow
                     };
@@ -394,8 +394,9 @@ pub fn measured(p: &Prepared, construction: Construction) -> (DemResult, Vec<Ban
                     let raised = raised_visible(&plain, &r, &p.visibility);
                     for (f, n) in figures_of(&r, p).iter().zip(raised) {
                         eprintln!(
-                            "sweep crest {crest_slope} clear {clearance_sigmas} win \
-                             {ground_window_m} raised {n} {}",
+                            "sweep crest {crest_slope} free {crest_free_m} win \
+                             {ground_window_m} raised {n} hidden beyond {} {}",
+                            f.hidden.2,
                             f.row()
                         );
                     }
