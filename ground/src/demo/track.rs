@@ -116,6 +116,10 @@ pub fn deviation(track: &[(f64, f64)], planned: &[(f64, f64)]) -> Option<Deviati
     })
 }
 
+/// A seen cell near the rover with a σ over this × the ring's median is in the body's shadow
+/// ([`mask_rover`]).
+pub const ROVER_SHADOW_SIGMA_RATIO: f32 = 3.0;
+
 /// What [`mask_rover`] changed.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct RoverMask {
@@ -126,9 +130,11 @@ pub struct RoverMask {
 }
 
 /// Takes the rover, which stood in the survey, out of the DEM: cells within `body_m` of its
-/// centre (the body seen as terrain) are replaced, and unseen cells within `shadow_m` (the
-/// ground its body hid) filled, by the plane fitted to the DEM in the ring `body_m`…`ring_m`
-/// around it; their sigma becomes the ring's largest. `None` when the ring has too few cells.
+/// centre (the body seen as terrain) are replaced, and within `shadow_m` the cells its body hid
+/// from the head (unseen, or seen with a σ over [`ROVER_SHADOW_SIGMA_RATIO`] × the ring's
+/// median: the DEM's shadow pass found them behind the body) filled, by the plane fitted to the
+/// DEM in the ring `body_m`…`ring_m` around it; their sigma becomes the ring's median (the
+/// ring's largest would be the body's own shadow). `None` when the ring has too few cells.
 pub fn mask_rover(
     dem: &mut ElevationMap,
     centre: (f64, f64),
@@ -142,7 +148,7 @@ pub fn mask_rover(
     // Least-squares plane z = a + b·dx + c·dy over the ring.
     let mut ata = nalgebra::Matrix3::<f64>::zeros();
     let mut atb = nalgebra::Vector3::<f64>::zeros();
-    let mut ring_sigma: f32 = 0.0;
+    let mut ring_sigmas = Vec::new();
     let mut n = 0usize;
     for &(i, x, y, r) in &cells {
         let z = f64::from(dem.heights()[i]);
@@ -153,7 +159,7 @@ pub fn mask_rover(
         ata += v * v.transpose();
         atb += v * z;
         if let Some(s) = dem.sigma().and_then(|s| s.get(i)).filter(|s| s.is_finite()) {
-            ring_sigma = ring_sigma.max(*s);
+            ring_sigmas.push(*s);
         }
         n += 1;
     }
@@ -161,10 +167,19 @@ pub fn mask_rover(
         return None;
     }
     let coef = ata.lu().solve(&atb)?;
+    ring_sigmas.sort_by(f32::total_cmp);
+    let ring_sigma = ring_sigmas
+        .get(ring_sigmas.len() / 2)
+        .copied()
+        .unwrap_or(0.0);
     let mut changed = 0usize;
     for &(i, x, y, r) in &cells {
         let seen = dem.heights()[i].is_finite();
-        if r < body_m || (r <= shadow_m && !seen) {
+        let shadowed = dem
+            .sigma()
+            .and_then(|s| s.get(i))
+            .is_some_and(|s| *s > ROVER_SHADOW_SIGMA_RATIO * ring_sigma);
+        if r < body_m || (r <= shadow_m && (!seen || shadowed)) {
             let z = coef[0] + coef[1] * (x - centre.0) + coef[2] * (y - centre.1);
             dem.heights_mut()[i] = z as f32;
             if let Some(s) = dem.sigma_mut() {
@@ -310,6 +325,41 @@ mod tests {
                 assert!((f64::from(*h) - ground).abs() < 1e-4, "({x}, {y}): {h}");
             }
         }
+    }
+
+    #[test]
+    fn rover_mask_fills_the_body_s_sight_shadow_and_gives_the_ring_s_median_sigma() {
+        // Flat ground at 0.1 m with σ 5 mm; behind the body (x > 1.0), out to 0.5 m, the DEM
+        // holds the body's shadow: heights 0.05 m high with σ 0.1 m from the shadow pass.
+        let g = GridGeometry::new(0.0, 0.0, 0.02, 100, 100).unwrap();
+        let (mut heights, mut sigma) = (Vec::new(), Vec::new());
+        for row in 0..100 {
+            for col in 0..100 {
+                let (x, y) = g.cell_centre(col, row);
+                let r = (x - 1.0).hypot(y - 1.0);
+                let behind = x > 1.0 && r < 0.5;
+                heights.push(if behind { 0.15 } else { 0.1 });
+                sigma.push(if behind { 0.1 } else { 0.005 });
+            }
+        }
+        let mut dem = ElevationMap::new(g, heights)
+            .unwrap()
+            .with_sigma(sigma)
+            .unwrap();
+        mask_rover(&mut dem, (1.0, 1.0), 0.25, 0.45, 0.6).unwrap();
+        let at = |x: f64, y: f64| {
+            let (c, r) = g.cell_of(x, y).unwrap();
+            let i = r * 100 + c;
+            (dem.heights()[i], dem.sigma().unwrap()[i])
+        };
+        // In the shadow within 0.45 m: the ring's ground (its fit is pulled up by the shadowed
+        // part of the ring) and the ring's median σ, not the shadow's.
+        for (x, y) in [(1.3, 1.0), (1.2, 1.2), (1.1, 0.95)] {
+            let (h, s) = at(x, y);
+            assert!(h < 0.14 && s == 0.005, "({x}, {y}): {h} m, σ {s}");
+        }
+        // Past 0.45 m the shadow stays: it is terrain the planner must treat with its σ.
+        assert_eq!(at(1.47, 1.0), (0.15, 0.1));
     }
 
     #[test]
