@@ -31,6 +31,7 @@ fn dem_command_writes_every_product_and_matches_truth_within_5_cm() {
         construction: Construction::default(),
         no_shadow_pass: false,
         shadow_crest_slope: Some(0.0),
+        shadow_crest_free: None,
         out: out.path().to_path_buf(),
     };
     let summary = args.run().expect("ground dem runs");
@@ -124,6 +125,14 @@ fn dem_command_writes_every_product_and_matches_truth_within_5_cm() {
     .expect_err("negative crest slope")
     .to_string();
     assert!(message.contains("--shadow-crest-slope -0.1"), "{message}");
+    let message = DemArgs {
+        shadow_crest_free: Some(f64::NAN),
+        ..args.clone()
+    }
+    .run()
+    .expect_err("NaN crest free zone")
+    .to_string();
+    assert!(message.contains("--shadow-crest-free NaN m"), "{message}");
     let steep = tempfile::tempdir().unwrap();
     DemArgs {
         shadow_crest_slope: Some(1.0),

@@ -48,6 +48,11 @@ pub struct DemArgs {
     /// (BENCHMARKS.md, DEM).
     #[arg(long)]
     pub shadow_crest_slope: Option<f64>,
+    /// The first metres behind where a shadow begins that the crest slope leaves out
+    /// (`ShadowParams::crest_free_m`, default 0.3; 0 covers every shadowed cell, at a far σ
+    /// several times the errors).
+    #[arg(long)]
+    pub shadow_crest_free: Option<f64>,
     /// Directory for the products.
     #[arg(long)]
     pub out: PathBuf,
@@ -57,11 +62,14 @@ impl DemArgs {
     /// Builds the DEM and writes every product; returns a one-line summary.
     pub fn run(&self) -> Result<String> {
         let started = Instant::now();
-        if let Some(slope) = self
-            .shadow_crest_slope
-            .filter(|s| !(s.is_finite() && *s >= 0.0))
-        {
+        let bad = |v: Option<f64>| v.filter(|s| !(s.is_finite() && *s >= 0.0));
+        if let Some(slope) = bad(self.shadow_crest_slope) {
             anyhow::bail!("--shadow-crest-slope {slope} is not a slope: give a finite value ≥ 0");
+        }
+        if let Some(free) = bad(self.shadow_crest_free) {
+            anyhow::bail!(
+                "--shadow-crest-free {free} m is not a distance: give a finite value ≥ 0"
+            );
         }
         let survey = Survey::load(&self.survey)?;
         let model = HeadModel::load(&self.calib)?;
@@ -72,8 +80,9 @@ impl DemArgs {
         if self.no_shadow_pass {
             params.shadow = None;
         }
-        if let (Some(shadow), Some(slope)) = (&mut params.shadow, self.shadow_crest_slope) {
-            shadow.crest_slope = slope;
+        if let Some(shadow) = &mut params.shadow {
+            shadow.crest_slope = self.shadow_crest_slope.unwrap_or(shadow.crest_slope);
+            shadow.crest_free_m = self.shadow_crest_free.unwrap_or(shadow.crest_free_m);
         }
         let disparity_dir = self.out.join("disparity");
         std::fs::create_dir_all(&disparity_dir)
