@@ -34,15 +34,18 @@ fn dem_of_the_full_size_default_survey_figures_and_time() {
     assert!(seconds < 60.0, "DEM took {seconds:.1} s");
 }
 
-/// The shadow pass's figures (with its peer, the DEM without it, from the same matched pairs) on
-/// the 384² small survey of scene seed `DEM_SEED` (default 2: the CI test renders seed 1, on
-/// which the pass's defaults were chosen). By hand:
+/// The σ passes' figures (with their peer, the DEM without them, from the same matched pairs) on
+/// the small survey of scene seed `DEM_SEED` (default 2: the CI test renders seed 1, on which
+/// the passes' defaults were chosen), 384² or `DEM_SIZE`. By hand:
 /// `cargo test --release -p ground --test dem_full_survey another_scene_seed -- --ignored --nocapture`.
 #[test]
 #[ignore]
 fn shadow_pass_figures_on_another_scene_seed() {
     let dir = tempfile::tempdir().unwrap();
-    let scene = small_scene_of_another_seed();
+    let mut scene = small_scene_of_another_seed();
+    if let Some(size) = std::env::var("DEM_SIZE").ok().and_then(|s| s.parse().ok()) {
+        scene = scene.with_image_size(size);
+    }
     let p = prepare(&scene, dir.path());
     let _ = measured(&p, Construction::VerticalLine);
 }
