@@ -17,8 +17,10 @@
 //! best (smallest sigma) wins, and the candidates of other pairs (near ring and segment
 //! boundaries) that agree with it within 3σ are merged by inverse-variance weighting. Cells no
 //! pair sees are unseen (NaN). Pairs run in parallel (rayon), and within a pair the grid rows.
-//! A post-pass ([`shadow`], [`DemParams::shadow`]) then raises the σ of cells that the DEM itself
-//! puts in the sight shadow of a point nearer the head: their height is only an upper bound.
+//! Two post-passes then raise σ where the DEM's own heights show it is too small: the shadow pass
+//! ([`shadow`], [`DemParams::shadow`]) for cells the DEM itself puts in the sight shadow of a
+//! point nearer the head (their height is only an upper bound), and the crease term ([`crease`],
+//! [`DemParams::crease_divisor`]) for cells across a step or an edge.
 //!
 //! Figures against the simulator's truth (RMSE, completeness over the truth-visible cells, 3σ
 //! shares, σ calibration) are in BENCHMARKS.md, "DEM (section 3.2)".

@@ -1,20 +1,26 @@
 //! Honest σ for cells in the sight shadow of an occluder (paper, section 3.2, the shadow curve).
 //!
-//! Every pair sees from the pan axis, so a cell behind a crest nearer the camera is hidden in all
-//! of them; the matcher smooths the silhouette's disparity step, and the vertical line then meets
-//! the sight line passing over the crest: the cell is filled with a height between the crest's
-//! tangent and the ground beyond, an upper bound of the true height, with the σ of a well-seen
-//! cell. This post-pass, run on the built DEM, walks the sight from the eye to each filled cell
-//! over the reconstructed DEM; when some point nearer the eye (more than
-//! [`ShadowParams::gap_m`] before the cell; the highest of the 2 × 2 cells around it,
-//! [`ShadowParams::corner_cells`]) comes within [`ShadowParams::clearance_sigmas`] σ of
-//! the sight line to the cell's own height, the cell may lie in that point's shadow, and its σ
-//! is raised to cover the distance down to the local ground: σ = max(σ, (h − h_ground) /
-//! [`ShadowParams::sigmas_to_ground`]). The local ground is the lowest filled height within
-//! [`ShadowParams::ground_window_m`], or lower where the sight passes an unseen hole within
-//! [`ShadowParams::hole_walk_m`] of the cell: a hidden hollow is filled only at its edges, with
-//! heights smoothed from its visible rim, and its ground is taken as deep as a slope of
-//! [`ShadowParams::hole_slope`] allows over half the hole's length.
+//! Every pair sees from (nearly) the pan axis, so a cell behind a crest nearer the camera is
+//! hidden in all of them; the matcher smooths the silhouette's disparity step, and the vertical
+//! line then meets the sight line passing over the crest: the cell is filled with a height
+//! between the crest's tangent and the ground beyond, an upper bound of the true height, with the
+//! σ of a well-seen cell. This post-pass, run on the built DEM, walks the sight from each camera
+//! of the pair looking at the cell ([`Viewpoints`]) to each filled cell over the reconstructed
+//! DEM; when some point nearer the camera (more than [`ShadowParams::gap_m`] before the cell; the
+//! highest of the 2 × 2 cells around it, [`ShadowParams::corner_cells`]) comes within
+//! [`ShadowParams::clearance_sigmas`] σ of the sight line to the cell's own height, the cell may
+//! lie in that point's shadow, and its σ is raised to cover the distance down to the local
+//! ground: σ = max(σ, (h − h_ground) / [`ShadowParams::sigmas_to_ground`]). The local ground is
+//! the lowest of:
+//! - the lowest filled height within [`ShadowParams::ground_window_m`];
+//! - where the sight passes an unseen hole within [`ShadowParams::hole_walk_m`] of the cell, the
+//!   hole's possible floor: a hidden hollow is filled only at its edges, with heights smoothed
+//!   from its visible rim, and its floor is taken as deep as a slope of
+//!   [`ShadowParams::hole_slope`] allows over half the hole's length;
+//! - the ground behind the occluder: from the point where the shadow begins (the farthest back
+//!   the sight grazes), falling at [`ShadowParams::crest_slope`] past its first
+//!   [`ShadowParams::crest_free_m`].
+//!
 //! Heights are never changed and no cell is removed.
 
 use rayon::prelude::*;
