@@ -275,7 +275,7 @@ impl GroundStation {
     }
 
     /// Submits a telecommand: sent now or, while an activity command waits for its answer,
-    /// as soon as that is answered; retried until answered (see [`super::uplink`]).
+    /// as soon as that is answered; retried until answered (see the `uplink` module).
     pub fn send(
         &mut self,
         telecommand: Telecommand,

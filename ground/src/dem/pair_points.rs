@@ -24,7 +24,7 @@ const RANGE_STEP_PX: usize = 8;
 const RANGE_MARGIN_PX: i32 = 2;
 
 /// The disparity search range of a rectified pair with the ground-plane transform: the range
-/// `params`' relief and distance bands predict, widened by [`RANGE_MARGIN_PX`] on each side
+/// `params`' relief and distance bands predict, widened by `RANGE_MARGIN_PX` on each side
 /// (`None` when no terrain of those bands is in view).
 pub fn search_range(
     rp: &RectifiedPair,

@@ -151,8 +151,8 @@ impl SimLander {
         &self.terrain
     }
 
-    /// The rover's true track so far: a sample whenever it moved [`TRACK_STEP_M`] or turned
-    /// [`TRACK_TURN_RAD`], the first at the start.
+    /// The rover's true track so far: a sample whenever it moved `TRACK_STEP_M` or turned
+    /// `TRACK_TURN_RAD`, the first at the start.
     pub fn true_track(&self) -> Vec<TrackSample> {
         self.track.lock().map(|t| t.clone()).unwrap_or_default()
     }
