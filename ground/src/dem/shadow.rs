@@ -458,15 +458,22 @@ mod tests {
             height: 80,
         };
         let mut heights = vec![0.0f32; grid.len()];
+        set_strip(&grid, &mut heights, |x| {
+            (5.0..5.5).contains(&x).then_some(0.3)
+        });
+        (grid, heights, vec![0.005f32; 80 * 200])
+    }
+
+    /// Sets the height of the cells with |y| < 0.5 m (the box's strip) where `at(x)` gives one.
+    fn set_strip(grid: &GridGeometry, heights: &mut [f32], at: impl Fn(f64) -> Option<f32>) {
         for row in 0..grid.height {
             for col in 0..grid.width {
                 let (x, y) = grid.cell_centre(col, row);
-                if (5.0..5.5).contains(&x) && y.abs() < 0.5 {
-                    heights[row * grid.width + col] = 0.3;
+                if let Some(h) = at(x).filter(|_| y.abs() < 0.5) {
+                    heights[row * grid.width + col] = h;
                 }
             }
         }
-        (grid, heights, vec![0.005f32; 80 * 200])
     }
 
     #[test]
@@ -476,18 +483,15 @@ mod tests {
         // The shadow of the box's top edge (tangent at its far edge, 5.5 m) ends at
         // 5.5 · 1.2 / 0.9 = 7.33 m. The matcher's smoothing puts the first 0.3 m behind the box
         // on a ramp from its top down to the ground; the deeper shadow is unseen.
-        for row in 0..grid.height {
-            for col in 0..grid.width {
-                let (x, y) = grid.cell_centre(col, row);
-                if y.abs() < 0.5 && (5.5..7.33).contains(&x) {
-                    heights[row * grid.width + col] = if x < 5.8 {
-                        (0.3 * (5.8 - x) / 0.3) as f32
-                    } else {
-                        f32::NAN
-                    };
+        set_strip(&grid, &mut heights, |x| {
+            (5.5..7.33).contains(&x).then(|| {
+                if x < 5.8 {
+                    (0.3 * (5.8 - x) / 0.3) as f32
+                } else {
+                    f32::NAN
                 }
-            }
-        }
+            })
+        });
         let (new, raised) = shadow_sigma(&heights, &sigma, &grid, &eye, &ShadowParams::default());
         let at = |x: f64, y: f64| {
             let (c, r) = grid.cell_of(x, y).unwrap();
@@ -512,14 +516,9 @@ mod tests {
         // The box's shadow (5.5–7.33 m) is unseen up to 7.0 m and filled at the ground level
         // beyond: a hidden hollow 1.5 m long whose bottom the data cannot bound. Out in the open
         // at 3.0–3.5 m, a hole with no shadow.
-        for row in 0..grid.height {
-            for col in 0..grid.width {
-                let (x, y) = grid.cell_centre(col, row);
-                if y.abs() < 0.5 && ((5.5..7.0).contains(&x) || (3.0..3.5).contains(&x)) {
-                    heights[row * grid.width + col] = f32::NAN;
-                }
-            }
-        }
+        set_strip(&grid, &mut heights, |x| {
+            ((5.5..7.0).contains(&x) || (3.0..3.5).contains(&x)).then_some(f32::NAN)
+        });
         // The hole bound alone (no crest slope).
         let params = ShadowParams {
             crest_slope: 0.0,
