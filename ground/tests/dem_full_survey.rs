@@ -80,6 +80,7 @@ fn shadow_pass_time_at_2_cm_cells() {
         &sigma,
         &params.grid,
         DEFAULT_CREASE_DIVISOR,
+        0.5 * (params.relief_m.1 - params.relief_m.0),
     );
     let pass = t.elapsed().as_secs_f64();
     eprintln!(

@@ -18,14 +18,16 @@ pub const DEFAULT_CREASE_DIVISOR: f64 = 1.5;
 /// at least one): the cell size the divisor was chosen at.
 pub const CREASE_SPAN_M: f64 = 0.05;
 
-/// The new σ of every cell (NaN where unseen) and how many cells had their σ raised.
-/// `heights` and `sigma` are row-major on `grid`; returns `sigma` unchanged when they do not
-/// match it or `divisor` is not positive.
+/// The new σ of every cell (NaN where unseen) and how many cells had their σ raised; the term
+/// raises no σ above `largest` (the build passes half the relief band: a gross height error
+/// must not spread metres of σ to its neighbours). `heights` and `sigma` are row-major on
+/// `grid`; returns `sigma` unchanged when they do not match it or `divisor` is not positive.
 pub fn crease_sigma(
     heights: &[f32],
     sigma: &[f32],
     grid: &GridGeometry,
     divisor: f64,
+    largest: f64,
 ) -> (Vec<f32>, usize) {
     if heights.len() != grid.len()
         || sigma.len() != grid.len()
@@ -76,7 +78,7 @@ pub fn crease_sigma(
                     }
                 })
                 .fold(0.0f32, f32::max);
-            sigma[i].max(departure / divisor as f32)
+            sigma[i].max((departure / divisor as f32).min(largest as f32))
         })
         .collect();
     let raised = out.iter().zip(sigma).filter(|(new, old)| new > old).count();
@@ -111,7 +113,7 @@ mod tests {
             .iter()
             .map(|h| if h.is_nan() { f32::NAN } else { 0.002 })
             .collect();
-        let (new, _) = crease_sigma(&heights, &sigma, &g, DEFAULT_CREASE_DIVISOR);
+        let (new, _) = crease_sigma(&heights, &sigma, &g, DEFAULT_CREASE_DIVISOR, 0.5);
         for (n, s) in new.iter().zip(&sigma).filter(|(_, s)| s.is_finite()) {
             assert!((n - s).abs() < 1e-4, "{n} vs {s}");
         }
@@ -132,7 +134,7 @@ mod tests {
             .iter()
             .map(|h| if h.is_nan() { f32::NAN } else { 0.002 })
             .collect();
-        let (new, raised) = crease_sigma(&heights, &sigma, &g, 1.5);
+        let (new, raised) = crease_sigma(&heights, &sigma, &g, 1.5, 0.5);
         let at = |c: usize| new[2 * 20 + c];
         // Either side of the step departs 0.1 m from its neighbours' mean.
         assert!((at(9) - 0.1 / 1.5).abs() < 1e-6 && (at(10) - 0.1 / 1.5).abs() < 1e-6);

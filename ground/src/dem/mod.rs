@@ -291,12 +291,16 @@ pub fn build_dem_observed(
             &sigma,
             &params.grid,
             &eyes_of(survey, model),
-            shadow,
+            &ShadowParams {
+                ground_floor_m: params.relief_m.0,
+                ..*shadow
+            },
         )
         .0;
     }
     if let Some(divisor) = params.crease_divisor {
-        sigma = crease_sigma(&heights, &sigma, &params.grid, divisor).0;
+        let largest = 0.5 * (params.relief_m.1 - params.relief_m.0);
+        sigma = crease_sigma(&heights, &sigma, &params.grid, divisor, largest).0;
     }
     let dem = ElevationMap::new(params.grid, heights)?.with_sigma(sigma.clone())?;
     let sigma = ElevationMap::new(params.grid, sigma)?;

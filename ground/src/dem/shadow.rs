@@ -63,6 +63,9 @@ pub struct ShadowParams {
     /// The first metres behind where a shadow begins that [`ShadowParams::crest_slope`] leaves
     /// out (a sight grazing the terrain just before a visible cell is no occluder).
     pub crest_free_m: f64,
+    /// The lowest ground the pass assumes, metres of S (the DEM's relief band's floor:
+    /// `DemParams::relief_m.0` when the DEM build runs the pass).
+    pub ground_floor_m: f64,
 }
 
 impl Default for ShadowParams {
@@ -79,6 +82,7 @@ impl Default for ShadowParams {
             hole_length_cap_m: DEFAULT_HOLE_LENGTH_CAP_M,
             crest_slope: DEFAULT_CREST_SLOPE,
             crest_free_m: DEFAULT_CREST_FREE_M,
+            ground_floor_m: DEFAULT_GROUND_FLOOR_M,
         }
     }
 }
@@ -98,7 +102,9 @@ pub const DEFAULT_HOLE_WALK_M: f64 = 0.5;
 /// Default [`ShadowParams::hole_slope`].
 pub const DEFAULT_HOLE_SLOPE: f64 = 0.5;
 /// Default [`ShadowParams::crest_slope`].
-pub const DEFAULT_CREST_SLOPE: f64 = 1.0;
+pub const DEFAULT_CREST_SLOPE: f64 = 0.0;
+/// Default [`ShadowParams::ground_floor_m`]: the default relief band's floor.
+pub const DEFAULT_GROUND_FLOOR_M: f64 = -0.5;
 /// Default [`ShadowParams::crest_free_m`].
 pub const DEFAULT_CREST_FREE_M: f64 = 0.3;
 /// Default [`ShadowParams::hole_length_cap_m`].
@@ -155,11 +161,13 @@ pub fn shadow_sigma(
                 return sigma[i];
             };
             let (col, row) = (i % grid.width, i / grid.width);
+            // (−∞, +∞) where no point reaches the sight: +∞, no bound.
             let below_crest =
                 (crest - params.crest_slope * (back - params.crest_free_m).max(0.0)) as f32;
             let ground = local_ground(heights, grid, col, row, window)
                 .min(hole_ground(heights, grid, (col, row), params))
-                .min(below_crest);
+                .min(below_crest)
+                .max(params.ground_floor_m as f32);
             let inflated = (heights[i] - ground) / params.sigmas_to_ground as f32;
             // A NaN bound (no ground found) leaves σ as it was.
             if inflated > sigma[i] {
@@ -230,11 +238,13 @@ fn occluders(
         .collect()
 }
 
-/// Where the sight from `eye` to the cell at `(x, y)` of height `h` and σ `s` passes within the
-/// clearance of a DEM point nearer the eye: of those points, the nearest the eye (where the
-/// shadow begins; with [`ShadowParams::crest_slope`] 0, which needs no more, the nearest the
-/// cell), as (its distance back from the cell, its height), metres; `None` when the sight is
-/// clear.
+/// Whether the sight from `eye` to the cell at `(x, y)` of height `h` and σ `s` passes within
+/// the clearance of a DEM point nearer the eye (`None` when it is clear), and where its shadow
+/// begins: of the points the sight passes through or touches (the terrain reaches the sight
+/// line; grazing within the clearance is not enough, or flat ground seen at a shallow angle
+/// would be a shadow), the one nearest the eye, as (its distance back from the cell, its
+/// height), metres; (−∞, +∞) when there is none or with [`ShadowParams::crest_slope`] 0,
+/// which needs no more.
 fn occluder(
     heights: &[f32],
     grid: &GridGeometry,
@@ -254,7 +264,8 @@ fn occluder(
     let step = 0.5 * grid.cell_m;
     let tol = params.clearance_sigmas * s;
     let mut d = r - gap;
-    let mut found = None;
+    let mut grazed = false;
+    let mut crest = (f64::NEG_INFINITY, f64::INFINITY);
     let top = f64::from(summits.top);
     // Below the eye the sight rises towards it, so a stretch under which every cell lies more
     // than the clearance below the sight can be stepped over whole.
@@ -274,14 +285,17 @@ fn occluder(
         }
         let hp = sight_point_height(heights, grid, px, py, params);
         if hp.is_finite() && line - hp < tol {
-            found = Some((r - d, hp));
+            grazed = true;
             if params.crest_slope <= 0.0 {
                 break;
+            }
+            if hp >= line {
+                crest = (r - d, hp);
             }
         }
         d -= step;
     }
-    found
+    grazed.then_some(crest)
 }
 
 /// The highest filled height near each block of the grid, to step the sight over low ground.
@@ -406,8 +420,12 @@ fn hole_ground(
                     {
                         walked += step;
                     }
-                    let drop = params.hole_slope * 0.5 * (walked - start);
-                    low = low.min(edge - drop as f32);
+                    // A hole has a far rim: an unseen run that leaves the grid or the cap is
+                    // the edge of the data, not a hollow.
+                    if matches!(height_at(sign * walked), Some(h) if h.is_finite()) {
+                        let drop = params.hole_slope * 0.5 * (walked - start);
+                        low = low.min(edge - drop as f32);
+                    }
                     break;
                 }
             }
@@ -545,17 +563,23 @@ mod tests {
         let eye = Viewpoints::on_axis(1.2);
         // Filled at the ground (0) all through the shadow: at 6.5 m the sight passes through the
         // box, whose nearest point to the eye (5.0 m, 0.3 m high) is 1.5 m back. The ground
-        // there may lie 1 × (1.5 − 0.3) m under the box's top: σ = (0 − (0.3 − 1.2)) / 2.
+        // there may lie 1 × (1.5 − 0.3) m under the box's top, 0.9 m below 0, but no lower than
+        // the relief floor, −0.5 m: σ = (0 − (−0.5)) / 2.
         let at = |new: &[f32]| {
             let (c, r) = grid.cell_of(6.525, 0.0).unwrap();
             new[r * grid.width + c]
         };
-        let params = ShadowParams::default();
+        let params = ShadowParams {
+            crest_slope: 1.0,
+            ..ShadowParams::default()
+        };
         let (new, _) = shadow_sigma(&heights, &sigma, &grid, &eye, &params);
         let back = 6.525 - 5.0;
-        let expected = (0.3 - params.crest_slope * (back - params.crest_free_m)).abs() / 2.0;
+        let ground =
+            (0.3 - params.crest_slope * (back - params.crest_free_m)).max(params.ground_floor_m);
+        let expected = -ground / params.sigmas_to_ground;
         assert!(
-            (f64::from(at(&new)) - expected).abs() < 0.03,
+            (f64::from(at(&new)) - expected).abs() < 0.01,
             "σ {}",
             at(&new)
         );
@@ -568,6 +592,25 @@ mod tests {
             at(&shadow_sigma(&heights, &sigma, &grid, &eye, &flat).0),
             0.005
         );
+    }
+
+    #[test]
+    fn flat_ground_far_out_with_a_far_band_sigma_keeps_it() {
+        // 10–20 m from an eye 1.53 m up, σ 2 cm: the sight to each cell stays within 2σ of the
+        // ground for up to 0.5 m before it, and that alone is no shadow.
+        let grid = GridGeometry {
+            x_min: 10.0,
+            y_min: -1.0,
+            cell_m: 0.05,
+            width: 200,
+            height: 40,
+        };
+        let heights = vec![0.0f32; grid.len()];
+        let sigma = vec![0.02f32; grid.len()];
+        let eye = Viewpoints::on_axis(1.53);
+        let (new, raised) = shadow_sigma(&heights, &sigma, &grid, &eye, &ShadowParams::default());
+        assert_eq!(raised, 0);
+        assert_eq!(new, sigma);
     }
 
     #[test]

@@ -327,7 +327,13 @@ pub fn measured(p: &Prepared, construction: Construction) -> (DemResult, Vec<Ban
             shadow,
         );
         let (sigma, _) = match p.params.crease_divisor {
-            Some(divisor) => crease_sigma(plain.dem.heights(), &sigma, &params.grid, divisor),
+            Some(divisor) => crease_sigma(
+                plain.dem.heights(),
+                &sigma,
+                &params.grid,
+                divisor,
+                0.5 * (params.relief_m.1 - params.relief_m.0),
+            ),
             None => (sigma, 0),
         };
         let before = plain.sigma.heights();
@@ -355,6 +361,17 @@ pub fn measured(p: &Prepared, construction: Construction) -> (DemResult, Vec<Ban
     for f in &figures {
         eprintln!("{construction:?} {}", f.row());
     }
+    for (label, dem) in [("no σ passes", &plain), ("with them", &result)] {
+        for (band, (share, high)) in BANDS.iter().zip(sigma_tail(dem, &p.visibility)) {
+            eprintln!(
+                "{construction:?} {}–{} m, {label}: σ over 5 cm on {:.2} % of the filled visible \
+                 cells, largest σ {high:.3} m",
+                band.0,
+                band.1,
+                100.0 * share
+            );
+        }
+    }
     for (f, n) in figures
         .iter()
         .zip(raised_visible(&plain, &result, &p.visibility))
@@ -381,8 +398,8 @@ pub fn measured(p: &Prepared, construction: Construction) -> (DemResult, Vec<Ban
         );
     }
     if std::env::var_os("DEM_SHADOW_SWEEP").is_some() {
-        for crest_slope in [1.0, 2.0, 4.0] {
-            for crest_free_m in [0.15, 0.2, 0.3] {
+        for crest_slope in [0.0, 0.5, 1.0] {
+            for crest_free_m in [0.3] {
                 for ground_window_m in [0.15] {
                     let s = ShadowParams {
                         crest_slope,
@@ -392,6 +409,12 @@ pub fn measured(p: &Prepared, construction: Construction) -> (DemResult, Vec<Ban
                     };
                     let (r, _) = with_shadow(&s);
                     let raised = raised_visible(&plain, &r, &p.visibility);
+                    for (share, high) in sigma_tail(&r, &p.visibility) {
+                        eprintln!(
+                            "sweep crest {crest_slope} free {crest_free_m} tail {:.2} % max {high:.3}",
+                            100.0 * share
+                        );
+                    }
                     for (f, n) in figures_of(&r, p).iter().zip(raised) {
                         eprintln!(
                             "sweep crest {crest_slope} free {crest_free_m} win \
@@ -409,6 +432,29 @@ pub fn measured(p: &Prepared, construction: Construction) -> (DemResult, Vec<Ban
 
 pub fn figures_of(result: &DemResult, p: &Prepared) -> Vec<BandFigures> {
     figures(result, &p.truth, &p.visibility)
+}
+
+/// Per band, over the filled truth-visible cells: the share with σ over 5 cm, and the largest σ.
+pub fn sigma_tail(result: &DemResult, visibility: &[Visibility]) -> Vec<(f64, f32)> {
+    let grid = *result.dem.grid();
+    BANDS
+        .iter()
+        .map(|&band| {
+            let (mut n, mut over, mut high) = (0usize, 0usize, 0.0f32);
+            for (i, seen) in visibility.iter().enumerate() {
+                let (x, y) = grid.cell_centre(i % grid.width, i / grid.width);
+                let r = x.hypot(y);
+                let s = result.sigma.heights()[i];
+                if r < band.0 || r >= band.1 || *seen != Visibility::Visible || !s.is_finite() {
+                    continue;
+                }
+                n += 1;
+                over += usize::from(s > 0.05);
+                high = high.max(s);
+            }
+            (over as f64 / n.max(1) as f64, high)
+        })
+        .collect()
 }
 
 /// Per band, the filled truth-visible cells whose σ is larger in `after` than in `before`.
