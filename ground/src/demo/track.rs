@@ -125,7 +125,8 @@ pub const ROVER_SHADOW_SIGMA_RATIO: f32 = 3.0;
 pub struct RoverMask {
     /// Height of the plane put under the rover (at its centre), metres.
     pub ground_z_m: f64,
-    /// Cells replaced (under the body) or filled (unseen around it).
+    /// Cells replaced: under the body, and around it those its body hid (unseen, or in its
+    /// sight shadow).
     pub cells: usize,
 }
 
@@ -133,8 +134,10 @@ pub struct RoverMask {
 /// centre (the body seen as terrain) are replaced, and within `shadow_m` the cells its body hid
 /// from the head (unseen, or seen with a σ over [`ROVER_SHADOW_SIGMA_RATIO`] × the ring's
 /// median: the DEM's shadow pass found them behind the body) filled, by the plane fitted to the
-/// DEM in the ring `body_m`…`ring_m` around it; their sigma becomes the ring's median (the
-/// ring's largest would be the body's own shadow). `None` when the ring has too few cells.
+/// DEM's seen ground in the ring `body_m`…`ring_m` around it (the ring's cells in the body's
+/// shadow left out); their sigma becomes the ring's median (the ring's largest would be the
+/// body's own shadow; kept where the ring has no finite σ). `None` when the ring has too few
+/// cells.
 pub fn mask_rover(
     dem: &mut ElevationMap,
     centre: (f64, f64),
@@ -145,49 +148,55 @@ pub fn mask_rover(
     let g = *dem.grid();
     let reach = shadow_m.max(ring_m);
     let cells = cells_within(&g, centre, reach);
-    // Least-squares plane z = a + b·dx + c·dy over the ring.
+    let heights = dem.heights();
+    let sigma_of = |i: usize| {
+        dem.sigma()
+            .and_then(|s| s.get(i))
+            .copied()
+            .filter(|s| s.is_finite())
+    };
+    let ring: Vec<_> = cells
+        .iter()
+        .filter(|&&(i, _, _, r)| r >= body_m && r <= ring_m && heights[i].is_finite())
+        .collect();
+    // The ring's median σ first, so that the plane is fitted to the ring's seen ground only and
+    // not to the body's shadow in it (heights there are upper bounds).
+    let mut ring_sigmas: Vec<f32> = ring.iter().filter_map(|c| sigma_of(c.0)).collect();
+    ring_sigmas.sort_by(f32::total_cmp);
+    let ring_sigma = ring_sigmas.get(ring_sigmas.len() / 2).copied();
+    let shadowed = |i: usize| match (sigma_of(i), ring_sigma) {
+        (Some(s), Some(m)) => s > ROVER_SHADOW_SIGMA_RATIO * m,
+        _ => false,
+    };
+    // Least-squares plane z = a + b·dx + c·dy over the ring's unshadowed cells.
     let mut ata = nalgebra::Matrix3::<f64>::zeros();
     let mut atb = nalgebra::Vector3::<f64>::zeros();
-    let mut ring_sigmas = Vec::new();
     let mut n = 0usize;
-    for &(i, x, y, r) in &cells {
-        let z = f64::from(dem.heights()[i]);
-        if r < body_m || r > ring_m || !z.is_finite() {
-            continue;
-        }
+    for &&(i, x, y, _) in ring.iter().filter(|c| !shadowed(c.0)) {
         let v = nalgebra::Vector3::new(1.0, x - centre.0, y - centre.1);
         ata += v * v.transpose();
-        atb += v * z;
-        if let Some(s) = dem.sigma().and_then(|s| s.get(i)).filter(|s| s.is_finite()) {
-            ring_sigmas.push(*s);
-        }
+        atb += v * f64::from(heights[i]);
         n += 1;
     }
     if n < 20 {
         return None;
     }
     let coef = ata.lu().solve(&atb)?;
-    ring_sigmas.sort_by(f32::total_cmp);
-    let ring_sigma = ring_sigmas
-        .get(ring_sigmas.len() / 2)
-        .copied()
-        .unwrap_or(0.0);
-    let mut changed = 0usize;
-    for &(i, x, y, r) in &cells {
-        let seen = dem.heights()[i].is_finite();
-        let shadowed = dem
-            .sigma()
-            .and_then(|s| s.get(i))
-            .is_some_and(|s| *s > ROVER_SHADOW_SIGMA_RATIO * ring_sigma);
-        if r < body_m || (r <= shadow_m && (!seen || shadowed)) {
-            let z = coef[0] + coef[1] * (x - centre.0) + coef[2] * (y - centre.1);
-            dem.heights_mut()[i] = z as f32;
-            if let Some(s) = dem.sigma_mut() {
-                s[i] = ring_sigma;
-            }
-            changed += 1;
+    let replace: Vec<(usize, f64, f64)> = cells
+        .iter()
+        .filter(|&&(i, _, _, r)| {
+            r < body_m || (r <= shadow_m && (!heights[i].is_finite() || shadowed(i)))
+        })
+        .map(|&(i, x, y, _)| (i, x, y))
+        .collect();
+    for &(i, x, y) in &replace {
+        let z = coef[0] + coef[1] * (x - centre.0) + coef[2] * (y - centre.1);
+        dem.heights_mut()[i] = z as f32;
+        if let (Some(s), Some(m)) = (dem.sigma_mut(), ring_sigma) {
+            s[i] = m;
         }
     }
+    let changed = replace.len();
     Some(RoverMask {
         ground_z_m: coef[0],
         cells: changed,
@@ -352,11 +361,14 @@ mod tests {
             let i = r * 100 + c;
             (dem.heights()[i], dem.sigma().unwrap()[i])
         };
-        // In the shadow within 0.45 m: the ring's ground (its fit is pulled up by the shadowed
-        // part of the ring) and the ring's median σ, not the shadow's.
+        // In the shadow within 0.45 m: the ring's seen ground (its shadowed part left out of the
+        // fit) and the ring's median σ, not the shadow's.
         for (x, y) in [(1.3, 1.0), (1.2, 1.2), (1.1, 0.95)] {
             let (h, s) = at(x, y);
-            assert!(h < 0.14 && s == 0.005, "({x}, {y}): {h} m, σ {s}");
+            assert!(
+                (h - 0.1).abs() < 1e-4 && s == 0.005,
+                "({x}, {y}): {h} m, σ {s}"
+            );
         }
         // Past 0.45 m the shadow stays: it is terrain the planner must treat with its σ.
         assert_eq!(at(1.47, 1.0), (0.15, 0.1));

@@ -80,7 +80,8 @@ pub struct RoverLimits {
     /// refused when its tilt on the DEM exceeds `max_tilt_rad − k · σ_tilt`, with σ_tilt =
     /// atan(√2 · σ_z / track gauge) the tilt error of a rest plane whose two tracks' heights
     /// are each σ_z off (σ_z: the DEM's sigma at the footprint centre; no margin where the DEM
-    /// has no sigma raster). 0: no margin; default 1.
+    /// has no sigma raster), at most `simulate::MAX_TILT_MARGIN_SHARE` of the limit. 0: no
+    /// margin; default 1.
     pub tilt_sigma_k: f64,
 }
 

@@ -422,7 +422,12 @@ fn check_pose(
         breach(LimitKind::Unseen, 1.0, 0.5);
         return None;
     };
-    let max_tilt = limits.max_tilt_rad - limits.tilt_sigma_k * tilt_sigma(dem, rover, p);
+    // The margin takes at most MAX_TILT_MARGIN_SHARE of the limit: a cell whose σ is decimetres
+    // (a possible shadow, a crease) must not turn the limit into 0° and refuse every pose on it;
+    // the cost map's uncertainty layer prices such cells instead.
+    let margin = (limits.tilt_sigma_k * tilt_sigma(dem, rover, p))
+        .min(MAX_TILT_MARGIN_SHARE * limits.max_tilt_rad);
+    let max_tilt = limits.max_tilt_rad - margin;
     if a.tilt_rad > max_tilt {
         breach(LimitKind::Tilt, a.tilt_rad, max_tilt);
     }
@@ -445,6 +450,10 @@ fn check_pose(
     sim.max_step_m = sim.max_step_m.max(a.step_m);
     Some(a)
 }
+
+/// Largest share of the tilt limit the DEM-error margin ([`RoverLimits::tilt_sigma_k`]) may
+/// take.
+pub const MAX_TILT_MARGIN_SHARE: f64 = 0.25;
 
 /// The tilt's uncertainty at pose `p` from the DEM's sigma raster ([`RoverLimits::tilt_sigma_k`]):
 /// atan(√2 · σ_z / track gauge), σ_z at the footprint centre; 0 without a sigma raster.
@@ -524,6 +533,12 @@ mod tests {
             ..limits.clone()
         };
         assert!(!tilt_breach(&sigma(0.003), &no_margin));
+        // A σ of decimetres takes at most a quarter of the limit: a 15° plane passes under a
+        // 0.5 m σ (uncapped, the limit would be below 0°), a 20° one does not.
+        let gentle = tilted(15.0, true);
+        let big = |dem: &ElevationMap| dem.clone().with_sigma(vec![0.5; n]).unwrap();
+        assert!(!tilt_breach(&big(&gentle), &limits));
+        assert!(tilt_breach(&big(&tilted(20.0, true)), &limits));
     }
 
     #[test]
