@@ -19,24 +19,41 @@ use sim_hw::visibility::{Visibility, grid_visibility};
 
 /// The full-size default survey (1024², every ring and segment): figures and time of the whole
 /// DEM by both constructions, against the targets (RMSE 1 / 3 / 10 cm, completeness
-/// ≥ 95 % of the truth-visible cells, DEM < 60 s). Heavy (minutes on the shared 2-core machine):
-/// run by hand, `cargo test --release -p ground --test dem_full_survey full_size -- --ignored --nocapture`.
+/// ≥ 95 % of the truth-visible cells, DEM < 60 s), and against what session 4 measured for the
+/// hidden cells and the σ tail (hidden beyond 3σ 0.0 / 0.03 / 0.8 %, visible σ over 5 cm 0.45 /
+/// 1.33 / 2.45 %: limits 0.5 / 0.5 / 1.5 % and 1 / 3 / 5 %). Heavy (minutes on the shared 2-core
+/// machine): run by hand,
+/// `cargo test --release -p ground --test dem_full_survey full_size -- --ignored --nocapture`.
 #[test]
 #[ignore]
 fn dem_of_the_full_size_default_survey_figures_and_time() {
     let temp = tempfile::tempdir().unwrap();
     let p = prepare(&full_scene(), &full_survey_dir(temp.path()));
-    let (_, figures, seconds) = measured(&p, Construction::VerticalLine);
+    let (result, figures, seconds) = measured(&p, Construction::VerticalLine);
     let _ = measured(&p, Construction::Splat);
     for (f, rmse) in figures.iter().zip([0.01, 0.03, 0.10]) {
         assert!(f.rmse_m <= rmse && f.completeness >= 0.95, "{f:?}");
+    }
+    let tail = sigma_tail(&result, &p.visibility);
+    for ((f, (share, _)), (hidden, over)) in
+        figures
+            .iter()
+            .zip(tail)
+            .zip([(0.005, 0.01), (0.005, 0.03), (0.015, 0.05)])
+    {
+        assert!(
+            f.hidden.2 as f64 <= hidden * f.hidden.0 as f64,
+            "hidden beyond 3σ {f:?}"
+        );
+        assert!(share <= over, "σ over 5 cm on {share} of {f:?}");
     }
     assert!(seconds < 60.0, "DEM took {seconds:.1} s");
 }
 
 /// The σ passes' figures (with their peer, the DEM without them, from the same matched pairs) on
 /// the small survey of scene seed `DEM_SEED` (default 2: the CI test renders seed 1, on which
-/// the passes' defaults were chosen), 384² or `DEM_SIZE`. By hand:
+/// the passes' defaults were chosen), 384² or `DEM_SIZE`, held to the CI test's limit on hidden
+/// cells. By hand:
 /// `cargo test --release -p ground --test dem_full_survey another_scene_seed -- --ignored --nocapture`.
 #[test]
 #[ignore]
@@ -47,7 +64,14 @@ fn shadow_pass_figures_on_another_scene_seed() {
         scene = scene.with_image_size(size);
     }
     let p = prepare(&scene, dir.path());
-    let _ = measured(&p, Construction::VerticalLine);
+    let (_, figures, _) = measured(&p, Construction::VerticalLine);
+    // The CI test's limit on the hidden cells, on a seed nothing was chosen on.
+    for f in &figures {
+        assert!(
+            f.hidden.2 as f64 <= 0.05 * f.hidden.0.max(1) as f64,
+            "hidden beyond 3σ {f:?}"
+        );
+    }
 }
 
 /// The shadow pass's time and figures on the full-size survey at `ground dem`'s default 2 cm

@@ -136,4 +136,12 @@ fn dem_parameters_with_a_non_positive_cell_are_rejected_naming_the_cell() {
         .expect_err("zero crease divisor")
         .to_string();
     assert!(message.contains("crease divisor 0"), "{message}");
+    let mut params = DemParams::around_head(10.0, 0.05).unwrap();
+    if let Some(shadow) = &mut params.shadow {
+        shadow.hole_slope = -1.0;
+    }
+    let message = build_dem(&survey, &model, &params)
+        .expect_err("negative hole slope")
+        .to_string();
+    assert!(message.contains("hole_slope -1"), "{message}");
 }

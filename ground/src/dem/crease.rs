@@ -4,7 +4,9 @@
 //! own heights can. For each filled cell, δ is how far its height departs from the line through
 //! its two neighbours along a row or a column ([`CREASE_SPAN_M`] away) (where one of them is unseen, from the line
 //! through the two cells on the seen side: the last cell before a hole may be an edge), and σ
-//! becomes max(σ, δ / divisor). A plane, tilted or not, has δ = 0.
+//! becomes max(σ, δ / divisor). A plane, tilted or not, has δ = 0 wherever a cell has both
+//! neighbours, or two seen cells on one side (with only one seen neighbour in all, δ is that
+//! neighbour's difference, slope included).
 
 use rayon::prelude::*;
 

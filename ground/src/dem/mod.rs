@@ -159,11 +159,14 @@ impl DemParams {
                 self.relief_m, self.distance_m, self.disparity_sigma_px
             )));
         }
-        match self.crease_divisor {
-            Some(d) if !(d.is_finite() && d > 0.0) => Err(DemError::BadParams(format!(
+        if let Some(d) = self.crease_divisor.filter(|d| !(d.is_finite() && *d > 0.0)) {
+            return Err(DemError::BadParams(format!(
                 "crease divisor {d}: must be positive and finite (None turns the term off)"
-            ))),
-            _ => Ok(()),
+            )));
+        }
+        match &self.shadow {
+            Some(shadow) => shadow.validate().map_err(DemError::BadParams),
+            None => Ok(()),
         }
     }
 }

@@ -87,6 +87,45 @@ impl Default for ShadowParams {
     }
 }
 
+impl ShadowParams {
+    /// Whether the settings can be used: every distance, slope and share finite and not
+    /// negative, the divisor positive, the floor finite; the error names the first that is not.
+    pub fn validate(&self) -> Result<(), String> {
+        let non_negative = [
+            ("gap_m", self.gap_m),
+            ("clearance_sigmas", self.clearance_sigmas),
+            ("ground_window_m", self.ground_window_m),
+            ("near_m", self.near_m),
+            ("hole_walk_m", self.hole_walk_m),
+            ("hole_slope", self.hole_slope),
+            ("hole_length_cap_m", self.hole_length_cap_m),
+            ("crest_slope", self.crest_slope),
+            ("crest_free_m", self.crest_free_m),
+        ];
+        if let Some((name, v)) = non_negative
+            .into_iter()
+            .find(|(_, v)| !(v.is_finite() && *v >= 0.0))
+        {
+            return Err(format!(
+                "shadow pass {name} {v}: must be finite and not negative"
+            ));
+        }
+        if !(self.sigmas_to_ground.is_finite() && self.sigmas_to_ground > 0.0) {
+            return Err(format!(
+                "shadow pass sigmas_to_ground {}: must be positive and finite",
+                self.sigmas_to_ground
+            ));
+        }
+        if !self.ground_floor_m.is_finite() {
+            return Err(format!(
+                "shadow pass ground_floor_m {}: must be finite",
+                self.ground_floor_m
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// Default [`ShadowParams::gap_m`].
 pub const DEFAULT_GAP_M: f64 = 0.05;
 /// Default [`ShadowParams::clearance_sigmas`].
@@ -132,7 +171,9 @@ impl Viewpoints {
         }
     }
 
-    /// Both camera centres turned about the pan axis to the azimuth of the point (x, y).
+    /// Both camera centres turned about the pan axis to the azimuth of the point (x, y): an
+    /// approximation of the pair that saw the cell, whose pan differs from that azimuth by up to
+    /// half the field of view (about 0.1 m in camera position).
     fn towards(&self, x: f64, y: f64) -> [[f64; 3]; 2] {
         let (sin, cos) = y.atan2(x).sin_cos();
         [self.left, self.right].map(|[ex, ey, ez]| [cos * ex - sin * ey, sin * ex + cos * ey, ez])

@@ -85,7 +85,8 @@ pub struct Corridor {
     /// Fine cells per low-resolution cell side.
     pub block: usize,
     /// The second level's cell side (fine cells) and path, when it ran
-    /// ([`CorridorConfig::refine_cell_m`]); the mask is then its path widened.
+    /// ([`CorridorConfig::refine_cell_m`]); with a second route, both routes' paths one after
+    /// the other. The mask is then these cells widened.
     pub refined: Option<(usize, Vec<(usize, usize)>)>,
 }
 

@@ -150,7 +150,8 @@ impl Default for LatticeConfig {
             // The heading-aware relaxation, as in the corridor: on the default scene the full
             // search is faster with it too (median 0.91 s against 1.16 s at 7 × 7 m).
             heuristic: HeuristicKind::HeadingDijkstra,
-            // Stop at the start's own cost-to-go: the same states expanded, less Dijkstra.
+            // Stop at the start's own cost-to-go: about the same states expanded (+0 to +2 % on the
+            // bench's pairs), less Dijkstra.
             heuristic_stop: 0.0,
         }
     }
