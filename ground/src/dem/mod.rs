@@ -30,6 +30,7 @@ pub mod command;
 pub mod crease;
 pub mod pair_points;
 pub mod shadow;
+mod sight;
 pub mod vertical_line;
 
 use nalgebra::{Isometry3, Vector3};

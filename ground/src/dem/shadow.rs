@@ -27,6 +27,9 @@ use rayon::prelude::*;
 
 use crate::dem_raster::GridGeometry;
 
+use super::sight::Summits;
+pub use super::sight::Viewpoints;
+
 /// Settings of the shadow test ([`shadow_sigma`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ShadowParams {
@@ -148,37 +151,6 @@ pub const DEFAULT_GROUND_FLOOR_M: f64 = -0.5;
 pub const DEFAULT_CREST_FREE_M: f64 = 0.3;
 /// Default [`ShadowParams::hole_length_cap_m`].
 pub const DEFAULT_HOLE_LENGTH_CAP_M: f64 = 2.0;
-
-/// Where the shadow test looks from: the left and right camera centres at pan zero, in S
-/// (metres). Every pair turns the head about the pan axis (the z axis of S), so for a cell at
-/// azimuth φ the pass turns both centres by φ: the cameras of the pair looking at the cell.
-/// A cell is in a shadow when the sight from either camera grazes a nearer point (the DEM
-/// needs it seen by both).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Viewpoints {
-    /// The left camera's centre at pan zero.
-    pub left: [f64; 3],
-    /// The right camera's centre at pan zero.
-    pub right: [f64; 3],
-}
-
-impl Viewpoints {
-    /// One eye on the pan axis at height `z` (both cameras there).
-    pub fn on_axis(z: f64) -> Self {
-        Self {
-            left: [0.0, 0.0, z],
-            right: [0.0, 0.0, z],
-        }
-    }
-
-    /// Both camera centres turned about the pan axis to the azimuth of the point (x, y): an
-    /// approximation of the pair that saw the cell, whose pan differs from that azimuth by up to
-    /// half the field of view (about 0.1 m in camera position).
-    fn towards(&self, x: f64, y: f64) -> [[f64; 3]; 2] {
-        let (sin, cos) = y.atan2(x).sin_cos();
-        [self.left, self.right].map(|[ex, ey, ez]| [cos * ex - sin * ey, sin * ex + cos * ey, ez])
-    }
-}
 
 /// The new σ of every cell (NaN where unseen) and how many cells were found in a shadow and had
 /// their σ raised. `heights` and `sigma` are row-major on `grid`; `eyes` are the cameras the
@@ -337,61 +309,6 @@ fn occluder(
         d -= step;
     }
     grazed.then_some(crest)
-}
-
-/// The highest filled height near each block of the grid, to step the sight over low ground.
-struct Summits {
-    /// Blocks across the grid.
-    blocks_wide: usize,
-    /// Per block (row-major), the highest filled height in it and its 8 neighbouring blocks
-    /// (−∞ where none is filled): every cell within `BLOCK − 1` cells of a point in the block
-    /// lies under it.
-    around: Vec<f32>,
-    /// The highest filled height of the whole DEM (−∞ where none is filled).
-    top: f32,
-}
-
-impl Summits {
-    /// Side of a block, cells.
-    const BLOCK: usize = 8;
-
-    fn new(heights: &[f32], grid: &GridGeometry) -> Self {
-        let b = Self::BLOCK;
-        let (bw, bh) = (grid.width.div_ceil(b), grid.height.div_ceil(b));
-        let mut own = vec![f32::NEG_INFINITY; bw * bh];
-        for (i, h) in heights.iter().enumerate() {
-            if h.is_finite() {
-                let k = (i / grid.width / b) * bw + (i % grid.width) / b;
-                own[k] = own[k].max(*h);
-            }
-        }
-        let around = (0..bw * bh)
-            .map(|k| {
-                let (bc, br) = (k % bw, k / bw);
-                let mut high = f32::NEG_INFINITY;
-                for r in br.saturating_sub(1)..=(br + 1).min(bh - 1) {
-                    for c in bc.saturating_sub(1)..=(bc + 1).min(bw - 1) {
-                        high = high.max(own[r * bw + c]);
-                    }
-                }
-                high
-            })
-            .collect();
-        let top = own.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-        Self {
-            blocks_wide: bw,
-            around,
-            top,
-        }
-    }
-
-    /// The highest filled height near the point (x, y) of S: within `BLOCK − 1` cells of it
-    /// (+∞ outside the grid, so nothing is stepped over there).
-    fn around(&self, grid: &GridGeometry, x: f64, y: f64) -> f32 {
-        grid.cell_of(x, y).map_or(f32::INFINITY, |(c, r)| {
-            self.around[(r / Self::BLOCK) * self.blocks_wide + c / Self::BLOCK]
-        })
-    }
 }
 
 /// The DEM height under the sight at (x, y): the containing cell's, or with
