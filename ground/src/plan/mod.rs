@@ -385,7 +385,13 @@ impl<'a> Planner<'a> {
                 (base + 3, 0.0),
             ];
             let skip = usize::from(refine_m <= 0.0);
+            // The margin of an attempt whose second level fell back to the first level's
+            // corridor: the same margin without the second level would repeat it.
+            let mut unrefined_margin = None;
             for &(margin, refine_cell_m) in &attempts[skip..] {
+                if refine_cell_m <= 0.0 && unrefined_margin == Some(margin) {
+                    continue;
+                }
                 config.refine_cell_m = refine_cell_m;
                 let t0 = Instant::now();
                 let ends = ((s.col, s.row), (g.col, g.row));
@@ -401,6 +407,9 @@ impl<'a> Planner<'a> {
                 let Some(corridor) = corridor else {
                     break;
                 };
+                if corridor.refined.is_none() {
+                    unrefined_margin = Some(margin);
+                }
                 let Some(region) = SearchRegion::from_mask(map, &corridor.mask) else {
                     break;
                 };
