@@ -30,7 +30,7 @@ fn dem_command_writes_every_product_and_matches_truth_within_5_cm() {
         half_extent: 12.0,
         construction: Construction::default(),
         no_shadow_pass: false,
-        shadow_crest_slope: Some(0.0),
+        shadow_crest_slope: None,
         shadow_crest_free: None,
         out: out.path().to_path_buf(),
     };

@@ -8,10 +8,9 @@
 mod dem_survey;
 
 use dem_survey::*;
-use ground::dem::crease::DEFAULT_CREASE_DIVISOR;
 use ground::dem::{
-    Construction, DemParams, DemResult, Refusal, ShadowParams, build_dem, combine_candidates,
-    crease_sigma, eyes_of, pair_line_outcomes, shadow_sigma,
+    Construction, DemParams, DemResult, Refusal, build_dem, combine_candidates, eyes_of,
+    pair_line_outcomes, sigma_passes,
 };
 use ground::dem_raster::ElevationMap;
 use sim_hw::World;
@@ -29,18 +28,16 @@ use sim_hw::visibility::{Visibility, grid_visibility};
 fn dem_of_the_full_size_default_survey_figures_and_time() {
     let temp = tempfile::tempdir().unwrap();
     let p = prepare(&full_scene(), &full_survey_dir(temp.path()));
-    let (result, figures, seconds) = measured(&p, Construction::VerticalLine);
+    let (_, figures, seconds) = measured(&p, Construction::VerticalLine);
     let _ = measured(&p, Construction::Splat);
     for (f, rmse) in figures.iter().zip([0.01, 0.03, 0.10]) {
         assert!(f.rmse_m <= rmse && f.completeness >= 0.95, "{f:?}");
     }
-    let tail = sigma_tail(&result, &p.visibility);
-    for ((f, (share, _)), (hidden, over)) in
-        figures
-            .iter()
-            .zip(tail)
-            .zip([(0.005, 0.01), (0.005, 0.03), (0.015, 0.05)])
+    for (f, (hidden, over)) in figures
+        .iter()
+        .zip([(0.005, 0.01), (0.005, 0.03), (0.015, 0.05)])
     {
+        let share = f.sigma_tail.0;
         assert!(
             f.hidden.2 as f64 <= hidden * f.hidden.0 as f64,
             "hidden beyond 3σ {f:?}"
@@ -92,21 +89,15 @@ fn shadow_pass_time_at_2_cm_cells() {
     let plain = build_dem(&p.survey, &p.model, &params).expect("dem");
     let build = t.elapsed().as_secs_f64();
     let t = std::time::Instant::now();
-    let (sigma, raised) = shadow_sigma(
-        plain.dem.heights(),
-        plain.sigma.heights(),
-        &params.grid,
-        &eyes_of(&p.survey, &p.model),
-        &ShadowParams::default(),
-    );
-    let (sigma, _) = crease_sigma(
-        plain.dem.heights(),
-        &sigma,
-        &params.grid,
-        DEFAULT_CREASE_DIVISOR,
-        0.5 * (params.relief_m.1 - params.relief_m.0),
-    );
+    let passes = DemParams::around_head(HALF_EXTENT_M, 0.02).unwrap();
+    let eyes = eyes_of(&p.survey, &p.model);
+    let sigma = sigma_passes(plain.dem.heights(), plain.sigma.heights(), &passes, &eyes);
     let pass = t.elapsed().as_secs_f64();
+    let raised = sigma
+        .iter()
+        .zip(plain.sigma.heights())
+        .filter(|(a, b)| a > b)
+        .count();
     eprintln!(
         "2 cm cells ({} × {}): DEM without the pass {build:.1} s, shadow pass {pass:.2} s, \
          {raised} cells' σ raised",

@@ -263,6 +263,31 @@ pub fn eyes_of(survey: &Survey, model: &HeadModel) -> Viewpoints {
     }
 }
 
+/// The σ post-passes of a DEM build on the combined heights and σ (row-major on `params.grid`):
+/// the shadow pass ([`DemParams::shadow`], its ground no lower than the relief band's floor),
+/// then the crease term ([`DemParams::crease_divisor`], at most half the relief band), each
+/// when on. Heights are not changed.
+pub fn sigma_passes(
+    heights: &[f32],
+    sigma: &[f32],
+    params: &DemParams,
+    eyes: &Viewpoints,
+) -> Vec<f32> {
+    let mut sigma = sigma.to_vec();
+    if let Some(shadow) = &params.shadow {
+        let shadow = ShadowParams {
+            ground_floor_m: params.relief_m.0,
+            ..*shadow
+        };
+        sigma = shadow_sigma(heights, &sigma, &params.grid, eyes, &shadow).0;
+    }
+    if let Some(divisor) = params.crease_divisor {
+        let largest = 0.5 * (params.relief_m.1 - params.relief_m.0);
+        sigma = crease_sigma(heights, &sigma, &params.grid, divisor, largest).0;
+    }
+    sigma
+}
+
 /// What [`build_dem_observed`] calls once per pair with its left disparity map (residual
 /// disparities on the ground-plane transformed pair), from rayon worker threads; an error stops
 /// the build.
@@ -288,24 +313,8 @@ pub fn build_dem_observed(
         pairs.push(contribution);
         all.extend(candidates);
     }
-    let (heights, mut sigma) = combine_candidates(all, params.grid.len());
-    if let Some(shadow) = &params.shadow {
-        sigma = shadow_sigma(
-            &heights,
-            &sigma,
-            &params.grid,
-            &eyes_of(survey, model),
-            &ShadowParams {
-                ground_floor_m: params.relief_m.0,
-                ..*shadow
-            },
-        )
-        .0;
-    }
-    if let Some(divisor) = params.crease_divisor {
-        let largest = 0.5 * (params.relief_m.1 - params.relief_m.0);
-        sigma = crease_sigma(&heights, &sigma, &params.grid, divisor, largest).0;
-    }
+    let (heights, sigma) = combine_candidates(all, params.grid.len());
+    let sigma = sigma_passes(&heights, &sigma, params, &eyes_of(survey, model));
     let dem = ElevationMap::new(params.grid, heights)?.with_sigma(sigma.clone())?;
     let sigma = ElevationMap::new(params.grid, sigma)?;
     Ok(DemResult { dem, sigma, pairs })

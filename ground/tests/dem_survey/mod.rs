@@ -13,8 +13,7 @@
 use std::path::Path;
 
 use ground::dem::{
-    Construction, DemParams, DemResult, ShadowParams, build_dem, crease_sigma, eyes_of,
-    shadow_mask, shadow_sigma,
+    Construction, DemParams, DemResult, ShadowParams, build_dem, eyes_of, shadow_mask, sigma_passes,
 };
 use ground::dem_raster::ElevationMap;
 use ground::geotiff::read_dem;
@@ -125,6 +124,8 @@ pub struct BandFigures {
     /// RMSE and median |error|/σ over the filled hidden cells.
     pub hidden_rmse_ratio: (f64, f64),
     pub median_sigma_m: f64,
+    /// Over the filled visible cells: the share with σ over 5 cm, and the largest σ, metres.
+    pub sigma_tail: (f64, f64),
 }
 
 impl BandFigures {
@@ -237,6 +238,11 @@ pub fn figures(
                         .unwrap_or(f64::NAN),
                 ),
                 median_sigma_m: sigmas.get(sigmas.len() / 2).copied().unwrap_or(f64::NAN),
+                sigma_tail: (
+                    sigmas.iter().filter(|&&s| s > 0.05).count() as f64
+                        / sigmas.len().max(1) as f64,
+                    sigmas.last().copied().unwrap_or(f64::NAN),
+                ),
             }
         })
         .collect()
@@ -319,23 +325,11 @@ pub fn measured(p: &Prepared, construction: Construction) -> (DemResult, Vec<Ban
     let shadow = p.params.shadow.expect("shadow pass on by default");
     let eyes = &eyes_of(&p.survey, &p.model);
     let with_shadow = |shadow: &ShadowParams| {
-        let (sigma, _) = shadow_sigma(
-            plain.dem.heights(),
-            plain.sigma.heights(),
-            &params.grid,
-            eyes,
-            shadow,
-        );
-        let (sigma, _) = match p.params.crease_divisor {
-            Some(divisor) => crease_sigma(
-                plain.dem.heights(),
-                &sigma,
-                &params.grid,
-                divisor,
-                0.5 * (params.relief_m.1 - params.relief_m.0),
-            ),
-            None => (sigma, 0),
+        let passes = DemParams {
+            shadow: Some(*shadow),
+            ..p.params
         };
+        let sigma = sigma_passes(plain.dem.heights(), plain.sigma.heights(), &passes, eyes);
         let before = plain.sigma.heights();
         let raised = sigma.iter().zip(before).filter(|(a, b)| a > b).count();
         let result = DemResult {
@@ -354,20 +348,22 @@ pub fn measured(p: &Prepared, construction: Construction) -> (DemResult, Vec<Ban
          {raised} cells' σ raised, cameras at {:.2?} and {:.2?} m at pan 0)",
         eyes.left, eyes.right
     );
-    for f in figures(&plain, &p.truth, &p.visibility) {
+    let plain_figures = figures(&plain, &p.truth, &p.visibility);
+    for f in &plain_figures {
         eprintln!("{construction:?} no σ passes {}", f.row());
     }
     let figures = figures(&result, &p.truth, &p.visibility);
     for f in &figures {
         eprintln!("{construction:?} {}", f.row());
     }
-    for (label, dem) in [("no σ passes", &plain), ("with them", &result)] {
-        for (band, (share, high)) in BANDS.iter().zip(sigma_tail(dem, &p.visibility)) {
+    for (label, all) in [("no σ passes", &plain_figures), ("with them", &figures)] {
+        for f in all {
+            let (share, high) = f.sigma_tail;
             eprintln!(
                 "{construction:?} {}–{} m, {label}: σ over 5 cm on {:.2} % of the filled visible \
                  cells, largest σ {high:.3} m",
-                band.0,
-                band.1,
+                f.band.0,
+                f.band.1,
                 100.0 * share
             );
         }
@@ -409,17 +405,14 @@ pub fn measured(p: &Prepared, construction: Construction) -> (DemResult, Vec<Ban
                     };
                     let (r, _) = with_shadow(&s);
                     let raised = raised_visible(&plain, &r, &p.visibility);
-                    for (share, high) in sigma_tail(&r, &p.visibility) {
-                        eprintln!(
-                            "sweep crest {crest_slope} free {crest_free_m} tail {:.2} % max {high:.3}",
-                            100.0 * share
-                        );
-                    }
                     for (f, n) in figures_of(&r, p).iter().zip(raised) {
                         eprintln!(
                             "sweep crest {crest_slope} free {crest_free_m} win \
-                             {ground_window_m} raised {n} hidden beyond {} {}",
+                             {ground_window_m} raised {n} hidden beyond {} tail {:.2} % max \
+                             {:.3} {}",
                             f.hidden.2,
+                            100.0 * f.sigma_tail.0,
+                            f.sigma_tail.1,
                             f.row()
                         );
                     }
@@ -432,29 +425,6 @@ pub fn measured(p: &Prepared, construction: Construction) -> (DemResult, Vec<Ban
 
 pub fn figures_of(result: &DemResult, p: &Prepared) -> Vec<BandFigures> {
     figures(result, &p.truth, &p.visibility)
-}
-
-/// Per band, over the filled truth-visible cells: the share with σ over 5 cm, and the largest σ.
-pub fn sigma_tail(result: &DemResult, visibility: &[Visibility]) -> Vec<(f64, f32)> {
-    let grid = *result.dem.grid();
-    BANDS
-        .iter()
-        .map(|&band| {
-            let (mut n, mut over, mut high) = (0usize, 0usize, 0.0f32);
-            for (i, seen) in visibility.iter().enumerate() {
-                let (x, y) = grid.cell_centre(i % grid.width, i / grid.width);
-                let r = x.hypot(y);
-                let s = result.sigma.heights()[i];
-                if r < band.0 || r >= band.1 || *seen != Visibility::Visible || !s.is_finite() {
-                    continue;
-                }
-                n += 1;
-                over += usize::from(s > 0.05);
-                high = high.max(s);
-            }
-            (over as f64 / n.max(1) as f64, high)
-        })
-        .collect()
 }
 
 /// Per band, the filled truth-visible cells whose σ is larger in `after` than in `before`.
