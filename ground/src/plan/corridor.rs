@@ -358,18 +358,22 @@ mod tests {
         assert!(eight.mask[side], "side block of the step (2,2) → (3,3)");
     }
 
+    /// 4 × 4 m at 2 cm (200 × 200 cells), cost 0.1 everywhere, the cells where `blocked(col,
+    /// row)` impassable.
+    fn flat_4_m_map(blocked: impl Fn(usize, usize) -> bool) -> TravelCostMap {
+        let n = 200;
+        let g = GridGeometry::new(0.0, 0.0, 0.02, n, n).unwrap();
+        let cells = (0..g.len())
+            .map(|i| if blocked(i % n, i / n) { 2 } else { 0 })
+            .collect();
+        TravelCostMap::from_costs(g, vec![0.1; g.len()], cells).unwrap()
+    }
+
     #[test]
     fn second_level_narrows_the_corridor_and_keeps_the_gap_and_both_ends() {
         // 4 × 4 m at 2 cm; a 0.8 m wall across the middle (rows 80..120) with a 0.3 m gap.
         let n = 200;
-        let g = GridGeometry::new(0.0, 0.0, 0.02, n, n).unwrap();
-        let mut blocked = vec![0u8; g.len()];
-        for row in 80..120 {
-            for col in (0..130).chain(145..n) {
-                blocked[row * n + col] = 2;
-            }
-        }
-        let map = TravelCostMap::from_costs(g, vec![0.1; g.len()], blocked).unwrap();
+        let map = flat_4_m_map(|col, row| (80..120).contains(&row) && !(130..145).contains(&col));
         let config = |refine_cell_m| CorridorConfig {
             refine_cell_m,
             refine_margin_cells: 2,
@@ -412,14 +416,7 @@ mod tests {
         // 4 × 4 m at 2 cm; a 0.4 m rock (cells 90..110 both ways) between start and goal; the
         // first level (0.4 m cells, each at most a quarter rock) goes straight over it.
         let n = 200;
-        let g = GridGeometry::new(0.0, 0.0, 0.02, n, n).unwrap();
-        let mut blocked = vec![0u8; g.len()];
-        for row in 90..110 {
-            for col in 90..110 {
-                blocked[row * n + col] = 2;
-            }
-        }
-        let map = TravelCostMap::from_costs(g, vec![0.1; g.len()], blocked).unwrap();
+        let map = flat_4_m_map(|col, row| (90..110).contains(&row) && (90..110).contains(&col));
         let config = |refine_slack| CorridorConfig {
             refine_cell_m: 0.1,
             refine_margin_cells: 2,
