@@ -18,9 +18,9 @@ use sim_hw::visibility::{Visibility, grid_visibility};
 
 /// The full-size default survey (1024², every ring and segment): figures and time of the whole
 /// DEM by both constructions, against the targets (RMSE 1 / 3 / 10 cm, completeness
-/// ≥ 95 % of the truth-visible cells, DEM < 60 s), and against what session 4 measured for the
-/// hidden cells and the σ tail (hidden beyond 3σ 0.0 / 0.03 / 0.8 %, visible σ over 5 cm 0.45 /
-/// 1.33 / 2.45 %: limits 0.5 / 0.5 / 1.5 % and 1 / 3 / 5 %). Heavy (minutes on the shared 2-core
+/// ≥ 95 % of the truth-visible cells, DEM < 60 s), and against what session 5 measured for the
+/// hidden cells and the σ tail (hidden beyond 3σ 0.0 / 0.03 / 0.3 %, visible σ over 5 cm 0.49 /
+/// 1.43 / 3.61 %: limits 0.5 / 0.5 / 0.6 % and 1 / 3 / 5 %). Heavy (minutes on the shared 2-core
 /// machine): run by hand,
 /// `cargo test --release -p ground --test dem_full_survey full_size -- --ignored --nocapture`.
 #[test]
@@ -35,7 +35,7 @@ fn dem_of_the_full_size_default_survey_figures_and_time() {
     }
     for (f, (hidden, over)) in figures
         .iter()
-        .zip([(0.005, 0.01), (0.005, 0.03), (0.015, 0.05)])
+        .zip([(0.005, 0.01), (0.005, 0.03), (0.006, 0.05)])
     {
         let share = f.sigma_tail.0;
         assert!(

@@ -73,41 +73,45 @@ struct BandLimits {
 
 /// Per band (2–5, 5–10, 10–20 m), against what this build measures on seed 1 (BENCHMARKS.md,
 /// DEM: RMSE 0.45 / 1.05 / 2.27 cm, completeness 99.2 / 99.5 / 92.6 %, beyond 3σ 0.1 / 0.1 /
-/// 0.3 %, median |e|/σ 0.56 / 0.59 / 0.75, with the shadow pass and the crease term; without
+/// 0.1 %, median |e|/σ 0.55 / 0.47 / 0.65, with the shadow pass and the crease term; without
 /// them beyond 3σ 1.7 / 1.1 / 3.2 % and median |e|/σ 0.64 / 0.67 / 0.80). RMSE: about
 /// twice the measured, so a regression shows (the issue's full-size targets scaled by
 /// 1024 / 384, 2.7, 8 and 27 cm, are far looser). Completeness: two or three points under the
 /// measured (the issue's 95 % is for 1024², met there; the far band at 384² is 92.6 %). Beyond
 /// 3σ: at most 4 / 4 / 6 % (the σ passes took it well under the limits). σ calibration:
-/// median |error|/σ within ±0.2 of the Gaussian 0.674; the σ model's constants were fitted on
-/// scene seed 2 (`sigma_terms_of_the_small_survey_as_csv`) and this test renders seed 1, so the
-/// check is not on the data it was fitted to.
+/// median |error|/σ from 0.4 to 0.2 above the Gaussian 0.674. The lower side is wider: the
+/// shadow pass gives every cell that may lie in a shadow (about half the visible cells past
+/// 5 m, seen at a grazing angle) a σ reaching the lowest ground within 0.3 m, deliberately
+/// pessimistic, so that the hidden cells are covered; under 0.4 σ would be inflated beyond what
+/// the shadows need. The σ model's constants were fitted on scene seed 2
+/// (`sigma_terms_of_the_small_survey_as_csv`) and this test renders seed 1, so the check is not
+/// on the data it was fitted to.
 const LIMITS: [BandLimits; 3] = [
     BandLimits {
         rmse_m: 0.01,
         completeness: 0.97,
         beyond_3_sigma: 0.04,
-        median_ratio: (0.474, 0.874),
+        median_ratio: (0.4, 0.874),
     },
     BandLimits {
         rmse_m: 0.02,
         completeness: 0.97,
         beyond_3_sigma: 0.04,
-        median_ratio: (0.474, 0.874),
+        median_ratio: (0.4, 0.874),
     },
     BandLimits {
         rmse_m: 0.045,
         completeness: 0.90,
         beyond_3_sigma: 0.06,
-        median_ratio: (0.474, 0.874),
+        median_ratio: (0.4, 0.874),
     },
 ];
 
 /// Largest share of a band's hidden cells filled more than 3σ off the truth (the issue asks for
-/// none; with the shadow pass and the crease term measured 0.0 / 0.6 / 2.2 % on seed 1, 7.8 /
-/// 12.4 / 7.2 % without them, see BENCHMARKS.md DEM): about twice the worst band, so a
-/// regression shows.
-const HIDDEN_BEYOND_3_SIGMA: f64 = 0.05;
+/// none; with the shadow pass and the crease term measured 0.0 / 0.4 / 0.5 % on seed 1, 7.8 /
+/// 12.4 / 7.2 % without them, see BENCHMARKS.md DEM; 1.4 / 0.3 / 0.1 % on seed 2): about four
+/// times the worst band, a few cells of the near band's 218, so a regression shows.
+const HIDDEN_BEYOND_3_SIGMA: f64 = 0.02;
 
 #[test]
 fn dem_parameters_with_a_non_positive_cell_are_rejected_naming_the_cell() {

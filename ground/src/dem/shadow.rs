@@ -134,7 +134,7 @@ pub const DEFAULT_GAP_M: f64 = 0.05;
 /// Default [`ShadowParams::clearance_sigmas`].
 pub const DEFAULT_CLEARANCE_SIGMAS: f64 = 2.0;
 /// Default [`ShadowParams::ground_window_m`].
-pub const DEFAULT_GROUND_WINDOW_M: f64 = 0.15;
+pub const DEFAULT_GROUND_WINDOW_M: f64 = 0.3;
 /// Default [`ShadowParams::sigmas_to_ground`].
 pub const DEFAULT_SIGMAS_TO_GROUND: f64 = 2.0;
 /// Default [`ShadowParams::near_m`].
@@ -167,6 +167,7 @@ pub fn shadow_sigma(
         return (sigma.to_vec(), 0);
     }
     let window = (params.ground_window_m / grid.cell_m).round().max(0.0) as usize;
+    let lowest = lowest_around(heights, grid, window);
     let out: Vec<f32> = (0..grid.len())
         .into_par_iter()
         .map(|i| {
@@ -177,7 +178,7 @@ pub fn shadow_sigma(
             // (−∞, +∞) where no point reaches the sight: +∞, no bound.
             let below_crest =
                 (crest - params.crest_slope * (back - params.crest_free_m).max(0.0)) as f32;
-            let ground = local_ground(heights, grid, col, row, window)
+            let ground = lowest[i]
                 .min(hole_ground(heights, grid, (col, row), params))
                 .min(below_crest)
                 .max(params.ground_floor_m as f32);
@@ -393,31 +394,35 @@ fn hole_ground(
     low
 }
 
-/// The lowest filled height in the square window of half side `window` cells around the cell.
-fn local_ground(
-    heights: &[f32],
-    grid: &GridGeometry,
-    col: usize,
-    row: usize,
-    window: usize,
-) -> f32 {
-    let (c0, c1) = (
-        col.saturating_sub(window),
-        (col + window).min(grid.width - 1),
-    );
-    let (r0, r1) = (
-        row.saturating_sub(window),
-        (row + window).min(grid.height - 1),
-    );
-    let mut low = f32::INFINITY;
-    for rw in r0..=r1 {
-        for h in &heights[rw * grid.width + c0..=rw * grid.width + c1] {
-            if h.is_finite() {
-                low = low.min(*h);
+/// Per cell, the lowest filled height in the square window of half side `window` cells around
+/// it (+∞ where none is filled), row-major on `grid`: a minimum along the rows, then along the
+/// columns, so the cost does not grow with the window's area.
+fn lowest_around(heights: &[f32], grid: &GridGeometry, window: usize) -> Vec<f32> {
+    let (w, h) = (grid.width, grid.height);
+    if heights.len() != w * h || w == 0 {
+        return vec![f32::INFINITY; heights.len()];
+    }
+    // `v < low` is false for NaN: unseen cells are skipped.
+    let lower = |low: f32, v: f32| if v < low { v } else { low };
+    let mut across = vec![f32::INFINITY; w * h];
+    across
+        .par_chunks_mut(w)
+        .zip(heights.par_chunks(w))
+        .for_each(|(out, line)| {
+            for (col, o) in out.iter_mut().enumerate() {
+                let span = &line[col.saturating_sub(window)..=(col + window).min(w - 1)];
+                *o = span.iter().copied().fold(f32::INFINITY, lower);
+            }
+        });
+    let mut out = vec![f32::INFINITY; w * h];
+    out.par_chunks_mut(w).enumerate().for_each(|(row, line)| {
+        for r in row.saturating_sub(window)..=(row + window).min(h - 1) {
+            for (o, &v) in line.iter_mut().zip(&across[r * w..(r + 1) * w]) {
+                *o = lower(*o, v);
             }
         }
-    }
-    low
+    });
+    out
 }
 
 #[cfg(test)]
@@ -569,6 +574,42 @@ mod tests {
         let (new, raised) = shadow_sigma(&heights, &sigma, &grid, &eye, &ShadowParams::default());
         assert_eq!(raised, 0);
         assert_eq!(new, sigma);
+    }
+
+    #[test]
+    fn lowest_around_is_the_window_minimum_skipping_unseen_cells() {
+        let grid = GridGeometry {
+            x_min: 0.0,
+            y_min: 0.0,
+            cell_m: 0.05,
+            width: 23,
+            height: 17,
+        };
+        let heights: Vec<f32> = (0..grid.len())
+            .map(|i| {
+                if i % 7 == 3 {
+                    f32::NAN
+                } else {
+                    ((i * 37 % 101) as f32 - 50.0) * 0.01
+                }
+            })
+            .collect();
+        for window in [0, 1, 3, 30] {
+            let fast = lowest_around(&heights, &grid, window);
+            for (i, got) in fast.iter().enumerate() {
+                let (col, row) = (i % grid.width, i / grid.width);
+                let mut low = f32::INFINITY;
+                for r in row.saturating_sub(window)..=(row + window).min(grid.height - 1) {
+                    for c in col.saturating_sub(window)..=(col + window).min(grid.width - 1) {
+                        let h = heights[r * grid.width + c];
+                        if h.is_finite() {
+                            low = low.min(h);
+                        }
+                    }
+                }
+                assert_eq!(*got, low, "window {window}, cell ({col}, {row})");
+            }
+        }
     }
 
     #[test]
