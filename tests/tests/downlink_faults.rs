@@ -143,13 +143,18 @@ fn lander_silent_mid_image_is_not_asked_for_the_chunks_it_has_not_sent_yet() {
     scene.link.downlink_bps = 16_000.0;
     let mut hil = Hil::start(&scene);
     run_survey(&mut hil, 1, &scene);
-    // A few chunks of the first image are in; most of it is still queued on the lander.
+    // A few chunks of the first image are in; most of the pair is still queued on the lander.
     let started = hil.wait_until(Duration::from_secs(60), |s, _| {
         s.stats.image_payload_bytes > 8_000
     });
     assert!(started, "no image data: {:?}", hil.lander.view());
     let before = hil.daemon().snapshot().expect("snapshot");
-    assert_eq!(before.images_complete, 0, "{before:?}");
+    // On a loaded machine the first image may be complete before this thread runs again; the
+    // silence must then fall in the middle of the second (an image still in transfer).
+    assert!(
+        before.images_complete < 2 && before.transfers_in_progress >= 1,
+        "{before:?}"
+    );
     let silence = 2 * test_station_config().nak_idle + Duration::from_millis(500);
     hil.change(Box::new(move |_| std::thread::sleep(silence)));
     wait_all_acknowledged(&mut hil, 2, Duration::from_secs(90));
