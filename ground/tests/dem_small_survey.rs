@@ -44,6 +44,9 @@ fn dem_at_384_px_meets_its_rmse_completeness_and_sigma_limits_per_range_band() {
             "sigma calibration (Gaussian {GAUSSIAN_MEDIAN_RATIO}) {f:?}"
         );
         assert!(f.filled > 1000 && f.filled <= f.visible, "{f:?}");
+        // Heights are sampled inside the relief band: no σ says more than "anywhere in it".
+        let half_band = 0.5 * (p.params.relief_m.1 - p.params.relief_m.0);
+        assert!(f.sigma_tail.1 <= half_band + 1e-6, "largest σ {f:?}");
         assert!(
             f.hidden.2 as f64 <= HIDDEN_BEYOND_3_SIGMA * f.hidden.0.max(1) as f64,
             "hidden cells filled beyond 3σ {f:?}"
