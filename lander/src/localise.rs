@@ -183,6 +183,19 @@ pub fn locate_rover(
     config: &LocaliseConfig,
     prior_heading: Option<f32>,
 ) -> Result<RoverFix, LocaliseError> {
+    let candidates = led_candidates(head, angles, rois, images, config)?;
+    fit_rover(&config.layout, &candidates, &config.fit, prior_heading).map_err(LocaliseError::Fit)
+}
+
+/// The LED candidates of one capture, in S: spots in both differences, every left/right
+/// pairing within the epipolar tolerance, triangulated (the fit's input).
+pub fn led_candidates(
+    head: &HeadModel,
+    angles: PanTilt,
+    rois: &RoiPair,
+    images: &LedImages<'_>,
+    config: &LocaliseConfig,
+) -> Result<Vec<Candidate, MAX_CANDIDATES>, LocaliseError> {
     let left = find_spots(images.left_on, images.left_off, rois.left, &config.spots)
         .map_err(LocaliseError::Spots)?;
     let right = find_spots(images.right_on, images.right_off, rois.right, &config.spots)
@@ -224,7 +237,7 @@ pub fn locate_rover(
             }
         }
     }
-    fit_rover(&config.layout, &candidates, &config.fit, prior_heading).map_err(LocaliseError::Fit)
+    Ok(candidates)
 }
 
 /// Where a localisation is.

@@ -6,7 +6,8 @@
 //!
 //! A step drives at most `max_drive_step_m`, so a long segment is several steps, each corrected
 //! from a fresh fix; a pose counts as reached within [`ARRIVAL_TOLERANCE_M`]; at the last pose the
-//! rover also turns to the pose's heading.
+//! rover also turns to the pose's heading. A fix off the commanded heading is retaken (it counts
+//! as a lost fix) before the path stops on the heading: one wrong LED assignment must not end it.
 
 use hal::Error as _;
 use hal::{DriveStatus, Duration, Instant, RoverDrive, Tether};
@@ -194,7 +195,6 @@ impl PathRun {
             }
             return PathRequest::Localise(self.predicted);
         };
-        self.lost_fixes = 0;
         let measured = PlanarPose {
             x: fix.position.x,
             y: fix.position.y,
@@ -212,8 +212,17 @@ impl PathRun {
         if let Some(expected) = self.expected_heading
             && libm::fabsf(wrap_angle(measured.heading - expected)) > limits.max_heading_error_rad
         {
-            return PathRequest::Stop(StopReason::Heading);
+            // One fix off the commanded heading may be a wrong LED assignment (two well-seen
+            // LEDs and a stray candidate fit a tilted rover turned tens of degrees), which a
+            // retake with fresh image noise does not repeat: it counts as a lost fix and is
+            // retaken without moving; the path stops on the heading when the retakes agree.
+            self.lost_fixes = self.lost_fixes.saturating_add(1);
+            if self.lost_fixes > limits.max_lost_fixes {
+                return PathRequest::Stop(StopReason::Heading);
+            }
+            return PathRequest::Localise(self.predicted);
         }
+        self.lost_fixes = 0;
         if let (Some(before), Phase::NeedFix) = (self.last_fix, self.phase) {
             let commanded = distance(&before, &self.predicted);
             let moved = distance(&before, &measured);
@@ -322,4 +331,127 @@ pub fn cross_track(a: &PlanarPose, b: &PlanarPose, p: &PlanarPose) -> f32 {
 
 fn fault(device: Device, kind: hal::ErrorKind) -> PathRequest {
     PathRequest::Fault(HardwareFault { device, kind })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use hal::{ErrorKind, ErrorType, TetherReading};
+    use nalgebra::Point3;
+
+    /// A drive that completes every motion at once and counts what it was told.
+    #[derive(Default)]
+    struct Drive {
+        turns: u32,
+        drives: u32,
+    }
+
+    impl ErrorType for Drive {
+        type Error = ErrorKind;
+    }
+
+    impl RoverDrive for Drive {
+        fn start_turn(&mut self, _angle: f32) -> Result<(), ErrorKind> {
+            self.turns += 1;
+            Ok(())
+        }
+        fn start_drive(&mut self, _distance: f32) -> Result<(), ErrorKind> {
+            self.drives += 1;
+            Ok(())
+        }
+        fn status(&mut self) -> Result<DriveStatus, ErrorKind> {
+            Ok(DriveStatus::Idle)
+        }
+        fn stop(&mut self) -> Result<(), ErrorKind> {
+            Ok(())
+        }
+    }
+
+    struct Slack;
+
+    impl ErrorType for Slack {
+        type Error = ErrorKind;
+    }
+
+    impl Tether for Slack {
+        fn read(&mut self) -> Result<TetherReading, ErrorKind> {
+            Ok(TetherReading::default())
+        }
+        fn max_length_m(&self) -> f32 {
+            100.0
+        }
+    }
+
+    fn limits() -> SafetyLimits {
+        SafetyLimits {
+            max_deviation_m: 0.3,
+            max_heading_error_rad: 0.35,
+            max_tether_payout_m: 50.0,
+            max_tether_tension_n: 50.0,
+            max_lost_fixes: 3,
+            max_drive_step_m: 0.25,
+        }
+    }
+
+    fn fix(x: f32, heading: f32) -> RoverFix {
+        RoverFix {
+            position: Point3::new(x, 0.0, 0.0),
+            heading,
+            pitch: 0.0,
+            roll: 0.0,
+            sigma_position_m: 0.003,
+            sigma_heading_rad: 0.01,
+            residual_rms_m: 0.005,
+            leds_used: 0b1111,
+        }
+    }
+
+    /// A run along x from the origin that has taken its first fix and driven its first step.
+    fn after_first_step(drive: &mut Drive) -> PathRun {
+        let mut poses = Vec::new();
+        for x in [0.0, 1.0] {
+            poses
+                .push(PlanarPose {
+                    x,
+                    y: 0.0,
+                    heading: 0.0,
+                })
+                .unwrap();
+        }
+        let mut run = PathRun::new(7, poses);
+        let (l, t, now) = (limits(), Duration::from_secs(60), Instant::default());
+        let first = run.on_fix(Some(&fix(0.0, 0.0)), &l, drive, t, now);
+        assert_eq!(first, PathRequest::Moving);
+        let done = run.poll_motion(&l, drive, &mut Slack, t, now);
+        assert!(matches!(done, PathRequest::Localise(_)), "{done:?}");
+        run
+    }
+
+    #[test]
+    fn one_fix_off_the_commanded_heading_is_retaken_and_a_good_retake_continues() {
+        let mut drive = Drive::default();
+        let mut run = after_first_step(&mut drive);
+        let (l, t, now) = (limits(), Duration::from_secs(60), Instant::default());
+        // A wrong assignment 70° off: retaken where the rover is predicted, no motion.
+        let wrong = run.on_fix(Some(&fix(0.25, -1.22)), &l, &mut drive, t, now);
+        assert_eq!(wrong, PathRequest::Localise(run.predicted()));
+        assert_eq!(drive.drives, 1, "no motion on a suspect fix");
+        let good = run.on_fix(Some(&fix(0.25, 0.0)), &l, &mut drive, t, now);
+        assert_eq!(good, PathRequest::Moving);
+        assert_eq!(drive.drives, 2);
+    }
+
+    #[test]
+    fn a_heading_error_that_the_retakes_confirm_stops_the_path_on_the_heading() {
+        let mut drive = Drive::default();
+        let mut run = after_first_step(&mut drive);
+        let (l, t, now) = (limits(), Duration::from_secs(60), Instant::default());
+        for _ in 0..l.max_lost_fixes {
+            let r = run.on_fix(Some(&fix(0.25, 0.5)), &l, &mut drive, t, now);
+            assert!(matches!(r, PathRequest::Localise(_)), "{r:?}");
+        }
+        let last = run.on_fix(Some(&fix(0.25, 0.5)), &l, &mut drive, t, now);
+        assert_eq!(last, PathRequest::Stop(StopReason::Heading));
+        assert_eq!(drive.drives, 1);
+    }
 }

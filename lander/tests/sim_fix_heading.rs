@@ -1,0 +1,341 @@
+//! Wrong-heading LED fixes on the demo's traverse leg, against sim-hw's truth. The default-scene
+//! rover is placed at poses along the leg the demo drives (x 3.0 → 4.6 m, y −1.0 → −0.4 m) at
+//! headings 25°, 0° and ±30°; the head is aimed at the predicted rover, sim-hw renders the LED-off
+//! and LED-on regions once without noise, and each capture adds sim-hw's sensor noise model (shot
+//! and read noise) with its own key before the lander's pipeline
+//! ([`lander::localise::locate_rover`]) runs with the prior heading the path executor passes
+//! (the commanded heading, a couple of degrees off the truth).
+//!
+//! Measured (the ignored sweep, 100 keys per pose): about 1 % of the fixes are 35–72° off the
+//! true heading, at 3.0–4.6 m with the far-side LEDs faint: two LEDs well seen, the faint ones'
+//! spots split by the noise into fragments whose left/right pairings triangulate centimetres
+//! apart along the line of sight, and a three-LED rigid fit of the two good LEDs and one stray
+//! candidate tilts the rover 10–21° and turns it inside the 2 cm outlier limit. Such a fix is not
+//! repeated by the next capture, which is why the path executor retakes a fix off the commanded
+//! heading before it stops (`lander::path`). Set `FIX_DEBUG=1` to print a wrong fix's candidates.
+
+use hal::{CameraSide, PanTiltUnit, RoverLeds, StereoCamera};
+use lander::head_model::{HeadModel, Intrinsics};
+use lander::localise::{
+    LedImages, LocaliseConfig, RoiPair, led_candidates, locate_rover, plan_rois,
+};
+use lander::rover_fix::RoverFix;
+use nalgebra::Point3;
+use sim_hw::Scene;
+use sim_hw::hardware::{SimControl, SimHal, SimHardware};
+use sim_hw::noise::{mix64, normal_from_key};
+
+/// A fix this far off the true heading counts as wrong, degrees.
+const BAD_HEADING_DEG: f32 = 10.0;
+/// The prior heading the executor passes is the commanded heading; the rover ends a motion
+/// about this far from it, degrees.
+const PRIOR_OFFSET_DEG: f32 = 2.0;
+
+/// Fixes of one pose: how many captures, how many gave a fix, how many of those were wrong.
+#[derive(Debug, Default, Clone, Copy)]
+struct Tally {
+    captures: u32,
+    fixes: u32,
+    wrong: u32,
+    /// Wrong fixes right after a wrong fix (a retake would not have caught them).
+    wrong_twice: u32,
+    worst_deg: f32,
+}
+
+impl Tally {
+    fn add(&mut self, other: &Tally) {
+        self.captures += other.captures;
+        self.fixes += other.fixes;
+        self.wrong += other.wrong;
+        self.wrong_twice += other.wrong_twice;
+        self.worst_deg = self.worst_deg.max(other.worst_deg);
+    }
+}
+
+fn head_of(control: &SimControl) -> HeadModel {
+    control.with(|core| {
+        let h = &core.world.head;
+        HeadModel::new(
+            Intrinsics {
+                fx: h.camera.fx as f32,
+                fy: h.camera.fy as f32,
+                cx: h.camera.cx as f32,
+                cy: h.camera.cy as f32,
+            },
+            h.left_from_right.cast::<f32>(),
+            h.site_from_left_at_zero.cast::<f32>(),
+            h.tilt_axis.direction.into_inner().cast::<f32>(),
+            h.tilt_axis.point.cast::<f32>(),
+        )
+        .unwrap()
+    })
+}
+
+/// Places the rover at (x, y, heading), aims the head at it and takes `captures` LED fixes,
+/// each with fresh sensor noise; returns the tally against sim-hw's true pose.
+fn fixes_at(x: f64, y: f64, heading_deg: f64, captures: u32) -> Tally {
+    // sim-hw renders the noise-free images once; each capture adds its own sensor noise.
+    let mut scene = Scene::default();
+    scene.sensor.noise = false;
+    let sensor = Sensor::of(&Scene::default());
+    let (mut hal, _clock, control) = SimHardware::build(&scene).unwrap();
+    let truth = control.with(|core| {
+        let world = &mut core.world;
+        let rover = world.rover.as_mut().unwrap();
+        rover.place(x, y, heading_deg.to_radians(), &world.terrain);
+        rover.pose()
+    });
+    let head = head_of(&control);
+    let lander_config = lander::LanderConfig::new(
+        protocol::AuthKey::test_key(),
+        lander::config::default_layout().unwrap(),
+    );
+    let config = &lander_config.localise;
+    // Where the path executor would aim: the predicted pose (truth within a few centimetres)
+    // at the LED height above the configured ground.
+    let target = Point3::new(
+        truth.x as f32 + 0.02,
+        truth.y as f32 - 0.02,
+        lander_config.rover_ground_z_m + 0.126,
+    );
+    aim(&mut hal, &control, &head, &target);
+    let prior = (heading_deg as f32 + PRIOR_OFFSET_DEG).to_radians();
+    let mut tally = Tally::default();
+    let clean = capture_clean(&mut hal, &head, config, &target);
+    let mut noisy = clean.clone();
+    let mut last_wrong = false;
+    for key in 0..captures {
+        tally.captures += 1;
+        let salt =
+            (x.to_bits() ^ y.to_bits().rotate_left(17) ^ heading_deg.to_bits().rotate_left(33))
+                .wrapping_add(u64::from(key) << 8);
+        sensor.add_noise(&clean, &mut noisy, salt);
+        let Some(fix) = noisy.fix(&head, config, prior) else {
+            // A lost fix: the executor retakes, so the next capture follows this one.
+            continue;
+        };
+        tally.fixes += 1;
+        let dh = lander::path::wrap_angle(fix.heading - truth.heading as f32)
+            .abs()
+            .to_degrees();
+        tally.worst_deg = tally.worst_deg.max(dh);
+        let wrong = dh > BAD_HEADING_DEG;
+        if wrong {
+            tally.wrong += 1;
+            let tilt = (fix.pitch.cos() * fix.roll.cos()).acos().to_degrees();
+            println!(
+                "wrong fix at ({x:.2}, {y:.2}, {heading_deg}°) key {key}: heading {:.2}° (truth \
+                 {:.2}°), position ({:.3}, {:.3}) vs ({:.3}, {:.3}), leds {:#06b}, residual \
+                 {:.4} m, tilt {tilt:.1}°",
+                fix.heading.to_degrees(),
+                truth.heading.to_degrees(),
+                fix.position.x,
+                fix.position.y,
+                truth.x,
+                truth.y,
+                fix.leds_used,
+                fix.residual_rms_m
+            );
+            if std::env::var_os("FIX_DEBUG").is_some() {
+                noisy.print_candidates(&head, config);
+            }
+            if last_wrong {
+                tally.wrong_twice += 1;
+            }
+        }
+        last_wrong = wrong;
+    }
+    tally
+}
+
+fn aim(hal: &mut SimHal, control: &SimControl, head: &HeadModel, target: &Point3<f32>) {
+    let angles = head.aim_at(target, &hal.pan_tilt.limits());
+    hal.pan_tilt.command(angles).unwrap();
+    for _ in 0..2000 {
+        if hal.pan_tilt.is_settled().unwrap() {
+            return;
+        }
+        control.advance(0.05);
+    }
+    panic!("pan-tilt did not settle");
+}
+
+/// sim-hw's sensor noise (shot and read noise on the exposure), applied to a noise-free render.
+struct Sensor {
+    full_well_e: f64,
+    read_noise_e: f64,
+    full_scale: f64,
+}
+
+impl Sensor {
+    fn of(scene: &Scene) -> Self {
+        Self {
+            full_well_e: scene.sensor.full_well_e,
+            read_noise_e: scene.sensor.read_noise_e,
+            full_scale: ((1u32 << scene.camera.bits) - 1) as f64,
+        }
+    }
+
+    /// `noisy` = `clean` with independent noise keyed by `salt` in each pixel of each image.
+    fn add_noise(&self, clean: &Capture, noisy: &mut Capture, salt: u64) {
+        for (image, (from, to)) in clean.images().iter().zip(noisy.images_mut()).enumerate() {
+            for (pixel, (c, n)) in from.iter().zip(to.iter_mut()).enumerate() {
+                let key = mix64(salt ^ ((image as u64) << 56) ^ pixel as u64);
+                let signal = f64::from(*c) / self.full_scale;
+                let electrons = signal.clamp(0.0, 1.5) * self.full_well_e;
+                let sigma = (electrons + self.read_noise_e.powi(2)).sqrt();
+                let out = (electrons + sigma * normal_from_key(key)) / self.full_well_e;
+                *n = (out * self.full_scale).round().clamp(0.0, self.full_scale) as u16;
+            }
+        }
+    }
+}
+
+/// The four regions of one localisation, as the activity's capture step takes them.
+#[derive(Clone)]
+struct Capture {
+    angles: hal::PanTilt,
+    rois: RoiPair,
+    left_off: Vec<u16>,
+    left_on: Vec<u16>,
+    right_off: Vec<u16>,
+    right_on: Vec<u16>,
+}
+
+impl Capture {
+    fn images(&self) -> [&[u16]; 4] {
+        [
+            &self.left_off,
+            &self.left_on,
+            &self.right_off,
+            &self.right_on,
+        ]
+    }
+
+    fn images_mut(&mut self) -> [&mut [u16]; 4] {
+        [
+            &mut self.left_off,
+            &mut self.left_on,
+            &mut self.right_off,
+            &mut self.right_on,
+        ]
+    }
+
+    fn led_images(&self) -> LedImages<'_> {
+        LedImages {
+            left_on: &self.left_on,
+            left_off: &self.left_off,
+            right_on: &self.right_on,
+            right_off: &self.right_off,
+        }
+    }
+
+    /// The lander's pipeline on these images.
+    fn fix(&self, head: &HeadModel, config: &LocaliseConfig, prior: f32) -> Option<RoverFix> {
+        let images = self.led_images();
+        locate_rover(head, self.angles, &self.rois, &images, config, Some(prior)).ok()
+    }
+
+    /// Prints the fit's input, for a wrong fix.
+    fn print_candidates(&self, head: &HeadModel, config: &LocaliseConfig) {
+        let images = self.led_images();
+        let candidates = led_candidates(head, self.angles, &self.rois, &images, config);
+        for c in candidates.iter().flatten() {
+            println!(
+                "  candidate L{} R{} ({:.3}, {:.3}, {:.3}) m, σ depth {:.4} m",
+                c.left_spot, c.right_spot, c.site.x, c.site.y, c.site.z, c.sigma_m
+            );
+        }
+    }
+}
+
+/// Captures the LED-off and LED-on regions at the settled head.
+fn capture_clean(
+    hal: &mut SimHal,
+    head: &HeadModel,
+    config: &LocaliseConfig,
+    target: &Point3<f32>,
+) -> Capture {
+    let angles = hal.pan_tilt.read_angles().unwrap();
+    let rois = plan_rois(
+        head,
+        angles,
+        target,
+        config.search_radius_m,
+        hal.camera.format(),
+        620 * 620,
+    )
+    .unwrap();
+    let (lp, rp) = (rois.left.pixels(), rois.right.pixels());
+    let mut c = Capture {
+        angles,
+        rois,
+        left_off: vec![0; lp],
+        left_on: vec![0; lp],
+        right_off: vec![0; rp],
+        right_on: vec![0; rp],
+    };
+    hal.leds.all_off().unwrap();
+    hal.camera
+        .capture(CameraSide::Left, rois.left, &mut c.left_off)
+        .unwrap();
+    hal.camera
+        .capture(CameraSide::Right, rois.right, &mut c.right_off)
+        .unwrap();
+    hal.leds.all_on().unwrap();
+    hal.camera
+        .capture(CameraSide::Left, rois.left, &mut c.left_on)
+        .unwrap();
+    hal.camera
+        .capture(CameraSide::Right, rois.right, &mut c.right_on)
+        .unwrap();
+    hal.leds.all_off().unwrap();
+    c
+}
+
+/// Poses along the demo's first traverse leg, (x, y) in S, metres.
+const LEG: [(f64, f64); 5] = [
+    (3.0, -1.0),
+    (3.4, -0.85),
+    (3.8, -0.7),
+    (4.2, -0.55),
+    (4.6, -0.4),
+];
+
+#[test]
+fn wrong_heading_fixes_on_the_demo_leg_are_rare_and_not_repeated_by_the_next_capture() {
+    // The pose where the ignored sweep saw wrong fixes first, and three more along the leg.
+    let mut total = Tally::default();
+    for (x, y, heading) in [
+        (3.0, -1.0, 25.0),
+        (4.2, -0.55, 25.0),
+        (3.8, -0.7, 0.0),
+        (4.6, -0.4, -30.0),
+    ] {
+        let t = fixes_at(x, y, heading, 30);
+        println!("({x:.2}, {y:.2}) heading {heading}°: {t:?}");
+        total.add(&t);
+    }
+    assert!(total.fixes * 4 >= total.captures * 3, "{total:?}");
+    assert!(total.wrong * 20 <= total.fixes, "{total:?}");
+    assert_eq!(total.wrong_twice, 0, "{total:?}");
+}
+
+#[test]
+#[ignore = "sweep (about 3 minutes): cargo test --release -p lander --test sim_fix_heading -- --ignored --nocapture"]
+fn sweep_of_the_demo_leg_with_100_noise_keys_per_pose() {
+    let mut total = Tally::default();
+    for heading in [25.0, 0.0, 30.0, -30.0] {
+        for (x, y) in LEG {
+            let t = fixes_at(x, y, heading, 100);
+            println!(
+                "({x:.2}, {y:.2}) heading {heading:>5.1}°: {} captures, {} fixes, {} wrong \
+                 (> {BAD_HEADING_DEG}°), {} right after a wrong one, worst {:.2}°",
+                t.captures, t.fixes, t.wrong, t.wrong_twice, t.worst_deg
+            );
+            total.add(&t);
+        }
+    }
+    println!("total: {total:?}");
+    assert_eq!(total.wrong_twice, 0, "{total:?}");
+}
