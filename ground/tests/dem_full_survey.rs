@@ -65,7 +65,7 @@ fn shadow_pass_figures_on_another_scene_seed() {
     // The CI test's limit on the hidden cells, on a seed nothing was chosen on.
     for f in &figures {
         assert!(
-            f.hidden.2 as f64 <= 0.05 * f.hidden.0.max(1) as f64,
+            f.hidden.2 as f64 <= HIDDEN_BEYOND_3_SIGMA * f.hidden.0.max(1) as f64,
             "hidden beyond 3σ {f:?}"
         );
     }

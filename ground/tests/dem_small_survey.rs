@@ -35,6 +35,20 @@ fn dem_at_384_px_meets_its_rmse_completeness_and_sigma_limits_per_range_band() {
         .filter(|&(col, row)| result.dem.height(col, row).is_some_and(f32::is_finite))
         .count();
     assert_eq!(behind_filled, 0, "cells behind the head are filled");
+    // Heights are sampled inside the relief band: no σ of any cell, seen, hidden or out of the
+    // bands, says more than "anywhere in it".
+    let half_band = (0.5 * (p.params.relief_m.1 - p.params.relief_m.0)) as f32;
+    let largest = result
+        .sigma
+        .heights()
+        .iter()
+        .copied()
+        .filter(|s| s.is_finite())
+        .fold(0.0f32, f32::max);
+    assert!(
+        largest > 0.0 && largest <= half_band,
+        "largest σ {largest} m"
+    );
     for (f, limit) in figures.iter().zip(LIMITS) {
         assert!(f.rmse_m <= limit.rmse_m, "RMSE {f:?}");
         assert!(f.completeness >= limit.completeness, "completeness {f:?}");
@@ -44,9 +58,6 @@ fn dem_at_384_px_meets_its_rmse_completeness_and_sigma_limits_per_range_band() {
             "sigma calibration (Gaussian {GAUSSIAN_MEDIAN_RATIO}) {f:?}"
         );
         assert!(f.filled > 1000 && f.filled <= f.visible, "{f:?}");
-        // Heights are sampled inside the relief band: no σ says more than "anywhere in it".
-        let half_band = 0.5 * (p.params.relief_m.1 - p.params.relief_m.0);
-        assert!(f.sigma_tail.1 <= half_band + 1e-6, "largest σ {f:?}");
         assert!(
             f.hidden.2 as f64 <= HIDDEN_BEYOND_3_SIGMA * f.hidden.0.max(1) as f64,
             "hidden cells filled beyond 3σ {f:?}"
@@ -109,12 +120,6 @@ const LIMITS: [BandLimits; 3] = [
         median_ratio: (0.4, 0.874),
     },
 ];
-
-/// Largest share of a band's hidden cells filled more than 3σ off the truth (the issue asks for
-/// none; with the shadow pass and the crease term measured 0.0 / 0.4 / 0.5 % on seed 1, 7.8 /
-/// 12.4 / 7.2 % without them, see BENCHMARKS.md DEM; 1.4 / 0.3 / 0.1 % on seed 2): about four
-/// times the worst band, a few cells of the near band's 218, so a regression shows.
-const HIDDEN_BEYOND_3_SIGMA: f64 = 0.02;
 
 #[test]
 fn dem_parameters_with_a_non_positive_cell_are_rejected_naming_the_cell() {

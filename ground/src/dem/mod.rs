@@ -313,7 +313,15 @@ pub fn build_dem_observed(
         pairs.push(contribution);
         all.extend(candidates);
     }
-    let (heights, sigma) = combine_candidates(all, params.grid.len());
+    let (heights, mut sigma) = combine_candidates(all, params.grid.len());
+    // A crossing where the curve barely changes along the line gives metres of σ. Every height
+    // was sampled inside the relief band, so half the band already says "anywhere in it"
+    // (capped after combining: the candidates keep their own weights).
+    let band_sigma = (0.5 * (params.relief_m.1 - params.relief_m.0)) as f32;
+    for s in sigma.iter_mut().filter(|s| **s > band_sigma) {
+        // (NaN, unseen, stays NaN.)
+        *s = band_sigma;
+    }
     let sigma = sigma_passes(&heights, &sigma, params, &eyes_of(survey, model));
     let dem = ElevationMap::new(params.grid, heights)?.with_sigma(sigma.clone())?;
     let sigma = ElevationMap::new(params.grid, sigma)?;

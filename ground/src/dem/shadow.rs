@@ -163,10 +163,15 @@ pub fn shadow_sigma(
     params: &ShadowParams,
 ) -> (Vec<f32>, usize) {
     let shadow = occluders(heights, sigma, grid, eyes, params);
-    if shadow.len() != sigma.len() {
+    // Empty (nothing filled, or inputs that do not match the grid): σ as it was.
+    if shadow.len() != grid.len() {
         return (sigma.to_vec(), 0);
     }
-    let window = (params.ground_window_m / grid.cell_m).round().max(0.0) as usize;
+    // No wider than the grid (a huge window must not overflow the index arithmetic).
+    let widest = grid.width.max(grid.height) as f64;
+    let window = (params.ground_window_m / grid.cell_m)
+        .round()
+        .clamp(0.0, widest) as usize;
     let lowest = lowest_around(heights, grid, window);
     let out: Vec<f32> = (0..grid.len())
         .into_par_iter()
@@ -197,7 +202,7 @@ pub fn shadow_sigma(
 
 /// Per cell, whether the shadow test of [`shadow_sigma`] finds the filled cell in the sight
 /// shadow of a DEM point nearer the eye (false where unseen); empty when `heights` or `sigma`
-/// do not match `grid` or nothing is filled.
+/// do not match `grid`, its cell size is not positive or nothing is filled.
 pub fn shadow_mask(
     heights: &[f32],
     sigma: &[f32],
@@ -213,7 +218,7 @@ pub fn shadow_mask(
 
 /// Per cell, the [`occluder`] of the filled cell's sight from either camera (the one where the
 /// shadow begins farther back; None where unseen or clear); empty when `heights` or `sigma` do
-/// not match `grid` or nothing is filled.
+/// not match `grid`, its cell size is not positive or nothing is filled.
 fn occluders(
     heights: &[f32],
     sigma: &[f32],
@@ -221,7 +226,11 @@ fn occluders(
     eyes: &Viewpoints,
     params: &ShadowParams,
 ) -> Vec<Option<(f64, f64)>> {
-    if heights.len() != grid.len() || sigma.len() != grid.len() {
+    if heights.len() != grid.len()
+        || sigma.len() != grid.len()
+        || grid.cell_m.is_nan()
+        || grid.cell_m <= 0.0
+    {
         return Vec::new();
     }
     let summits = Summits::new(heights, grid);
@@ -396,7 +405,7 @@ fn hole_ground(
 
 /// Per cell, the lowest filled height in the square window of half side `window` cells around
 /// it (+∞ where none is filled), row-major on `grid`: a minimum along the rows, then along the
-/// columns, so the cost does not grow with the window's area.
+/// columns, so the cost grows with the window's side, not its area.
 fn lowest_around(heights: &[f32], grid: &GridGeometry, window: usize) -> Vec<f32> {
     let (w, h) = (grid.width, grid.height);
     if heights.len() != w * h || w == 0 {
@@ -404,8 +413,8 @@ fn lowest_around(heights: &[f32], grid: &GridGeometry, window: usize) -> Vec<f32
     }
     // `v < low` is false for NaN: unseen cells are skipped.
     let lower = |low: f32, v: f32| if v < low { v } else { low };
-    let mut across = vec![f32::INFINITY; w * h];
-    across
+    let mut row_minimum = vec![f32::INFINITY; w * h];
+    row_minimum
         .par_chunks_mut(w)
         .zip(heights.par_chunks(w))
         .for_each(|(out, line)| {
@@ -417,7 +426,7 @@ fn lowest_around(heights: &[f32], grid: &GridGeometry, window: usize) -> Vec<f32
     let mut out = vec![f32::INFINITY; w * h];
     out.par_chunks_mut(w).enumerate().for_each(|(row, line)| {
         for r in row.saturating_sub(window)..=(row + window).min(h - 1) {
-            for (o, &v) in line.iter_mut().zip(&across[r * w..(r + 1) * w]) {
+            for (o, &v) in line.iter_mut().zip(&row_minimum[r * w..(r + 1) * w]) {
                 *o = lower(*o, v);
             }
         }
@@ -610,6 +619,30 @@ mod tests {
                 assert_eq!(*got, low, "window {window}, cell ({col}, {row})");
             }
         }
+    }
+
+    #[test]
+    fn inputs_that_do_not_match_the_grid_leave_sigma_as_it_was() {
+        let (grid, heights, sigma) = box_scene();
+        let eye = Viewpoints::on_axis(1.2);
+        let huge = ShadowParams {
+            ground_window_m: 1e12,
+            ..ShadowParams::default()
+        };
+        for (h, s) in [(&heights[..], &[][..]), (&heights[..10], &sigma[..10])] {
+            assert_eq!(shadow_sigma(h, s, &grid, &eye, &huge), (s.to_vec(), 0));
+        }
+        let flat = GridGeometry {
+            cell_m: 0.0,
+            ..grid
+        };
+        assert_eq!(
+            shadow_sigma(&heights, &sigma, &flat, &eye, &huge),
+            (sigma.clone(), 0)
+        );
+        // A window wider than the grid is the whole grid.
+        let (new, _) = shadow_sigma(&heights, &sigma, &grid, &eye, &huge);
+        assert_eq!(new.len(), grid.len());
     }
 
     #[test]

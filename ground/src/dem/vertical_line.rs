@@ -189,8 +189,7 @@ struct Sample {
 pub struct LineHeight {
     /// Height, metres in S.
     pub z: f64,
-    /// One-sigma uncertainty, metres ([`height_sigma`] of the terms below, at most half the
-    /// relief band `DemParams::relief_m` the height was sampled in).
+    /// One-sigma uncertainty, metres ([`height_sigma`] of the terms below).
     pub sigma: f64,
     /// The disparity sigma moved through the curve's slope, metres.
     pub stereo_sigma: f64,
@@ -483,12 +482,9 @@ fn finish(
     }
     let footprint = pixel_footprint_m(range, camera.f, grazing_sin);
     let stereo_sigma = params.disparity_sigma_px / slope.abs();
-    // A crossing where the curve barely changes along the line gives metres of σ; the height
-    // was sampled inside the relief band, so half the band already says "anywhere in it".
-    let band_sigma = 0.5 * (params.relief_m.1 - params.relief_m.0);
     Ok(LineHeight {
         z,
-        sigma: height_sigma(params.disparity_sigma_px, slope, footprint).min(band_sigma),
+        sigma: height_sigma(params.disparity_sigma_px, slope, footprint),
         stereo_sigma,
         footprint_m: footprint,
     })
