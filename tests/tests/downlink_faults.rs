@@ -139,22 +139,35 @@ fn lander_silent_mid_image_is_not_asked_for_the_chunks_it_has_not_sent_yet() {
     scene.link.duplication = 0.0;
     scene.link.reorder = 0.0;
     // A slower downlink (16 kbit/s): an image takes seconds of wall time, so the silence
-    // surely starts in the middle of the first one.
+    // starts in the middle of an image.
     scene.link.downlink_bps = 16_000.0;
-    let mut hil = Hil::start(&scene);
-    run_survey(&mut hil, 1, &scene);
-    // A few chunks of the first image are in; most of the pair is still queued on the lander.
-    let started = hil.wait_until(Duration::from_secs(60), |s, _| {
-        s.stats.image_payload_bytes > 8_000
-    });
-    assert!(started, "no image data: {:?}", hil.lander.view());
-    let before = hil.daemon().snapshot().expect("snapshot");
-    // On a loaded machine the first image may be complete before this thread runs again; the
-    // silence must then fall in the middle of the second (an image still in transfer).
-    assert!(
-        before.images_complete < 2 && before.transfers_in_progress >= 1,
-        "{before:?}"
-    );
+    // On a loaded machine the test thread may look again only when the pair is nearly down;
+    // the silence must start with image data still queued on the lander (8 kB: seconds of
+    // this link), so such a run is not a test of the case, and it is run again (at most 3).
+    let mut hil = None;
+    for attempt in 1..=3 {
+        let mut h = Hil::start(&scene);
+        run_survey(&mut h, 1, &scene);
+        // A few chunks of the first image are in; most of the pair is still queued.
+        let started = h.wait_until(Duration::from_secs(60), |s, _| {
+            s.stats.image_payload_bytes > 8_000
+        });
+        assert!(started, "no image data: {:?}", h.lander.view());
+        let before = h.daemon().snapshot().expect("snapshot");
+        let stored: u64 = h
+            .lander
+            .stored_images()
+            .values()
+            .map(|bytes| bytes.len() as u64)
+            .sum();
+        if before.transfers_in_progress >= 1 && before.stats.image_payload_bytes + 8_000 <= stored {
+            hil = Some((h, before));
+            break;
+        }
+        eprintln!("attempt {attempt}: too late, {stored} bytes stored, {before:?}");
+        h.stop_daemon();
+    }
+    let (mut hil, before) = hil.expect("the silence never started with image data queued");
     let silence = 2 * test_station_config().nak_idle + Duration::from_millis(500);
     hil.change(Box::new(move |_| std::thread::sleep(silence)));
     wait_all_acknowledged(&mut hil, 2, Duration::from_secs(90));
