@@ -15,7 +15,9 @@
 //! heading before it stops (`lander::path`). Set `FIX_DEBUG=1` to print a wrong fix's candidates.
 
 use hal::{CameraSide, PanTiltUnit, RoverLeds, StereoCamera};
-use lander::head_model::{HeadModel, Intrinsics};
+mod sim_head;
+
+use lander::head_model::HeadModel;
 use lander::localise::{
     LedImages, LocaliseConfig, RoiPair, led_candidates, locate_rover, plan_rois,
 };
@@ -53,22 +55,7 @@ impl Tally {
 }
 
 fn head_of(control: &SimControl) -> HeadModel {
-    control.with(|core| {
-        let h = &core.world.head;
-        HeadModel::new(
-            Intrinsics {
-                fx: h.camera.fx as f32,
-                fy: h.camera.fy as f32,
-                cx: h.camera.cx as f32,
-                cy: h.camera.cy as f32,
-            },
-            h.left_from_right.cast::<f32>(),
-            h.site_from_left_at_zero.cast::<f32>(),
-            h.tilt_axis.direction.into_inner().cast::<f32>(),
-            h.tilt_axis.point.cast::<f32>(),
-        )
-        .unwrap()
-    })
+    control.with(|core| sim_head::lander_head(&core.world.head))
 }
 
 /// Places the rover at (x, y, heading), aims the head at it and takes `captures` LED fixes,

@@ -4,7 +4,8 @@
 //! pose sim-hw reports.
 
 use hal::PanTilt;
-use lander::head_model::{HeadModel, Intrinsics};
+mod sim_head;
+
 use lander::localise::{Localisation, LocaliseOutcome};
 use nalgebra::Point3;
 use sim_hw::Scene;
@@ -25,20 +26,7 @@ fn localise(range: f64, bearing: f64, heading: f64) -> (f32, f32) {
             heading,
             terrain,
         );
-        let h = &world.head;
-        let head = HeadModel::new(
-            Intrinsics {
-                fx: h.camera.fx as f32,
-                fy: h.camera.fy as f32,
-                cx: h.camera.cx as f32,
-                cy: h.camera.cy as f32,
-            },
-            h.left_from_right.cast::<f32>(),
-            h.site_from_left_at_zero.cast::<f32>(),
-            h.tilt_axis.direction.into_inner().cast::<f32>(),
-            h.tilt_axis.point.cast::<f32>(),
-        )
-        .unwrap();
+        let head = sim_head::lander_head(&world.head);
         (head, rover.pose())
     });
     let mut config = lander::LanderConfig::new(
