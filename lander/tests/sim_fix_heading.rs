@@ -14,9 +14,9 @@
 //! repeated by the next capture, which is why the path executor retakes a fix off the commanded
 //! heading before it stops (`lander::path`). Set `FIX_DEBUG=1` to print a wrong fix's candidates.
 
-use hal::{CameraSide, PanTiltUnit, RoverLeds, StereoCamera};
 mod sim_head;
 
+use hal::{CameraSide, PanTiltUnit, RoverLeds, StereoCamera};
 use lander::head_model::HeadModel;
 use lander::localise::{
     LedImages, LocaliseConfig, RoiPair, led_candidates, locate_rover, plan_rois,
