@@ -318,7 +318,8 @@ pub fn full_scene() -> Scene {
 /// shadow pass, `DemParams::shadow`, then the crease term, `DemParams::crease_divisor`, both on
 /// by default) are timed on their own and their peer, the DEM without them, is printed from the
 /// same matched pairs, with the count of truth-visible cells whose σ they raised. With
-/// `DEM_SHADOW_SWEEP` set, shadow settings around the default are printed too.
+/// `DEM_SHADOW_SWEEP` set, shadow settings around the default are printed too (crest slopes;
+/// ground windows × divisors).
 pub fn measured(p: &Prepared, construction: Construction) -> (DemResult, Vec<BandFigures>, f64) {
     let params = DemParams {
         construction,
@@ -401,29 +402,35 @@ pub fn measured(p: &Prepared, construction: Construction) -> (DemResult, Vec<Ban
         );
     }
     if std::env::var_os("DEM_SHADOW_SWEEP").is_some() {
-        for crest_slope in [0.0, 0.5, 1.0] {
-            for crest_free_m in [0.3] {
-                for ground_window_m in [0.15] {
-                    let s = ShadowParams {
-                        crest_slope,
-                        crest_free_m,
-                        ground_window_m,
-                        ..shadow
-                    };
-                    let (r, _) = with_shadow(&s);
-                    let raised = raised_visible(&plain, &r, &p.visibility);
-                    for (f, n) in figures_of(&r, p).iter().zip(raised) {
-                        eprintln!(
-                            "sweep crest {crest_slope} free {crest_free_m} win \
-                             {ground_window_m} raised {n} hidden beyond {} tail {:.2} % max \
-                             {:.3} {}",
-                            f.hidden.2,
-                            100.0 * f.sigma_tail.0,
-                            f.sigma_tail.1,
-                            f.row()
-                        );
-                    }
-                }
+        // The crest slope (session 4), then the ground window and the divisor (session 5).
+        let crest = [0.0, 0.5, 1.0].map(|crest_slope| ShadowParams {
+            crest_slope,
+            ..shadow
+        });
+        let windows = [0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.6]
+            .into_iter()
+            .flat_map(|w| {
+                [2.0, 1.5, 1.0, 0.5].map(|k| ShadowParams {
+                    ground_window_m: w,
+                    sigmas_to_ground: k,
+                    ..shadow
+                })
+            });
+        for s in crest.into_iter().chain(windows) {
+            let (r, _) = with_shadow(&s);
+            let raised = raised_visible(&plain, &r, &p.visibility);
+            for (f, n) in figures_of(&r, p).iter().zip(raised) {
+                eprintln!(
+                    "sweep crest {} window {} divisor {} raised {n} hidden beyond {} tail \
+                     {:.2} % max {:.3} {}",
+                    s.crest_slope,
+                    s.ground_window_m,
+                    s.sigmas_to_ground,
+                    f.hidden.2,
+                    100.0 * f.sigma_tail.0,
+                    f.sigma_tail.1,
+                    f.row()
+                );
             }
         }
     }
