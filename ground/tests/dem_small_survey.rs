@@ -92,31 +92,31 @@ struct BandLimits {
 /// twice the measured, so a regression shows (the full-size targets scaled by
 /// 1024 / 384, 2.7, 8 and 27 cm, are far looser). Completeness: two or three points under the
 /// measured (the 95 % is for 1024², met there; the far band at 384² is 92.6 %). Beyond
-/// 3σ: at most 4 / 4 / 6 % (the σ passes took it well under the limits). σ calibration:
-/// median |error|/σ from 0.4 to 0.2 above the Gaussian 0.674. The lower side is wider: the
-/// shadow pass gives every cell that may lie in a shadow (about half the visible cells past
-/// 5 m, seen at a grazing angle) a σ reaching the lowest ground within 0.3 m, deliberately
-/// pessimistic, so that the hidden cells are covered; under 0.4 σ would be inflated beyond what
-/// the shadows need. The σ model's constants were fitted on scene seed 2
+/// 3σ: at most 1 % per band (measured 0.1 %, 1.7 / 1.1 / 3.2 % without the σ passes; a Gaussian
+/// σ gives 0.27 %). σ calibration: median |error|/σ from 0.4 to 0.2 above the Gaussian 0.674.
+/// The lower side is wider: the shadow pass gives every cell that may lie in a shadow (about half
+/// the visible cells past 5 m, seen at a grazing angle) a σ whose 2σ reaches the lowest ground
+/// within 0.3 m, deliberately pessimistic, so that the hidden cells are covered; under 0.4 σ
+/// would be inflated beyond what the shadows need. The σ model's constants were fitted on scene seed 2
 /// (`sigma_terms_of_the_small_survey_as_csv`) and this test renders seed 1, so the check is not
 /// on the data it was fitted to.
 const LIMITS: [BandLimits; 3] = [
     BandLimits {
         rmse_m: 0.01,
         completeness: 0.97,
-        beyond_3_sigma: 0.04,
+        beyond_3_sigma: 0.01,
         median_ratio: (0.4, 0.874),
     },
     BandLimits {
         rmse_m: 0.02,
         completeness: 0.97,
-        beyond_3_sigma: 0.04,
+        beyond_3_sigma: 0.01,
         median_ratio: (0.4, 0.874),
     },
     BandLimits {
         rmse_m: 0.045,
         completeness: 0.90,
-        beyond_3_sigma: 0.06,
+        beyond_3_sigma: 0.01,
         median_ratio: (0.4, 0.874),
     },
 ];
