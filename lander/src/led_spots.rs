@@ -7,8 +7,11 @@
 //! on the difference itself (median absolute deviation via a fixed histogram), the threshold is a
 //! multiple of it, and spots are the 8-connected components above it, found in one pass over the
 //! rows with a bounded union-find table, each with its intensity-weighted sub-pixel centroid and
-//! the centroid's standard deviation under the measured noise. Memory: a few kilobytes of stack,
-//! independent of the region's size.
+//! the centroid's standard deviation under the measured noise. A component with separate maxima
+//! is split at them (two LEDs seen nearly in line), but maxima, and components, closer than the
+//! expected size of one LED's image are fragments of one LED and are merged: a saturated LED over
+//! a changing background (the rover's edge) and the noise in its flat core and tails show many
+//! maxima of the difference. Memory: a few kilobytes of stack, independent of the region's size.
 
 use hal::Roi;
 use heapless::Vec;
@@ -26,6 +29,27 @@ const MAD_TO_SIGMA: f32 = 1.4826;
 /// Smallest centroid standard deviation reported, pixels (quantisation and model error).
 pub const MIN_CENTROID_SIGMA_PX: f32 = 0.02;
 
+/// Maxima of the difference, and spots, closer than this many standard deviations of one LED's
+/// image are parts of one LED: two equal Gaussians closer than 2 σ show no dip between them, so
+/// a dip there is noise (in an LED's top and its tails).
+pub const LED_MERGE_SIGMAS: f32 = 2.0;
+/// The same for a spot with saturated pixels ([`MIN_SATURATED_PIXELS`]): its core is flat and
+/// wider than σ, and the difference there only shows the background under the LED (the
+/// rover's edges), so its maxima spread wider (up to 2.5 σ measured in sim-hw's LED images).
+pub const SATURATED_MERGE_SIGMAS: f32 = 3.0;
+
+/// Standard deviation of one LED's image at `range_m`, pixels: its emitting area (radius
+/// `led_radius_m` seen at focal length `focal_px`) spread by the optics' PSF.
+pub fn led_image_sigma_px(params: &SpotParams, focal_px: f32, range_m: f32) -> f32 {
+    let disc = if range_m > 0.0 && range_m.is_finite() {
+        params.led_radius_m * focal_px / range_m
+    } else {
+        0.0
+    };
+    let sigma = libm::sqrtf(disc * disc + params.psf_sigma_px * params.psf_sigma_px);
+    if sigma.is_finite() { sigma } else { 0.0 }
+}
+
 /// How spots are told from noise.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SpotParams {
@@ -37,6 +61,10 @@ pub struct SpotParams {
     pub min_pixels: u32,
     /// Largest spot, pixels.
     pub max_pixels: u32,
+    /// Radius of an LED's emitting area, metres (with the range, the size of its image).
+    pub led_radius_m: f32,
+    /// Standard deviation of the optics' point-spread function, pixels.
+    pub psf_sigma_px: f32,
 }
 
 impl Default for SpotParams {
@@ -46,6 +74,8 @@ impl Default for SpotParams {
             min_threshold: 4.0,
             min_pixels: 1,
             max_pixels: 4000,
+            led_radius_m: 0.006,
+            psf_sigma_px: 0.6,
         }
     }
 }
@@ -131,6 +161,8 @@ struct Moments {
     yy: f32,
     /// Bounding box, region pixels, inclusive: (x0, y0, x1, y1).
     bbox: (u16, u16, u16, u16),
+    /// Pixels whose on value saturated.
+    saturated: u32,
 }
 
 impl Moments {
@@ -161,6 +193,7 @@ impl Moments {
             };
         }
         self.n = self.n.saturating_add(o.n);
+        self.saturated = self.saturated.saturating_add(o.saturated);
         self.w += o.w;
         self.wx += o.wx;
         self.wy += o.wy;
@@ -232,11 +265,16 @@ impl Components {
 }
 
 /// Finds the LED spots in `roi` from the `on` and `off` exposures (row-major, `roi.width` a row).
+/// `led_sigma_px` is the expected standard deviation of one LED's image
+/// ([`led_image_sigma_px`]); maxima and spots closer than [`LED_MERGE_SIGMAS`] of it
+/// ([`SATURATED_MERGE_SIGMAS`] when saturated) are one LED (0: every dip between two maxima
+/// splits them).
 pub fn find_spots(
     on: &[u16],
     off: &[u16],
     roi: Roi,
     params: &SpotParams,
+    led_sigma_px: f32,
 ) -> Result<SpotList, SpotError> {
     let width = usize::from(roi.width);
     let pixels = roi.pixels();
@@ -245,6 +283,7 @@ pub fn find_spots(
     };
     let noise_sigma = difference_noise(on, off);
     let threshold = (params.k_sigma * noise_sigma).max(params.min_threshold);
+    let saturation = saturation_level(on);
     let mut components = Components::new();
     let mut previous: Vec<Run, MAX_RUNS_PER_ROW> = Vec::new();
     let mut current: Vec<Run, MAX_RUNS_PER_ROW> = Vec::new();
@@ -271,6 +310,11 @@ pub fn find_spots(
                                 _ => 0.0,
                             };
                             m.add(x as f32, row as f32, w);
+                            if let (Some(level), Some(&v)) = (saturation, on_row.get(x))
+                                && v >= level
+                            {
+                                m.saturated = m.saturated.saturating_add(1);
+                            }
                         }
                     }
                     current
@@ -286,6 +330,13 @@ pub fn find_spots(
         }
         core::mem::swap(&mut previous, &mut current);
     }
+    merge_close_components(&mut components, led_sigma_px);
+    let difference = Difference {
+        on,
+        off,
+        width,
+        threshold,
+    };
     let mut spots: Vec<Spot, MAX_SPOTS> = Vec::new();
     for label in 0..components.used {
         if components.root(label as u8) != label as u8 {
@@ -298,7 +349,7 @@ pub fn find_spots(
             continue;
         }
         // Two LEDs seen nearly in line merge into one component: split it at its peaks.
-        let peaks = find_peaks(on, off, width, m.bbox, threshold);
+        let peaks = find_peaks(&difference, m.bbox, merge_radius_px(m, led_sigma_px));
         if peaks.len() >= 2 {
             for peak in &peaks {
                 if let Some(spot) = peak_spot(
@@ -310,6 +361,7 @@ pub fn find_spots(
                     peak,
                     threshold,
                     noise_sigma,
+                    WINDOW_SIGMA_PX.max(led_sigma_px),
                     roi,
                 ) {
                     insert_strongest(&mut spots, spot);
@@ -343,7 +395,8 @@ pub fn find_spots(
 /// Smallest centroid standard deviation of a spot split from a merged pair, pixels (the
 /// crosstalk of two PSFs two or three pixels apart).
 pub const SPLIT_CENTROID_SIGMA_PX: f32 = 0.15;
-/// Width of the Gaussian window of a split spot's centroid, pixels (about the PSF's).
+/// Narrowest Gaussian window of a split spot's centroid, pixels (about the PSF's; an LED image
+/// larger than that widens it to its own standard deviation).
 pub const WINDOW_SIGMA_PX: f32 = 1.0;
 /// Iterations of the windowed centroid.
 const WINDOW_ITERATIONS: usize = 5;
@@ -352,6 +405,37 @@ pub const MAX_PEAKS: usize = 6;
 /// Two maxima are separate LEDs when the difference dips below this fraction of the smaller
 /// peak on the line between them (a saturated plateau does not dip).
 pub const SADDLE_FRACTION: f32 = 0.9;
+
+/// The on image's largest value is its saturation when at least this many pixels share it.
+pub const MIN_SATURATED_PIXELS: u32 = 4;
+
+/// The level at which `on` saturates, if it does (see [`MIN_SATURATED_PIXELS`]).
+fn saturation_level(on: &[u16]) -> Option<u16> {
+    let (mut max, mut count) = (0u16, 0u32);
+    for &v in on {
+        if v > max {
+            (max, count) = (v, 1);
+        } else if v == max {
+            count = count.saturating_add(1);
+        }
+    }
+    (count >= MIN_SATURATED_PIXELS).then_some(max)
+}
+
+/// The difference of one region, for the search of its maxima.
+struct Difference<'a> {
+    on: &'a [u16],
+    off: &'a [u16],
+    width: usize,
+    threshold: f32,
+}
+
+impl Difference<'_> {
+    /// The difference at a region pixel (0 outside).
+    fn at(&self, x: usize, y: usize) -> f32 {
+        diff(self.on, self.off, self.width, x, y)
+    }
+}
 
 /// The difference at a region pixel (0 outside).
 fn diff(on: &[u16], off: &[u16], width: usize, x: usize, y: usize) -> f32 {
@@ -364,11 +448,9 @@ fn diff(on: &[u16], off: &[u16], width: usize, x: usize, y: usize) -> f32 {
 
 /// Separate local maxima of the difference inside `bbox` (region pixels, inclusive).
 fn find_peaks(
-    on: &[u16],
-    off: &[u16],
-    width: usize,
+    difference: &Difference<'_>,
     bbox: (u16, u16, u16, u16),
-    threshold: f32,
+    merge_px: f32,
 ) -> Vec<(u16, u16, f32), MAX_PEAKS> {
     let mut peaks: Vec<(u16, u16, f32), MAX_PEAKS> = Vec::new();
     let (x0, y0, x1, y1) = (
@@ -382,8 +464,8 @@ fn find_peaks(
     }
     for y in y0..=y1 {
         for x in x0..=x1 {
-            let d = diff(on, off, width, x, y);
-            if d <= threshold {
+            let d = difference.at(x, y);
+            if d <= difference.threshold {
                 continue;
             }
             let mut is_max = true;
@@ -401,7 +483,7 @@ fn find_peaks(
                 if nx < 0 || ny < 0 {
                     continue;
                 }
-                if diff(on, off, width, nx as usize, ny as usize) > d {
+                if difference.at(nx as usize, ny as usize) > d {
                     is_max = false;
                     break;
                 }
@@ -410,10 +492,15 @@ fn find_peaks(
                 continue;
             }
             let candidate = (x as u16, y as u16, d);
-            // A maximum joined to a known peak without a dip is part of it.
-            let joined = peaks
-                .iter()
-                .position(|p| !dips_between(on, off, width, p, &candidate));
+            // A maximum joined to a known peak without a dip, or within one LED's image of it,
+            // is part of it.
+            let joined = peaks.iter().position(|p| {
+                let (dx, dy) = (
+                    f32::from(p.0) - f32::from(candidate.0),
+                    f32::from(p.1) - f32::from(candidate.1),
+                );
+                dx * dx + dy * dy < merge_px * merge_px || !dips_between(difference, p, &candidate)
+            });
             match joined {
                 Some(i) => {
                     if let Some(p) = peaks.get_mut(i)
@@ -435,13 +522,7 @@ fn find_peaks(
 
 /// Whether the difference dips below [`SADDLE_FRACTION`] of the smaller peak on the line
 /// between two peaks.
-fn dips_between(
-    on: &[u16],
-    off: &[u16],
-    width: usize,
-    a: &(u16, u16, f32),
-    b: &(u16, u16, f32),
-) -> bool {
+fn dips_between(difference: &Difference<'_>, a: &(u16, u16, f32), b: &(u16, u16, f32)) -> bool {
     let (dx, dy) = (
         f32::from(b.0) - f32::from(a.0),
         f32::from(b.1) - f32::from(a.1),
@@ -455,7 +536,7 @@ fn dips_between(
         let t = k as f32 / steps as f32;
         let x = libm::roundf(f32::from(a.0) + t * dx) as usize;
         let y = libm::roundf(f32::from(a.1) + t * dy) as usize;
-        diff(on, off, width, x, y) < floor
+        difference.at(x, y) < floor
     })
 }
 
@@ -471,6 +552,7 @@ fn peak_spot(
     peak: &(u16, u16, f32),
     threshold: f32,
     noise_sigma: f32,
+    window_sigma: f32,
     roi: Roi,
 ) -> Option<Spot> {
     let d2 = |p: &(u16, u16, f32), x: usize, y: usize| {
@@ -495,8 +577,7 @@ fn peak_spot(
                     continue;
                 }
                 let (dx, dy) = (x as f32 - cu, y as f32 - cv);
-                let g =
-                    libm::expf(-(dx * dx + dy * dy) / (2.0 * WINDOW_SIGMA_PX * WINDOW_SIGMA_PX));
+                let g = libm::expf(-(dx * dx + dy * dy) / (2.0 * window_sigma * window_sigma));
                 wx += g * d * x as f32;
                 wy += g * d * y as f32;
                 w += g * d;
@@ -524,6 +605,48 @@ fn peak_spot(
         // The neighbour's tail pulls a split centroid: say so in its uncertainty.
         sigma_px: sigma.max(SPLIT_CENTROID_SIGMA_PX),
     })
+}
+
+/// Within this distance of a component's maxima, or centroid, lie fragments of the same LED,
+/// pixels ([`LED_MERGE_SIGMAS`], [`SATURATED_MERGE_SIGMAS`]).
+fn merge_radius_px(m: &Moments, led_sigma_px: f32) -> f32 {
+    let sigmas = if m.saturated >= MIN_SATURATED_PIXELS {
+        SATURATED_MERGE_SIGMAS
+    } else {
+        LED_MERGE_SIGMAS
+    };
+    (sigmas * led_sigma_px).max(0.0)
+}
+
+/// Joins the components whose centroids are closer than the merge radius of either (see
+/// [`merge_radius_px`]): fragments of one LED.
+fn merge_close_components(components: &mut Components, led_sigma_px: f32) {
+    if led_sigma_px <= 0.0 {
+        return;
+    }
+    let used = components.used.min(MAX_LABELS);
+    for a in 0..used {
+        for b in (a + 1)..used {
+            let (ra, rb) = (components.root(a as u8), components.root(b as u8));
+            if ra == rb {
+                continue;
+            }
+            let (Some(ma), Some(mb)) = (
+                components.moments.get(usize::from(ra)),
+                components.moments.get(usize::from(rb)),
+            ) else {
+                continue;
+            };
+            if ma.w <= 0.0 || mb.w <= 0.0 {
+                continue;
+            }
+            let merge_px = merge_radius_px(ma, led_sigma_px).max(merge_radius_px(mb, led_sigma_px));
+            let (dx, dy) = (ma.wx / ma.w - mb.wx / mb.w, ma.wy / ma.w - mb.wy / mb.w);
+            if dx * dx + dy * dy < merge_px * merge_px {
+                components.union(ra, rb);
+            }
+        }
+    }
 }
 
 /// Joins the run `[start, end)` to the components of the 8-connected runs above it; returns its
@@ -619,7 +742,7 @@ mod tests {
             (55.9, 40.05, 300.0),
         ];
         let [on, off] = render(roi.width, roi.height, &truth, 7);
-        let found = find_spots(&on, &off, roi, &SpotParams::default()).unwrap();
+        let found = find_spots(&on, &off, roi, &SpotParams::default(), 0.0).unwrap();
         assert_eq!(found.spots.len(), 3, "{found:?}");
         // Uniform ±3 noise, difference of two: σ = 3·√(2/3) ≈ 2.45.
         assert!(
@@ -646,7 +769,7 @@ mod tests {
         let [mut on, mut off] = render(32, 32, &[], 3);
         on[100] = 4095;
         off[100] = 4095;
-        let found = find_spots(&on, &off, roi, &SpotParams::default()).unwrap();
+        let found = find_spots(&on, &off, roi, &SpotParams::default(), 0.0).unwrap();
         assert!(found.spots.is_empty());
     }
 
@@ -671,11 +794,11 @@ mod tests {
             })
             .collect();
         assert_eq!(
-            find_spots(&on, &off, roi, &SpotParams::default()),
+            find_spots(&on, &off, roi, &SpotParams::default(), 0.0),
             Err(SpotError::Cluttered)
         );
         assert_eq!(
-            find_spots(&on[..10], &off, roi, &SpotParams::default()),
+            find_spots(&on[..10], &off, roi, &SpotParams::default(), 0.0),
             Err(SpotError::BufferTooShort)
         );
     }
@@ -690,7 +813,8 @@ mod tests {
         };
         let truth = [(18.2, 9.6, 400.0), (21.6, 9.9, 380.0)];
         let [on, off] = render(roi.width, roi.height, &truth, 11);
-        let found = find_spots(&on, &off, roi, &SpotParams::default()).unwrap();
+        // 3.8 σ apart, unsaturated: farther than the merge radius of their image size.
+        let found = find_spots(&on, &off, roi, &SpotParams::default(), 0.9).unwrap();
         assert_eq!(found.spots.len(), 2, "{found:?}");
         let mut us: std::vec::Vec<f32> = found.spots.iter().map(|s| s.u).collect();
         us.sort_by(f32::total_cmp);
@@ -718,7 +842,7 @@ mod tests {
                 }
             }
         }
-        let found = find_spots(&on, &off, roi, &SpotParams::default()).unwrap();
+        let found = find_spots(&on, &off, roi, &SpotParams::default(), 0.0).unwrap();
         assert_eq!(found.spots.len(), 1, "{found:?}");
     }
 
@@ -739,9 +863,112 @@ mod tests {
             0, 0, 60, 70, 60, 0, 0, 0,
         ];
         let off = [0u16; 32];
-        let found = find_spots(&on, &off, roi, &SpotParams::default()).unwrap();
+        let found = find_spots(&on, &off, roi, &SpotParams::default(), 0.0).unwrap();
         assert_eq!(found.spots.len(), 1);
         assert_eq!(found.spots[0].pixels, 9);
         assert!((found.spots[0].u - 3.0).abs() < 1e-4);
+    }
+
+    /// An 8-bit on/off pair of saturating LEDs (Gaussian glow of standard deviation `sigma`,
+    /// peak 1.5 × full scale) over a background of 120 left of column `step` − 3, a lit edge of
+    /// 160 up to `step` and 20 right of it (the rover's edge), with noise of about 2 grey
+    /// levels in each image.
+    fn render_saturated(
+        size: u16,
+        leds: &[(f32, f32)],
+        sigma: f32,
+        step: u16,
+        seed: u32,
+    ) -> [std::vec::Vec<u16>; 2] {
+        let mut s = seed;
+        let mut on = std::vec::Vec::new();
+        let mut off = std::vec::Vec::new();
+        for y in 0..size {
+            for x in 0..size {
+                let background = if x + 3 < step {
+                    120.0
+                } else if x < step {
+                    160.0
+                } else {
+                    20.0
+                };
+                let mut led = 0.0;
+                for &(u, v) in leds {
+                    let r2 = (x as f32 - u).powi(2) + (y as f32 - v).powi(2);
+                    led += 1.5 * 255.0 * (-r2 / (2.0 * sigma * sigma)).exp();
+                }
+                let n = |s: &mut u32| noise(s, 2.0) + noise(s, 2.0) + noise(s, 2.0);
+                off.push((background + n(&mut s)).round().clamp(0.0, 255.0) as u16);
+                on.push((background + led + n(&mut s)).round().clamp(0.0, 255.0) as u16);
+            }
+        }
+        [on, off]
+    }
+
+    #[test]
+    fn a_saturated_led_across_a_background_step_is_one_spot_at_the_led_size() {
+        let roi = Roi {
+            x: 10,
+            y: 20,
+            width: 60,
+            height: 60,
+        };
+        let params = SpotParams::default();
+        // 6 mm LED at 3.4 m, f = 2517 px: σ ≈ 4.5 px.
+        let sigma = led_image_sigma_px(&params, 2517.0, 3.4);
+        assert!((sigma - 4.48).abs() < 0.02, "{sigma}");
+        let (mut split, mut far) = (0, 0.0f32);
+        for seed in 1..=20 {
+            let [on, off] = render_saturated(60, &[(30.3, 29.6)], 4.4, 31, seed);
+            let peer = find_spots(&on, &off, roi, &params, 0.0).unwrap();
+            split += usize::from(peer.spots.len() > 1);
+            let found = find_spots(&on, &off, roi, &params, sigma).unwrap();
+            assert_eq!(found.spots.len(), 1, "seed {seed}: {found:?}");
+            let spot = found.spots[0];
+            far = far.max(libm::hypotf(spot.u - 40.3, spot.v - 49.6));
+        }
+        // Without the LED's size the noise and the step split the spot (the peer).
+        assert!(split >= 10, "{split} of 20 split without merging");
+        // The saturated core weighs the darker side more: the centroid is biased by about a
+        // pixel towards it.
+        assert!(far < 1.5, "{far}");
+    }
+
+    #[test]
+    fn two_saturated_leds_farther_apart_than_the_merge_radius_stay_two_spots() {
+        let roi = Roi {
+            x: 0,
+            y: 0,
+            width: 70,
+            height: 50,
+        };
+        let params = SpotParams::default();
+        let sigma = led_image_sigma_px(&params, 2517.0, 3.4);
+        for seed in 1..=10 {
+            // 20 px apart: their glows join above the threshold. Each split centroid is
+            // pulled up to about 1.4 px by the other's tail (3.8 px with the PSF-wide window).
+            let leds = [(24.0, 25.0), (44.0, 26.0)];
+            let [on, off] = render_saturated(70, &leds, 4.4, 100, seed);
+            let on = on
+                .chunks(70)
+                .take(50)
+                .flatten()
+                .copied()
+                .collect::<std::vec::Vec<_>>();
+            let off = off
+                .chunks(70)
+                .take(50)
+                .flatten()
+                .copied()
+                .collect::<std::vec::Vec<_>>();
+            let found = find_spots(&on, &off, roi, &params, sigma).unwrap();
+            assert_eq!(found.spots.len(), 2, "seed {seed}: {found:?}");
+            let mut us: std::vec::Vec<f32> = found.spots.iter().map(|s| s.u).collect();
+            us.sort_by(f32::total_cmp);
+            assert!(
+                (us[0] - 24.0).abs() < 1.5 && (us[1] - 44.0).abs() < 1.5,
+                "seed {seed}: {us:?}"
+            );
+        }
     }
 }

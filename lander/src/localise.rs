@@ -18,7 +18,7 @@ use heapless::Vec;
 use nalgebra::Point3;
 
 use crate::head_model::HeadModel;
-use crate::led_spots::{SpotError, SpotParams, find_spots};
+use crate::led_spots::{SpotError, SpotList, SpotParams, find_spots, led_image_sigma_px};
 use crate::rover_fix::{
     Candidate, FitParams, FixError, LedLayout, MAX_CANDIDATES, RoverFix, fit_rover,
 };
@@ -187,6 +187,64 @@ pub fn locate_rover(
     fit_rover(&config.layout, &candidates, &config.fit, prior_heading).map_err(LocaliseError::Fit)
 }
 
+/// The range the regions were planned for, metres: [`plan_rois`] centres two equal squares on
+/// the target's projections, so their centres triangulate to it. `None` when the regions are
+/// not two equal squares off the sensor's top and left edges, or their centres are not on one
+/// epipolar line (a region clipped by the sensor edge); only the PSF then sizes an LED.
+pub fn planned_range_m(head: &HeadModel, rois: &RoiPair) -> Option<f32> {
+    let square = |r: &Roi| r.x > 0 && r.y > 0 && r.width.abs_diff(r.height) <= 1;
+    if !(square(&rois.left) && square(&rois.right))
+        || rois.left.width.abs_diff(rois.right.width) > 1
+    {
+        return None;
+    }
+    let centre = |r: &Roi| {
+        (
+            f32::from(r.x) + 0.5 * f32::from(r.width),
+            f32::from(r.y) + 0.5 * f32::from(r.height),
+        )
+    };
+    let (l, r) = (centre(&rois.left), centre(&rois.right));
+    if head.epipolar_distance_px(l, r) > ROI_CENTRE_EPIPOLAR_PX {
+        return None;
+    }
+    let range = head.triangulate(l, r)?.coords.norm();
+    (range.is_finite() && range > 0.0).then_some(range)
+}
+
+/// Largest epipolar distance of the two region centres for [`planned_range_m`] to trust them,
+/// pixels (a clipped region's centre moves by half the clipped width).
+pub const ROI_CENTRE_EPIPOLAR_PX: f32 = 2.0;
+
+/// The spots of one capture in the left and right differences, fragments of one LED merged at
+/// the LED image size expected at the planned range.
+pub fn capture_spots(
+    head: &HeadModel,
+    rois: &RoiPair,
+    images: &LedImages<'_>,
+    config: &LocaliseConfig,
+) -> Result<(SpotList, SpotList), LocaliseError> {
+    let range = planned_range_m(head, rois).unwrap_or(f32::INFINITY);
+    let led_sigma = led_image_sigma_px(&config.spots, head.intrinsics.fx, range);
+    let left = find_spots(
+        images.left_on,
+        images.left_off,
+        rois.left,
+        &config.spots,
+        led_sigma,
+    )
+    .map_err(LocaliseError::Spots)?;
+    let right = find_spots(
+        images.right_on,
+        images.right_off,
+        rois.right,
+        &config.spots,
+        led_sigma,
+    )
+    .map_err(LocaliseError::Spots)?;
+    Ok((left, right))
+}
+
 /// The LED candidates of one capture, in S: spots in both differences, every left/right
 /// pairing within the epipolar tolerance, triangulated (the fit's input).
 pub fn led_candidates(
@@ -196,10 +254,7 @@ pub fn led_candidates(
     images: &LedImages<'_>,
     config: &LocaliseConfig,
 ) -> Result<Vec<Candidate, MAX_CANDIDATES>, LocaliseError> {
-    let left = find_spots(images.left_on, images.left_off, rois.left, &config.spots)
-        .map_err(LocaliseError::Spots)?;
-    let right = find_spots(images.right_on, images.right_off, rois.right, &config.spots)
-        .map_err(LocaliseError::Spots)?;
+    let (left, right) = capture_spots(head, rois, images, config)?;
     let site_from_left = head.site_from_left(angles);
     let baseline = head.baseline_m();
     let f = head.intrinsics.fx;
@@ -395,4 +450,36 @@ fn capture_rois<C: StereoCamera>(
     camera
         .capture(CameraSide::Right, rois.right, right)
         .map_err(|e| e.kind())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::head_model::tests::paper_head;
+
+    #[test]
+    fn planned_range_is_the_targets_range_within_two_percent_and_none_when_clipped() {
+        let head = paper_head();
+        let angles = PanTilt {
+            pan: 0.0,
+            tilt: 0.3,
+        };
+        let sensor = hal::ImageFormat {
+            width: 1024,
+            height: 1024,
+            bits: 8,
+        };
+        for range in [3.4f32, 5.0, 8.0] {
+            // A target on the left camera's axis at `range`.
+            let target = head.site_from_left(angles) * Point3::new(0.0, 0.0, range);
+            let rois = plan_rois(&head, angles, &target, 0.6, sensor, 100 * 100).unwrap();
+            let found = planned_range_m(&head, &rois).unwrap();
+            assert!((found - range).abs() < 0.02 * range, "{found} vs {range}");
+        }
+        // Near the right edge of the left image: the region is clipped.
+        let target = head.site_from_left(angles) * Point3::new(0.58, 0.0, 3.0);
+        let rois = plan_rois(&head, angles, &target, 0.6, sensor, 100 * 100).unwrap();
+        assert!(rois.left.width < rois.left.height, "{rois:?}");
+        assert_eq!(planned_range_m(&head, &rois), None);
+    }
 }

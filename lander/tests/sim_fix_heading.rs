@@ -6,20 +6,23 @@
 //! ([`lander::localise::locate_rover`]) runs with the prior heading the path executor passes
 //! (the commanded heading, a couple of degrees off the truth).
 //!
-//! Measured (the ignored sweep, 100 keys per pose): about 1 % of the fixes are 35–72° off the
-//! true heading, at 3.0–4.6 m with the far-side LEDs faint: two LEDs well seen, the faint ones'
-//! spots split by the noise into fragments whose left/right pairings triangulate centimetres
-//! apart along the line of sight, and a three-LED rigid fit of the two good LEDs and one stray
-//! candidate tilts the rover 10–21° and turns it inside the 2 cm outlier limit. Such a fix is not
-//! repeated by the next capture, which is why the path executor retakes a fix off the commanded
-//! heading before it stops (`lander::path`). Set `FIX_DEBUG=1` to print a wrong fix's candidates.
+//! Measured (the ignored sweep, 100 keys per pose, 2 000 captures): without merging the
+//! fragments of one LED (the peer, an LED image size of zero) the saturated LEDs over the
+//! rover's edge and the noise split into 6.7 spots per camera for 4 LEDs; 10.8 % of captures
+//! gave no fix (26 % at the worst pose) and 0.45 % of the fixes were 35–72° off the true heading
+//! (two LEDs well seen and one stray pairing of fragments, fitted by tilting the rover 10–21°).
+//! With the merge at the LED's image size ([`lander::led_spots::LED_MERGE_SIGMAS`]) there are 4.1
+//! spots per camera, every capture gives a fix, none is wrong, and every fix is within 0.2° of
+//! the true heading and 2.5 mm of the true position (the peer's good fixes: 3.5°, 6.5 cm). A wrong fix is still not repeated by the next
+//! capture, and the path executor retakes a fix off the commanded heading before it stops
+//! (`lander::path`). Set `FIX_DEBUG=1` to print a wrong fix's candidates.
 
 mod sim_head;
 
 use hal::{CameraSide, PanTiltUnit, RoverLeds, StereoCamera};
 use lander::head_model::HeadModel;
 use lander::localise::{
-    LedImages, LocaliseConfig, RoiPair, led_candidates, locate_rover, plan_rois,
+    LedImages, LocaliseConfig, RoiPair, capture_spots, led_candidates, locate_rover, plan_rois,
 };
 use lander::rover_fix::RoverFix;
 use nalgebra::Point3;
@@ -42,6 +45,10 @@ struct Tally {
     /// Wrong fixes right after a wrong fix (a retake would not have caught them).
     wrong_twice: u32,
     worst_deg: f32,
+    /// Spots found, both cameras, over all captures.
+    spots: u32,
+    /// Largest distance of a fix from the true position in the xy-plane, metres.
+    worst_position_m: f32,
 }
 
 impl Tally {
@@ -51,6 +58,13 @@ impl Tally {
         self.wrong += other.wrong;
         self.wrong_twice += other.wrong_twice;
         self.worst_deg = self.worst_deg.max(other.worst_deg);
+        self.spots += other.spots;
+        self.worst_position_m = self.worst_position_m.max(other.worst_position_m);
+    }
+
+    /// Mean spots per camera and capture (four LEDs on the rover).
+    fn spots_per_camera(&self) -> f32 {
+        self.spots as f32 / (2 * self.captures.max(1)) as f32
     }
 }
 
@@ -59,8 +73,9 @@ fn head_of(control: &SimControl) -> HeadModel {
 }
 
 /// Places the rover at (x, y, heading), aims the head at it and takes `captures` LED fixes,
-/// each with fresh sensor noise; returns the tally against sim-hw's true pose.
-fn fixes_at(x: f64, y: f64, heading_deg: f64, captures: u32) -> Tally {
+/// each with fresh sensor noise; returns the tally against sim-hw's true pose. `merge` false
+/// is the peer without fragment merging (an LED image size of zero: every dip splits a spot).
+fn fixes_at(x: f64, y: f64, heading_deg: f64, captures: u32, merge: bool) -> Tally {
     // sim-hw renders the noise-free images once; each capture adds its own sensor noise.
     let mut scene = Scene::default();
     scene.sensor.noise = false;
@@ -77,7 +92,12 @@ fn fixes_at(x: f64, y: f64, heading_deg: f64, captures: u32) -> Tally {
         protocol::AuthKey::test_key(),
         lander::config::default_layout().unwrap(),
     );
-    let config = &lander_config.localise;
+    let mut config = lander_config.localise.clone();
+    if !merge {
+        config.spots.led_radius_m = 0.0;
+        config.spots.psf_sigma_px = 0.0;
+    }
+    let config = &config;
     // Where the path executor would aim: the predicted pose (truth within a few centimetres)
     // at the LED height above the configured ground.
     let target = Point3::new(
@@ -97,6 +117,9 @@ fn fixes_at(x: f64, y: f64, heading_deg: f64, captures: u32) -> Tally {
             (x.to_bits() ^ y.to_bits().rotate_left(17) ^ heading_deg.to_bits().rotate_left(33))
                 .wrapping_add(u64::from(key) << 8);
         sensor.add_noise(&clean, &mut noisy, salt);
+        if let Ok((l, r)) = capture_spots(&head, &noisy.rois, &noisy.led_images(), config) {
+            tally.spots += (l.spots.len() + r.spots.len()) as u32;
+        }
         let Some(fix) = noisy.fix(&head, config, prior) else {
             // A lost fix: the executor retakes, so the next capture follows this one.
             continue;
@@ -106,6 +129,9 @@ fn fixes_at(x: f64, y: f64, heading_deg: f64, captures: u32) -> Tally {
             .abs()
             .to_degrees();
         tally.worst_deg = tally.worst_deg.max(dh);
+        let dxy = ((f64::from(fix.position.x) - truth.x).hypot(f64::from(fix.position.y) - truth.y))
+            as f32;
+        tally.worst_position_m = tally.worst_position_m.max(dxy);
         let wrong = dh > BAD_HEADING_DEG;
         if wrong {
             tally.wrong += 1;
@@ -290,7 +316,7 @@ const LEG: [(f64, f64); 5] = [
 ];
 
 #[test]
-fn wrong_heading_fixes_on_the_demo_leg_are_rare_and_not_repeated_by_the_next_capture() {
+fn led_fixes_on_the_demo_leg_are_95_percent_found_and_within_a_degree_and_a_centimetre() {
     // The pose where the ignored sweep saw wrong fixes first, and three more along the leg.
     let mut total = Tally::default();
     for (x, y, heading) in [
@@ -299,30 +325,48 @@ fn wrong_heading_fixes_on_the_demo_leg_are_rare_and_not_repeated_by_the_next_cap
         (3.8, -0.7, 0.0),
         (4.6, -0.4, -30.0),
     ] {
-        let t = fixes_at(x, y, heading, 30);
+        let t = fixes_at(x, y, heading, 30, true);
         println!("({x:.2}, {y:.2}) heading {heading}°: {t:?}");
         total.add(&t);
     }
-    assert!(total.fixes * 4 >= total.captures * 3, "{total:?}");
-    assert!(total.wrong * 20 <= total.fixes, "{total:?}");
-    assert_eq!(total.wrong_twice, 0, "{total:?}");
+    // The sweep measured 100 % fixes, none wrong, every fix within 0.2° and 2.5 mm (the peer
+    // without merging: 89 %, 0.45 % wrong, 3.5° on the good ones); here 1.3 mm at worst.
+    assert!(total.fixes * 100 >= total.captures * 95, "{total:?}");
+    assert_eq!(total.wrong, 0, "{total:?}");
+    assert!(total.worst_deg < 1.0, "{total:?}");
+    assert!(total.worst_position_m < 0.01, "{total:?}");
 }
 
 #[test]
-#[ignore = "sweep (about 3 minutes): cargo test --release -p lander --test sim_fix_heading -- --ignored --nocapture"]
+#[ignore = "sweep (about 6 minutes): cargo test --release -p lander --test sim_fix_heading -- --ignored --nocapture"]
 fn sweep_of_the_demo_leg_with_100_noise_keys_per_pose() {
-    let mut total = Tally::default();
+    // Each pose with fragment merging and, as the peer on the same images, without.
+    let mut totals = [Tally::default(); 2];
     for heading in [25.0, 0.0, 30.0, -30.0] {
         for (x, y) in LEG {
-            let t = fixes_at(x, y, heading, 100);
-            println!(
-                "({x:.2}, {y:.2}) heading {heading:>5.1}°: {} captures, {} fixes, {} wrong \
-                 (> {BAD_HEADING_DEG}°), {} right after a wrong one, worst {:.2}°",
-                t.captures, t.fixes, t.wrong, t.wrong_twice, t.worst_deg
-            );
-            total.add(&t);
+            for (merge, total) in [true, false].into_iter().zip(totals.iter_mut()) {
+                let t = fixes_at(x, y, heading, 100, merge);
+                println!(
+                    "({x:.2}, {y:.2}) heading {heading:>5.1}° merge {merge:>5}: {} captures, {} \
+                     fixes, {} wrong (> {BAD_HEADING_DEG}°), {} right after a wrong one, worst \
+                     {:.2}°, {:.1} cm, {:.1} spots per camera",
+                    t.captures,
+                    t.fixes,
+                    t.wrong,
+                    t.wrong_twice,
+                    t.worst_deg,
+                    100.0 * t.worst_position_m,
+                    t.spots_per_camera()
+                );
+                total.add(&t);
+            }
         }
     }
-    println!("total: {total:?}");
-    assert_eq!(total.wrong_twice, 0, "{total:?}");
+    for (merge, total) in [true, false].into_iter().zip(totals.iter()) {
+        println!(
+            "total merge {merge}: {total:?}, {:.1} spots per camera",
+            total.spots_per_camera()
+        );
+    }
+    assert_eq!(totals[0].wrong_twice, 0, "{:?}", totals[0]);
 }
