@@ -32,6 +32,15 @@ impl ImageFormat {
         self.width as usize * self.height as usize
     }
 
+    /// The largest pixel value, `2^bits − 1` (a saturated pixel).
+    pub const fn full_scale(&self) -> u16 {
+        if self.bits >= 16 {
+            u16::MAX
+        } else {
+            (1u16 << self.bits) - 1
+        }
+    }
+
     /// The whole sensor as a region of interest.
     pub const fn full_frame(&self) -> Roi {
         Roi {

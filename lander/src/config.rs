@@ -127,7 +127,8 @@ impl LanderConfig {
     }
 }
 
-/// Whether uplinked safety limits are usable: finite and positive.
+/// Whether uplinked safety limits are usable: finite and positive, and at most
+/// [`protocol::MAX_LOST_FIXES_LIMIT`] lost fixes.
 pub fn limits_valid(l: &SafetyLimits) -> bool {
     [
         l.max_deviation_m,
@@ -138,4 +139,5 @@ pub fn limits_valid(l: &SafetyLimits) -> bool {
     ]
     .iter()
     .all(|v| v.is_finite() && *v > 0.0)
+        && l.max_lost_fixes <= protocol::MAX_LOST_FIXES_LIMIT
 }

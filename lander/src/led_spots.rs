@@ -65,7 +65,9 @@ pub struct SpotParams {
     pub min_pixels: u32,
     /// Largest spot, pixels.
     pub max_pixels: u32,
-    /// Radius of an LED's emitting area, metres (with the range, the size of its image).
+    /// Size of an LED's glow as a Gaussian standard deviation, metres (with the range, the size
+    /// of its image). sim-hw models the glow as a Gaussian of this σ; for a real LED seen as a
+    /// uniform disc of radius a, it is a / 2.
     pub led_radius_m: f32,
     /// Standard deviation of the optics' point-spread function, pixels.
     pub psf_sigma_px: f32,
@@ -272,22 +274,32 @@ impl Components {
 /// `led_sigma_px` is the expected standard deviation of one LED's image
 /// ([`led_image_sigma_px`]); maxima and spots closer than [`LED_MERGE_SIGMAS`] of it
 /// ([`SATURATED_MERGE_SIGMAS`] when saturated) are one LED (0: every dip between two maxima
-/// splits them).
+/// splits them). `full_scale` is the sensor's largest value (`2^bits − 1`): an on pixel within
+/// [`SATURATION_MARGIN_DIVISOR`]-th of it is saturated.
 pub fn find_spots(
     on: &[u16],
     off: &[u16],
     roi: Roi,
     params: &SpotParams,
     led_sigma_px: f32,
+    full_scale: u16,
 ) -> Result<SpotList, SpotError> {
     let width = usize::from(roi.width);
     let pixels = roi.pixels();
     let (Some(on), Some(off)) = (on.get(..pixels), off.get(..pixels)) else {
         return Err(SpotError::BufferTooShort);
     };
+    if width == 0 || roi.height == 0 {
+        // An empty region has no spots (and rows of no pixels cannot be walked).
+        return Ok(SpotList {
+            spots: Vec::new(),
+            noise_sigma: 0.0,
+            threshold: params.min_threshold,
+        });
+    }
     let noise_sigma = difference_noise(on, off);
     let threshold = (params.k_sigma * noise_sigma).max(params.min_threshold);
-    let saturation = saturation_level(on);
+    let saturated_at = full_scale.saturating_sub(full_scale / SATURATION_MARGIN_DIVISOR);
     let mut components = Components::new();
     let mut previous: Vec<Run, MAX_RUNS_PER_ROW> = Vec::new();
     let mut current: Vec<Run, MAX_RUNS_PER_ROW> = Vec::new();
@@ -314,9 +326,7 @@ pub fn find_spots(
                                 _ => 0.0,
                             };
                             m.add(x as f32, row as f32, w);
-                            if let (Some(level), Some(&v)) = (saturation, on_row.get(x))
-                                && v >= level
-                            {
+                            if on_row.get(x).is_some_and(|&v| v >= saturated_at) {
                                 m.saturated = m.saturated.saturating_add(1);
                             }
                         }
@@ -396,21 +406,11 @@ pub fn find_spots(
     })
 }
 
-/// The on image's largest value is its saturation when at least this many pixels share it.
+/// A spot with at least this many saturated on pixels is a saturated LED.
 pub const MIN_SATURATED_PIXELS: u32 = 4;
-
-/// The level at which `on` saturates, if it does (see [`MIN_SATURATED_PIXELS`]).
-fn saturation_level(on: &[u16]) -> Option<u16> {
-    let (mut max, mut count) = (0u16, 0u32);
-    for &v in on {
-        if v > max {
-            (max, count) = (v, 1);
-        } else if v == max {
-            count = count.saturating_add(1);
-        }
-    }
-    (count >= MIN_SATURATED_PIXELS).then_some(max)
-}
+/// An on pixel within full scale / this of the sensor's full scale counts as saturated (a
+/// clipped pixel may sit a little under full scale after black-level or column offsets).
+pub const SATURATION_MARGIN_DIVISOR: u16 = 100;
 
 /// Within this distance of a component's maxima, or centroid, lie fragments of the same LED,
 /// pixels ([`LED_MERGE_SIGMAS`], [`SATURATED_MERGE_SIGMAS`]).
@@ -547,7 +547,7 @@ mod tests {
             (55.9, 40.05, 300.0),
         ];
         let [on, off] = render(roi.width, roi.height, &truth, 7);
-        let found = find_spots(&on, &off, roi, &SpotParams::default(), 0.0).unwrap();
+        let found = find_spots(&on, &off, roi, &SpotParams::default(), 0.0, 4095).unwrap();
         assert_eq!(found.spots.len(), 3, "{found:?}");
         // Uniform ±3 noise, difference of two: σ = 3·√(2/3) ≈ 2.45.
         assert!(
@@ -574,7 +574,7 @@ mod tests {
         let [mut on, mut off] = render(32, 32, &[], 3);
         on[100] = 4095;
         off[100] = 4095;
-        let found = find_spots(&on, &off, roi, &SpotParams::default(), 0.0).unwrap();
+        let found = find_spots(&on, &off, roi, &SpotParams::default(), 0.0, 4095).unwrap();
         assert!(found.spots.is_empty());
     }
 
@@ -599,11 +599,11 @@ mod tests {
             })
             .collect();
         assert_eq!(
-            find_spots(&on, &off, roi, &SpotParams::default(), 0.0),
+            find_spots(&on, &off, roi, &SpotParams::default(), 0.0, 4095),
             Err(SpotError::Cluttered)
         );
         assert_eq!(
-            find_spots(&on[..10], &off, roi, &SpotParams::default(), 0.0),
+            find_spots(&on[..10], &off, roi, &SpotParams::default(), 0.0, 4095),
             Err(SpotError::BufferTooShort)
         );
     }
@@ -619,7 +619,7 @@ mod tests {
         let truth = [(18.2, 9.6, 400.0), (21.6, 9.9, 380.0)];
         let [on, off] = render(roi.width, roi.height, &truth, 11);
         // 3.8 σ apart, unsaturated: farther than the merge radius of their image size.
-        let found = find_spots(&on, &off, roi, &SpotParams::default(), 0.9).unwrap();
+        let found = find_spots(&on, &off, roi, &SpotParams::default(), 0.9, 4095).unwrap();
         assert_eq!(found.spots.len(), 2, "{found:?}");
         let mut us: std::vec::Vec<f32> = found.spots.iter().map(|s| s.u).collect();
         us.sort_by(f32::total_cmp);
@@ -647,7 +647,7 @@ mod tests {
                 }
             }
         }
-        let found = find_spots(&on, &off, roi, &SpotParams::default(), 0.0).unwrap();
+        let found = find_spots(&on, &off, roi, &SpotParams::default(), 0.0, 4095).unwrap();
         assert_eq!(found.spots.len(), 1, "{found:?}");
     }
 
@@ -668,7 +668,7 @@ mod tests {
             0, 0, 60, 70, 60, 0, 0, 0,
         ];
         let off = [0u16; 32];
-        let found = find_spots(&on, &off, roi, &SpotParams::default(), 0.0).unwrap();
+        let found = find_spots(&on, &off, roi, &SpotParams::default(), 0.0, 4095).unwrap();
         assert_eq!(found.spots.len(), 1);
         assert_eq!(found.spots[0].pixels, 9);
         assert!((found.spots[0].u - 3.0).abs() < 1e-4);
@@ -725,9 +725,9 @@ mod tests {
         let (mut split, mut far) = (0, 0.0f32);
         for seed in 1..=20 {
             let [on, off] = render_saturated(60, &[(30.3, 29.6)], 4.4, 31, seed);
-            let peer = find_spots(&on, &off, roi, &params, 0.0).unwrap();
+            let peer = find_spots(&on, &off, roi, &params, 0.0, 255).unwrap();
             split += usize::from(peer.spots.len() > 1);
-            let found = find_spots(&on, &off, roi, &params, sigma).unwrap();
+            let found = find_spots(&on, &off, roi, &params, sigma, 255).unwrap();
             assert_eq!(found.spots.len(), 1, "seed {seed}: {found:?}");
             let spot = found.spots[0];
             far = far.max(libm::hypotf(spot.u - 40.3, spot.v - 49.6));
@@ -766,7 +766,7 @@ mod tests {
                 .flatten()
                 .copied()
                 .collect::<std::vec::Vec<_>>();
-            let found = find_spots(&on, &off, roi, &params, sigma).unwrap();
+            let found = find_spots(&on, &off, roi, &params, sigma, 255).unwrap();
             assert_eq!(found.spots.len(), 2, "seed {seed}: {found:?}");
             let mut us: std::vec::Vec<f32> = found.spots.iter().map(|s| s.u).collect();
             us.sort_by(f32::total_cmp);

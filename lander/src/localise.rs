@@ -172,6 +172,8 @@ pub struct LedImages<'a> {
     pub right_on: &'a [u16],
     /// Right region, LEDs off.
     pub right_off: &'a [u16],
+    /// The sensor's largest value (`ImageFormat::full_scale`): saturated LED pixels.
+    pub full_scale: u16,
 }
 
 /// The pipeline after capture: spots, epipolar pairing, triangulation, transform to S, fit.
@@ -232,6 +234,7 @@ pub fn capture_spots(
         rois.left,
         &config.spots,
         led_sigma,
+        images.full_scale,
     )
     .map_err(LocaliseError::Spots)?;
     let right = find_spots(
@@ -240,6 +243,7 @@ pub fn capture_spots(
         rois.right,
         &config.spots,
         led_sigma,
+        images.full_scale,
     )
     .map_err(LocaliseError::Spots)?;
     Ok((left, right))
@@ -423,6 +427,7 @@ impl Localisation {
                     left_off,
                     right_on,
                     right_off,
+                    full_scale: camera.format().full_scale(),
                 };
                 match locate_rover(head, angles, &rois, &images, config, self.heading) {
                     Ok(fix) => LocaliseOutcome::Fixed(fix, angles),

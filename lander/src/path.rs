@@ -12,7 +12,7 @@
 use hal::Error as _;
 use hal::{DriveStatus, Duration, Instant, RoverDrive, Tether};
 use heapless::Vec;
-use protocol::{MAX_PATH_POSES, PlanarPose, SafetyLimits, StopReason};
+use protocol::{MAX_LOST_FIXES_LIMIT, MAX_PATH_POSES, PlanarPose, SafetyLimits, StopReason};
 
 use crate::localise::{Device, HardwareFault};
 use crate::rover_fix::RoverFix;
@@ -190,7 +190,7 @@ impl PathRun {
     ) -> PathRequest {
         let Some(fix) = fix else {
             self.lost_fixes = self.lost_fixes.saturating_add(1);
-            if self.lost_fixes > limits.max_lost_fixes {
+            if self.lost_fixes > limits.max_lost_fixes.min(MAX_LOST_FIXES_LIMIT) {
                 return PathRequest::Stop(StopReason::LostFix);
             }
             return PathRequest::Localise(self.predicted);
@@ -217,7 +217,7 @@ impl PathRun {
             // retake with fresh image noise does not repeat: it counts as a lost fix and is
             // retaken without moving; the path stops on the heading when the retakes agree.
             self.lost_fixes = self.lost_fixes.saturating_add(1);
-            if self.lost_fixes > limits.max_lost_fixes {
+            if self.lost_fixes > limits.max_lost_fixes.min(MAX_LOST_FIXES_LIMIT) {
                 return PathRequest::Stop(StopReason::Heading);
             }
             return PathRequest::Localise(self.predicted);
@@ -453,5 +453,41 @@ mod tests {
         let last = run.on_fix(Some(&fix(0.25, 0.5)), &l, &mut drive, t, now);
         assert_eq!(last, PathRequest::Stop(StopReason::Heading));
         assert_eq!(drive.drives, 1);
+    }
+
+    #[test]
+    fn a_good_fix_resets_the_retakes_and_no_limit_lets_a_path_retake_forever() {
+        let mut drive = Drive::default();
+        let mut run = after_first_step(&mut drive);
+        let (l, t, now) = (limits(), Duration::from_secs(60), Instant::default());
+        for _ in 0..l.max_lost_fixes {
+            let r = run.on_fix(Some(&fix(0.25, 0.5)), &l, &mut drive, t, now);
+            assert!(matches!(r, PathRequest::Localise(_)), "{r:?}");
+        }
+        // A good fix: the count starts again, so as many suspect fixes again do not stop it.
+        assert_eq!(
+            run.on_fix(Some(&fix(0.25, 0.0)), &l, &mut drive, t, now),
+            PathRequest::Moving
+        );
+        let _ = run.poll_motion(&l, &mut drive, &mut Slack, t, now);
+        for _ in 0..l.max_lost_fixes {
+            let r = run.on_fix(Some(&fix(0.5, 0.5)), &l, &mut drive, t, now);
+            assert!(matches!(r, PathRequest::Localise(_)), "{r:?}");
+        }
+        // A limit past the lander's cap is held to the cap.
+        let mut drive = Drive::default();
+        let mut run = after_first_step(&mut drive);
+        let open = SafetyLimits {
+            max_lost_fixes: u8::MAX,
+            ..l
+        };
+        let stopped = (0..=MAX_LOST_FIXES_LIMIT).any(|_| {
+            run.on_fix(None, &open, &mut drive, t, now) == PathRequest::Stop(StopReason::LostFix)
+        });
+        assert!(
+            stopped,
+            "never stopped after {} lost fixes",
+            MAX_LOST_FIXES_LIMIT + 1
+        );
     }
 }

@@ -193,6 +193,12 @@ impl Sensor {
     fn add_noise(&self, clean: &Capture, noisy: &mut Capture, salt: u64) {
         for (image, (from, to)) in clean.images().iter().zip(noisy.images_mut()).enumerate() {
             for (pixel, (c, n)) in from.iter().zip(to.iter_mut()).enumerate() {
+                // sim-hw adds the noise before it clips: a pixel the clean render saturated was
+                // at or above full scale, and stays there.
+                if f64::from(*c) >= self.full_scale {
+                    *n = *c;
+                    continue;
+                }
                 let key = mix64(salt ^ ((image as u64) << 56) ^ pixel as u64);
                 let signal = f64::from(*c) / self.full_scale;
                 let electrons = signal.clamp(0.0, 1.5) * self.full_well_e;
@@ -213,6 +219,7 @@ struct Capture {
     left_on: Vec<u16>,
     right_off: Vec<u16>,
     right_on: Vec<u16>,
+    full_scale: u16,
 }
 
 impl Capture {
@@ -240,6 +247,7 @@ impl Capture {
             left_off: &self.left_off,
             right_on: &self.right_on,
             right_off: &self.right_off,
+            full_scale: self.full_scale,
         }
     }
 
@@ -287,6 +295,7 @@ fn capture_clean(
         left_on: vec![0; lp],
         right_off: vec![0; rp],
         right_on: vec![0; rp],
+        full_scale: hal.camera.format().full_scale(),
     };
     hal.leds.all_off().unwrap();
     hal.camera

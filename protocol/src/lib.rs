@@ -66,9 +66,9 @@ pub use packet::{
 pub use sequence::{SequenceCheck, SequenceCounters, SequenceGapDetector, SequenceStats};
 pub use space_packet::{PacketType, PrimaryHeader, SequenceFlags, SpacePacketReader};
 pub use telecommand::{
-    CaptureAt, ChunkRange, MAX_NAK_RANGES, MAX_PATH_POSES, MAX_POSES_PER_CHUNK,
-    MAX_SURVEY_POSITIONS, PathChunk, RetransmissionRequest, SafetyLimits, SurveyPlan,
-    SurveyPosition, Telecommand,
+    CaptureAt, ChunkRange, MAX_LOST_FIXES_LIMIT, MAX_NAK_RANGES, MAX_PATH_POSES,
+    MAX_POSES_PER_CHUNK, MAX_SURVEY_POSITIONS, PathChunk, RetransmissionRequest, SafetyLimits,
+    SurveyPlan, SurveyPosition, Telecommand,
 };
 pub use telemetry::{
     ActivityKind, ActivityOutcome, ActivityReport, CodecId, CommandAck, CommandStatus, Event,

@@ -78,11 +78,16 @@ pub struct SafetyLimits {
     pub max_tether_payout_m: f32,
     /// Largest tether tension, newtons.
     pub max_tether_tension_n: f32,
-    /// Most consecutive failed LED fixes.
+    /// Most consecutive failed (lost, or retaken for a heading off the commanded one) LED
+    /// fixes, at most [`MAX_LOST_FIXES_LIMIT`].
     pub max_lost_fixes: u8,
     /// Longest straight drive between two fixes, metres.
     pub max_drive_step_m: f32,
 }
+
+/// Largest [`SafetyLimits::max_lost_fixes`] the lander accepts: a path must stop retaking at
+/// some point.
+pub const MAX_LOST_FIXES_LIMIT: u8 = 20;
 
 /// A run of consecutive image chunks: `first .. first + count`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]

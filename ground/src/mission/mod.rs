@@ -346,8 +346,8 @@ impl MissionFile {
             range(
                 "limits.max_lost_fixes".into(),
                 f64::from(n),
-                n >= 1,
-                "at least 1",
+                (1..=protocol::MAX_LOST_FIXES_LIMIT).contains(&n),
+                "from 1 to protocol::MAX_LOST_FIXES_LIMIT (20)",
             )?;
         }
         let d = &self.daemon;
