@@ -606,6 +606,17 @@ mod tests {
             find_spots(&on[..10], &off, roi, &SpotParams::default(), 0.0, 4095),
             Err(SpotError::BufferTooShort)
         );
+        // A region of no width or no height has no spots (and is no panic).
+        for (width, height) in [(0, 5), (5, 0)] {
+            let empty = Roi {
+                x: 0,
+                y: 0,
+                width,
+                height,
+            };
+            let found = find_spots(&on, &off, empty, &SpotParams::default(), 0.0, 4095).unwrap();
+            assert!(found.spots.is_empty());
+        }
     }
 
     #[test]
