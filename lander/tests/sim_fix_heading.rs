@@ -13,9 +13,10 @@
 //! (two LEDs well seen and one stray pairing of fragments, fitted by tilting the rover 10–21°).
 //! With the merge at the LED's image size ([`lander::led_spots::LED_MERGE_SIGMAS`]) there are 4.1
 //! spots per camera, every capture gives a fix, none is wrong, and every fix is within 0.2° of
-//! the true heading and 2.5 mm of the true position (the peer's good fixes: 3.5°, 6.5 cm). A wrong fix is still not repeated by the next
-//! capture, and the path executor retakes a fix off the commanded heading before it stops
-//! (`lander::path`). Set `FIX_DEBUG=1` to print a wrong fix's candidates.
+//! the true heading and 2.5 mm of the true position (the peer's good fixes: 3.5°, 6.5 cm). A
+//! wrong fix is still not repeated by the next capture, and the path executor retakes a fix off
+//! the commanded heading before it stops (`lander::path`). Set `FIX_DEBUG=1` to print a wrong
+//! fix's candidates.
 
 mod sim_head;
 
@@ -377,5 +378,12 @@ fn sweep_of_the_demo_leg_with_100_noise_keys_per_pose() {
             total.spots_per_camera()
         );
     }
-    assert_eq!(totals[0].wrong_twice, 0, "{:?}", totals[0]);
+    // Measured: merged 2 000 of 2 000 fixes, none wrong; unmerged 1 758, 15 wrong.
+    let (merged, peer) = (&totals[0], &totals[1]);
+    assert!(
+        merged.fixes >= merged.captures * 99 / 100
+            && merged.wrong == 0
+            && merged.fixes >= peer.fixes,
+        "merged {merged:?}, peer {peer:?}"
+    );
 }
