@@ -101,12 +101,15 @@ impl HardwareFault {
 }
 
 /// The two regions of interest of one localisation.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RoiPair {
     /// Region in the left image.
     pub left: Roi,
     /// Region in the right image.
     pub right: Roi,
+    /// The target's range from the left camera the regions were sized for, metres (it also
+    /// sizes one LED's image, [`capture_spots`]).
+    pub range_m: f32,
 }
 
 /// Regions around the projections of `target_site` at the encoder angles `angles`, sized for
@@ -138,7 +141,11 @@ pub fn plan_rois(
         *roi = clip_square(u, v, half, sensor).ok_or(LocaliseError::NotInView)?;
     }
     let [left, right] = rois;
-    Ok(RoiPair { left, right })
+    Ok(RoiPair {
+        left,
+        right,
+        range_m: range,
+    })
 }
 
 fn clip_square(u: f32, v: f32, half: f32, sensor: hal::ImageFormat) -> Option<Roi> {
@@ -189,35 +196,6 @@ pub fn locate_rover(
     fit_rover(&config.layout, &candidates, &config.fit, prior_heading).map_err(LocaliseError::Fit)
 }
 
-/// The range the regions were planned for, metres: [`plan_rois`] centres two equal squares on
-/// the target's projections, so their centres triangulate to it. `None` when the regions are
-/// not two equal squares off the sensor's top and left edges, or their centres are not on one
-/// epipolar line (a region clipped by the sensor edge); only the PSF then sizes an LED.
-pub fn planned_range_m(head: &HeadModel, rois: &RoiPair) -> Option<f32> {
-    let square = |r: &Roi| r.x > 0 && r.y > 0 && r.width.abs_diff(r.height) <= 1;
-    if !(square(&rois.left) && square(&rois.right))
-        || rois.left.width.abs_diff(rois.right.width) > 1
-    {
-        return None;
-    }
-    let centre = |r: &Roi| {
-        (
-            f32::from(r.x) + 0.5 * f32::from(r.width),
-            f32::from(r.y) + 0.5 * f32::from(r.height),
-        )
-    };
-    let (l, r) = (centre(&rois.left), centre(&rois.right));
-    if head.epipolar_distance_px(l, r) > ROI_CENTRE_EPIPOLAR_PX {
-        return None;
-    }
-    let range = head.triangulate(l, r)?.coords.norm();
-    (range.is_finite() && range > 0.0).then_some(range)
-}
-
-/// Largest epipolar distance of the two region centres for [`planned_range_m`] to trust them,
-/// pixels (a clipped region's centre moves by half the clipped width).
-pub const ROI_CENTRE_EPIPOLAR_PX: f32 = 2.0;
-
 /// The spots of one capture in the left and right differences, fragments of one LED merged at
 /// the LED image size expected at the planned range.
 pub fn capture_spots(
@@ -226,8 +204,7 @@ pub fn capture_spots(
     images: &LedImages<'_>,
     config: &LocaliseConfig,
 ) -> Result<(SpotList, SpotList), LocaliseError> {
-    let range = planned_range_m(head, rois).unwrap_or(f32::INFINITY);
-    let led_sigma = led_image_sigma_px(&config.spots, head.intrinsics.fx, range);
+    let led_sigma = led_image_sigma_px(&config.spots, head.intrinsics.fx, rois.range_m);
     let left = find_spots(
         images.left_on,
         images.left_off,
@@ -463,7 +440,7 @@ mod tests {
     use crate::head_model::tests::paper_head;
 
     #[test]
-    fn planned_range_is_the_targets_range_within_two_percent_and_none_when_clipped() {
+    fn regions_carry_the_targets_range_also_when_clipped_at_the_sensor_edge() {
         let head = paper_head();
         let angles = PanTilt {
             pan: 0.0,
@@ -478,13 +455,16 @@ mod tests {
             // A target on the left camera's axis at `range`.
             let target = head.site_from_left(angles) * Point3::new(0.0, 0.0, range);
             let rois = plan_rois(&head, angles, &target, 0.6, sensor, 100 * 100).unwrap();
-            let found = planned_range_m(&head, &rois).unwrap();
-            assert!((found - range).abs() < 0.02 * range, "{found} vs {range}");
+            assert!(
+                (rois.range_m - range).abs() < 1e-3 * range,
+                "{rois:?} vs {range}"
+            );
         }
-        // Near the right edge of the left image: the region is clipped.
-        let target = head.site_from_left(angles) * Point3::new(0.58, 0.0, 3.0);
+        // Near the right edge of the left image: the region is clipped, the range is kept.
+        let p = Point3::new(0.58, 0.0, 3.0);
+        let target = head.site_from_left(angles) * p;
         let rois = plan_rois(&head, angles, &target, 0.6, sensor, 100 * 100).unwrap();
         assert!(rois.left.width < rois.left.height, "{rois:?}");
-        assert_eq!(planned_range_m(&head, &rois), None);
+        assert!((rois.range_m - p.coords.norm()).abs() < 1e-3, "{rois:?}");
     }
 }
