@@ -189,11 +189,7 @@ impl PathRun {
         now: Instant,
     ) -> PathRequest {
         let Some(fix) = fix else {
-            self.lost_fixes = self.lost_fixes.saturating_add(1);
-            if self.lost_fixes > limits.max_lost_fixes.min(MAX_LOST_FIXES_LIMIT) {
-                return PathRequest::Stop(StopReason::LostFix);
-            }
-            return PathRequest::Localise(self.predicted);
+            return self.retake(limits, StopReason::LostFix);
         };
         let measured = PlanarPose {
             x: fix.position.x,
@@ -215,12 +211,8 @@ impl PathRun {
             // One fix off the commanded heading may be a wrong LED assignment (two well-seen
             // LEDs and a stray candidate fit a tilted rover turned tens of degrees), which a
             // retake with fresh image noise does not repeat: it counts as a lost fix and is
-            // retaken without moving; the path stops on the heading when the retakes agree.
-            self.lost_fixes = self.lost_fixes.saturating_add(1);
-            if self.lost_fixes > limits.max_lost_fixes.min(MAX_LOST_FIXES_LIMIT) {
-                return PathRequest::Stop(StopReason::Heading);
-            }
-            return PathRequest::Localise(self.predicted);
+            // retaken without moving.
+            return self.retake(limits, StopReason::Heading);
         }
         self.lost_fixes = 0;
         if let (Some(before), Phase::NeedFix) = (self.last_fix, self.phase) {
@@ -233,6 +225,17 @@ impl PathRun {
         self.last_fix = Some(measured);
         self.predicted = measured;
         self.next_motion(measured, limits, drive, drive_timeout, now)
+    }
+
+    /// A fix lost, or not trusted (`reason`): localise again where the rover is predicted,
+    /// without moving, or stop for `reason` once more than `max_lost_fixes` (at most
+    /// [`MAX_LOST_FIXES_LIMIT`]) fixes in a row were lost or not trusted.
+    fn retake(&mut self, limits: &SafetyLimits, reason: StopReason) -> PathRequest {
+        self.lost_fixes = self.lost_fixes.saturating_add(1);
+        if self.lost_fixes > limits.max_lost_fixes.min(MAX_LOST_FIXES_LIMIT) {
+            return PathRequest::Stop(reason);
+        }
+        PathRequest::Localise(self.predicted)
     }
 
     fn next_motion<D: RoverDrive>(
@@ -427,6 +430,15 @@ mod tests {
         run
     }
 
+    /// `n` fixes at (x, 0) 0.5 rad off the commanded heading: each is retaken.
+    fn suspect_fixes(run: &mut PathRun, drive: &mut Drive, x: f32, n: u8) {
+        let (l, t, now) = (limits(), Duration::from_secs(60), Instant::default());
+        for _ in 0..n {
+            let r = run.on_fix(Some(&fix(x, 0.5)), &l, drive, t, now);
+            assert!(matches!(r, PathRequest::Localise(_)), "{r:?}");
+        }
+    }
+
     #[test]
     fn one_fix_off_the_commanded_heading_is_retaken_and_a_good_retake_continues() {
         let mut drive = Drive::default();
@@ -446,10 +458,7 @@ mod tests {
         let mut drive = Drive::default();
         let mut run = after_first_step(&mut drive);
         let (l, t, now) = (limits(), Duration::from_secs(60), Instant::default());
-        for _ in 0..l.max_lost_fixes {
-            let r = run.on_fix(Some(&fix(0.25, 0.5)), &l, &mut drive, t, now);
-            assert!(matches!(r, PathRequest::Localise(_)), "{r:?}");
-        }
+        suspect_fixes(&mut run, &mut drive, 0.25, l.max_lost_fixes);
         let last = run.on_fix(Some(&fix(0.25, 0.5)), &l, &mut drive, t, now);
         assert_eq!(last, PathRequest::Stop(StopReason::Heading));
         assert_eq!(drive.drives, 1);
@@ -460,20 +469,14 @@ mod tests {
         let mut drive = Drive::default();
         let mut run = after_first_step(&mut drive);
         let (l, t, now) = (limits(), Duration::from_secs(60), Instant::default());
-        for _ in 0..l.max_lost_fixes {
-            let r = run.on_fix(Some(&fix(0.25, 0.5)), &l, &mut drive, t, now);
-            assert!(matches!(r, PathRequest::Localise(_)), "{r:?}");
-        }
+        suspect_fixes(&mut run, &mut drive, 0.25, l.max_lost_fixes);
         // A good fix: the count starts again, so as many suspect fixes again do not stop it.
         assert_eq!(
             run.on_fix(Some(&fix(0.25, 0.0)), &l, &mut drive, t, now),
             PathRequest::Moving
         );
         let _ = run.poll_motion(&l, &mut drive, &mut Slack, t, now);
-        for _ in 0..l.max_lost_fixes {
-            let r = run.on_fix(Some(&fix(0.5, 0.5)), &l, &mut drive, t, now);
-            assert!(matches!(r, PathRequest::Localise(_)), "{r:?}");
-        }
+        suspect_fixes(&mut run, &mut drive, 0.5, l.max_lost_fixes);
         // A limit past the lander's cap is held to the cap.
         let mut drive = Drive::default();
         let mut run = after_first_step(&mut drive);
