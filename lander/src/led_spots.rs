@@ -122,6 +122,11 @@ pub struct SpotList {
     pub threshold: f32,
 }
 
+/// One pixel's on − off, grey levels.
+fn pixel_difference(on: u16, off: u16) -> f32 {
+    (i32::from(on) - i32::from(off)) as f32
+}
+
 /// The noise standard deviation of `on − off`, from the median absolute difference.
 pub fn difference_noise(on: &[u16], off: &[u16]) -> f32 {
     let mut histogram = [0u32; NOISE_HISTOGRAM_BINS];
@@ -172,6 +177,15 @@ struct Moments {
 }
 
 impl Moments {
+    /// Standard deviation of the weighted centroid (cu, cv) under pixel noise `noise_sigma`:
+    /// Var(centroid) = σ² Σ (x − c)² / W², per axis; the larger axis.
+    fn centroid_sigma(&self, cu: f32, cv: f32, noise_sigma: f32) -> f32 {
+        let n = self.n as f32;
+        let sxx = (self.xx - 2.0 * cu * self.x + n * cu * cu).max(0.0);
+        let syy = (self.yy - 2.0 * cv * self.y + n * cv * cv).max(0.0);
+        noise_sigma * libm::sqrtf(sxx.max(syy)) / self.w
+    }
+
     fn add(&mut self, x: f32, y: f32, w: f32) {
         let (px, py) = (x as u16, y as u16);
         self.bbox = if self.n == 0 {
@@ -309,7 +323,7 @@ pub fn find_spots(
         // One extra step past the row end closes a run that touches the right edge.
         for col in 0..=width {
             let d = match (on_row.get(col), off_row.get(col)) {
-                (Some(a), Some(b)) => (i32::from(*a) - i32::from(*b)) as f32,
+                (Some(a), Some(b)) => pixel_difference(*a, *b),
                 _ => f32::NEG_INFINITY,
             };
             let lit = d > threshold;
@@ -322,7 +336,7 @@ pub fn find_spots(
                     if let Some(m) = components.moments.get_mut(usize::from(root)) {
                         for x in start..col {
                             let w = match (on_row.get(x), off_row.get(x)) {
-                                (Some(a), Some(b)) => (i32::from(*a) - i32::from(*b)) as f32,
+                                (Some(a), Some(b)) => pixel_difference(*a, *b),
                                 _ => 0.0,
                             };
                             m.add(x as f32, row as f32, w);
@@ -385,11 +399,7 @@ pub fn find_spots(
         }
         let cu = m.wx / m.w;
         let cv = m.wy / m.w;
-        // Var(centroid) = σ² Σ (x − c)² / W², per axis; take the larger axis.
-        let n = m.n as f32;
-        let sxx = (m.xx - 2.0 * cu * m.x + n * cu * cu).max(0.0);
-        let syy = (m.yy - 2.0 * cv * m.y + n * cv * cv).max(0.0);
-        let sigma = noise_sigma * libm::sqrtf(sxx.max(syy)) / m.w;
+        let sigma = m.centroid_sigma(cu, cv, noise_sigma);
         let spot = Spot {
             u: cu + f32::from(roi.x),
             v: cv + f32::from(roi.y),

@@ -7,7 +7,7 @@
 use hal::Roi;
 use heapless::Vec;
 
-use super::{Moments, Spot};
+use super::{Moments, Spot, pixel_difference};
 
 /// Smallest centroid standard deviation of a spot split from a merged pair, pixels (the
 /// crosstalk of two PSFs two or three pixels apart).
@@ -42,7 +42,7 @@ impl Difference<'_> {
 fn diff(on: &[u16], off: &[u16], width: usize, x: usize, y: usize) -> f32 {
     let i = y * width + x;
     match (on.get(i), off.get(i)) {
-        (Some(a), Some(b)) if x < width => (i32::from(*a) - i32::from(*b)) as f32,
+        (Some(a), Some(b)) if x < width => pixel_difference(*a, *b),
         _ => 0.0,
     }
 }
@@ -194,10 +194,7 @@ pub(super) fn peak_spot(
     if m.w <= 0.0 {
         return None;
     }
-    let n = m.n as f32;
-    let sxx = (m.xx - 2.0 * cu * m.x + n * cu * cu).max(0.0);
-    let syy = (m.yy - 2.0 * cv * m.y + n * cv * cv).max(0.0);
-    let sigma = noise_sigma * libm::sqrtf(sxx.max(syy)) / m.w;
+    let sigma = m.centroid_sigma(cu, cv, noise_sigma);
     Some(Spot {
         u: cu + f32::from(roi.x),
         v: cv + f32::from(roi.y),
