@@ -16,18 +16,18 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Dense stereo on a rectified grey pair: float32 TIFF disparity, NaN where invalid.
-    Stereo(ground::stereo::command::StereoArgs),
+    Stereo(ground::cli::stereo::StereoArgs),
     /// The link daemon: archive every packet, reassemble images, send telecommands.
-    Serve(ground::daemon::command::ServeArgs),
+    Serve(ground::cli::serve::ServeArgs),
     /// The whole mission against a simulated lander: products and report.json/report.md in --out.
     #[cfg(feature = "sim")]
     Demo(ground::demo::DemoArgs),
     /// Plan a rover path on a DEM (hierarchical A*), simulate it, write robust-path/1 and PNGs.
-    Plan(ground::plan::command::PlanArgs),
+    Plan(ground::cli::plan::PlanArgs),
     /// Build the DEM and its products (GeoTIFF, hillshade, orthophoto, glTF mesh) from a survey.
-    Dem(ground::dem::command::DemArgs),
+    Dem(ground::cli::dem::DemArgs),
     /// Calibrate the stereo head and its pan-tilt axes from a survey's terrain images.
-    Calibrate(ground::calib::command::CalibrateArgs),
+    Calibrate(ground::cli::calibrate::CalibrateArgs),
 }
 
 fn main() -> Result<()> {
@@ -43,7 +43,7 @@ fn main() -> Result<()> {
             let report = args.run()?;
             println!("{}", report.markdown());
         }
-        Command::Plan(args) => println!("{}", ground::plan::command::run(&args)?),
+        Command::Plan(args) => println!("{}", ground::cli::plan::run(&args)?),
         Command::Calibrate(args) => args.run()?,
         Command::Dem(args) => println!("{}", args.run()?),
     }

@@ -2,10 +2,10 @@
 //! back from its GeoTIFF with the grid asked for, and its heights agree with the simulator's true
 //! terrain.
 
-use ground::dem::Construction;
-use ground::dem::command::DemArgs;
-use ground::geotiff::read_dem;
+use formats::geotiff::read_dem;
+use ground::cli::dem::DemArgs;
 use sim_hw::{Scene, SurveyPlan, World, write_survey};
+use vision::dem::Construction;
 
 #[test]
 fn dem_command_writes_every_product_and_matches_truth_within_5_cm() {
@@ -45,7 +45,7 @@ fn dem_command_writes_every_product_and_matches_truth_within_5_cm() {
     ] {
         assert!(out.path().join(file).is_file(), "{file} missing: {summary}");
     }
-    let pairs = ground::survey::Survey::load(survey_dir.path())
+    let pairs = formats::survey::Survey::load(survey_dir.path())
         .unwrap()
         .pairs()
         .len();

@@ -1,11 +1,11 @@
 //! `ground plan` end to end on a DEM file, and its errors for a start or goal that is unseen,
 //! impassable or out of tether reach, and for a goal that cannot be reached.
 
-use ground::dem_raster::{ElevationMap, GridGeometry};
-use ground::geotiff::write_dem;
-use ground::plan::command::{PlanArgs, PlanCommandError, run};
-use ground::plan::path_file::{PATH_FORMAT, PathFile};
-use ground::plan::{PlanError, PlanarPose, Planner, PlannerConfig, SearchMode};
+use formats::dem_raster::{ElevationMap, GridGeometry};
+use formats::geotiff::write_dem;
+use ground::cli::plan::{PlanArgs, PlanCommandError, run};
+use planning::path_file::{PATH_FORMAT, PathFile};
+use planning::{PlanError, PlanarPose, Planner, PlannerConfig, SearchMode};
 
 /// 4 × 4 m of gentle ground at 2 cm; an unseen patch, a steep mound, a walled-in pit.
 fn site() -> ElevationMap {
@@ -102,7 +102,7 @@ fn plan_refuses_unseen_impassable_out_of_reach_and_unreachable_goals() {
         PlanError::OutsideMap { which: "goal", .. }
     ));
     let short = PlannerConfig {
-        tether: ground::plan::rover::TetherModel {
+        tether: planning::rover::TetherModel {
             length_m: 2.5,
             ..Default::default()
         },

@@ -1,17 +1,17 @@
 //! Shared fixtures for the hardware-in-the-loop tests: the `lander` flight software on `sim-hw`
 //! hardware behind the link emulator on a loopback TCP socket, and the real ground daemon
-//! (`ground::daemon`) connected to it, with a fresh random telecommand key in a temporary file.
+//! (`station::daemon`) connected to it, with a fresh random telecommand key in a temporary file.
 #![warn(missing_docs)]
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use ground::daemon::{
-    LinkSpec, RunningDaemon, Snapshot, StationConfig, load_key, write_random_key,
-};
 use ground::demo::sim_lander::{LanderView, SimLander, WorldChange};
 use protocol::{AuthKey, PanTilt, SurveyPlan, SurveyPosition, Telecommand};
 use sim_hw::Scene;
+use station::daemon::{
+    LinkSpec, RunningDaemon, Snapshot, StationConfig, load_key, write_random_key,
+};
 
 /// Simulated seconds per wall second in the tests.
 pub const TEST_SPEEDUP: f64 = 40.0;
@@ -139,7 +139,7 @@ impl Hil {
     pub fn images_identical(&mut self) -> Result<usize, String> {
         let stored = self.lander.stored_images();
         let archive =
-            ground::archive::Archive::open(&self.archive_dir()).map_err(|e| e.to_string())?;
+            station::archive::Archive::open(&self.archive_dir()).map_err(|e| e.to_string())?;
         for (id, bytes) in &stored {
             let archived = archive
                 .image_bytes(*id)
@@ -156,7 +156,7 @@ impl Hil {
     }
 
     /// Stops the daemon and returns its link counters.
-    pub fn stop_daemon(&mut self) -> ground::daemon::LinkStats {
+    pub fn stop_daemon(&mut self) -> station::daemon::LinkStats {
         self.daemon
             .take()
             .expect("daemon running")

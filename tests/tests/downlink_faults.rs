@@ -4,8 +4,8 @@
 
 use std::time::Duration;
 
-use ground::archive::{Archive, ImageState};
 use protocol::{CommandStatus, Mode};
+use station::archive::{Archive, ImageState};
 use tests::{Hil, scene, survey_of, test_station_config};
 
 const SIZE: u32 = 96;

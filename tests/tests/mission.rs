@@ -116,8 +116,8 @@ fn whole_mission_at_384_px_surveys_calibrates_maps_plans_and_drives_to_each_por_
     ] {
         assert!(dir.path().join(file).is_file(), "{file} written");
     }
-    ground::survey::Survey::load(&dir.path().join("survey")).expect("exported survey loads");
-    ground::plan::path_file::PathFile::read(&dir.path().join("products/path_leg1.json"))
+    formats::survey::Survey::load(&dir.path().join("survey")).expect("exported survey loads");
+    planning::path_file::PathFile::read(&dir.path().join("products/path_leg1.json"))
         .expect("path file reads");
     let md = std::fs::read_to_string(dir.path().join("report.md")).unwrap();
     assert!(!md.contains("Not run"), "{md}");

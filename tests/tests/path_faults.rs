@@ -20,10 +20,10 @@
 use std::collections::BTreeMap;
 use std::time::Duration;
 
-use ground::archive::{Archive, ImageState};
-use ground::daemon::StationNotice;
-use ground::head::CalibrationFile;
+use formats::head::CalibrationFile;
 use protocol::{CommandStatus, Mode, PathChunk, PlanarPose, SafetyLimits, StopReason, Telecommand};
+use station::archive::{Archive, ImageState};
+use station::daemon::StationNotice;
 use tests::{Hil, scene, survey_of};
 
 /// Image size: the localisation regions are a quarter of the lander's frame buffer each.

@@ -10,9 +10,9 @@ use nalgebra::Point3;
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::dem_raster::ElevationMap;
-use crate::head::HeadModel;
-use crate::survey::Survey;
+use formats::dem_raster::ElevationMap;
+use formats::head::HeadModel;
+use formats::survey::Survey;
 
 /// The range bands of the report, metres from the pan axis (the paper's near, mid and far).
 pub const RANGE_BANDS_M: [(f64, f64); 3] = [(2.0, 5.0), (5.0, 10.0), (10.0, 20.0)];
@@ -156,7 +156,7 @@ pub fn dem_figures(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dem_raster::GridGeometry;
+    use formats::dem_raster::GridGeometry;
 
     /// The default world, a survey of one 64² pair looking ahead (pan 0°, tilt 25°) and the
     /// true head.

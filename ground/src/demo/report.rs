@@ -7,7 +7,7 @@ use serde::Serialize;
 
 use super::dem_check::DemBandRecord;
 use super::traverse::TraverseRecord;
-use crate::daemon::LinkStats;
+use station::daemon::LinkStats;
 
 /// The DEM built from the downlinked survey with the downlinked images' calibration.
 #[derive(Clone, Debug, Serialize)]
@@ -54,8 +54,8 @@ pub struct CalibrationErrorRecord {
     pub baseline_direction_deg: f64,
 }
 
-impl From<crate::calib::report::CalibrationErrors> for CalibrationErrorRecord {
-    fn from(e: crate::calib::report::CalibrationErrors) -> Self {
+impl From<vision::calib::report::CalibrationErrors> for CalibrationErrorRecord {
+    fn from(e: vision::calib::report::CalibrationErrors) -> Self {
         Self {
             rotation_axis_deg: e.rotation_axis_deg,
             rotation_angle_deg: e.rotation_angle_deg,

@@ -16,17 +16,17 @@ use super::report::{CalibrationErrorRecord, DemRecord, DemoReport, LinkRecord};
 use super::sim_lander::SimLander;
 use super::stages::Stages;
 use super::traverse::TraverseRecord;
-use crate::archive::{Archive, SurveyGeometry, export_survey};
-use crate::calib::pipeline::{CalibrationConfig, CalibrationInput, calibrate};
-use crate::daemon::{LinkSpec, RunningDaemon, StationConfig, StationNotice, write_random_key};
-use crate::dem::{DemParams, build_dem};
-use crate::head::HeadModel as GroundHead;
-use crate::head::{CalibrationFile, HeadModel};
-use crate::mission::{
+use formats::head::HeadModel as GroundHead;
+use formats::head::{CalibrationFile, HeadModel};
+use formats::survey::Survey;
+use station::archive::{Archive, SurveyGeometry, export_survey};
+use station::daemon::{LinkSpec, RunningDaemon, StationConfig, StationNotice, write_random_key};
+use station::mission::{
     LimitsSpec, MISSION_FORMAT, MissionFile, PorSpec, SurveyPositionSpec, SurveySpec,
 };
-use crate::products::{ProductOptions, orthophoto_from_survey, write_products};
-use crate::survey::Survey;
+use vision::calib::pipeline::{CalibrationConfig, CalibrationInput, calibrate};
+use vision::dem::{DemParams, build_dem};
+use vision::products::{ProductOptions, orthophoto_from_survey, write_products};
 
 /// Longest wall time any one stage may take before the demo gives up on it.
 const STAGE_TIMEOUT: Duration = Duration::from_secs(1200);
@@ -69,22 +69,22 @@ pub enum DemoError {
     Sim(#[from] super::sim_lander::SimLanderError),
     /// The daemon failed.
     #[error(transparent)]
-    Daemon(#[from] crate::daemon::DaemonError),
+    Daemon(#[from] station::daemon::DaemonError),
     /// The archive failed.
     #[error(transparent)]
-    Archive(#[from] crate::archive::ArchiveError),
+    Archive(#[from] station::archive::ArchiveError),
     /// The key file could not be written.
     #[error(transparent)]
-    Key(#[from] crate::daemon::KeyFileError),
+    Key(#[from] station::daemon::KeyFileError),
     /// Calibration failed.
     #[error(transparent)]
-    Calibration(#[from] crate::calib::CalibrationError),
+    Calibration(#[from] vision::calib::CalibrationError),
     /// The DEM could not be built.
     #[error(transparent)]
-    Dem(#[from] crate::dem::DemError),
+    Dem(#[from] vision::dem::DemError),
     /// A DEM product could not be written.
     #[error(transparent)]
-    Products(#[from] crate::products::ProductError),
+    Products(#[from] vision::products::ProductError),
     /// A file could not be written or read.
     #[error("{0}")]
     Files(String),
@@ -127,7 +127,7 @@ fn demo_mission(scene: &sim_hw::Scene, max_pairs: Option<usize>) -> MissionFile 
             plan_id: 1,
             positions,
         },
-        rover: crate::mission::RoverStartSpec {
+        rover: station::mission::RoverStartSpec {
             x_m: scene.rover.start_x_m,
             y_m: scene.rover.start_y_m,
             heading_deg: scene.rover.start_heading_deg,
@@ -147,7 +147,7 @@ fn demo_mission(scene: &sim_hw::Scene, max_pairs: Option<usize>) -> MissionFile 
 /// The demo's daemon timing: a quicker command timeout and one more attempt than the default,
 /// and a short reorder grace because the simulated link runs `speedup` times faster (its 0.5 s
 /// reorder delay is a few ms here). The hardware-in-the-loop tests use it too.
-pub const DEMO_DAEMON: crate::mission::DaemonSpec = crate::mission::DaemonSpec {
+pub const DEMO_DAEMON: station::mission::DaemonSpec = station::mission::DaemonSpec {
     command_timeout_s: 3.0,
     command_attempts: 6,
     nak_idle_s: 4.0,
@@ -193,7 +193,7 @@ pub fn uplink_calibration(model: &HeadModel) -> protocol::Calibration {
 impl DemoArgs {
     /// Runs the demo and writes its products and report into `--out`.
     pub fn run(&self) -> Result<DemoReport, DemoError> {
-        crate::daemon::init_logging();
+        station::daemon::init_logging();
         let started = Instant::now();
         let out = &self.out;
         std::fs::create_dir_all(out).map_err(files)?;
@@ -349,11 +349,11 @@ impl DemoArgs {
             Ok(c) => {
                 let truth = truth_file.to_model().map_err(files)?;
                 let joint =
-                    CalibrationErrorRecord::from(crate::calib::report::compare(&c.joint, &truth));
+                    CalibrationErrorRecord::from(vision::calib::report::compare(&c.joint, &truth));
                 let paper =
-                    CalibrationErrorRecord::from(crate::calib::report::compare(&c.paper, &truth));
+                    CalibrationErrorRecord::from(vision::calib::report::compare(&c.paper, &truth));
                 let file =
-                    CalibrationFile::from_model(&c.joint, crate::calib::report::residuals(&c));
+                    CalibrationFile::from_model(&c.joint, vision::calib::report::residuals(&c));
                 file.save(&out.join("calibration.json")).map_err(files)?;
                 let outcome = format!(
                     "tilt axis {:.3}°, pan axis {:.3}°, baseline direction {:.3}° from truth",

@@ -2,8 +2,8 @@
 //! drives between, cross-track deviation of an executed track from the planned one, and the
 //! rover's own footprint taken out of the DEM it was surveyed standing on. Pure functions.
 
-use crate::dem_raster::{ElevationMap, GridGeometry};
-use crate::plan::PlanarPose;
+use formats::dem_raster::{ElevationMap, GridGeometry};
+use planning::PlanarPose;
 
 /// Distance from `p` to the segment `a`–`b` (to `a` when the segment is a point).
 pub fn distance_to_segment(p: (f64, f64), a: (f64, f64), b: (f64, f64)) -> f64 {

@@ -17,12 +17,12 @@ use super::run::DemoError;
 use super::sim_lander::SimLander;
 use super::stages::Stages;
 use super::track::{RoverMask, crop, deviation, mask_rover, waypoints};
-use crate::daemon::{RunningDaemon, StationNotice};
-use crate::dem_raster::ElevationMap;
-use crate::mission::MissionFile;
-use crate::plan::path_file::PathFile;
-use crate::plan::render::{cost_map_image, path_image, save_png};
-use crate::plan::{PlanError, PlanarPose, Planner, PlannerConfig, SearchMode};
+use formats::dem_raster::ElevationMap;
+use planning::path_file::PathFile;
+use planning::render::{cost_map_image, path_image, save_png};
+use planning::{PlanError, PlanarPose, Planner, PlannerConfig, SearchMode};
+use station::daemon::{RunningDaemon, StationNotice};
+use station::mission::MissionFile;
 
 /// Longest wall time of one leg's execution, or of the start fix, before the demo gives up.
 const LEG_TIMEOUT: Duration = Duration::from_secs(600);
@@ -375,7 +375,7 @@ pub fn run(
         leg.final_error_fix_m = fix_xy.last().map(|p| dist(*p, goal));
         leg.final_error_truth_m = truth_xy.last().map(|p| dist(*p, goal));
         leg.final_heading_error_truth_deg = truth.last().map(|s| {
-            crate::plan::lattice::wrap_angle(s.pose.heading - leg.goal.heading_deg.to_radians())
+            planning::lattice::wrap_angle(s.pose.heading - leg.goal.heading_deg.to_radians())
                 .to_degrees()
         });
         leg.fix_vs_truth_m = fix_xy

@@ -1,0 +1,14 @@
+//! ROBUST file formats and the models they carry (DESIGN section 8), shared by the simulator and
+//! every ground crate so that each format has one reader and one writer:
+//!
+//! - [`survey`]: the survey directory (`robust-survey/1`, `survey.json` and the image pairs);
+//! - [`head`]: the f64 kinematic head model and the calibration file (`robust-calibration/1`);
+//! - [`dem_raster`] and [`geotiff`]: the DEM raster and its GeoTIFF reader and writer
+//!   (`robust-dem/1`);
+//! - [`image`]: the one grey image type.
+#![warn(missing_docs)]
+pub mod dem_raster;
+pub mod geotiff;
+pub mod head;
+pub mod image;
+pub mod survey;

@@ -1,0 +1,7 @@
+//! The subcommands of `ground`, each parsing its arguments (clap) and running its stage on files.
+
+pub mod calibrate;
+pub mod dem;
+pub mod plan;
+pub mod serve;
+pub mod stereo;

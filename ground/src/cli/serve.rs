@@ -1,0 +1,79 @@
+//! `ground serve`: the daemon on a real (or relayed) link, until Ctrl-C.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use station::archive::Archive;
+use station::daemon::{
+    DaemonError, GroundStation, LinkSpec, LinkStats, StationConfig, load_key, spawn,
+};
+
+/// Arguments of `ground serve`.
+#[derive(Clone, Debug, clap::Args)]
+pub struct ServeArgs {
+    /// The link: tcp://HOST:PORT (a modem or the simulator's relay) or serial:/dev/PATH[?baud=N]
+    /// (a serial line, 8N1 raw, 115200 baud unless given).
+    #[arg(long)]
+    pub link: LinkSpec,
+    /// File holding the 32-byte telecommand key (raw, or 64 hex digits). Never logged or archived.
+    #[arg(long)]
+    pub key: PathBuf,
+    /// The mission archive directory (created if missing; resumed if it exists).
+    #[arg(long)]
+    pub archive: PathBuf,
+    /// Seconds to wait for a telecommand's acknowledgement before sending it again.
+    #[arg(long, default_value_t = 6.0)]
+    pub command_timeout_s: f64,
+    /// Seconds an image transfer may go without a chunk before its gaps are requested again.
+    #[arg(long, default_value_t = 4.0)]
+    pub nak_idle_s: f64,
+    /// Seconds to wait after a request trigger for chunks the link only delayed.
+    #[arg(long, default_value_t = 1.0)]
+    pub nak_grace_s: f64,
+}
+
+impl ServeArgs {
+    /// Runs the daemon until Ctrl-C and returns the link counters.
+    pub fn run(&self) -> Result<LinkStats, DaemonError> {
+        station::daemon::init_logging();
+        let key = load_key(&self.key)?;
+        let archive = Archive::open(&self.archive)?;
+        let positive = |name: &'static str, s: f64| {
+            if s.is_finite() && s > 0.0 {
+                Ok(Duration::from_secs_f64(s))
+            } else {
+                Err(DaemonError::Config(format!(
+                    "{name} must be a positive number of seconds"
+                )))
+            }
+        };
+        let config = StationConfig {
+            command_timeout: positive("--command-timeout-s", self.command_timeout_s)?,
+            nak_idle: positive("--nak-idle-s", self.nak_idle_s)?,
+            nak_grace: positive("--nak-grace-s", self.nak_grace_s)?,
+            ..StationConfig::default()
+        };
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(2)
+            .enable_all()
+            .build()
+            .map_err(|source| DaemonError::Link {
+                link: "tokio runtime".into(),
+                source,
+            })?;
+        let link = self.link.clone();
+        runtime.block_on(async move {
+            let started = Instant::now();
+            let station = GroundStation::new(archive, key, config, started.elapsed())?;
+            let (handle, task) = spawn(link, station, started);
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {
+                    tracing::info!("Ctrl-C: stopping");
+                    handle.shutdown().await;
+                }
+                _ = std::future::pending::<()>() => {}
+            }
+            task.await.map_err(|_| DaemonError::Stopped)?
+        })
+    }
+}

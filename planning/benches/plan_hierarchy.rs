@@ -1,0 +1,322 @@
+//! The hierarchy's value (paper section 4.2), side by side in one run: planning time and path cost
+//! of the hierarchical search (corridor, then the lattice inside it) against the full-resolution
+//! lattice search without a corridor, on the same cost map, start and goal poses.
+//!
+//! Terrain: the true DEM of `sim-hw`'s default scene (`Scene::default()`, the heightfield
+//! `sim-hw scene` writes), sampled on two grids: a 7 × 7 m area east of the lander at 1 cm cells
+//! and a 20 × 20 m area around it at 2 cm, 16 headings. Three references, all admissible and
+//! optimal over the whole map: the full search with the heading-aware Dijkstra heuristic (the
+//! full-resolution planner's default and the fastest, the goal's reference), with the
+//! cell-only relaxed-Dijkstra heuristic (session 2's), and the textbook A* with the Euclidean
+//! heuristic (straight distance × least cost per metre). Times are the search only (corridor +
+//! tables + heuristic + lattice A*); the cost map is built once per area and timed apart.
+//!
+//! Run: `cargo bench -p ground --bench plan_hierarchy -- --pairs 8` (`--weight W` weights the
+//! hierarchical search's heuristic, default the planner's default; `--margin N` and `--block M`
+//! set its corridor's margin in low-resolution cells and their side in metres; `--refine M` and
+//! `--refine-margin N` the corridor's second level (0: off); `--no-euclid` skips the slow
+//! Euclidean reference, `--no-relaxed` the relaxed-Dijkstra one; `--hier-h
+//! heading|relaxed|euclid` picks the hierarchical search's heuristic, default the planner's;
+//! `--diagonal` / `--four` make the low-resolution search 8- or 4-connected; `--alt X` adds a
+//! second low-resolution route within 1 + X of the first; `--min-passable F` the least passable
+//! fraction of a low-resolution cell; `--seed N` other start/goal pairs (default 5, the pairs of
+//! BENCHMARKS.md); `--area 0|1` runs one area only;
+//! `--hier-only` plans with the hierarchical search only, for profiling).
+
+use std::time::Instant;
+
+use formats::dem_raster::{ElevationMap, GridGeometry};
+use planning::lattice::HeuristicKind;
+use planning::{PlanarPose, PlannedPath, Planner, PlannerConfig, SearchMode};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use sim_hw::Scene;
+use sim_hw::terrain::build_terrain;
+
+/// (search seconds, cost, states expanded) of a plan.
+type Summary = (f64, f64, usize);
+
+struct Row {
+    scene: &'static str,
+    hier: (f64, f64, usize),
+    /// The goal's reference: the full search with the heading-aware heuristic.
+    full: (f64, f64, usize),
+    euclid: Option<(f64, f64, usize)>,
+    relaxed: Option<(f64, f64, usize)>,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+fn arg<T: std::str::FromStr>(args: &[String], name: &str) -> Option<T> {
+    args.iter()
+        .position(|a| a == name)
+        .and_then(|i| args.get(i + 1))
+        .and_then(|s| s.parse().ok())
+}
+
+/// (search seconds, cost, states expanded) of a plan.
+fn summary(p: &PlannedPath) -> (f64, f64, usize) {
+    (p.corridor_s + p.refine_s, p.cost, p.expanded)
+}
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().collect();
+    let pairs: usize = arg(&args, "--pairs").unwrap_or(5);
+    let defaults = PlannerConfig::default();
+    let weight: f64 = arg(&args, "--weight").unwrap_or(defaults.lattice.heuristic_weight);
+    let euclid = !args.iter().any(|a| a == "--no-euclid");
+    let run_relaxed = !args.iter().any(|a| a == "--no-relaxed");
+    let diagonal = (defaults.corridor.diagonal_moves || args.iter().any(|a| a == "--diagonal"))
+        && !args.iter().any(|a| a == "--four");
+    let hier_h = match args
+        .iter()
+        .position(|a| a == "--hier-h")
+        .and_then(|i| args.get(i + 1))
+        .map(String::as_str)
+    {
+        None => defaults.corridor.heuristic,
+        Some("heading") => HeuristicKind::HeadingDijkstra,
+        Some("relaxed") => HeuristicKind::RelaxedDijkstra,
+        Some("euclid") => HeuristicKind::Euclidean,
+        Some(other) => anyhow::bail!("--hier-h {other}: expected heading, relaxed or euclid"),
+    };
+    let margin: usize = arg(&args, "--margin").unwrap_or(defaults.corridor.margin_cells);
+    let block_m: f64 = arg(&args, "--block").unwrap_or(defaults.corridor.cell_m);
+    let scene = Scene::default();
+    let t0 = Instant::now();
+    let terrain = build_terrain(&scene)?;
+    println!(
+        "sim-hw default scene (seed {}): terrain {:.1} s; hierarchical: heuristic {hier_h:?}, weight {weight}, corridor margin {margin} × {block_m} m, 8-connected {diagonal}",
+        scene.seed,
+        t0.elapsed().as_secs_f64()
+    );
+    let areas: [(&'static str, [f64; 4], f64, f64); 2] = [
+        ("7x7 m @ 1 cm", [1.0, 8.0, -3.5, 3.5], 0.01, 5.0),
+        ("20x20 m @ 2 cm", [-10.0, 10.0, -10.0, 10.0], 0.02, 14.0),
+    ];
+    let only_area: Option<usize> = arg(&args, "--area");
+    // Seed of the start/goal pairs (5: the pairs of every table in BENCHMARKS.md).
+    let pair_seed: u64 = arg(&args, "--seed").unwrap_or(5);
+    let hier_only = args.iter().any(|a| a == "--hier-only");
+    let mut rows = Vec::new();
+    for (si, (name, b, cell, min_dist)) in areas.into_iter().enumerate() {
+        if only_area.is_some_and(|a| a != si) {
+            continue;
+        }
+        let w = ((b[1] - b[0]) / cell).round() as usize;
+        let h = ((b[3] - b[2]) / cell).round() as usize;
+        let grid = GridGeometry::new(b[0], b[2], cell, w, h)?;
+        let dem = ElevationMap::new(grid, terrain.sample_grid(b[0], b[2], cell, w, h))?;
+        let mut config = defaults.clone();
+        // Long diagonals of the 20 m area need more than the 25 m default tether.
+        config.tether.length_m = 100.0;
+        // The references are optimal over the whole map (weight 1).
+        config.lattice.heuristic_weight = 1.0;
+        if let Some(x) = arg::<f64>(&args, "--stop") {
+            // Offered to every search alike, the references too.
+            config.lattice.heuristic_stop = x;
+        }
+        let t0 = Instant::now();
+        let full = Planner::new(&dem, config.clone());
+        let cost_map_s = t0.elapsed().as_secs_f64();
+        let with = |weight: f64, heuristic: HeuristicKind| {
+            let mut c = config.clone();
+            c.lattice.heuristic_weight = weight;
+            c.lattice.heuristic = heuristic;
+            Planner::with_cost_map(&dem, full.cost_map().clone(), c)
+        };
+        let mut hier = with(weight, HeuristicKind::HeadingDijkstra);
+        let mut hier_config = hier.config().clone();
+        hier_config.corridor.margin_cells = margin;
+        hier_config.corridor.cell_m = block_m;
+        hier_config.corridor.heuristic = hier_h;
+        hier_config.corridor.diagonal_moves = diagonal;
+        if let Some(r) = arg::<f64>(&args, "--refine") {
+            hier_config.corridor.refine_cell_m = r;
+        }
+        if let Some(m) = arg::<usize>(&args, "--refine-margin") {
+            hier_config.corridor.refine_margin_cells = m;
+        }
+        if let Some(x) = arg::<f64>(&args, "--slack") {
+            hier_config.corridor.refine_slack = x;
+        }
+        if let Some(f) = arg::<f64>(&args, "--min-passable") {
+            hier_config.corridor.min_passable_fraction = f;
+        }
+        if let Some(a) = arg::<f64>(&args, "--alt") {
+            hier_config.corridor.alternative_within = a;
+        }
+        hier = Planner::with_cost_map(&dem, full.cost_map().clone(), hier_config);
+        let textbook = with(1.0, HeuristicKind::Euclidean);
+        let relaxed_full = with(1.0, HeuristicKind::RelaxedDijkstra);
+        let heading_full = with(1.0, HeuristicKind::HeadingDijkstra);
+        let map = full.cost_map();
+        let g = *map.grid();
+        let passable: Vec<(f64, f64)> = (0..g.len())
+            .filter(|&i| {
+                map.blocked()[i] == 0
+                    && full
+                        .lattice()
+                        .inside(g.width, g.height, i % g.width, i / g.width)
+            })
+            .map(|i| g.cell_centre(i % g.width, i / g.width))
+            .collect();
+        println!(
+            "{name}: {w} x {h} cells, cost map {cost_map_s:.2} s, {:.0} % passable",
+            100.0 * passable.len() as f64 / g.len() as f64
+        );
+        let mut rng = ChaCha8Rng::seed_from_u64(pair_seed + si as u64);
+        let mut done = 0;
+        let mut tries = 0;
+        while done < pairs && tries < 20 * pairs {
+            tries += 1;
+            let pick = |rng: &mut ChaCha8Rng| {
+                let (x, y) = passable[rng.gen_range(0..passable.len())];
+                PlanarPose {
+                    x,
+                    y,
+                    heading: rng.gen_range(-3.1..3.1),
+                }
+            };
+            let start = pick(&mut rng);
+            let goal = pick(&mut rng);
+            if (goal.x - start.x).hypot(goal.y - start.y) < min_dist {
+                continue;
+            }
+            let hp = hier.plan(start, goal, SearchMode::Hierarchical);
+            if hier_only {
+                match &hp {
+                    Ok(p) => println!(
+                        "  hierarchical {:.3} s cost {:.3}",
+                        p.corridor_s + p.refine_s,
+                        p.cost
+                    ),
+                    Err(e) => println!("  hierarchical {e}"),
+                }
+                done += 1;
+                continue;
+            }
+            let fp = heading_full.plan(start, goal, SearchMode::FullResolution);
+            let (hp, fp) = match (hp, fp) {
+                (Ok(hp), Ok(fp)) => (hp, fp),
+                (h, f) => {
+                    println!(
+                        "  ({:.2},{:.2}) → ({:.2},{:.2}): skipped, hierarchical {:?}, full {:?}",
+                        start.x,
+                        start.y,
+                        goal.x,
+                        goal.y,
+                        h.err(),
+                        f.err()
+                    );
+                    continue;
+                }
+            };
+            let ep = if euclid {
+                textbook
+                    .plan(start, goal, SearchMode::FullResolution)
+                    .ok()
+                    .map(|p| summary(&p))
+            } else {
+                None
+            };
+            let rd = if run_relaxed {
+                relaxed_full
+                    .plan(start, goal, SearchMode::FullResolution)
+                    .ok()
+                    .map(|p| summary(&p))
+            } else {
+                None
+            };
+            let row = Row {
+                scene: name,
+                hier: summary(&hp),
+                full: summary(&fp),
+                euclid: ep,
+                relaxed: rd,
+            };
+            print!(
+                "  ({:.2},{:.2}) → ({:.2},{:.2}) {:.2} m: hierarchical {:.3} s cost {:.3} ({} states, {:?}, {} replans); full {:.3} s cost {:.3} ({} states, {} replans) → {:.1}× faster, cost ×{:.4}",
+                start.x,
+                start.y,
+                goal.x,
+                goal.y,
+                hp.length_m,
+                row.hier.0,
+                row.hier.1,
+                row.hier.2,
+                hp.mode,
+                hp.replans,
+                row.full.0,
+                row.full.1,
+                row.full.2,
+                fp.replans,
+                row.full.0 / row.hier.0,
+                row.hier.1 / row.full.1
+            );
+            for (label, r) in [("euclidean", row.euclid), ("relaxed-dijkstra", row.relaxed)] {
+                if let Some(e) = r {
+                    print!(
+                        "; {label} {:.3} s cost {:.3} ({} states) → {:.1}×",
+                        e.0,
+                        e.1,
+                        e.2,
+                        e.0 / row.hier.0
+                    );
+                }
+            }
+            println!();
+            rows.push(row);
+            done += 1;
+        }
+    }
+    println!();
+    println!(
+        "| area | pairs | hierarchical time (median, max) | full, heading-Dijkstra h (the goal's reference): time (median); speed-up (median, min) | full, relaxed-Dijkstra h | full, Euclidean h | cost ratio hier/full (median, max) |"
+    );
+    println!("|---|---|---|---|---|---|---|");
+    let peer = |r: &[&Row], get: &dyn Fn(&Row) -> Option<Summary>| {
+        let t: Vec<f64> = r.iter().filter_map(|x| get(x).map(|e| e.0)).collect();
+        if t.is_empty() {
+            return "not run".to_string();
+        }
+        let sp: Vec<f64> = r
+            .iter()
+            .filter_map(|x| get(x).map(|e| e.0 / x.hier.0))
+            .collect();
+        format!(
+            "{:.3} s; {:.1}×, {:.1}×",
+            median(t),
+            median(sp.clone()),
+            sp.iter().cloned().fold(f64::INFINITY, f64::min)
+        )
+    };
+    for name in ["7x7 m @ 1 cm", "20x20 m @ 2 cm"] {
+        let r: Vec<&Row> = rows.iter().filter(|r| r.scene == name).collect();
+        let hs: Vec<f64> = r.iter().map(|r| r.hier.0).collect();
+        let cr: Vec<f64> = r.iter().map(|r| r.hier.1 / r.full.1).collect();
+        println!(
+            "| {name} | {} | {:.3} s, {:.3} s | {} | {} | {} | {:.4}, {:.4} |",
+            r.len(),
+            median(hs.clone()),
+            hs.iter().cloned().fold(0.0, f64::max),
+            peer(&r, &|x| Some(x.full)),
+            peer(&r, &|x| x.relaxed),
+            peer(&r, &|x| x.euclid),
+            median(cr.clone()),
+            cr.iter().cloned().fold(0.0, f64::max),
+        );
+    }
+    Ok(())
+}
