@@ -56,6 +56,20 @@ pub struct CameraIntrinsics {
 }
 
 impl CameraIntrinsics {
+    /// Square-pixel intrinsics with the principal point at the image centre and the given
+    /// horizontal field of view in degrees (23° at 1024 px gives f ≈ 2517 px).
+    pub fn from_fov(width: u32, height: u32, fov_deg: f64) -> CameraIntrinsics {
+        let fx = 0.5 * f64::from(width) / (0.5 * fov_deg.to_radians()).tan();
+        CameraIntrinsics {
+            width,
+            height,
+            fx,
+            fy: fx,
+            cx: 0.5 * (f64::from(width) - 1.0),
+            cy: 0.5 * (f64::from(height) - 1.0),
+        }
+    }
+
     /// The 3 × 3 calibration matrix K.
     pub fn k_matrix(&self) -> Matrix3<f64> {
         Matrix3::new(
@@ -95,6 +109,12 @@ impl CameraIntrinsics {
     /// Normalised image coordinates (x/z, y/z) of a pixel: the direction of its ray at depth 1.
     pub fn normalised(&self, pixel: &Point2<f64>) -> Point2<f64> {
         Point2::new((pixel.x - self.cx) / self.fx, (pixel.y - self.cy) / self.fy)
+    }
+
+    /// The viewing direction of pixel (u, v) in the camera frame, with z = 1 (not unit length):
+    /// the renderer's ray, without the normalisation of [`CameraIntrinsics::ray`].
+    pub fn ray_at_unit_depth(&self, u: f64, v: f64) -> Vector3<f64> {
+        Vector3::new((u - self.cx) / self.fx, (v - self.cy) / self.fy, 1.0)
     }
 
     /// Unit direction of the ray through a pixel, in the camera frame.
@@ -160,6 +180,15 @@ pub fn rotation_about_line(
     Isometry3::from_parts(Translation3::from(translation), rotation)
 }
 
+/// Which camera of the pair.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Side {
+    /// The left (reference) camera.
+    Left,
+    /// The right camera.
+    Right,
+}
+
 /// The stereo head on its pan-tilt unit: the complete extrinsic model (DESIGN section 3).
 #[derive(Clone, Debug, PartialEq)]
 pub struct HeadModel {
@@ -199,6 +228,29 @@ impl HeadModel {
     /// Pose of the right camera in S at the given encoder angles (radians).
     pub fn site_from_right(&self, pan: f64, tilt: f64) -> Isometry3<f64> {
         self.site_from_left(pan, tilt) * self.left_from_right
+    }
+
+    /// Pose of either camera in S at the given encoder angles (radians).
+    pub fn site_from_camera(&self, side: Side, pan: f64, tilt: f64) -> Isometry3<f64> {
+        match side {
+            Side::Left => self.site_from_left(pan, tilt),
+            Side::Right => self.site_from_right(pan, tilt),
+        }
+    }
+
+    /// Projects a point of S into one camera at (pan, tilt); `None` behind it. The pixel may lie
+    /// off the sensor (check with [`CameraIntrinsics::contains`]). The simulator's projection:
+    /// the inverse pose applied to the point, where [`HeadModel::project_left`] uses
+    /// `inverse_transform_point` (the two may differ in the last bits).
+    pub fn project(
+        &self,
+        side: Side,
+        pan: f64,
+        tilt: f64,
+        p_site: &Point3<f64>,
+    ) -> Option<Point2<f64>> {
+        let camera_from_site = self.site_from_camera(side, pan, tilt).inverse();
+        self.camera.project(&(camera_from_site * p_site))
     }
 
     /// Projects a point of S into the left image at the given encoder angles.
@@ -457,6 +509,15 @@ impl CalibrationFile {
 }
 
 impl HeadModel {
+    /// The model as the JSON object of a `robust-calibration/1` file with no residuals (the
+    /// simulator adds its truth fields to it for `truth.json`).
+    pub fn calibration_json(&self) -> Result<serde_json::Value, HeadModelError> {
+        Ok(serde_json::to_value(CalibrationFile::from_model(
+            self,
+            BTreeMap::new(),
+        ))?)
+    }
+
     /// Reads a calibration file (or a `truth.json`) straight into a model.
     pub fn load(path: &Path) -> Result<HeadModel, HeadModelError> {
         CalibrationFile::load(path)?.to_model()

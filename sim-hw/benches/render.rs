@@ -119,7 +119,9 @@ fn main() {
     let origin = Point3::from(pose.translation.vector);
     let rays: Vec<Vector3<f64>> = (0..64)
         .flat_map(|v| (0..1024).map(move |u| (u, v * 16)))
-        .map(|(u, v)| (pose.rotation * head.camera.ray(f64::from(u), f64::from(v))).normalize())
+        .map(|(u, v)| {
+            (pose.rotation * head.camera.ray_at_unit_depth(f64::from(u), f64::from(v))).normalize()
+        })
         .collect();
     let hf = &world.terrain;
     let (t_mip, hits_mip) = time(|| {

@@ -15,8 +15,9 @@
 //!   [`World::visible_from_head`], [`World::line_of_sight`], rover pose and LED positions in S via
 //!   [`RoverSim::pose`] and [`RoverSim::leds_in_site`].
 //! - Head model: [`HeadModel::site_from_left`], [`HeadModel::site_from_right`],
-//!   [`HeadModel::project`], `left_from_right`, [`Intrinsics`], and
-//!   [`HeadModel::calibration_json`] (the `robust-calibration/1` fields).
+//!   [`HeadModel::project`], `left_from_right`, [`CameraIntrinsics`], and
+//!   [`HeadModel::calibration_json`] (the `robust-calibration/1` fields), all from `formats::head`;
+//!   [`head::true_head`] and [`head::nominal_head`] build them from a scene.
 //! - Rendering: [`render`] one camera or [`render_pair`] both at true (pan, tilt) into a
 //!   [`GreyImage`].
 //! - Survey: [`SurveyPlan::from_scene`] (rings and segments) and [`write_survey`], which writes
@@ -34,7 +35,6 @@
     deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
 )]
 
-pub mod geotiff;
 pub mod hardware;
 pub mod head;
 pub mod heightfield;
@@ -56,11 +56,12 @@ use std::path::PathBuf;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-pub use head::{HeadModel, Intrinsics, Side, TiltAxis};
+pub use formats::image::GreyImage;
+pub use head::{CameraIntrinsics, HeadModel, Side, TiltAxis};
 pub use heightfield::Heightfield;
 pub use link::{LinkChannel, LinkEmulator, LinkStats};
 pub use pan_tilt::PanTiltSim;
-pub use render::{GreyImage, PixelRect, RenderOptions, render, render_region};
+pub use render::{PixelRect, RenderOptions, render, render_region};
 pub use rover::{RoverPose, RoverSim};
 pub use scene::Scene;
 pub use survey::{SurveyPlan, SurveyPosition, write_survey};
@@ -107,6 +108,15 @@ pub enum SimError {
         /// What went wrong.
         what: String,
     },
+    /// The survey file could not be written.
+    #[error(transparent)]
+    Survey(#[from] formats::survey::SurveyError),
+    /// A calibration file (truth or nominal) could not be made.
+    #[error(transparent)]
+    Calibration(#[from] formats::head::HeadModelError),
+    /// The true DEM could not be written.
+    #[error(transparent)]
+    Dem(#[from] formats::geotiff::DemFileError),
 }
 
 /// Independent random streams of one seed, so that changing one part of a scene does not change

@@ -8,6 +8,8 @@
 use nalgebra::{Point3, Vector3};
 use rayon::prelude::*;
 
+use formats::image::GreyImage;
+
 use crate::head::Side;
 use crate::noise::normal_from_key;
 use crate::world::{BodyBox, Glow, World};
@@ -22,27 +24,6 @@ const PSF_SIGMA_PX: f64 = 0.6;
 const MAX_TEXTURE_TAPS: usize = 3;
 /// Glows are evaluated out to this many sigmas.
 const GLOW_REACH_SIGMAS: f64 = 4.0;
-
-/// A grey image, row-major, one `u16` per pixel holding `bits` significant bits (the format of
-/// `hal::StereoCamera`).
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct GreyImage {
-    /// Width, pixels.
-    pub width: u32,
-    /// Height, pixels.
-    pub height: u32,
-    /// Significant bits per pixel (8 or 12).
-    pub bits: u8,
-    /// Pixel values, row-major from the top-left.
-    pub pixels: Vec<u16>,
-}
-
-impl GreyImage {
-    /// The value at column `u`, row `v`.
-    pub fn get(&self, u: u32, v: u32) -> u16 {
-        self.pixels[(v * self.width + u) as usize]
-    }
-}
 
 /// How to render one frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -192,8 +173,8 @@ pub fn render_region(
             .for_each(|(v, row)| render_row(v, row));
     }
     GreyImage {
-        width: region_w as u32,
-        height: region_h as u32,
+        width: region_w,
+        height: region_h,
         bits: scene.camera.bits,
         pixels,
     }
@@ -204,7 +185,7 @@ impl Frame<'_> {
     fn sample(&self, u: f64, v: f64, samples_per_axis: u32) -> f64 {
         let world = self.world;
         let k = world.head.camera;
-        let ray_camera = k.ray(u, v);
+        let ray_camera = k.ray_at_unit_depth(u, v);
         let dir = (self.site_from_camera.rotation * ray_camera).normalize();
         let hit = world.cast(&self.origin, &dir, &self.boxes, MAX_RAY_M);
         let t_hit = hit.as_ref().map_or(f64::INFINITY, |h| h.t);
@@ -342,8 +323,8 @@ mod tests {
         let w = small_flat();
         // Tilted up by 20°: the top rows see the sky.
         let img = render(&w, Side::Left, 0.0, -0.35, &RenderOptions::default());
-        assert_eq!(img.get(32, 0), 0);
+        assert_eq!(img.get(32, 0), Some(0));
         let img = render(&w, Side::Left, 0.0, 0.6, &RenderOptions::default());
-        assert!(img.get(32, 32) > 20, "{}", img.get(32, 32));
+        assert!(img.get(32, 32) > Some(20), "{:?}", img.get(32, 32));
     }
 }

@@ -7,12 +7,13 @@ use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
-use serde::Serialize;
+use formats::dem_raster::{ElevationMap, GridGeometry};
+use formats::geotiff::write_dem;
+use formats::image::GreyImage;
+use formats::survey::{SURVEY_FORMAT, Survey, SurveyFile, SurveyPair};
 
-use crate::geotiff::{DemGrid, write_dem};
-use crate::head::HeadModel;
+use crate::head::nominal_head;
 use crate::pan_tilt::PanTiltSim;
-use crate::render::GreyImage;
 use crate::scene::Scene;
 use crate::world::World;
 use crate::{SimError, render_pair};
@@ -57,7 +58,7 @@ impl SurveyPlan {
             return SurveyPlan::from_pairs(&list);
         }
         let s = &scene.survey;
-        let k = HeadModel::nominal(scene).camera;
+        let k = nominal_head(scene).camera;
         let half_v = (0.5 * f64::from(k.height) / k.fy).atan();
         let tan_half_h = 0.5 * f64::from(k.width) / k.fx;
         let camera_height = scene.head.height_m + scene.head.rig_up_m;
@@ -139,47 +140,11 @@ impl SurveyPlan {
     }
 }
 
-/// The `camera` object of the survey file.
-#[derive(Debug, Clone, Serialize)]
-struct CameraRecord {
-    width: u32,
-    height: u32,
-    fx: f64,
-    fy: f64,
-    cx: f64,
-    cy: f64,
-}
-
-/// One pair of `survey.json`.
-#[derive(Debug, Clone, Serialize)]
-pub struct PairRecord {
-    /// Pair id.
-    pub id: u32,
-    /// Ring index.
-    pub ring: u32,
-    /// Segment index.
-    pub segment: u32,
-    /// Pan encoder reading, radians.
-    pub pan_rad: f64,
-    /// Tilt encoder reading, radians.
-    pub tilt_rad: f64,
-    /// Commanded pan, radians.
-    pub pan_commanded_rad: f64,
-    /// Commanded tilt, radians.
-    pub tilt_commanded_rad: f64,
-    /// Capture time since the survey started, seconds.
-    pub time_s: f64,
-    /// Left image file name.
-    pub left: String,
-    /// Right image file name.
-    pub right: String,
-}
-
 /// What [`write_survey`] wrote, with the true angles of each pair.
 #[derive(Debug, Clone)]
 pub struct SurveyOutput {
     /// The pair records as in `survey.json`.
-    pub pairs: Vec<PairRecord>,
+    pub pairs: Vec<SurveyPair>,
     /// True (pan, tilt) of each pair, radians.
     pub true_angles: Vec<(f64, f64)>,
     /// The directory.
@@ -224,8 +189,8 @@ pub fn write_survey(
         );
         write_png(&dir.join(&names.0), &left)?;
         write_png(&dir.join(&names.1), &right)?;
-        pairs.push(PairRecord {
-            id: pos.id,
+        pairs.push(SurveyPair {
+            id: pos.id.to_string(),
             ring: pos.ring,
             segment: pos.segment,
             pan_rad: pan_enc,
@@ -239,22 +204,22 @@ pub fn write_survey(
         true_angles.push((pan_true, tilt_true));
         now += CAPTURE_TIME_S;
     }
-    let k = world.head.camera;
-    let survey = serde_json::json!({
-        "format": "robust-survey/1",
-        "camera": CameraRecord { width: k.width, height: k.height, fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy },
-        "baseline_m": world.head.baseline_m(),
-        "head_height_m": world.head.head_height_m,
-        "pairs": pairs,
-    });
-    write_json(&dir.join("survey.json"), &survey)?;
+    let survey = SurveyFile {
+        format: SURVEY_FORMAT.to_owned(),
+        camera: world.head.camera,
+        baseline_m: world.head.baseline_m(),
+        head_height_m: world.head.head_height_m,
+        pairs,
+    };
+    Survey::write(dir, &survey)?;
+    let pairs = survey.pairs;
 
-    let mut truth = world.head.calibration_json();
+    let mut truth = world.head.calibration_json()?;
     if let Some(obj) = truth.as_object_mut() {
         obj.insert("seed".into(), scene.seed.into());
         obj.insert(
             "pairs_true".into(),
-            serde_json::json!(pairs
+            serde_json::json!(plan.positions
                 .iter()
                 .zip(&true_angles)
                 .map(|(p, (pan, tilt))| serde_json::json!({"id": p.id, "pan_rad": pan, "tilt_rad": tilt}))
@@ -282,12 +247,12 @@ pub fn write_survey(
     write_json(&dir.join("truth.json"), &truth)?;
     write_json(
         &dir.join("nominal.json"),
-        &HeadModel::nominal(scene).calibration_json(),
+        &nominal_head(scene).calibration_json()?,
     )?;
 
     let (x0, y0, x1, y1) = world.terrain.extent();
     let cell = truth_dem_cell_m.max(1e-3);
-    let grid = DemGrid {
+    let grid = GridGeometry {
         x_min: x0,
         y_min: y0,
         cell_m: cell,
@@ -295,7 +260,11 @@ pub fn write_survey(
         height: ((y1 - y0) / cell).floor().max(1.0) as usize,
     };
     let heights = world.true_dem(grid.x_min, grid.y_min, grid.cell_m, grid.width, grid.height);
-    write_dem(&dir.join("truth_dem.tif"), &grid, &heights)?;
+    let truth_dem = ElevationMap::new(grid, heights).map_err(|e| SimError::Encode {
+        path: dir.join("truth_dem.tif"),
+        what: e.to_string(),
+    })?;
+    write_dem(&dir.join("truth_dem.tif"), &truth_dem)?;
     Ok(SurveyOutput {
         pairs,
         true_angles,
@@ -325,7 +294,17 @@ pub fn write_png(path: &Path, image: &GreyImage) -> Result<(), SimError> {
         path: path.to_owned(),
         source,
     })?;
-    let mut encoder = png::Encoder::new(BufWriter::new(file), image.width, image.height);
+    let too_big = |_| {
+        enc(format!(
+            "{} × {} is too large for a PNG",
+            image.width, image.height
+        ))
+    };
+    let (width, height) = (
+        u32::try_from(image.width).map_err(too_big)?,
+        u32::try_from(image.height).map_err(too_big)?,
+    );
+    let mut encoder = png::Encoder::new(BufWriter::new(file), width, height);
     encoder.set_color(png::ColorType::Grayscale);
     let data: Vec<u8> = if image.bits <= 8 {
         encoder.set_depth(png::BitDepth::Eight);

@@ -75,7 +75,7 @@ impl World {
             scene: scene.clone(),
             terrain,
             albedo,
-            head: HeadModel::from_scene(scene),
+            head: crate::head::true_head(scene),
             rover,
             markers: Vec::new(),
         })

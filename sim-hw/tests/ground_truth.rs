@@ -21,6 +21,11 @@ fn small_rocky(size: u32) -> Scene {
     s
 }
 
+/// The sample at column `u`, row `v` (panics outside the image, as the test wants).
+fn pixel(img: &GreyImage, u: i64, v: i64) -> u16 {
+    img.pixels[v as usize * img.width + u as usize]
+}
+
 /// Intensity-weighted centroid of `with − without` within `radius` px of `centre`.
 fn blob_centroid(
     with: &GreyImage,
@@ -32,11 +37,10 @@ fn blob_centroid(
     let (cu, cv) = (centre.0.round() as i64, centre.1.round() as i64);
     for v in (cv - radius)..=(cv + radius) {
         for u in (cu - radius)..=(cu + radius) {
-            if u < 0 || v < 0 || u >= i64::from(with.width) || v >= i64::from(with.height) {
+            if u < 0 || v < 0 || u >= with.width as i64 || v >= with.height as i64 {
                 continue;
             }
-            let d = f64::from(with.get(u as u32, v as u32))
-                - f64::from(without.get(u as u32, v as u32));
+            let d = f64::from(pixel(with, u, v)) - f64::from(pixel(without, u, v));
             if d > 0.0 {
                 sw += d;
                 su += d * u as f64;
@@ -62,8 +66,11 @@ fn marker_centroid_within_0_05_px_of_the_true_projection() {
     ] {
         // A point above the ground on the ray through a chosen pixel.
         let pose = head.site_from_camera(side, pan, tilt);
-        let ray =
-            (pose.rotation * head.camera.ray(head.camera.cx + du, head.camera.cy + dv)).normalize();
+        let ray = (pose.rotation
+            * head
+                .camera
+                .ray_at_unit_depth(head.camera.cx + du, head.camera.cy + dv))
+        .normalize();
         let origin = Point3::from(pose.translation.vector);
         let t_ground = world
             .terrain
@@ -116,7 +123,7 @@ fn patch(img: &GreyImage, u0: i64, v0: i64, half: (i64, i64)) -> Vec<f64> {
     let mut out = Vec::new();
     for v in (v0 - half.1)..=(v0 + half.1) {
         for u in (u0 - half.0)..=(u0 + half.0) {
-            out.push(f64::from(img.get(u as u32, v as u32)));
+            out.push(f64::from(pixel(img, u, v)));
         }
     }
     out
@@ -433,8 +440,8 @@ fn lit_leds_appear_where_the_true_chain_projects_them() {
             .capture(hal::CameraSide::Left, f.full_frame(), &mut l)
             .unwrap();
         GreyImage {
-            width: u32::from(f.width),
-            height: u32::from(f.height),
+            width: usize::from(f.width),
+            height: usize::from(f.height),
             bits: f.bits,
             pixels: l,
         }
@@ -452,8 +459,8 @@ fn lit_leds_appear_where_the_true_chain_projects_them() {
     let head = control.with(|c| c.world.head.clone());
     for (i, p) in leds.iter().enumerate() {
         let px = head.project(Side::Left, pan, tilt, p).unwrap();
-        let (cu, cv) = (px.x.round() as u32, px.y.round() as u32);
-        let gain = f64::from(lit.get(cu, cv)) - f64::from(dark.get(cu, cv));
+        let (cu, cv) = (px.x.round() as i64, px.y.round() as i64);
+        let gain = f64::from(pixel(&lit, cu, cv)) - f64::from(pixel(&dark, cu, cv));
 
         if i == 3 {
             assert!(

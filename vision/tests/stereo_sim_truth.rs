@@ -45,14 +45,9 @@ enum Seen {
     OffSensor,
 }
 
-fn ground_image(image: &sim_hw::GreyImage) -> GreyImage {
-    GreyImage::from_pixels(
-        image.width as usize,
-        image.height as usize,
-        image.bits,
-        image.pixels.clone(),
-    )
-    .unwrap()
+/// sim-hw renders the one grey image type of `formats`, so this is a copy of it.
+fn ground_image(image: &GreyImage) -> GreyImage {
+    image.clone()
 }
 
 fn truth_pair(world: &World, model: &HeadModel, pan: f64, tilt: f64, capture: u64) -> TruthPair {
@@ -180,7 +175,7 @@ fn scene(size: u32) -> Scene {
 }
 
 fn true_model(world: &World) -> HeadModel {
-    CalibrationFile::from_json(&world.head.calibration_json().to_string())
+    CalibrationFile::from_json(&world.head.calibration_json().unwrap().to_string())
         .unwrap()
         .to_model()
         .unwrap()

@@ -100,7 +100,10 @@ impl SimLander {
     /// Starts the lander on `scene` with telecommand key `key`, its link on a loopback port.
     pub fn start(scene: &Scene, key: AuthKey, speedup: f64) -> Result<Self, SimLanderError> {
         let world = World::new(scene)?;
-        let truth = world.head.calibration_json();
+        let truth = world
+            .head
+            .calibration_json()
+            .map_err(sim_hw::SimError::from)?;
         let terrain = world.terrain.clone();
         let listener = TcpListener::bind("127.0.0.1:0").map_err(SimLanderError::Listen)?;
         listener
