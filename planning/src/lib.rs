@@ -15,6 +15,7 @@
 #![warn(missing_docs)]
 
 pub mod corridor;
+mod corridor_config;
 pub mod cost_map;
 pub mod lattice;
 mod low_resolution;
@@ -24,6 +25,7 @@ mod region_costs;
 pub mod render;
 pub mod rover;
 pub mod search;
+mod search_region;
 pub mod simulate;
 pub mod visibility;
 pub mod window_stats;

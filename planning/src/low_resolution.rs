@@ -5,7 +5,7 @@
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
-use super::corridor::CorridorConfig;
+use super::corridor_config::CorridorConfig;
 use super::cost_map::TravelCostMap;
 
 /// A path over low-resolution cells, (block col, block row), start first.

@@ -11,7 +11,7 @@
 use super::cost_map::TravelCostMap;
 use super::lattice::{HEADING_COUNT, StateLattice};
 use super::radix_queue::RadixQueue;
-use super::search::SearchRegion;
+use super::search_region::SearchRegion;
 
 /// Most unit moves from a cell: forward and reverse at every heading.
 pub(crate) const MAX_UNIT_MOVES: usize = 2 * HEADING_COUNT;

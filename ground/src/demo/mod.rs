@@ -3,6 +3,7 @@
 //! ground stages are exactly those used against real hardware.
 
 pub mod dem_check;
+pub mod error;
 pub mod report;
 pub mod run;
 pub mod sim_lander;
@@ -10,5 +11,6 @@ pub mod stages;
 pub mod track;
 pub mod traverse;
 
+pub use error::DemoError;
 pub use report::DemoReport;
-pub use run::{DemoArgs, DemoError};
+pub use run::DemoArgs;

@@ -12,11 +12,11 @@ use std::time::{Duration, Instant};
 use protocol::{CommandStatus, EventCode, Telecommand};
 
 use super::dem_check::dem_figures;
+use super::error::{DemoError, files};
 use super::report::{CalibrationErrorRecord, DemRecord, DemoReport, LinkRecord};
 use super::sim_lander::SimLander;
 use super::stages::Stages;
 use super::traverse::TraverseRecord;
-use formats::head::HeadModel as GroundHead;
 use formats::head::{CalibrationFile, HeadModel};
 use formats::survey::Survey;
 use station::archive::{Archive, SurveyGeometry, export_survey};
@@ -59,47 +59,6 @@ pub struct DemoArgs {
     /// Use only the first N survey positions.
     #[arg(long, hide = true)]
     pub max_pairs: Option<usize>,
-}
-
-/// Why the demo stopped.
-#[derive(Debug, thiserror::Error)]
-pub enum DemoError {
-    /// The simulated lander could not start.
-    #[error(transparent)]
-    Sim(#[from] super::sim_lander::SimLanderError),
-    /// The daemon failed.
-    #[error(transparent)]
-    Daemon(#[from] station::daemon::DaemonError),
-    /// The archive failed.
-    #[error(transparent)]
-    Archive(#[from] station::archive::ArchiveError),
-    /// The key file could not be written.
-    #[error(transparent)]
-    Key(#[from] station::daemon::KeyFileError),
-    /// Calibration failed.
-    #[error(transparent)]
-    Calibration(#[from] vision::calib::CalibrationError),
-    /// The DEM could not be built.
-    #[error(transparent)]
-    Dem(#[from] vision::dem::DemError),
-    /// A DEM product could not be written.
-    #[error(transparent)]
-    Products(#[from] vision::products::ProductError),
-    /// A file could not be written or read.
-    #[error("{0}")]
-    Files(String),
-    /// A stage did not finish.
-    #[error("stage {stage}: {why}")]
-    Stage {
-        /// The stage.
-        stage: &'static str,
-        /// What happened.
-        why: String,
-    },
-}
-
-fn files(e: impl std::fmt::Display) -> DemoError {
-    DemoError::Files(e.to_string())
 }
 
 /// The demo's mission: the scene's survey plan, the rover where the scene deploys it, and
@@ -382,7 +341,7 @@ impl DemoArgs {
             }
             // The DEM from the downlinked survey with the calibration as written and uplinked.
             stages.begin("dem", survey.pairs().len() as u64, now());
-            let model = GroundHead::load(&out.join("calibration.json")).map_err(files)?;
+            let model = HeadModel::load(&out.join("calibration.json")).map_err(files)?;
             let params = DemParams::around_head(DEM_HALF_EXTENT_M, self.dem_cell)?;
             let result = build_dem(&survey, &model, &params)?;
             let filled = result

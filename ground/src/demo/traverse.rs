@@ -13,7 +13,7 @@ use protocol::{
 };
 use serde::Serialize;
 
-use super::run::DemoError;
+use super::error::DemoError;
 use super::sim_lander::SimLander;
 use super::stages::Stages;
 use super::track::{RoverMask, crop, deviation, mask_rover, waypoints};

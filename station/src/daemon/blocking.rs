@@ -7,8 +7,9 @@ use std::time::{Duration, Instant};
 use protocol::{CommandStatus as AckStatus, Telecommand};
 use tokio::sync::broadcast;
 
+use super::link_stats::LinkStats;
 use super::serve::{DaemonError, DaemonHandle, LinkSpec, Snapshot, spawn};
-use super::station::{GroundStation, LinkStats, StationConfig, StationNotice};
+use super::station::{GroundStation, StationConfig, StationNotice};
 use super::uplink::CommandTicket;
 use crate::archive::Archive;
 

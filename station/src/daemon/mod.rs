@@ -10,6 +10,7 @@
 //! logged (the key type's `Debug` hides it) and never archived.
 
 pub mod blocking;
+mod link_stats;
 mod reassembly;
 pub mod serve;
 mod station;
@@ -18,8 +19,9 @@ mod uplink;
 use std::path::{Path, PathBuf};
 
 pub use blocking::RunningDaemon;
+pub use link_stats::{LinkStats, StationError};
 pub use serve::{DaemonError, DaemonHandle, LinkSpec, Snapshot, spawn};
-pub use station::{GroundStation, LinkStats, StationConfig, StationError, StationNotice};
+pub use station::{GroundStation, StationConfig, StationNotice};
 pub use uplink::CommandTicket;
 
 /// Why a key file cannot be used. Never carries any of the file's bytes.

@@ -11,7 +11,8 @@ use protocol::{CommandStatus as AckStatus, Telecommand};
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 use tokio::sync::{broadcast, mpsc, oneshot};
 
-use super::station::{GroundStation, LinkStats, StationError, StationNotice};
+use super::link_stats::{LinkStats, StationError};
+use super::station::{GroundStation, StationNotice};
 use super::uplink::CommandTicket;
 
 /// Period of the station's timer tick.

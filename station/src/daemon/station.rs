@@ -23,6 +23,7 @@ use protocol::{
     RejectReason, RetransmissionRequest, Telecommand, Telemetry, TelemetryHeader, parse_telemetry,
 };
 
+use super::link_stats::{LinkStats, StationError};
 use super::reassembly::{Transfer, Trigger, missing_ranges};
 use super::uplink::{Answer, CommandTicket, Outbox, Uplink};
 use crate::archive::{
@@ -56,22 +57,6 @@ impl Default for StationConfig {
             max_orphan_chunks: 4096,
         }
     }
-}
-
-/// Why the station could not go on.
-#[derive(Debug, thiserror::Error)]
-pub enum StationError {
-    /// The archive failed; nothing more can be acknowledged safely.
-    #[error(transparent)]
-    Archive(#[from] ArchiveError),
-    /// A telecommand could not be encoded (a bug in the caller: too large for the MTU).
-    #[error("telecommand {kind} cannot be encoded: {source}")]
-    Encode {
-        /// The message name.
-        kind: &'static str,
-        /// What the encoder said.
-        source: protocol::Error,
-    },
 }
 
 /// What the station tells its user (the mission orchestration) about.
@@ -112,37 +97,6 @@ pub enum StationNotice {
     Event(MissionTime, Event),
     /// Housekeeping.
     Housekeeping(MissionTime, Housekeeping),
-}
-
-/// Byte and packet counts of the link, as the ground saw them.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
-pub struct LinkStats {
-    /// Bytes received from the link.
-    pub bytes_down: u64,
-    /// Bytes sent to the link.
-    pub bytes_up: u64,
-    /// Telemetry packets that parsed.
-    pub packets_down: u64,
-    /// Frames or packets that were dropped (deframing, CRC, header, payload).
-    pub packets_rejected: u64,
-    /// Telecommand packets sent (retries included).
-    pub packets_up: u64,
-    /// Image bytes carried by new chunks (each byte counted once).
-    pub image_payload_bytes: u64,
-    /// Payload bytes of telemetry other than image chunks (manifests, acks, housekeeping, ...).
-    pub telemetry_payload_bytes: u64,
-    /// Image chunks received again (duplicates, or retransmissions of chunks already held).
-    pub duplicate_chunks: u64,
-    /// Retransmission requests sent.
-    pub retransmission_requests: u64,
-    /// Chunks asked for again.
-    pub chunks_requested: u64,
-    /// Telecommand re-sends after a timeout.
-    pub command_retries: u64,
-    /// Images that failed their CRC-32 after reassembly.
-    pub image_crc_failures: u64,
-    /// Packets the per-APID sequence counts say were lost.
-    pub sequence_gaps: u64,
 }
 
 /// The ground side of the link.

@@ -19,7 +19,7 @@ use protocol::{
     Telecommand, apid, encode_telecommand, frame_packet,
 };
 
-use super::station::{LinkStats, StationError};
+use super::link_stats::{LinkStats, StationError};
 use crate::archive::{Archive, CommandStatus, Direction, PacketRecord};
 
 /// Names one submitted telecommand through every re-issue and retry.

@@ -8,6 +8,7 @@
 //! chain on every correspondence ([`bundle`]).
 pub mod axes;
 pub mod bundle;
+pub mod chain;
 pub mod epipolar;
 pub mod five_point;
 pub mod harris;

@@ -7,7 +7,7 @@
 use nalgebra::{DMatrix, DVector, Isometry3, Matrix3, Point3, SMatrix, Vector2, Vector3};
 use rayon::prelude::*;
 
-use super::bundle::{CHAIN, Chain, LOCAL, Observation, PER_VIEW, STEP, project, side_index};
+use super::chain::{CHAIN, Chain, LOCAL, Observation, PER_VIEW, STEP, project, side_index};
 use super::lm::huber_weight;
 use formats::head::CameraIntrinsics;
 
