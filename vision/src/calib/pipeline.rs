@@ -12,22 +12,19 @@ use super::axes::{
     measure_tilt_motion,
 };
 use super::bundle::{BundleConfig, BundleOutcome};
-use super::epipolar::{
-    Correspondence, RansacConfig, epipolar_distances, fresh_rng, fundamental_of,
-    pose_from_essential, ransac_fundamental, refine_relative_pose, sampson_distance,
-    score_fundamental,
-};
-use super::five_point::ransac_essential;
+use super::epipolar::{RansacConfig, fresh_rng};
 use super::harris::HarrisConfig;
 use super::image_features::ImageFeatures;
 use super::joint::joint_refinement;
-use super::ncc::{Match, MatchConfig};
-use super::views::{
-    AxesInLeftFrame, Side, StereoPoint, View, ViewMatches, match_between_views, triangulate_view,
-};
+use super::ncc::MatchConfig;
+use super::views::{AxesInLeftFrame, Side, StereoPoint, View, ViewMatches, match_between_views};
 use super::{CalibrationError, Stage};
+
+mod relative;
+
 use formats::head::{CameraIntrinsics, HeadModel};
 use formats::survey::Survey;
+pub use relative::RelativePose;
 
 /// Settings of the whole calibration.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -134,23 +131,6 @@ impl CalibrationInput {
     }
 }
 
-/// One route's relative pose and its quality on the pooled correspondences.
-#[derive(Clone, Debug, PartialEq)]
-pub struct RelativePose {
-    /// "paper: F-RANSAC, E = KᵀFK, LM" or "direct: five-point LO-RANSAC, LM".
-    pub method: &'static str,
-    /// The estimate (baseline fixed).
-    pub left_from_right: Isometry3<f64>,
-    /// Pooled correspondences within the threshold.
-    pub inliers: usize,
-    /// Median point-to-epipolar-line distance of the inliers, pixels.
-    pub median_epipolar_px: f64,
-    /// MSAC cost over all pooled correspondences (lower is better).
-    pub cost: f64,
-    /// RANSAC samples drawn.
-    pub samples: usize,
-}
-
 /// Timing of one stage.
 #[derive(Clone, Debug, PartialEq)]
 pub struct StageTime {
@@ -209,45 +189,9 @@ const TILT_PAIR_PAN_SPAN: f64 = 0.3;
 /// Fewest corners an image must have.
 pub const MIN_CORNERS: usize = 30;
 
-fn correspondences(matches: &[Match]) -> Vec<Correspondence> {
-    matches
-        .iter()
-        .map(|m| Correspondence {
-            left: m.point_a,
-            right: m.point_b,
-        })
-        .collect()
-}
-
-fn evaluate(
-    method: &'static str,
-    pose: &Isometry3<f64>,
-    pooled: &[Correspondence],
-    camera: &CameraIntrinsics,
-    threshold: f64,
-    samples: usize,
-) -> RelativePose {
-    let f = fundamental_of(pose, camera);
-    let (cost, inliers) = score_fundamental(&f, pooled, threshold);
-    let mut d: Vec<f64> = inliers
-        .iter()
-        .map(|&i| {
-            let (dl, dr) = epipolar_distances(&f, &pooled[i]);
-            0.5 * (dl.abs() + dr.abs())
-        })
-        .collect();
-    d.sort_by(f64::total_cmp);
-    RelativePose {
-        method,
-        left_from_right: *pose,
-        inliers: inliers.len(),
-        median_epipolar_px: d.get(d.len() / 2).copied().unwrap_or(f64::NAN),
-        cost,
-        samples,
-    }
-}
-
-/// Runs the whole calibration, calling `progress` as each stage starts.
+/// Runs the whole calibration, calling `progress` as each stage starts: features, the relative
+/// pose ([`relative::relative_calibration`]), matching between neighbouring views, the paper's
+/// axes and the joint refinement, each a function of its own below.
 pub fn calibrate(
     input: &CalibrationInput,
     config: &CalibrationConfig,
@@ -276,6 +220,100 @@ pub fn calibrate(
 
     // 1. Features.
     progress(Stage::Features);
+    let Features {
+        views,
+        skipped,
+        corners,
+    } = detect_features(input, config, w, h)?;
+    lap(Stage::Features, &mut timings);
+
+    // 2. Stereo matching, pooled epipolar geometry (section 2.1).
+    progress(Stage::Relative);
+    let relative = relative::relative_calibration(&views, input, config, w, h)?;
+    let left_from_right = relative.left_from_right;
+    lap(Stage::Relative, &mut timings);
+
+    // 3. Matching between neighbouring views.
+    progress(Stage::ViewMatching);
+    let neighbours =
+        match_neighbouring_views(&views, &relative.stereo, &left_from_right, input, config, w);
+    lap(Stage::ViewMatching, &mut timings);
+
+    // 4. The paper's axes (section 2.2).
+    progress(Stage::Axes);
+    let PaperAxes {
+        tilt_motions,
+        pan_motions,
+        axis_estimate,
+        paper,
+    } = paper_axes(
+        &views,
+        &relative.stereo,
+        &neighbours,
+        &left_from_right,
+        input,
+        config,
+    )?;
+    lap(Stage::Axes, &mut timings);
+
+    // 5. Joint refinement over every observation.
+    progress(Stage::Joint);
+    let outcome = joint_refinement(
+        &camera,
+        &views,
+        &relative.stereo,
+        &neighbours.view_matches,
+        &axis_estimate.axes,
+        &left_from_right,
+        &config.bundle,
+    );
+    let bundle = outcome.bundle;
+    let joint = head_model_from_axes(
+        &bundle.chain.axes,
+        &bundle.chain.left_from_right,
+        &camera,
+        input.head_height_m,
+    )
+    .ok_or(CalibrationError::RelativePose(
+        "the refined pan and tilt axes are parallel".into(),
+    ))?;
+    lap(Stage::Joint, &mut timings);
+
+    Ok(Calibration {
+        joint,
+        paper,
+        corners,
+        stereo_matches: relative.stereo_matches,
+        relative_paper: relative.relative_paper,
+        relative_direct: relative.relative_direct,
+        relative_chosen: relative.relative_chosen,
+        tilt_motions,
+        pan_motions,
+        axis_estimate,
+        bundle,
+        tracks: outcome.tracks,
+        view_matches: outcome.view_matches,
+        skipped_pairs: skipped,
+        timings,
+    })
+}
+
+/// What stage 1 found: the views with enough corners, the ids of those left out, and the corner
+/// counts (left, right) per kept view.
+struct Features {
+    views: Vec<View>,
+    skipped: Vec<String>,
+    corners: Vec<(usize, usize)>,
+}
+
+/// Stage 1: the corners of every pair (in parallel); a pair with too little texture (sky, shadow)
+/// is left out rather than failing the survey.
+fn detect_features(
+    input: &CalibrationInput,
+    config: &CalibrationConfig,
+    w: usize,
+    h: usize,
+) -> Result<Features, CalibrationError> {
     let views: Vec<View> = input
         .pairs
         .par_iter()
@@ -321,137 +359,33 @@ pub fn calibrate(
         .iter()
         .map(|v| (v.left.features.len(), v.right.features.len()))
         .collect();
-    lap(Stage::Features, &mut timings);
+    Ok(Features {
+        views,
+        skipped,
+        corners,
+    })
+}
 
-    // 2. Stereo matching, pooled epipolar geometry (section 2.1).
-    progress(Stage::Relative);
-    let (half_u, half_v) = (
-        config.coarse_half_u * w as f64,
-        config.coarse_half_v * h as f64,
-    );
-    let coarse: Vec<Match> = views
-        .par_iter()
-        .flat_map_iter(|v| {
-            v.left
-                .match_predicted(&v.right, |p| Some(*p), half_u, half_v, &config.matching)
-        })
-        .collect();
-    if coarse.len() < MIN_STEREO_MATCHES {
-        return Err(CalibrationError::TooFewStereoMatches {
-            found: coarse.len(),
-            needed: MIN_STEREO_MATCHES,
-        });
-    }
-    let mut rng = fresh_rng(config.ransac.seed);
-    let first = ransac_fundamental(&correspondences(&coarse), &config.ransac, &mut rng).ok_or(
-        CalibrationError::RelativePose(
-            "no fundamental matrix from the unguided stereo matches".into(),
-        ),
-    )?;
-    // The disparity range the unguided inliers span, with a margin: along the epipolar line only
-    // that stretch holds candidates, which keeps the ambiguity test from rejecting good matches.
-    let mut offsets: Vec<f64> = first
-        .inliers
-        .iter()
-        .map(|&i| coarse[i].point_b.x - coarse[i].point_a.x)
-        .collect();
-    offsets.sort_by(f64::total_cmp);
-    let pick = |q: f64| offsets[((offsets.len() - 1) as f64 * q).round() as usize];
-    let margin = DISPARITY_MARGIN * w as f64;
-    let (lo, hi) = (pick(0.01) - margin, pick(0.99) + margin);
-    let guided: Vec<Vec<Match>> = views
-        .par_iter()
-        .map(|v| {
-            let (centre, half) = (0.5 * (lo + hi), 0.5 * (hi - lo));
-            v.left.match_epipolar(
-                &v.right,
-                &first.model,
-                config.epipolar_band_px,
-                centre,
-                half,
-                &config.matching,
-            )
-        })
-        .collect();
-    let pooled: Vec<Correspondence> = guided.iter().flat_map(|m| correspondences(m)).collect();
-    if pooled.len() < MIN_STEREO_MATCHES {
-        return Err(CalibrationError::TooFewStereoMatches {
-            found: pooled.len(),
-            needed: MIN_STEREO_MATCHES,
-        });
-    }
-    let threshold = config.ransac.threshold_px;
-    let k = camera.k_matrix();
-    let paper_route = || -> Option<RelativePose> {
-        let mut rng = fresh_rng(config.ransac.seed + 1);
-        let fit = ransac_fundamental(&pooled, &config.ransac, &mut rng)?;
-        let inliers: Vec<Correspondence> = fit.inliers.iter().map(|&i| pooled[i]).collect();
-        let e = k.transpose() * fit.model * k;
-        let pose = pose_from_essential(&e, &camera, &inliers, input.baseline_m)?;
-        let refined = refine_relative_pose(&pose, &camera, &inliers, threshold);
-        Some(evaluate(
-            "paper: F-RANSAC, E = KᵀFK, LM",
-            &refined,
-            &pooled,
-            &camera,
-            threshold,
-            fit.iterations,
-        ))
-    };
-    let direct_route = || -> Option<RelativePose> {
-        let mut rng = fresh_rng(config.ransac.seed + 2);
-        let fit = ransac_essential(&pooled, &camera, input.baseline_m, &config.ransac, &mut rng)?;
-        Some(evaluate(
-            "direct: five-point LO-RANSAC, LM",
-            &fit.model,
-            &pooled,
-            &camera,
-            threshold,
-            fit.iterations,
-        ))
-    };
-    let (paper_rel, direct_rel) = rayon::join(paper_route, direct_route);
-    let relative_paper = paper_rel.ok_or(CalibrationError::RelativePose(
-        "the F-RANSAC route found no pose".into(),
-    ))?;
-    let relative_direct = direct_rel.ok_or(CalibrationError::RelativePose(
-        "the five-point route found no pose".into(),
-    ))?;
-    // The direct route is the default: on the paper's experiment and the rocky survey it gives
-    // the smaller rotation error (BENCHMARKS.md, issue 5); the paper's route is reported beside it.
-    let chosen = if relative_direct.inliers >= relative_paper.inliers / 2 {
-        &relative_direct
-    } else {
-        &relative_paper
-    };
-    let left_from_right = chosen.left_from_right;
-    let relative_chosen = chosen.method;
-    let f = fundamental_of(&left_from_right, &camera);
-    let stereo: Vec<Vec<StereoPoint>> = guided
-        .par_iter()
-        .map(|ms| {
-            let kept: Vec<Match> = ms
-                .iter()
-                .filter(|m| {
-                    sampson_distance(
-                        &f,
-                        &Correspondence {
-                            left: m.point_a,
-                            right: m.point_b,
-                        },
-                    ) < threshold
-                })
-                .copied()
-                .collect();
-            triangulate_view(&kept, &left_from_right, &camera, config.max_depth_m)
-        })
-        .collect();
-    let stereo_matches = stereo.iter().map(Vec::len).collect();
-    lap(Stage::Relative, &mut timings);
+/// What stage 3 found: the neighbouring view pairs, the field of view they were chosen by, the
+/// nominal axes the search windows were predicted with, and the matches of every job.
+struct Neighbours {
+    neighbours: Vec<(usize, usize)>,
+    fov: f64,
+    nominal: AxesInLeftFrame,
+    view_matches: Vec<ViewMatches>,
+}
 
-    // 3. Matching between neighbouring views.
-    progress(Stage::ViewMatching);
-    let nominal = AxesInLeftFrame::nominal(&left_from_right);
+/// Stage 3: matches between neighbouring views, both cameras of each against both of the other.
+fn match_neighbouring_views(
+    views: &[View],
+    stereo: &[Vec<StereoPoint>],
+    left_from_right: &Isometry3<f64>,
+    input: &CalibrationInput,
+    config: &CalibrationConfig,
+    w: usize,
+) -> Neighbours {
+    let camera = input.camera;
+    let nominal = AxesInLeftFrame::nominal(left_from_right);
     // Neighbours by angle, not by index: rings can hold different numbers of segments, so
     // segment j of one ring need not sit above segment j of the next.
     let fov = 2.0 * (0.5 * w as f64 / camera.fx).atan();
@@ -484,25 +418,54 @@ pub fn calibrate(
         .par_iter()
         .map(|&(a, sa, b, sb)| {
             match_between_views(
-                &views,
+                views,
                 &readings,
-                &stereo,
+                stereo,
                 a,
                 sa,
                 b,
                 sb,
                 &nominal,
-                &left_from_right,
+                left_from_right,
                 &camera,
                 window,
                 &config.matching,
             )
         })
         .collect();
-    lap(Stage::ViewMatching, &mut timings);
+    Neighbours {
+        neighbours,
+        fov,
+        nominal,
+        view_matches,
+    }
+}
 
-    // 4. The paper's axes (section 2.2).
-    progress(Stage::Axes);
+/// What stage 4 found: the measured view motions, the axis iteration and its head model.
+struct PaperAxes {
+    tilt_motions: Vec<ViewMotion>,
+    pan_motions: Vec<ViewMotion>,
+    axis_estimate: AxisEstimate,
+    paper: HeadModel,
+}
+
+/// Stage 4, the paper's axes (section 2.2): tilt motions between rings, pan motions within a
+/// ring, and the axis iteration over them.
+fn paper_axes(
+    views: &[View],
+    stereo: &[Vec<StereoPoint>],
+    found: &Neighbours,
+    left_from_right: &Isometry3<f64>,
+    input: &CalibrationInput,
+    config: &CalibrationConfig,
+) -> Result<PaperAxes, CalibrationError> {
+    let camera = input.camera;
+    let (neighbours, fov, nominal, view_matches) = (
+        &found.neighbours,
+        found.fov,
+        &found.nominal,
+        &found.view_matches,
+    );
     // Tilt motions: neighbouring rings at nearly the same pan (the correction removes the rest).
     let tilt_pairs: Vec<(usize, usize)> = neighbours
         .iter()
@@ -534,8 +497,8 @@ pub fn calibrate(
             measure_tilt_motion(
                 a,
                 b,
-                &stereo,
-                &view_matches,
+                stereo,
+                view_matches,
                 &camera,
                 input.baseline_m,
                 &mut rng,
@@ -550,10 +513,10 @@ pub fn calibrate(
             measure_pan_motion(
                 a,
                 b,
-                &stereo,
-                &view_matches,
+                stereo,
+                view_matches,
                 &start,
-                &left_from_right,
+                left_from_right,
                 &camera,
                 config.pose_reject_px,
             )
@@ -571,58 +534,22 @@ pub fn calibrate(
             pan_pairs.len()
         )));
     }
-    let axis_estimate = estimate_axes(&views, &tilt_motions, &pan_motions, &nominal).ok_or(
+    let axis_estimate = estimate_axes(views, &tilt_motions, &pan_motions, nominal).ok_or(
         CalibrationError::NoOverlap("the view motions give no consistent axes".into()),
     )?;
     let paper = head_model_from_axes(
         &axis_estimate.axes,
-        &left_from_right,
+        left_from_right,
         &camera,
         input.head_height_m,
     )
     .ok_or(CalibrationError::RelativePose(
         "the estimated pan and tilt axes are parallel".into(),
     ))?;
-    lap(Stage::Axes, &mut timings);
-
-    // 5. Joint refinement over every observation.
-    progress(Stage::Joint);
-    let outcome = joint_refinement(
-        &camera,
-        &views,
-        &stereo,
-        &view_matches,
-        &axis_estimate.axes,
-        &left_from_right,
-        &config.bundle,
-    );
-    let bundle = outcome.bundle;
-    let joint = head_model_from_axes(
-        &bundle.chain.axes,
-        &bundle.chain.left_from_right,
-        &camera,
-        input.head_height_m,
-    )
-    .ok_or(CalibrationError::RelativePose(
-        "the refined pan and tilt axes are parallel".into(),
-    ))?;
-    lap(Stage::Joint, &mut timings);
-
-    Ok(Calibration {
-        joint,
-        paper,
-        corners,
-        stereo_matches,
-        relative_paper,
-        relative_direct,
-        relative_chosen,
+    Ok(PaperAxes {
         tilt_motions,
         pan_motions,
         axis_estimate,
-        bundle,
-        tracks: outcome.tracks,
-        view_matches: outcome.view_matches,
-        skipped_pairs: skipped,
-        timings,
+        paper,
     })
 }
