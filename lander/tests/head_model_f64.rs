@@ -51,8 +51,8 @@ fn camera_poses_agree_with_the_f64_model() {
         }
     }
     eprintln!("worst camera centre {worst_m:.2e} m, rotation {worst_rad:.2e} rad");
-    // Measured on the default scene: 1.5e-7 m and 1.5e-7 rad (f32 rounding of the angles and the
-    // chain); a sign or axis error in either model would be ~0.1 m and ~0.1 rad.
+    // Measured on the default scene: 2.2e-7 m and 1.7e-7 rad (f32 rounding of the angles and the
+    // chain). With the tilt's sign flipped in the f32 call the test fails with 0.21 m and 1.8 rad.
     assert!(worst_m < 2e-6, "camera centre differs by {worst_m:.2e} m");
     assert!(
         worst_rad < 2e-6,
@@ -94,7 +94,7 @@ fn pixels_agree_with_the_f64_model() {
     }
     assert_eq!(checked, PANS.len() * TILTS.len() * RANGES_M.len() * 2);
     eprintln!("worst projection difference {worst_px:.2e} px");
-    // Measured on the default scene: 2.4e-3 px at worst (f32 at f ≈ 2517 px); the lander pairs
+    // Measured on the default scene: 5.9e-4 px at worst (f32 at f ≈ 2517 px); the lander pairs
     // LED spots with a tolerance of pixels, so this is far inside it.
-    assert!(worst_px < 0.02, "projections differ by {worst_px:.2e} px");
+    assert!(worst_px < 5e-3, "projections differ by {worst_px:.2e} px");
 }

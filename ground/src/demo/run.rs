@@ -9,24 +9,18 @@
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use protocol::{CommandStatus, EventCode, Telecommand};
-
-use super::dem_check::dem_figures;
 use super::error::{DemoError, files};
-use super::report::{CalibrationErrorRecord, DemRecord, DemoReport, LinkRecord};
+
+mod mission_stages;
+
+use super::report::{DemoReport, LinkRecord};
 use super::sim_lander::SimLander;
 use super::stages::Stages;
-use super::traverse::TraverseRecord;
-use formats::head::{CalibrationFile, HeadModel};
-use formats::survey::Survey;
-use station::archive::{Archive, SurveyGeometry, export_survey};
-use station::daemon::{LinkSpec, RunningDaemon, StationConfig, StationNotice, write_random_key};
+use formats::head::HeadModel;
+use station::daemon::{LinkSpec, RunningDaemon, StationConfig, write_random_key};
 use station::mission::{
     LimitsSpec, MISSION_FORMAT, MissionFile, PorSpec, SurveyPositionSpec, SurveySpec,
 };
-use vision::calib::pipeline::{CalibrationConfig, CalibrationInput, calibrate};
-use vision::dem::{DemParams, build_dem};
-use vision::products::{ProductOptions, orthophoto_from_survey, write_products};
 
 /// Longest wall time any one stage may take before the demo gives up on it.
 const STAGE_TIMEOUT: Duration = Duration::from_secs(1200);
@@ -188,272 +182,44 @@ impl DemoArgs {
             config,
         )?;
         let mut stages = Stages::new();
-        let now = || lander.view().now_s;
         let pairs = mission.survey.positions.len();
         let images = 2 * pairs;
 
-        // Survey and downlink: the plan goes up, pairs come down as the head moves on.
-        let bar = stages.begin("survey", images as u64, now());
-        let answer = daemon.command(mission.survey_telecommand())?;
-        if answer != Some(CommandStatus::Accepted) {
-            return Err(DemoError::Stage {
-                stage: "survey",
-                why: format!("the lander answered {answer:?} to the survey plan"),
-            });
-        }
-        let deadline = Instant::now() + STAGE_TIMEOUT;
-        // The survey is over when the lander says so: every housekeeping sample carries its
-        // last finished activity (so losing the one SurveyCompleted event or the one Completed
-        // acknowledgement does not matter); either of those counts too.
-        let plan_id = mission.survey.plan_id;
-        let mut survey_done = false;
-        loop {
-            for n in daemon.drain_notices() {
-                match &n {
-                    StationNotice::Event(_, e) => {
-                        survey_done |= e.code == EventCode::SurveyCompleted;
-                    }
-                    StationNotice::Housekeeping(_, hk) => {
-                        if let Some(a) = hk.last_activity
-                            && a.kind == protocol::ActivityKind::Survey
-                            && a.id == plan_id
-                        {
-                            // A survey that failed or stopped is acknowledged `Completed` too
-                            // (it ended); only housekeeping says how, so stop waiting here.
-                            if a.outcome != protocol::ActivityOutcome::Completed {
-                                return Err(DemoError::Stage {
-                                    stage: "survey",
-                                    why: format!("the survey ended {:?}", a.outcome),
-                                });
-                            }
-                            survey_done = true;
-                        }
-                    }
-                    StationNotice::CommandAnswered {
-                        kind: "SurveyPlan",
-                        status: CommandStatus::Completed,
-                        ..
-                    } => survey_done = true,
-                    _ => {}
-                }
-            }
-            let s = daemon.snapshot()?;
-            bar.set_position(s.images_acknowledged as u64);
-            bar.set_message(format!(
-                "{} KiB down, {} NAKs",
-                s.stats.bytes_down / 1024,
-                s.stats.retransmission_requests
-            ));
-            let view = lander.view();
-            if survey_done && s.images_complete >= images && view.images_stored == 0 {
-                break;
-            }
-            if Instant::now() > deadline {
-                return Err(DemoError::Stage {
-                    stage: "survey",
-                    why: format!("not finished after {STAGE_TIMEOUT:?}: {s:?}, lander {view:?}"),
-                });
-            }
-            std::thread::sleep(Duration::from_millis(100));
-        }
-        stages.end(
-            "survey+downlink",
-            now(),
-            format!("{pairs} pairs captured, {images} images archived and acknowledged"),
-        );
-        let mission_end = now();
-
-        // Archive check and export (a second connection to the archive: WAL lets it read while
-        // the daemon keeps writing housekeeping).
-        let bar = stages.begin("export", 0, mission_end);
-        let archive = Archive::open(&archive_dir)?;
-        let stored = lander.stored_images();
-        let mut identical = stored.len() == images;
-        let mut compressed = 0u64;
-        for (id, bytes) in &stored {
-            compressed += bytes.len() as u64;
-            identical &= archive.image_bytes(*id).ok().as_ref() == Some(bytes);
-        }
-        bar.set_message("decoding and writing PNGs");
-        let truth_file =
-            CalibrationFile::from_json(&lander.truth_calibration().to_string()).map_err(files)?;
-        let geometry = SurveyGeometry {
-            camera: truth_file.camera,
-            baseline_m: truth_file.baseline_m,
-            head_height_m: truth_file.head_height_m,
-        };
-        let survey_dir = out.join("survey");
-        export_survey(&archive, &geometry, &survey_dir)?;
-        drop(archive);
-        std::fs::write(
-            out.join("truth.json"),
-            serde_json::to_string_pretty(lander.truth_calibration()).map_err(files)?,
-        )
-        .map_err(files)?;
-        stages.end(
-            "export",
-            now(),
-            format!("survey directory with {pairs} pairs, PNGs decoded from the archive"),
-        );
-
-        // Calibration from the downlinked images alone.
-        let bar = stages.begin("calibrate", 0, now());
-        let survey = Survey::load(&survey_dir).map_err(files)?;
-        let input = CalibrationInput::from_survey(&survey)?;
-        let progress_bar = bar.clone();
-        let calibration = calibrate(&input, &CalibrationConfig::default(), &move |stage| {
-            progress_bar.set_message(stage.name().to_string());
-        });
-        let (joint, paper, cal_outcome, estimate) = match calibration {
-            Ok(c) => {
-                let truth = truth_file.to_model().map_err(files)?;
-                let joint =
-                    CalibrationErrorRecord::from(vision::calib::report::compare(&c.joint, &truth));
-                let paper =
-                    CalibrationErrorRecord::from(vision::calib::report::compare(&c.paper, &truth));
-                let file =
-                    CalibrationFile::from_model(&c.joint, vision::calib::report::residuals(&c));
-                file.save(&out.join("calibration.json")).map_err(files)?;
-                let outcome = format!(
-                    "tilt axis {:.3}°, pan axis {:.3}°, baseline direction {:.3}° from truth",
-                    joint.tilt_axis_deg, joint.pan_axis_deg, joint.baseline_direction_deg
-                );
-                (Some(joint), Some(paper), outcome, Some(c.joint))
-            }
-            Err(e) => (None, None, format!("failed: {e}"), None),
-        };
-        stages.end("calibrate", now(), cal_outcome);
-
-        // The calibration goes up for the lander's LED localisation.
+        let mission_end =
+            mission_stages::survey_and_downlink(&mut daemon, &lander, mission, &mut stages)?;
+        let exported = mission_stages::export(
+            out,
+            &archive_dir,
+            &lander,
+            mission,
+            mission_end,
+            &mut stages,
+        )?;
+        let calibrated = mission_stages::calibration(out, &exported, &lander, &mut stages)?;
         let mut not_run: Vec<(String, String)> = Vec::new();
-        let mut dem_record = None;
-        let mut traverse: Option<TraverseRecord> = None;
-        if let Some(model) = &estimate {
-            stages.begin("uplink-calibration", 0, now());
-            let answer = daemon.command(Telecommand::SetCalibration(uplink_calibration(model)))?;
-            stages.end(
-                "uplink-calibration",
-                now(),
-                format!("lander answered {answer:?}"),
-            );
-            if answer != Some(CommandStatus::Accepted) {
-                not_run.push(("traverse".into(), format!("calibration uplink: {answer:?}")));
+        let (dem_record, traverse) = match &calibrated.estimate {
+            Some(model) => mission_stages::terrain_and_traverse(
+                self,
+                &mut daemon,
+                &lander,
+                mission,
+                model,
+                &calibrated,
+                &exported.truth_file,
+                &mut stages,
+                &mut not_run,
+            )?,
+            None => {
+                not_run.push(("DEM and traverse".into(), "calibration failed".into()));
+                (None, None)
             }
-            // The DEM from the downlinked survey with the calibration as written and uplinked.
-            stages.begin("dem", survey.pairs().len() as u64, now());
-            let model = HeadModel::load(&out.join("calibration.json")).map_err(files)?;
-            let params = DemParams::around_head(DEM_HALF_EXTENT_M, self.dem_cell)?;
-            let result = build_dem(&survey, &model, &params)?;
-            let filled = result
-                .dem
-                .heights()
-                .iter()
-                .filter(|h| h.is_finite())
-                .count();
-            let filled_share = filled as f64 / result.dem.heights().len().max(1) as f64;
-            stages.end(
-                "dem",
-                now(),
-                format!(
-                    "{} × {} cells of {} m from {} pairs, {:.1} % filled",
-                    params.grid.width,
-                    params.grid.height,
-                    self.dem_cell,
-                    result.pairs.len(),
-                    100.0 * filled_share
-                ),
-            );
-            // Products and the figures against the truth run beside the traverse.
-            let products_dir = out.join("products");
-            std::fs::create_dir_all(&products_dir).map_err(files)?;
-            let truth_model = truth_file.to_model().map_err(files)?;
-            let rover0 = lander
-                .true_track()
-                .first()
-                .map(|s| (s.pose.x, s.pose.y))
-                .unwrap_or((f64::NAN, f64::NAN));
-            let terrain = lander.true_terrain();
-            let calibrated = answer == Some(CommandStatus::Accepted);
-            let (products, traversed) = std::thread::scope(|scope| {
-                let products = scope.spawn(|| {
-                    let t0 = Instant::now();
-                    let ortho = orthophoto_from_survey(&result.dem, &survey, &model)?;
-                    let paths = write_products(
-                        &products_dir,
-                        &result.dem,
-                        &ortho,
-                        &ProductOptions::default(),
-                    )?;
-                    let true_height = |x: f64, y: f64| {
-                        if terrain.contains(x, y) {
-                            terrain.height(x, y)
-                        } else {
-                            f64::NAN
-                        }
-                    };
-                    let near_rover =
-                        |x: f64, y: f64| (x - rover0.0).hypot(y - rover0.1) < ROVER_EXCLUSION_M;
-                    let bands = dem_figures(
-                        &result.dem,
-                        &survey,
-                        &truth_model,
-                        &true_height,
-                        &near_rover,
-                    );
-                    Ok::<_, DemoError>((paths, bands, t0.elapsed().as_secs_f64()))
-                });
-                let traversed = if calibrated {
-                    Some(super::traverse::run(
-                        &mut daemon,
-                        &lander,
-                        mission,
-                        &result.dem,
-                        &products_dir,
-                        &mut stages,
-                    ))
-                } else {
-                    None
-                };
-                let products = products
-                    .join()
-                    .unwrap_or_else(|_| Err(files("the products thread panicked")));
-                (products, traversed)
-            });
-            let (paths, bands, products_wall) = products?;
-            let relative =
-                |p: &std::path::Path| p.strip_prefix(out).unwrap_or(p).display().to_string();
-            let mut written = vec![
-                relative(&paths.dem),
-                relative(&paths.hillshade),
-                relative(&paths.ortho),
-            ];
-            written.extend(paths.sigma.as_deref().map(relative));
-            written.extend(paths.mesh.as_deref().map(relative));
-            stages.record_overlapped(
-                "products+dem-check",
-                products_wall,
-                format!(
-                    "{} written; RMSE {} (beside the traverse)",
-                    written.join(", "),
-                    bands
-                        .iter()
-                        .map(|b| format!("{:.2} cm at {}–{} m", 100.0 * b.rmse_m, b.from_m, b.to_m))
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                ),
-            );
-            dem_record = Some(DemRecord {
-                cell_m: self.dem_cell,
-                width: params.grid.width,
-                height: params.grid.height,
-                filled_share,
-                bands,
-                products: written,
-            });
-            traverse = traversed.transpose()?;
-        } else {
-            not_run.push(("DEM and traverse".into(), "calibration failed".into()));
-        }
+        };
+        let (joint, paper) = (calibrated.joint, calibrated.paper);
+        let (stored_images, compressed, identical) = (
+            exported.stored_images,
+            exported.compressed,
+            exported.identical,
+        );
 
         let snapshot = daemon.snapshot()?;
         let view = lander.view();
@@ -465,7 +231,7 @@ impl DemoArgs {
         Ok(DemoReport {
             image_size: self.image_size,
             pairs,
-            images: stored.len(),
+            images: stored_images,
             compressed_bytes: compressed,
             raw_bytes: 2 * u64::from(self.image_size) * u64::from(self.image_size) * images as u64,
             images_byte_identical: identical,

@@ -20,7 +20,7 @@
 //! correction linear in pan (tilt), which is the same as tilting the pan (tilt) axis towards the
 //! other axis: those the prior and the second-order terms of the motion decide.
 
-use nalgebra::{DVector, Isometry3, Matrix3, Point3, Unit, Vector3};
+use nalgebra::{DMatrix, DVector, Isometry3, Matrix3, Point3, Unit, Vector3};
 use rayon::prelude::*;
 
 use super::chain::{CHAIN, PER_VIEW, project, side_index};
@@ -234,55 +234,19 @@ pub fn refine_chain(
 
         let mut accepted = false;
         for _ in 0..DAMPING_TRIALS {
-            let v_inv: Vec<Option<Matrix3<f64>>> = blocks
-                .par_iter()
-                .map(|b| {
-                    let mut v = b.v;
-                    for k in 0..3 {
-                        v[(k, k)] += lambda * v[(k, k)].max(1e-9);
-                    }
-                    v.try_inverse()
-                })
-                .collect();
-            let (reduced, reduced_rhs) = eliminate_points(&blocks, &v_inv, n);
-            let mut s = &u + reduced;
-            for k in 0..n {
-                s[(k, k)] += lambda * u[(k, k)].max(1e-9);
-            }
-            let mut rhs = reduced_rhs - &gt;
-            // A held parameter: its row and column become the identity with a zero right side.
-            for k in 0..held {
-                for j in 0..n {
-                    s[(k, j)] = 0.0;
-                    s[(j, k)] = 0.0;
-                }
-                s[(k, k)] = 1.0;
-                rhs[k] = 0.0;
-            }
-            let Some(dt) = s.cholesky().map(|c| c.solve(&rhs)) else {
+            let Some((candidate_chain, candidate_corrections, candidate_points)) = damped_step(
+                &blocks,
+                &u,
+                &gt,
+                lambda,
+                held,
+                &chain,
+                &corrections,
+                &points,
+            ) else {
                 lambda *= 10.0;
                 continue;
             };
-            let candidate_chain = chain.perturbed(&dt.as_slice()[..CHAIN]);
-            let candidate_corrections: Vec<f64> = corrections
-                .iter()
-                .enumerate()
-                .map(|(i, c)| c + dt[CHAIN + i])
-                .collect();
-            let candidate_points: Vec<Point3<f64>> = points
-                .iter()
-                .zip(blocks.iter().zip(&v_inv))
-                .map(|(p, (b, vi))| match vi {
-                    Some(vi) => {
-                        let local =
-                            DVector::from_iterator(b.index.len(), b.index.iter().map(|&g| dt[g]));
-                        let wt_dt = b.w.transpose() * local;
-                        let step = vi * (-b.gx - Vector3::new(wt_dt[0], wt_dt[1], wt_dt[2]));
-                        p + step
-                    }
-                    None => *p,
-                })
-                .collect();
             let new_cost = cost_of(&candidate_chain, &candidate_points, &candidate_corrections);
             if new_cost < cost {
                 let decrease = (cost - new_cost) / cost.max(1e-300);
@@ -326,6 +290,70 @@ pub fn refine_chain(
 
 /// Per-observation reprojection errors of a chain, its points and encoder corrections.
 type ErrorsOf<'a> = dyn Fn(&Chain, &[Point3<f64>], &[f64]) -> Vec<f64> + 'a;
+
+/// One Levenberg–Marquardt trial at damping `lambda`: the points eliminated from the normal
+/// equations `u`, `gt` (Schur complement), the first `held` chain parameters held, the reduced
+/// system solved, and the chain, the encoder corrections and the points moved by the step.
+/// `None` when the damped system is not positive definite.
+#[allow(clippy::too_many_arguments)]
+fn damped_step(
+    blocks: &[TrackBlock],
+    u: &DMatrix<f64>,
+    gt: &DVector<f64>,
+    lambda: f64,
+    held: usize,
+    chain: &Chain,
+    corrections: &[f64],
+    points: &[Point3<f64>],
+) -> Option<(Chain, Vec<f64>, Vec<Point3<f64>>)> {
+    let n = gt.len();
+    let v_inv: Vec<Option<Matrix3<f64>>> = blocks
+        .par_iter()
+        .map(|b| {
+            let mut v = b.v;
+            for k in 0..3 {
+                v[(k, k)] += lambda * v[(k, k)].max(1e-9);
+            }
+            v.try_inverse()
+        })
+        .collect();
+    let (reduced, reduced_rhs) = eliminate_points(blocks, &v_inv, n);
+    let mut s = u + reduced;
+    for k in 0..n {
+        s[(k, k)] += lambda * u[(k, k)].max(1e-9);
+    }
+    let mut rhs = reduced_rhs - gt;
+    // A held parameter: its row and column become the identity with a zero right side.
+    for k in 0..held {
+        for j in 0..n {
+            s[(k, j)] = 0.0;
+            s[(j, k)] = 0.0;
+        }
+        s[(k, k)] = 1.0;
+        rhs[k] = 0.0;
+    }
+    let dt = s.cholesky().map(|c| c.solve(&rhs))?;
+    let candidate_chain = chain.perturbed(&dt.as_slice()[..CHAIN]);
+    let candidate_corrections: Vec<f64> = corrections
+        .iter()
+        .enumerate()
+        .map(|(i, c)| c + dt[CHAIN + i])
+        .collect();
+    let candidate_points: Vec<Point3<f64>> = points
+        .iter()
+        .zip(blocks.iter().zip(&v_inv))
+        .map(|(p, (b, vi))| match vi {
+            Some(vi) => {
+                let local = DVector::from_iterator(b.index.len(), b.index.iter().map(|&g| dt[g]));
+                let wt_dt = b.w.transpose() * local;
+                let step = vi * (-b.gx - Vector3::new(wt_dt[0], wt_dt[1], wt_dt[2]));
+                p + step
+            }
+            None => *p,
+        })
+        .collect();
+    Some((candidate_chain, candidate_corrections, candidate_points))
+}
 
 #[allow(clippy::too_many_arguments)]
 fn finish(
