@@ -5,10 +5,12 @@
 //! - [`head`]: the f64 kinematic head model and the calibration file (`robust-calibration/1`);
 //! - [`dem_raster`] and [`geotiff`]: the DEM raster and its GeoTIFF reader and writer
 //!   (`robust-dem/1`);
-//! - [`image`]: the one grey image type.
+//! - [`image`]: the one grey image type;
+//! - [`path_file`]: the rover path file (`robust-path/1`) and its records.
 #![warn(missing_docs)]
 pub mod dem_raster;
 pub mod geotiff;
 pub mod head;
 pub mod image;
+pub mod path_file;
 pub mod survey;

@@ -39,6 +39,7 @@ use thiserror::Error;
 use corridor::{Corridor, CorridorConfig, find_corridor};
 use cost_map::{BlockReasons, CostMapConfig, TravelCostMap};
 use formats::dem_raster::ElevationMap;
+pub use formats::path_file::{PlanarPose, SearchMode};
 use lattice::{LatticeConfig, StateLattice, heading_angle, nearest_heading};
 use rover::{RoverLimits, RoverModel, TetherModel};
 use search::{
@@ -65,27 +66,6 @@ pub struct PlannerConfig {
     pub corridor: CorridorConfig,
     /// Re-plans allowed after the simulation refuses a path.
     pub max_replans: usize,
-}
-
-/// A planar rover pose in S: position in metres, heading in radians counter-clockwise from +x.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct PlanarPose {
-    /// x in S, metres.
-    pub x: f64,
-    /// y in S, metres.
-    pub y: f64,
-    /// Heading, radians.
-    pub heading: f64,
-}
-
-/// Which search to run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum SearchMode {
-    /// Corridor first, then the lattice search inside it (the paper's hierarchy).
-    Hierarchical,
-    /// The lattice search over the whole map (the reference).
-    FullResolution,
 }
 
 /// One pose of a planned path.

@@ -1,120 +1,17 @@
-//! The path file `robust-path/1` (DESIGN section 8): the ordered rover poses in S the lander is to
-//! drive, rotate-then-translate from each pose to the next (forward, or backwards when `reverse`),
-//! with what the planner and the simulation found along it.
+//! The path file `robust-path/1` of a planned path (the file itself is `formats::path_file`).
 
-use std::path::{Path, PathBuf};
+pub use formats::path_file::{
+    PATH_FORMAT, PathFile, PathFileError, PathFilePose, SimulationSummary,
+};
 
-use serde::{Deserialize, Serialize};
-use thiserror::Error;
+use super::{PlanarPose, PlannedPath};
 
-use super::simulate::Attitude;
-use super::{PlanarPose, PlannedPath, SearchMode};
-
-/// The path format this crate writes and reads.
-pub const PATH_FORMAT: &str = "robust-path/1";
-
-/// One pose of the file.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct PathFilePose {
-    /// x in S, metres.
-    pub x: f64,
-    /// y in S, metres.
-    pub y: f64,
-    /// Heading, radians counter-clockwise from +x of S.
-    pub heading: f64,
-    /// The move to this pose drives backwards.
-    #[serde(default)]
-    pub reverse: bool,
-    /// Cost of the move to this pose.
-    #[serde(default)]
-    pub step_cost: f64,
-    /// Tether paid out at this pose, metres.
-    #[serde(default)]
-    pub tether_used_m: f64,
-    /// Simulated attitude at this pose.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub attitude: Option<Attitude>,
-}
-
-/// Summary of the simulation in the file.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct SimulationSummary {
-    /// Largest tilt, radians.
-    pub max_tilt_rad: f64,
-    /// Smallest tip-over margin, radians.
-    pub min_tip_margin_rad: f64,
-    /// Smallest belly clearance, metres.
-    pub min_clearance_m: f64,
-    /// Largest step under a track, metres.
-    pub max_step_m: f64,
-    /// Tether paid out at the goal, metres.
-    pub tether_used_m: f64,
-}
-
-/// The whole file.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct PathFile {
-    /// Always [`PATH_FORMAT`].
-    pub format: String,
-    /// "S".
-    pub frame: String,
-    /// The poses, start first.
-    pub poses: Vec<PathFilePose>,
-    /// Total cost.
-    pub cost: f64,
-    /// Length driven, metres.
-    pub length_m: f64,
-    /// The start asked for (the first pose is its lattice state).
-    pub requested_start: PlanarPose,
-    /// The goal asked for.
-    pub requested_goal: PlanarPose,
-    /// The DEM planned on.
-    #[serde(default)]
-    pub dem: String,
-    /// The search used.
-    pub mode: SearchMode,
-    /// Re-plans after refused simulations.
-    #[serde(default)]
-    pub replans: usize,
-    /// The simulation of the path.
-    pub simulation: SimulationSummary,
-}
-
-/// Why a path file could not be written or read.
-#[derive(Debug, Error)]
-#[non_exhaustive]
-pub enum PathFileError {
-    /// The file could not be opened, read or written.
-    #[error("{path}: {source}")]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// Why.
-        source: std::io::Error,
-    },
-    /// The file is not valid JSON of this format.
-    #[error("{path}: bad path file: {source}")]
-    Json {
-        /// The file.
-        path: PathBuf,
-        /// Why.
-        source: serde_json::Error,
-    },
-    /// The file declares a format this reader does not know.
-    #[error("{path}: path format is {found:?}, this reader knows only {PATH_FORMAT:?}")]
-    UnknownFormat {
-        /// The file.
-        path: PathBuf,
-        /// The format it declares.
-        found: String,
-    },
-}
-
-impl PathFile {
-    /// The file of a planned path.
-    pub fn from_plan(plan: &PlannedPath, start: PlanarPose, goal: PlanarPose, dem: &str) -> Self {
+impl PlannedPath {
+    /// The path file of this path, planned from `start` to `goal` on the DEM file `dem`.
+    pub fn to_path_file(&self, start: PlanarPose, goal: PlanarPose, dem: &str) -> PathFile {
+        let plan = self;
         let s = &plan.simulation;
-        Self {
+        PathFile {
             format: PATH_FORMAT.to_owned(),
             frame: "S".to_owned(),
             poses: plan
@@ -145,38 +42,5 @@ impl PathFile {
                 tether_used_m: s.tether_used_m.last().copied().unwrap_or(0.0),
             },
         }
-    }
-
-    /// Writes the file as pretty JSON.
-    pub fn write(&self, path: &Path) -> Result<(), PathFileError> {
-        let text = serde_json::to_string_pretty(self).map_err(|source| PathFileError::Json {
-            path: path.to_owned(),
-            source,
-        })?;
-        std::fs::write(path, text).map_err(|source| PathFileError::Io {
-            path: path.to_owned(),
-            source,
-        })
-    }
-
-    /// Reads a path file, rejecting an unknown format version by name.
-    pub fn read(path: &Path) -> Result<Self, PathFileError> {
-        let text = std::fs::read_to_string(path).map_err(|source| PathFileError::Io {
-            path: path.to_owned(),
-            source,
-        })?;
-        let json = |source| PathFileError::Json {
-            path: path.to_owned(),
-            source,
-        };
-        let value: serde_json::Value = serde_json::from_str(&text).map_err(json)?;
-        let found = value.get("format").and_then(|f| f.as_str()).unwrap_or("");
-        if found != PATH_FORMAT {
-            return Err(PathFileError::UnknownFormat {
-                path: path.to_owned(),
-                found: found.to_owned(),
-            });
-        }
-        serde_json::from_value(value).map_err(json)
     }
 }

@@ -11,6 +11,7 @@
 //! the least height of the underside above the terrain between the tracks; the step is the largest
 //! height change over 4 cm along a track.
 
+pub use formats::path_file::Attitude;
 use serde::{Deserialize, Serialize};
 
 use super::rover::{RoverLimits, RoverModel, TetherModel};
@@ -22,25 +23,6 @@ const CONTACT_SPACING_M: f64 = 0.02;
 const STEP_BASE_M: f64 = 0.04;
 /// Spacing of the simulated placements between two poses of a path, metres.
 const INTERMEDIATE_SPACING_M: f64 = 0.05;
-
-/// The rover's attitude and safety figures at one planar pose.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Attitude {
-    /// Height of the footprint centre on the rest plane, metres in S.
-    pub z_m: f64,
-    /// Pitch, nose up positive, radians.
-    pub pitch_rad: f64,
-    /// Roll, left side up positive, radians.
-    pub roll_rad: f64,
-    /// Tilt of the rover's z axis from vertical, radians.
-    pub tilt_rad: f64,
-    /// Tip-over stability margin, radians.
-    pub tip_margin_rad: f64,
-    /// Least belly clearance above the terrain, metres (negative: the belly hits the ground).
-    pub clearance_m: f64,
-    /// Largest step along a track, metres.
-    pub step_m: f64,
-}
 
 /// Which limit a pose breaks.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

@@ -12,7 +12,7 @@ use clap::Args;
 use thiserror::Error;
 
 use formats::geotiff::{DemFileError, read_dem};
-use planning::path_file::{PathFile, PathFileError};
+use planning::path_file::PathFileError;
 use planning::render::{cost_map_image, path_image, save_png};
 use planning::{PlanError, PlanarPose, PlannedPath, Planner, PlannerConfig, SearchMode};
 
@@ -189,7 +189,8 @@ pub fn run(args: &PlanArgs) -> Result<PlanSummary, PlanCommandError> {
     })?;
     written.push(overlay_png);
     let plan = result?;
-    PathFile::from_plan(&plan, start, goal, &args.dem.display().to_string()).write(&args.out)?;
+    plan.to_path_file(start, goal, &args.dem.display().to_string())
+        .write(&args.out)?;
     written.insert(0, args.out.clone());
     Ok(PlanSummary {
         plan,

@@ -18,7 +18,6 @@ use super::sim_lander::SimLander;
 use super::stages::Stages;
 use super::track::{RoverMask, crop, deviation, mask_rover, waypoints};
 use formats::dem_raster::ElevationMap;
-use planning::path_file::PathFile;
 use planning::render::{cost_map_image, path_image, save_png};
 use planning::{PlanError, PlanarPose, Planner, PlannerConfig, SearchMode};
 use station::daemon::{RunningDaemon, StationNotice};
@@ -285,7 +284,7 @@ pub fn run(
                 break;
             }
         };
-        PathFile::from_plan(&plan, from, goal, "dem.tif")
+        plan.to_path_file(from, goal, "dem.tif")
             .write(&products.join(format!("{stem}.json")))
             .map_err(|e| stage_error("plan", e))?;
         let last = plan.poses.last().map(|p| p.pose).unwrap_or(goal);
