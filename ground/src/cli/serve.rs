@@ -1,11 +1,11 @@
 //! `ground serve`: the daemon on a real (or relayed) link, until Ctrl-C.
 
 use std::path::PathBuf;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use station::archive::Archive;
 use station::daemon::{
-    DaemonError, GroundStation, LinkSpec, LinkStats, StationConfig, load_key, spawn,
+    DaemonError, LinkSpec, LinkStats, StationConfig, load_key, serve_until_interrupted,
 };
 
 /// Arguments of `ground serve`.
@@ -53,27 +53,6 @@ impl ServeArgs {
             nak_grace: positive("--nak-grace-s", self.nak_grace_s)?,
             ..StationConfig::default()
         };
-        let runtime = tokio::runtime::Builder::new_multi_thread()
-            .worker_threads(2)
-            .enable_all()
-            .build()
-            .map_err(|source| DaemonError::Link {
-                link: "tokio runtime".into(),
-                source,
-            })?;
-        let link = self.link.clone();
-        runtime.block_on(async move {
-            let started = Instant::now();
-            let station = GroundStation::new(archive, key, config, started.elapsed())?;
-            let (handle, task) = spawn(link, station, started);
-            tokio::select! {
-                _ = tokio::signal::ctrl_c() => {
-                    tracing::info!("Ctrl-C: stopping");
-                    handle.shutdown().await;
-                }
-                _ = std::future::pending::<()>() => {}
-            }
-            task.await.map_err(|_| DaemonError::Stopped)?
-        })
+        serve_until_interrupted(self.link.clone(), archive, key, config)
     }
 }

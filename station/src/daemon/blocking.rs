@@ -1,5 +1,6 @@
 //! A daemon on its own tokio runtime, driven from plain threads: what the mission orchestration,
-//! the demo and the hardware-in-the-loop tests use, so that tokio stays inside this module.
+//! the demo and the hardware-in-the-loop tests use, and the foreground daemon of `ground serve`
+//! ([`serve_until_interrupted`]), so that tokio stays inside this crate.
 
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -12,6 +13,42 @@ use super::serve::{DaemonError, DaemonHandle, LinkSpec, Snapshot, spawn};
 use super::station::{GroundStation, StationConfig, StationNotice};
 use super::uplink::CommandTicket;
 use crate::archive::Archive;
+
+/// A tokio runtime with `workers` threads and every driver enabled.
+fn runtime(workers: usize) -> Result<tokio::runtime::Runtime, DaemonError> {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(workers)
+        .enable_all()
+        .build()
+        .map_err(|source| DaemonError::Link {
+            link: "tokio runtime".into(),
+            source,
+        })
+}
+
+/// Runs the daemon on `link` in the foreground until Ctrl-C (`ground serve`) and returns the link
+/// counters.
+pub fn serve_until_interrupted(
+    link: LinkSpec,
+    archive: Archive,
+    key: protocol::AuthKey,
+    config: StationConfig,
+) -> Result<LinkStats, DaemonError> {
+    let runtime = runtime(2)?;
+    runtime.block_on(async move {
+        let started = Instant::now();
+        let station = GroundStation::new(archive, key, config, started.elapsed())?;
+        let (handle, task) = spawn(link, station, started);
+        tokio::select! {
+            _ = tokio::signal::ctrl_c() => {
+                tracing::info!("Ctrl-C: stopping");
+                handle.shutdown().await;
+            }
+            _ = std::future::pending::<()>() => {}
+        }
+        task.await.map_err(|_| DaemonError::Stopped)?
+    })
+}
 
 /// A running daemon.
 pub struct RunningDaemon {
@@ -29,14 +66,7 @@ impl RunningDaemon {
         key: protocol::AuthKey,
         config: StationConfig,
     ) -> Result<Self, DaemonError> {
-        let runtime = tokio::runtime::Builder::new_multi_thread()
-            .worker_threads(1)
-            .enable_all()
-            .build()
-            .map_err(|source| DaemonError::Link {
-                link: "tokio runtime".into(),
-                source,
-            })?;
+        let runtime = runtime(1)?;
         let archive = Archive::open(archive_dir)?;
         let started = Instant::now();
         let station = GroundStation::new(archive, key, config, started.elapsed())?;

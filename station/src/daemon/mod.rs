@@ -18,7 +18,7 @@ mod uplink;
 
 use std::path::{Path, PathBuf};
 
-pub use blocking::RunningDaemon;
+pub use blocking::{RunningDaemon, serve_until_interrupted};
 pub use link_stats::{LinkStats, StationError};
 pub use serve::{DaemonError, DaemonHandle, LinkSpec, Snapshot, spawn};
 pub use station::{GroundStation, StationConfig, StationNotice};
