@@ -17,7 +17,7 @@ use vision::calib::ncc::MatchConfig;
 
 fn fixture(name: &str) -> GreyImage {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fixtures/msl_navcam")
+        .join("../ground/tests/fixtures/msl_navcam")
         .join(name);
     GreyImage::load(&path).expect("navcam fixture")
 }

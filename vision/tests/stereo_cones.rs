@@ -13,7 +13,7 @@ const OPENCV_SGBM_BAD2_PERCENT: f64 = 4.61;
 
 fn fixture(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fixtures/middlebury_cones")
+        .join("../ground/tests/fixtures/middlebury_cones")
         .join(name)
 }
 

@@ -11,15 +11,19 @@ use protocol::{
     ActivityKind, ActivityOutcome, CommandStatus, EventCode, MAX_POSES_PER_CHUNK, PathChunk,
     PathState, PoseFix, Telecommand,
 };
-use serde::Serialize;
 
 use super::error::DemoError;
+
+mod records;
+
+pub use records::{LegRecord, PoseRecord, TraverseRecord};
+
 use super::sim_lander::SimLander;
 use super::stages::Stages;
-use super::track::{RoverMask, crop, deviation, mask_rover, waypoints};
+use super::track::{crop, deviation, mask_rover, waypoints};
 use formats::dem_raster::ElevationMap;
 use planning::render::{cost_map_image, path_image, save_png};
-use planning::{PlanError, PlanarPose, Planner, PlannerConfig, SearchMode};
+use planning::{PlanError, PlanarPose, PlannedPath, Planner, PlannerConfig, SearchMode};
 use station::daemon::{RunningDaemon, StationNotice};
 use station::mission::MissionFile;
 
@@ -48,95 +52,6 @@ const GOAL_RINGS: u8 = 3;
 /// Wall time to wait after a leg ends for its last telemetry, seconds.
 const TAIL_WAIT: Duration = Duration::from_millis(500);
 
-/// A planar pose for the report.
-#[derive(Clone, Copy, Debug, Serialize)]
-pub struct PoseRecord {
-    /// x in S, metres.
-    pub x_m: f64,
-    /// y in S, metres.
-    pub y_m: f64,
-    /// Heading, degrees counter-clockwise from +x.
-    pub heading_deg: f64,
-}
-
-impl PoseRecord {
-    fn new(x: f64, y: f64, heading: f64) -> Self {
-        Self {
-            x_m: x,
-            y_m: y,
-            heading_deg: heading.to_degrees(),
-        }
-    }
-
-    fn of_fix(fix: &PoseFix) -> Self {
-        Self::new(
-            f64::from(fix.pose.x),
-            f64::from(fix.pose.y),
-            f64::from(fix.pose.heading),
-        )
-    }
-}
-
-/// One leg: its plan, its execution and how the two compare.
-#[derive(Clone, Debug, Serialize)]
-pub struct LegRecord {
-    /// Path identifier on the uplink.
-    pub path_id: u16,
-    /// The point of reference, (x, y) in S.
-    pub por_m: (f64, f64),
-    /// Where the leg starts (planned).
-    pub start: PoseRecord,
-    /// The planner's last pose (the POR on the lattice).
-    pub goal: PoseRecord,
-    /// Planned poses.
-    pub planned_poses: usize,
-    /// Waypoints uplinked (planned poses where the track bends).
-    pub waypoints: usize,
-    /// Path cost.
-    pub cost: f64,
-    /// Path length, metres.
-    pub length_m: f64,
-    /// Planner wall time, seconds.
-    pub plan_wall_s: f64,
-    /// Simulation on the DEM: largest tilt, degrees.
-    pub sim_max_tilt_deg: f64,
-    /// Simulation on the DEM: smallest tip-over margin, degrees.
-    pub sim_min_tip_margin_deg: f64,
-    /// Path chunks sent.
-    pub chunks: usize,
-    /// How the execution ended ("Completed", "Stopped(...)", ...).
-    pub outcome: String,
-    /// Pose fixes received while it ran.
-    pub fixes: usize,
-    /// Cross-track deviation of the lander's fixes from the planned path.
-    pub deviation_fixes: Option<super::track::Deviation>,
-    /// Cross-track deviation of the true rover track from the planned path.
-    pub deviation_truth: Option<super::track::Deviation>,
-    /// Last fix's distance from the planned goal, metres.
-    pub final_error_fix_m: Option<f64>,
-    /// True final position's distance from the planned goal, metres.
-    pub final_error_truth_m: Option<f64>,
-    /// True final heading's difference from the planned goal heading, degrees.
-    pub final_heading_error_truth_deg: Option<f64>,
-    /// Last fix against the true pose at the end, metres (the localisation error).
-    pub fix_vs_truth_m: Option<f64>,
-}
-
-/// The whole traverse.
-#[derive(Clone, Debug, Serialize)]
-pub struct TraverseRecord {
-    /// The rover's start pose from its LED fix.
-    pub start_fix: PoseRecord,
-    /// Its true start pose.
-    pub start_truth: PoseRecord,
-    /// The rover taken out of the DEM.
-    pub rover_mask: Option<RoverMask>,
-    /// The legs, in order (a leg that could not be planned ends the list).
-    pub legs: Vec<LegRecord>,
-    /// Why the traverse stopped early, if it did.
-    pub stopped: Option<String>,
-}
-
 fn stage_error(stage: &'static str, why: impl std::fmt::Display) -> DemoError {
     DemoError::Stage {
         stage,
@@ -155,28 +70,7 @@ pub fn run(
     stages: &mut Stages,
 ) -> Result<TraverseRecord, DemoError> {
     let now = || lander.view().now_s;
-    stages.begin("uplink-limits", 0, now());
-    let limits = mission.limits.over(lander::config::DEFAULT_LIMITS);
-    let answer = daemon.command(Telecommand::SetLimits(limits))?;
-    if answer != Some(CommandStatus::Accepted) {
-        return Err(stage_error(
-            "uplink-limits",
-            format!("the lander answered {answer:?} to SetLimits {limits:?}"),
-        ));
-    }
-    stages.end(
-        "uplink-limits",
-        now(),
-        format!(
-            "deviation {} m, heading {:.1}°, tether {} m / {} N, {} lost fixes, step {} m: accepted",
-            limits.max_deviation_m,
-            limits.max_heading_error_rad.to_degrees(),
-            limits.max_tether_payout_m,
-            limits.max_tether_tension_n,
-            limits.max_lost_fixes,
-            limits.max_drive_step_m
-        ),
-    );
+    uplink_limits(daemon, lander, mission, stages)?;
     let expected = mission.rover_start();
     stages.begin("localise-rover", 0, now());
     let fix = start_fix(daemon, expected)?;
@@ -238,33 +132,7 @@ pub fn run(
         leg_config.tether.paid_out_at_start_m = Some(paid_out);
         let t0 = Instant::now();
         let planner = Planner::new(&window, leg_config);
-        // A POR marks a place of interest, not a cell: when the rover cannot stand exactly
-        // there (a step or an unseen cell under its footprint), the nearest place around it
-        // that it can reach will do, within GOAL_SEARCH_M.
-        let mut result = planner.plan(from, goal, SearchMode::Hierarchical);
-        'around: for ring in 1..=GOAL_RINGS {
-            if !matches!(
-                result,
-                Err(PlanError::Impassable { which: "goal", .. }
-                    | PlanError::Unseen { which: "goal", .. })
-            ) {
-                break;
-            }
-            let r = GOAL_SEARCH_M * f64::from(ring) / f64::from(GOAL_RINGS);
-            for k in 0..8 {
-                let a = f64::from(k) * std::f64::consts::FRAC_PI_4;
-                let nearby = PlanarPose {
-                    x: goal.x + r * a.cos(),
-                    y: goal.y + r * a.sin(),
-                    ..goal
-                };
-                let attempt = planner.plan(from, nearby, SearchMode::Hierarchical);
-                if attempt.is_ok() {
-                    result = attempt;
-                    break 'around;
-                }
-            }
-        }
+        let result = plan_to_por(&planner, from, goal);
         let plan_wall_s = t0.elapsed().as_secs_f64();
         let stem = format!("path_leg{}", k + 1);
         save_png(
@@ -288,29 +156,7 @@ pub fn run(
             .write(&products.join(format!("{stem}.json")))
             .map_err(|e| stage_error("plan", e))?;
         let last = plan.poses.last().map(|p| p.pose).unwrap_or(goal);
-        let s = &plan.simulation;
-        legs.push(LegRecord {
-            path_id: (k + 1) as u16,
-            por_m: (por.x_m, por.y_m),
-            start: PoseRecord::new(from.x, from.y, from.heading),
-            goal: PoseRecord::new(last.x, last.y, last.heading),
-            planned_poses: plan.poses.len(),
-            waypoints: 0,
-            cost: plan.cost,
-            length_m: plan.length_m,
-            plan_wall_s,
-            sim_max_tilt_deg: s.max_tilt_rad.to_degrees(),
-            sim_min_tip_margin_deg: s.min_tip_margin_rad.to_degrees(),
-            chunks: 0,
-            outcome: "not executed".into(),
-            fixes: 0,
-            deviation_fixes: None,
-            deviation_truth: None,
-            final_error_fix_m: None,
-            final_error_truth_m: None,
-            final_heading_error_truth_deg: None,
-            fix_vs_truth_m: None,
-        });
+        legs.push(LegRecord::planned(k, por, from, last, &plan, plan_wall_s));
         paid_out += plan.length_m;
         from = last;
         plans.push(plan);
@@ -331,70 +177,7 @@ pub fn run(
     );
 
     for (leg, plan) in legs.iter_mut().zip(&plans) {
-        let poses: Vec<PlanarPose> = plan.poses.iter().map(|p| p.pose).collect();
-        let planned_xy: Vec<(f64, f64)> = poses.iter().map(|p| (p.x, p.y)).collect();
-        let wp = waypoints(&poses, WAYPOINT_TOLERANCE_M);
-        leg.waypoints = wp.len();
-        stages.begin("uplink-path", 0, now());
-        leg.chunks = upload_path(daemon, leg.path_id, &wp)?;
-        stages.end(
-            "uplink-path",
-            now(),
-            format!(
-                "leg {}: {} waypoints of {} planned poses in {} chunk(s), accepted",
-                leg.path_id, leg.waypoints, leg.planned_poses, leg.chunks
-            ),
-        );
-        let bar = stages.begin("execute", wp.len() as u64, now());
-        let t_start = now();
-        let run = execute(daemon, leg.path_id, &bar)?;
-        std::thread::sleep(TAIL_WAIT);
-        let t_end = now();
-        let mut fixes = run.fixes;
-        fixes.extend(daemon.drain_notices().into_iter().filter_map(|n| match n {
-            StationNotice::PoseFix(_, f) => Some(f),
-            _ => None,
-        }));
-        let truth: Vec<_> = lander
-            .true_track()
-            .into_iter()
-            .filter(|s| s.time_s >= t_start - 1.0 && s.time_s <= t_end)
-            .collect();
-        let goal = (leg.goal.x_m, leg.goal.y_m);
-        let fix_xy: Vec<(f64, f64)> = fixes
-            .iter()
-            .map(|f| (f64::from(f.pose.x), f64::from(f.pose.y)))
-            .collect();
-        let truth_xy: Vec<(f64, f64)> = truth.iter().map(|s| (s.pose.x, s.pose.y)).collect();
-        let dist = |a: (f64, f64), b: (f64, f64)| (a.0 - b.0).hypot(a.1 - b.1);
-        leg.outcome = run.outcome;
-        leg.fixes = fixes.len();
-        leg.deviation_fixes = deviation(&fix_xy, &planned_xy);
-        leg.deviation_truth = deviation(&truth_xy, &planned_xy);
-        leg.final_error_fix_m = fix_xy.last().map(|p| dist(*p, goal));
-        leg.final_error_truth_m = truth_xy.last().map(|p| dist(*p, goal));
-        leg.final_heading_error_truth_deg = truth.last().map(|s| {
-            planning::lattice::wrap_angle(s.pose.heading - leg.goal.heading_deg.to_radians())
-                .to_degrees()
-        });
-        leg.fix_vs_truth_m = fix_xy
-            .last()
-            .zip(truth_xy.last())
-            .map(|(a, b)| dist(*a, *b));
-        stages.end(
-            "execute",
-            t_end,
-            format!(
-                "leg {}: {}, {} fixes, deviation max {:.1} cm (truth {:.1} cm), final error {:.1} cm (truth {:.1} cm)",
-                leg.path_id,
-                leg.outcome,
-                leg.fixes,
-                100.0 * leg.deviation_fixes.map_or(f64::NAN, |d| d.max_m),
-                100.0 * leg.deviation_truth.map_or(f64::NAN, |d| d.max_m),
-                100.0 * leg.final_error_fix_m.unwrap_or(f64::NAN),
-                100.0 * leg.final_error_truth_m.unwrap_or(f64::NAN),
-            ),
-        );
+        execute_leg(daemon, lander, leg, plan, stages)?;
         if leg.outcome != "Completed" {
             stopped = Some(format!("leg {} ended {}", leg.path_id, leg.outcome));
             break;
@@ -407,6 +190,151 @@ pub fn run(
         legs,
         stopped,
     })
+}
+
+/// Uplinks the mission's safety limits (over the lander's defaults) and checks they are accepted.
+fn uplink_limits(
+    daemon: &mut RunningDaemon,
+    lander: &SimLander,
+    mission: &MissionFile,
+    stages: &mut Stages,
+) -> Result<(), DemoError> {
+    let now = || lander.view().now_s;
+    stages.begin("uplink-limits", 0, now());
+    let limits = mission.limits.over(lander::config::DEFAULT_LIMITS);
+    let answer = daemon.command(Telecommand::SetLimits(limits))?;
+    if answer != Some(CommandStatus::Accepted) {
+        return Err(stage_error(
+            "uplink-limits",
+            format!("the lander answered {answer:?} to SetLimits {limits:?}"),
+        ));
+    }
+    stages.end(
+        "uplink-limits",
+        now(),
+        format!(
+            "deviation {} m, heading {:.1}°, tether {} m / {} N, {} lost fixes, step {} m: accepted",
+            limits.max_deviation_m,
+            limits.max_heading_error_rad.to_degrees(),
+            limits.max_tether_payout_m,
+            limits.max_tether_tension_n,
+            limits.max_lost_fixes,
+            limits.max_drive_step_m
+        ),
+    );
+    Ok(())
+}
+
+/// Plans from `from` to a POR. A POR marks a place of interest, not a cell: when the rover cannot
+/// stand exactly there (a step or an unseen cell under its footprint), the nearest place around
+/// it that it can reach will do, within `GOAL_SEARCH_M`.
+fn plan_to_por(
+    planner: &Planner<'_>,
+    from: PlanarPose,
+    goal: PlanarPose,
+) -> Result<PlannedPath, PlanError> {
+    let mut result = planner.plan(from, goal, SearchMode::Hierarchical);
+    'around: for ring in 1..=GOAL_RINGS {
+        if !matches!(
+            result,
+            Err(PlanError::Impassable { which: "goal", .. }
+                | PlanError::Unseen { which: "goal", .. })
+        ) {
+            break;
+        }
+        let r = GOAL_SEARCH_M * f64::from(ring) / f64::from(GOAL_RINGS);
+        for k in 0..8 {
+            let a = f64::from(k) * std::f64::consts::FRAC_PI_4;
+            let nearby = PlanarPose {
+                x: goal.x + r * a.cos(),
+                y: goal.y + r * a.sin(),
+                ..goal
+            };
+            let attempt = planner.plan(from, nearby, SearchMode::Hierarchical);
+            if attempt.is_ok() {
+                result = attempt;
+                break 'around;
+            }
+        }
+    }
+    result
+}
+
+/// Uplinks one leg's waypoints, has the lander drive it, and fills in `leg` with the outcome and
+/// the deviation of the fixes and of the true track from the plan.
+fn execute_leg(
+    daemon: &mut RunningDaemon,
+    lander: &SimLander,
+    leg: &mut LegRecord,
+    plan: &PlannedPath,
+    stages: &mut Stages,
+) -> Result<(), DemoError> {
+    let now = || lander.view().now_s;
+    let poses: Vec<PlanarPose> = plan.poses.iter().map(|p| p.pose).collect();
+    let planned_xy: Vec<(f64, f64)> = poses.iter().map(|p| (p.x, p.y)).collect();
+    let wp = waypoints(&poses, WAYPOINT_TOLERANCE_M);
+    leg.waypoints = wp.len();
+    stages.begin("uplink-path", 0, now());
+    leg.chunks = upload_path(daemon, leg.path_id, &wp)?;
+    stages.end(
+        "uplink-path",
+        now(),
+        format!(
+            "leg {}: {} waypoints of {} planned poses in {} chunk(s), accepted",
+            leg.path_id, leg.waypoints, leg.planned_poses, leg.chunks
+        ),
+    );
+    let bar = stages.begin("execute", wp.len() as u64, now());
+    let t_start = now();
+    let run = execute(daemon, leg.path_id, &bar)?;
+    std::thread::sleep(TAIL_WAIT);
+    let t_end = now();
+    let mut fixes = run.fixes;
+    fixes.extend(daemon.drain_notices().into_iter().filter_map(|n| match n {
+        StationNotice::PoseFix(_, f) => Some(f),
+        _ => None,
+    }));
+    let truth: Vec<_> = lander
+        .true_track()
+        .into_iter()
+        .filter(|s| s.time_s >= t_start - 1.0 && s.time_s <= t_end)
+        .collect();
+    let goal = (leg.goal.x_m, leg.goal.y_m);
+    let fix_xy: Vec<(f64, f64)> = fixes
+        .iter()
+        .map(|f| (f64::from(f.pose.x), f64::from(f.pose.y)))
+        .collect();
+    let truth_xy: Vec<(f64, f64)> = truth.iter().map(|s| (s.pose.x, s.pose.y)).collect();
+    let dist = |a: (f64, f64), b: (f64, f64)| (a.0 - b.0).hypot(a.1 - b.1);
+    leg.outcome = run.outcome;
+    leg.fixes = fixes.len();
+    leg.deviation_fixes = deviation(&fix_xy, &planned_xy);
+    leg.deviation_truth = deviation(&truth_xy, &planned_xy);
+    leg.final_error_fix_m = fix_xy.last().map(|p| dist(*p, goal));
+    leg.final_error_truth_m = truth_xy.last().map(|p| dist(*p, goal));
+    leg.final_heading_error_truth_deg = truth.last().map(|s| {
+        planning::lattice::wrap_angle(s.pose.heading - leg.goal.heading_deg.to_radians())
+            .to_degrees()
+    });
+    leg.fix_vs_truth_m = fix_xy
+        .last()
+        .zip(truth_xy.last())
+        .map(|(a, b)| dist(*a, *b));
+    stages.end(
+        "execute",
+        t_end,
+        format!(
+            "leg {}: {}, {} fixes, deviation max {:.1} cm (truth {:.1} cm), final error {:.1} cm (truth {:.1} cm)",
+            leg.path_id,
+            leg.outcome,
+            leg.fixes,
+            100.0 * leg.deviation_fixes.map_or(f64::NAN, |d| d.max_m),
+            100.0 * leg.deviation_truth.map_or(f64::NAN, |d| d.max_m),
+            100.0 * leg.final_error_fix_m.unwrap_or(f64::NAN),
+            100.0 * leg.final_error_truth_m.unwrap_or(f64::NAN),
+        ),
+    );
+    Ok(())
 }
 
 /// Asks the lander for the rover's pose near `expected` until a fix comes down.
