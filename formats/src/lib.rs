@@ -2,12 +2,13 @@
 //! every ground crate so that each format has one reader and one writer:
 //!
 //! - [`survey`]: the survey directory (`robust-survey/1`, `survey.json` and the image pairs);
-//! - [`head`]: the f64 kinematic head model and the calibration file (`robust-calibration/1`);
+//! - [`head`]: the f64 kinematic head model; [`calibration`]: its file (`robust-calibration/1`);
 //! - [`dem_raster`] and [`geotiff`]: the DEM raster and its GeoTIFF reader and writer
 //!   (`robust-dem/1`);
 //! - [`image`]: the one grey image type;
 //! - [`path_file`]: the rover path file (`robust-path/1`) and its records.
 #![warn(missing_docs)]
+pub mod calibration;
 pub mod dem_raster;
 pub mod geotiff;
 pub mod head;

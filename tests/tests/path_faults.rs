@@ -20,7 +20,7 @@
 use std::collections::BTreeMap;
 use std::time::Duration;
 
-use formats::head::CalibrationFile;
+use formats::calibration::CalibrationFile;
 use protocol::{CommandStatus, Mode, PathChunk, PlanarPose, SafetyLimits, StopReason, Telecommand};
 use station::archive::{Archive, ImageState};
 use station::daemon::StationNotice;

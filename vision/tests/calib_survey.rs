@@ -4,7 +4,8 @@
 
 use std::path::Path;
 
-use formats::head::{CalibrationFile, HeadModel};
+use formats::calibration::CalibrationFile;
+use formats::head::HeadModel;
 use formats::survey::Survey;
 use sim_hw::{Scene, SurveyPlan, World, write_survey};
 use vision::calib::CalibrationError;

@@ -13,7 +13,8 @@
 
 use nalgebra::{Point2, Point3};
 
-use formats::head::{CalibrationFile, HeadModel};
+use formats::calibration::CalibrationFile;
+use formats::head::HeadModel;
 use formats::image::GreyImage;
 use sim_hw::{Scene, Side, SurveyPlan, World, render_pair};
 use vision::dem::DemParams;

@@ -7,7 +7,8 @@ use std::time::Instant;
 use anyhow::Context as _;
 use indicatif::{ProgressBar, ProgressStyle};
 
-use formats::head::{CalibrationFile, HeadModel};
+use formats::calibration::CalibrationFile;
+use formats::head::HeadModel;
 use formats::survey::Survey;
 use vision::calib::Stage;
 use vision::calib::pipeline::{CalibrationConfig, CalibrationInput, calibrate};
