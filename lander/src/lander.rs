@@ -114,6 +114,13 @@ impl<'s> Lander<'s> {
         lander
     }
 
+    /// Reports the board the flight software runs on: a second [`EventCode::Boot`] event
+    /// carrying `values` (the board's identity and boot facts). Only a board build calls it;
+    /// the lander linked into the host simulator never does, so the ground can tell which ran.
+    pub fn report_board(&mut self, values: &[EventValue]) {
+        self.event(Severity::Info, EventCode::Boot, values);
+    }
+
     /// The current mode.
     pub fn mode(&self) -> Mode {
         self.mode

@@ -1,0 +1,359 @@
+//! The lander's devices as clients of the device wire on UART1 (`device_wire`): one
+//! [`DeviceBus`] that sends a request and waits for its answer with a deadline, and a `hal`
+//! device per kind over it. A device that does not answer in time, or answers garbage, is a
+//! `hal` error (`Timeout`, `Other`), which the lander turns into safe mode with an event naming
+//! the device: never a hang.
+//!
+//! Captured pixels do not come over the wire: the answer names a host file, which the camera
+//! pulls into the PSRAM scratch by semihosting and checks against the answer's CRC-32.
+
+use core::cell::RefCell;
+
+use device_wire::{
+    DeviceDescription, FrameFile, MAX_FRAME_LEN, MAX_PACKET_LEN, Request, RequestFrame, Response,
+    WireRoi, decode_response, encode_request,
+};
+use hal::{
+    CameraSide, DriveStatus, EncoderCounts, EncoderScale, ErrorKind, ImageFormat, PanTilt,
+    PanTiltLimits, Roi, TetherReading,
+};
+use protocol::{DeframeEvent, Deframer};
+
+use crate::semihost::HostFile;
+use crate::uart::{self, Port};
+use crate::{clock, semihost};
+
+/// Longest wait for an answer to a control request (a slew, a reading), microseconds.
+pub const CONTROL_TIMEOUT_US: u64 = 2_000_000;
+/// Longest wait for a capture (the server renders the frame), microseconds.
+pub const CAPTURE_TIMEOUT_US: u64 = 30_000_000;
+
+/// Counters of the device wire, for the board's log and measurements.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct BusStats {
+    /// Requests sent.
+    pub requests: u32,
+    /// Requests that timed out.
+    pub timeouts: u32,
+    /// Answers dropped as corrupt (CRC, version, body).
+    pub corrupt: u32,
+    /// Answers to an earlier request, ignored.
+    pub stale: u32,
+}
+
+/// The client end of the device wire.
+pub struct DeviceBus {
+    sequence: u16,
+    deframer: Deframer<MAX_PACKET_LEN>,
+    /// Counters so far.
+    pub stats: BusStats,
+}
+
+impl DeviceBus {
+    /// A bus with nothing sent yet.
+    pub const fn new() -> Self {
+        Self {
+            sequence: 0,
+            deframer: Deframer::new(),
+            stats: BusStats {
+                requests: 0,
+                timeouts: 0,
+                corrupt: 0,
+                stale: 0,
+            },
+        }
+    }
+
+    /// Sends `request` and waits up to `timeout_us` for its answer. A refusal comes back as
+    /// its `hal` kind; no answer in time is `Timeout`; a corrupt answer is `Other`.
+    pub fn call(&mut self, request: Request, timeout_us: u64) -> Result<Response, ErrorKind> {
+        self.sequence = self.sequence.wrapping_add(1);
+        let sent_at = clock::now();
+        let frame = RequestFrame {
+            sequence: self.sequence,
+            time_us: sent_at.micros,
+            body: request,
+        };
+        let mut out = [0u8; MAX_FRAME_LEN];
+        let n = encode_request(&frame, &mut out).map_err(|_| ErrorKind::Other)?;
+        // An answer that came after its request timed out must not be taken for this one.
+        uart::discard_received(Port::DeviceWire);
+        self.deframer = Deframer::new();
+        if uart::send(Port::DeviceWire, out.get(..n).unwrap_or_default()) < n {
+            return Err(ErrorKind::Busy);
+        }
+        self.stats.requests = self.stats.requests.saturating_add(1);
+        let deadline = sent_at.micros.saturating_add(timeout_us);
+        let mut bytes = [0u8; 64];
+        loop {
+            let got = uart::receive(Port::DeviceWire, &mut bytes);
+            for &byte in bytes.get(..got).unwrap_or_default() {
+                let Some(DeframeEvent::Frame(packet)) = self.deframer.push(byte) else {
+                    continue;
+                };
+                match decode_response(packet) {
+                    Ok(r) if r.sequence == self.sequence => {
+                        return match r.body {
+                            Response::Failed(kind) => Err(kind.into()),
+                            body => Ok(body),
+                        };
+                    }
+                    Ok(_) => self.stats.stale = self.stats.stale.saturating_add(1),
+                    Err(_) => {
+                        self.stats.corrupt = self.stats.corrupt.saturating_add(1);
+                        return Err(ErrorKind::Other);
+                    }
+                }
+            }
+            if got == 0 && clock::now().micros >= deadline {
+                self.stats.timeouts = self.stats.timeouts.saturating_add(1);
+                return Err(ErrorKind::Timeout);
+            }
+        }
+    }
+}
+
+impl Default for DeviceBus {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// The shared bus, borrowed for one call at a time.
+pub type Bus = &'static RefCell<DeviceBus>;
+
+fn call(bus: Bus, request: Request, timeout_us: u64) -> Result<Response, ErrorKind> {
+    let mut bus = bus.try_borrow_mut().map_err(|_| ErrorKind::Busy)?;
+    bus.call(request, timeout_us)
+}
+
+fn expect_done(bus: Bus, request: Request) -> Result<(), ErrorKind> {
+    match call(bus, request, CONTROL_TIMEOUT_US)? {
+        Response::Done => Ok(()),
+        _ => Err(ErrorKind::Other),
+    }
+}
+
+/// Reads the devices' constant properties.
+pub fn describe(bus: Bus) -> Result<DeviceDescription, ErrorKind> {
+    match call(bus, Request::Describe, CONTROL_TIMEOUT_US)? {
+        Response::Description(d) => Ok(d),
+        _ => Err(ErrorKind::Other),
+    }
+}
+
+/// The pan-tilt unit.
+pub struct BoardPanTilt {
+    /// The bus.
+    pub bus: Bus,
+    /// The devices' properties.
+    pub description: DeviceDescription,
+}
+
+impl hal::ErrorType for BoardPanTilt {
+    type Error = ErrorKind;
+}
+
+impl hal::PanTiltUnit for BoardPanTilt {
+    fn command(&mut self, target: PanTilt) -> Result<(), ErrorKind> {
+        if !self.limits().contains(target) {
+            return Err(ErrorKind::OutOfRange);
+        }
+        let request = Request::PanTiltCommand {
+            pan: target.pan,
+            tilt: target.tilt,
+        };
+        expect_done(self.bus, request)
+    }
+
+    fn is_settled(&mut self) -> Result<bool, ErrorKind> {
+        match call(self.bus, Request::PanTiltSettled, CONTROL_TIMEOUT_US)? {
+            Response::Settled(s) => Ok(s),
+            _ => Err(ErrorKind::Other),
+        }
+    }
+
+    fn read_counts(&mut self) -> Result<EncoderCounts, ErrorKind> {
+        match call(self.bus, Request::PanTiltCounts, CONTROL_TIMEOUT_US)? {
+            Response::Counts { pan, tilt } => Ok(EncoderCounts { pan, tilt }),
+            _ => Err(ErrorKind::Other),
+        }
+    }
+
+    fn scale(&self) -> EncoderScale {
+        self.description.scale()
+    }
+
+    fn limits(&self) -> PanTiltLimits {
+        self.description.limits()
+    }
+
+    fn stop(&mut self) -> Result<(), ErrorKind> {
+        expect_done(self.bus, Request::PanTiltStop)
+    }
+}
+
+/// The stereo camera.
+pub struct BoardCamera {
+    /// The bus.
+    pub bus: Bus,
+    /// The devices' properties.
+    pub description: DeviceDescription,
+}
+
+impl BoardCamera {
+    fn frame(&mut self, request: Request) -> Result<FrameFile, ErrorKind> {
+        match call(self.bus, request, CAPTURE_TIMEOUT_US)? {
+            Response::Frame(f) => Ok(f),
+            _ => Err(ErrorKind::Other),
+        }
+    }
+
+    fn checked(&self, roi: Roi, buffers: &[usize]) -> Result<(), ErrorKind> {
+        let fits = roi.fits(&self.description.format());
+        if !fits || buffers.iter().any(|&len| len < roi.pixels()) {
+            return Err(ErrorKind::OutOfRange);
+        }
+        Ok(())
+    }
+}
+
+/// Pulls `file` into `outs` (each `pixels` long, in order) and checks its size and CRC-32.
+fn pull_frame(
+    file: &FrameFile,
+    pixels: usize,
+    outs: [&mut [u16]; 2],
+    count: usize,
+) -> Result<(), ErrorKind> {
+    if file.pixels as usize != pixels * count {
+        return Err(ErrorKind::SensorFault);
+    }
+    let mut host = HostFile::open(&file.path).map_err(|_| ErrorKind::SensorFault)?;
+    let mut digest = protocol::IMAGE_CRC.digest();
+    for out in outs.into_iter().take(count) {
+        let out = out.get_mut(..pixels).ok_or(ErrorKind::OutOfRange)?;
+        host.read_pixels(out).map_err(|_| ErrorKind::SensorFault)?;
+        digest.update(semihost::pixel_bytes(out));
+    }
+    if digest.finalize() != file.crc32 {
+        return Err(ErrorKind::SensorFault);
+    }
+    Ok(())
+}
+
+impl hal::ErrorType for BoardCamera {
+    type Error = ErrorKind;
+}
+
+impl hal::StereoCamera for BoardCamera {
+    fn format(&self) -> ImageFormat {
+        self.description.format()
+    }
+
+    fn capture_pair(
+        &mut self,
+        roi: Roi,
+        left: &mut [u16],
+        right: &mut [u16],
+    ) -> Result<(), ErrorKind> {
+        self.checked(roi, &[left.len(), right.len()])?;
+        let file = self.frame(Request::CapturePair(WireRoi::from(roi)))?;
+        pull_frame(&file, roi.pixels(), [left, right], 2)
+    }
+
+    fn capture(&mut self, side: CameraSide, roi: Roi, out: &mut [u16]) -> Result<(), ErrorKind> {
+        self.checked(roi, &[out.len()])?;
+        let file = self.frame(Request::Capture(side.into(), WireRoi::from(roi)))?;
+        pull_frame(&file, roi.pixels(), [out, &mut []], 1)
+    }
+}
+
+/// The rover's LEDs.
+pub struct BoardLeds {
+    /// The bus.
+    pub bus: Bus,
+    /// The devices' properties.
+    pub description: DeviceDescription,
+}
+
+impl hal::ErrorType for BoardLeds {
+    type Error = ErrorKind;
+}
+
+impl hal::RoverLeds for BoardLeds {
+    fn count(&self) -> u8 {
+        self.description.led_count
+    }
+
+    fn set(&mut self, mask: u8) -> Result<(), ErrorKind> {
+        expect_done(self.bus, Request::LedsSet(mask))
+    }
+}
+
+/// The rover's drive.
+pub struct BoardDrive {
+    /// The bus.
+    pub bus: Bus,
+}
+
+impl hal::ErrorType for BoardDrive {
+    type Error = ErrorKind;
+}
+
+impl hal::RoverDrive for BoardDrive {
+    fn start_turn(&mut self, angle: f32) -> Result<(), ErrorKind> {
+        if !angle.is_finite() {
+            return Err(ErrorKind::OutOfRange);
+        }
+        expect_done(self.bus, Request::DriveTurn(angle))
+    }
+
+    fn start_drive(&mut self, distance: f32) -> Result<(), ErrorKind> {
+        if !distance.is_finite() {
+            return Err(ErrorKind::OutOfRange);
+        }
+        expect_done(self.bus, Request::DriveStraight(distance))
+    }
+
+    fn status(&mut self) -> Result<DriveStatus, ErrorKind> {
+        match call(self.bus, Request::DriveStatus, CONTROL_TIMEOUT_US)? {
+            Response::Drive(s) => Ok(s.into()),
+            _ => Err(ErrorKind::Other),
+        }
+    }
+
+    fn stop(&mut self) -> Result<(), ErrorKind> {
+        expect_done(self.bus, Request::DriveStop)
+    }
+}
+
+/// The tether sensors.
+pub struct BoardTether {
+    /// The bus.
+    pub bus: Bus,
+    /// The devices' properties.
+    pub description: DeviceDescription,
+}
+
+impl hal::ErrorType for BoardTether {
+    type Error = ErrorKind;
+}
+
+impl hal::Tether for BoardTether {
+    fn read(&mut self) -> Result<TetherReading, ErrorKind> {
+        match call(self.bus, Request::TetherRead, CONTROL_TIMEOUT_US)? {
+            Response::Tether {
+                payout_m,
+                tension_n,
+            } => Ok(TetherReading {
+                payout_m,
+                tension_n,
+            }),
+            _ => Err(ErrorKind::Other),
+        }
+    }
+
+    fn max_length_m(&self) -> f32 {
+        self.description.tether_length_m
+    }
+}

@@ -1,0 +1,246 @@
+//! The ROBUST lander firmware on QEMU's `mps2-an386` board (Cortex-M4F), issue 15.
+//!
+//! Boot: start the clock (CMSDK timer 0), the UARTs (UART0: space link, UART1: device wire) and
+//! their interrupts, arm the watchdog, read the telecommand key from the provisioning source
+//! (the semihosting command line's `key=PATH`), ask the device server for the devices'
+//! properties, stop every mechanism, then build the [`Lander`] in a static over the PSRAM
+//! scratch and mass memory, and report the board in a second boot event. Then poll forever:
+//! feed the watchdog, read the clock, [`Lander::poll`], sleep until the next interrupt or
+//! SysTick (1 kHz).
+//!
+//! A panic logs its message by semihosting and resets the board; so does a hard fault. The
+//! watchdog resets a poll that hangs (the `hang-in-poll` feature builds one to test that).
+#![no_std]
+#![no_main]
+
+mod clock;
+mod devices;
+mod mass_memory;
+mod mmio;
+mod provision;
+mod psram;
+mod semihost;
+mod uart;
+mod watchdog;
+
+use core::cell::RefCell;
+use core::fmt::Write as _;
+
+use cortex_m::peripheral::{NVIC, SCB, syst::SystClkSource};
+use cortex_m_rt::{ExceptionFrame, entry, exception};
+use hal::{Hardware, PanTiltUnit, RoverDrive, RoverLeds};
+use lander::{Lander, LanderConfig};
+use protocol::EventValue;
+
+use crate::devices::{
+    BoardCamera, BoardDrive, BoardLeds, BoardPanTilt, BoardTether, DeviceBus, describe,
+};
+use crate::mass_memory::PsramMemory;
+use crate::uart::{Port, SpaceLink};
+use crate::watchdog::Watchdog;
+
+/// The board's identity in its boot event: "AN38" (the AN386 image), so the ground can tell the
+/// firmware from the host-linked lander.
+pub const BOARD_ID: u32 = u32::from_be_bytes(*b"AN38");
+/// Firmware build number reported at boot.
+pub const FIRMWARE_VERSION: u32 = 1;
+/// Attempts to reach the device server at boot, one per [`devices::CONTROL_TIMEOUT_US`].
+const DESCRIBE_ATTEMPTS: u32 = 30;
+/// SysTick reload for a 1 kHz wake-up at the 25 MHz core clock.
+const SYSTICK_RELOAD: u32 = clock::PCLK_HZ / 1000 - 1;
+/// Coprocessor access control register (ARMv7-M ARM B3.2.20): CP10/CP11 full access = FPU on.
+const CPACR: mmio::Register = mmio::Register::at(0xe000_ed88, 0);
+
+/// External interrupts of the AN386 used here (QEMU `mps2.c`: UART n RX = 2n, TX = 2n + 1).
+#[derive(Debug, Clone, Copy)]
+enum Irq {
+    Uart0Rx = 0,
+    Uart0Tx = 1,
+    Uart1Rx = 2,
+    Uart1Tx = 3,
+}
+
+// SAFETY: each value is an external interrupt number the AN386 has (0..=3 < 32).
+unsafe impl cortex_m::interrupt::InterruptNumber for Irq {
+    fn number(self) -> u16 {
+        self as u16
+    }
+}
+
+static DEVICE_BUS: BusCell = BusCell::new();
+
+/// The device bus in `.bss`, taken once.
+struct BusCell {
+    taken: core::sync::atomic::AtomicBool,
+    bus: core::cell::UnsafeCell<Option<RefCell<DeviceBus>>>,
+}
+
+// SAFETY: `take` hands out the one shared reference to the bus after writing it once, guarded
+// by the atomic flag; the bus itself is a `RefCell`, used only from the main loop.
+unsafe impl Sync for BusCell {}
+
+impl BusCell {
+    const fn new() -> Self {
+        Self {
+            taken: core::sync::atomic::AtomicBool::new(false),
+            bus: core::cell::UnsafeCell::new(None),
+        }
+    }
+
+    fn take(&'static self) -> Option<&'static RefCell<DeviceBus>> {
+        if self.taken.swap(true, core::sync::atomic::Ordering::AcqRel) {
+            return None;
+        }
+        // SAFETY: the first and only taker writes the bus once, then only shares it.
+        let slot = unsafe { &mut *self.bus.get() };
+        Some(slot.insert(RefCell::new(DeviceBus::new())))
+    }
+}
+
+#[entry]
+fn main() -> ! {
+    let fpu_access = CPACR.read();
+    clock::start();
+    uart::init(Port::SpaceLink);
+    uart::init(Port::DeviceWire);
+    for irq in [Irq::Uart0Rx, Irq::Uart0Tx, Irq::Uart1Rx, Irq::Uart1Tx] {
+        // SAFETY: the handlers (DefaultHandler) only touch the UART buffers through critical
+        // sections, so unmasking cannot break a critical section of the main loop.
+        unsafe { NVIC::unmask(irq) };
+    }
+    let mut watchdog = Watchdog::arm();
+    let Some(mut core) = cortex_m::Peripherals::take() else {
+        halt("boot: core peripherals taken twice", &mut watchdog)
+    };
+    core.SYST.set_clock_source(SystClkSource::Core);
+    core.SYST.set_reload(SYSTICK_RELOAD);
+    core.SYST.clear_current();
+    core.SYST.enable_counter();
+    core.SYST.enable_interrupt();
+
+    let key = match provision::telecommand_key() {
+        Ok(key) => key,
+        Err(e) => halt(e.message(), &mut watchdog),
+    };
+    let Some(bus) = DEVICE_BUS.take() else {
+        halt("boot: device bus taken twice", &mut watchdog)
+    };
+    let mut description = None;
+    for _ in 0..DESCRIBE_ATTEMPTS {
+        watchdog.feed();
+        if let Ok(d) = describe(bus) {
+            description = Some(d);
+            break;
+        }
+    }
+    let Some(description) = description else {
+        halt(
+            "boot: the device server does not answer on UART1",
+            &mut watchdog,
+        )
+    };
+    let (Some(scratch), Some(bytes)) = (
+        psram::SCRATCH.take(&psram::SCRATCH_TAKEN),
+        psram::MASS_MEMORY.take(&psram::MASS_MEMORY_TAKEN),
+    ) else {
+        halt("boot: PSRAM buffers taken twice", &mut watchdog)
+    };
+    let mut hw = Hardware::new(
+        BoardPanTilt { bus, description },
+        BoardCamera { bus, description },
+        BoardLeds { bus, description },
+        BoardDrive { bus },
+        BoardTether { bus, description },
+        PsramMemory::new(bytes),
+        SpaceLink,
+    );
+    // Whatever moved before the reset stops first (issue 15, item 4).
+    let _ = hw.drive.stop();
+    let _ = hw.pan_tilt.stop();
+    let _ = hw.leds.all_off();
+
+    let Ok(layout) = lander::config::default_layout() else {
+        halt("boot: the default LED layout is invalid", &mut watchdog)
+    };
+    let config = LanderConfig::new(key, layout);
+    let frame = description.format().pixels().min(scratch.len());
+    let scratch: &'static mut [u16] = scratch.get_mut(..frame).unwrap_or_default();
+    let Some(lander) = cortex_m::singleton!(: Lander<'static> =
+        Lander::new(config, scratch, clock::now()))
+    else {
+        halt("boot: lander built twice", &mut watchdog)
+    };
+    let boot_us = clock::now().micros;
+    lander.report_board(&[
+        EventValue::U32(BOARD_ID),
+        EventValue::U32(FIRMWARE_VERSION),
+        EventValue::U32(fpu_access),
+        EventValue::U32(u32::try_from(boot_us).unwrap_or(u32::MAX)),
+    ]);
+    log_line(format_args!(
+        "lander firmware {FIRMWARE_VERSION} booted in {boot_us} us: camera {}x{}, fpu access {fpu_access:#x}",
+        description.width, description.height
+    ));
+
+    loop {
+        watchdog.feed();
+        #[cfg(feature = "hang-in-poll")]
+        loop {
+            cortex_m::asm::nop();
+        }
+        lander.poll(&mut hw, clock::now());
+        cortex_m::asm::wfi();
+    }
+}
+
+/// Logs `message` and stays put without commanding anything, fed by nobody: the watchdog resets
+/// the board and boot is tried again.
+fn halt(message: &str, _watchdog: &mut Watchdog) -> ! {
+    semihost::log(message);
+    semihost::log("\n");
+    loop {
+        cortex_m::asm::wfi();
+    }
+}
+
+/// One formatted line to the board log (semihosting).
+fn log_line(args: core::fmt::Arguments<'_>) {
+    let mut line: heapless::String<200> = heapless::String::new();
+    let _ = line.write_fmt(args);
+    let _ = line.push('\n');
+    semihost::log(&line);
+}
+
+// SAFETY (cortex-m-rt's contract for `DefaultHandler`): it is entered only by the hardware, for
+// the interrupts unmasked above and the NMI, and touches shared state only in critical sections.
+#[exception]
+unsafe fn DefaultHandler(irqn: i16) {
+    match irqn {
+        0 => uart::on_receive(Port::SpaceLink),
+        1 => uart::on_transmit(Port::SpaceLink),
+        2 => uart::on_receive(Port::DeviceWire),
+        3 => uart::on_transmit(Port::DeviceWire),
+        // The watchdog's first expiry: a poll is hung. Say so; the second expiry resets.
+        -14 => semihost::log("watchdog: a poll has not finished in one period\n"),
+        _ => {}
+    }
+}
+
+#[exception]
+fn SysTick() {}
+
+#[exception]
+unsafe fn HardFault(frame: &ExceptionFrame) -> ! {
+    log_line(format_args!(
+        "hard fault at pc {:#010x}; resetting",
+        frame.pc()
+    ));
+    SCB::sys_reset()
+}
+
+#[panic_handler]
+fn panic(info: &core::panic::PanicInfo<'_>) -> ! {
+    cortex_m::interrupt::disable();
+    log_line(format_args!("panic: {info}; resetting"));
+    SCB::sys_reset()
+}

@@ -1,0 +1,41 @@
+//! The CMSDK APB watchdog (ARM DDI 0479, section 4.4), which QEMU's AN386 wires to the NMI and
+//! to a system reset: the first expiry raises the NMI, a second one without a feed resets the
+//! board. Fed once per poll, so a poll that hangs resets the board within two periods.
+
+use crate::clock::PCLK_HZ;
+use crate::mmio::Register;
+
+/// One watchdog period, seconds: longer than the longest device wait (a full-frame capture,
+/// [`crate::devices::CAPTURE_TIMEOUT_US`]) so that a slow but answering device never resets
+/// the board.
+pub const PERIOD_S: u32 = 40;
+
+const WATCHDOG: usize = 0x4000_8000;
+const LOAD: usize = 0x000;
+const CTRL: usize = 0x008;
+const INTCLR: usize = 0x00c;
+const LOCK: usize = 0xc00;
+const UNLOCK_KEY: u32 = 0x1acc_e551;
+const CTRL_INTEN: u32 = 1 << 0;
+const CTRL_RESEN: u32 = 1 << 1;
+
+/// The armed watchdog.
+pub struct Watchdog;
+
+impl Watchdog {
+    /// Arms the watchdog with [`PERIOD_S`].
+    pub fn arm() -> Self {
+        Register::at(WATCHDOG, LOCK).write(UNLOCK_KEY);
+        Register::at(WATCHDOG, LOAD).write(PCLK_HZ.saturating_mul(PERIOD_S));
+        Register::at(WATCHDOG, CTRL).write(CTRL_INTEN | CTRL_RESEN);
+        Register::at(WATCHDOG, LOCK).write(0);
+        Self
+    }
+
+    /// Feeds the watchdog: clears a pending first expiry and restarts the period.
+    pub fn feed(&mut self) {
+        Register::at(WATCHDOG, LOCK).write(UNLOCK_KEY);
+        Register::at(WATCHDOG, INTCLR).write(1);
+        Register::at(WATCHDOG, LOCK).write(0);
+    }
+}
