@@ -163,8 +163,11 @@ fn main() -> ! {
         halt("boot: the default LED layout is invalid", &mut watchdog)
     };
     let config = LanderConfig::new(key, layout);
-    let frame = description.format().pixels().min(scratch.len());
-    let scratch: &'static mut [u16] = scratch.get_mut(..frame).unwrap_or_default();
+    // Two frames (a pair exposed at once) of the sensor's size.
+    let pair = 2 * description.format().pixels();
+    let scratch: &'static mut [u16] = scratch
+        .get_mut(..pair.min(psram::SCRATCH_PIXELS))
+        .unwrap_or_default();
     let Some(lander) = cortex_m::singleton!(: Lander<'static> =
         Lander::new(config, scratch, clock::now()))
     else {

@@ -6,10 +6,11 @@ use core::sync::atomic::{AtomicBool, Ordering};
 
 /// Largest frame side the scratch holds (the paper's 1024² sensor).
 pub const MAX_FRAME_SIDE: usize = 1024;
-/// Pixels of the scratch: one full frame.
-pub const SCRATCH_PIXELS: usize = MAX_FRAME_SIDE * MAX_FRAME_SIDE;
-/// Bytes of mass memory: what is left of the PSRAM after the 2 MB scratch, less 1 MB spare.
-pub const MASS_MEMORY_BYTES: usize = 13 * 1024 * 1024;
+/// Pixels of the scratch: two full frames, so that both cameras expose at the same instant
+/// (`capture_pair`).
+pub const SCRATCH_PIXELS: usize = 2 * MAX_FRAME_SIDE * MAX_FRAME_SIDE;
+/// Bytes of mass memory: what is left of the PSRAM after the 4 MB scratch, less 1 MB spare.
+pub const MASS_MEMORY_BYTES: usize = 11 * 1024 * 1024;
 
 /// A buffer in PSRAM, handed out once as `&'static mut` by [`take`](Self::take). The flag that
 /// says whether it was taken lives in `.bss` (zeroed at every boot), not beside the buffer: the

@@ -28,12 +28,15 @@
 //!   emulator between TCP sockets).
 //! - [`hardware`]: one [`hardware::SimHardware`] that implements every `hal` trait on a shared
 //!   simulated world in simulated time.
+//! - [`device_server`]: those devices served over the device wire to the lander firmware on the
+//!   emulated board (issue 15).
 #![warn(missing_docs)]
 #![cfg_attr(
     not(test),
     deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
 )]
 
+pub mod device_server;
 pub mod geotiff;
 pub mod hardware;
 pub mod head;
@@ -41,6 +44,7 @@ pub mod heightfield;
 pub mod link;
 pub mod noise;
 pub mod pan_tilt;
+pub mod qemu_board;
 pub mod relay;
 pub mod render;
 pub mod rover;

@@ -6,6 +6,8 @@
 //!   chosen positions instead, `--size N` renders N × N images (field of view kept).
 //! - `sim-hw relay --lander ADDR --ground ADDR` runs the link emulator between two TCP sockets
 //!   in wall-clock time.
+//! - `sim-hw devices --socket ADDR --frame FILE` serves the scene's devices over the device wire
+//!   to the lander firmware whose UART1 is the TCP server at ADDR (issue 15).
 
 use std::net::TcpListener;
 use std::path::PathBuf;
@@ -14,6 +16,8 @@ use std::sync::atomic::AtomicBool;
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
+use sim_hw::device_server::DeviceServer;
+use sim_hw::hardware::SimHardware;
 use sim_hw::relay::{LinkSide, accept, run_relay};
 use sim_hw::survey::TRUTH_DEM_CELL_M;
 use sim_hw::{LinkEmulator, Scene, SurveyPlan, World, write_survey};
@@ -71,6 +75,21 @@ enum Command {
         /// Scene TOML file whose [link] section and seed to use (default scene otherwise).
         #[arg(long)]
         scene: Option<PathBuf>,
+    },
+    /// Serves the scene's devices to the lander firmware over the device wire.
+    Devices {
+        /// The board's device UART, a TCP server (QEMU `-serial tcp:ADDR,server=on`).
+        #[arg(long)]
+        socket: String,
+        /// Absolute path of the frame file the board reads captures from (semihosting).
+        #[arg(long)]
+        frame: PathBuf,
+        /// Scene TOML file (default scene otherwise).
+        #[arg(long)]
+        scene: Option<PathBuf>,
+        /// Image size N (N × N pixels, the field of view kept).
+        #[arg(long)]
+        size: Option<u32>,
     },
 }
 
@@ -171,6 +190,23 @@ fn main() -> Result<()> {
                 Arc::new(AtomicBool::new(false)),
             )?;
             eprintln!("sim-hw relay: a peer closed the connection");
+        }
+        Command::Devices {
+            socket,
+            frame,
+            scene,
+            size,
+        } => {
+            let mut scene = load_scene(scene.as_ref(), None)?;
+            if let Some(n) = size {
+                scene = scene.with_image_size(n);
+            }
+            scene.validate()?;
+            let (hal, _clock, control) = SimHardware::build(&scene)?;
+            let mut server = DeviceServer::new(hal, control, frame);
+            let stop = AtomicBool::new(false);
+            let stats = server.serve_tcp(&socket, std::time::Duration::from_secs(30), &stop)?;
+            eprintln!("sim-hw devices: the board closed the device UART; {stats:?}");
         }
     }
     Ok(())

@@ -1,0 +1,373 @@
+//! The device server (issue 15, item 2): the simulated world's devices served over the device
+//! wire (`device_wire`) to the lander firmware on the emulated board, whose UART1 is a socket.
+//!
+//! Each request carries the firmware's mission time; the server first runs its world up to that
+//! time ([`SimControl::set_time`], never backwards), so slews, rover motion and tether follow
+//! the firmware's clock. A capture renders the region through the same [`SimHal`] the
+//! host-linked lander uses, writes its pixels as little-endian `u16`s to the frame file and
+//! answers with the file's path, pixel count and CRC-32: the pixels never cross the UART (see
+//! `device_wire`). A request that does not decode gets no answer (the firmware times out and
+//! says so), and is counted.
+
+use std::io::{ErrorKind as IoErrorKind, Read, Write};
+use std::net::TcpStream;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use device_wire::{
+    DeviceDescription, FrameFile, MAX_FRAME_LEN, MAX_PACKET_LEN, Request, RequestFrame, Response,
+    ResponseFrame, WireErrorKind, decode_request, encode_response,
+};
+use hal::{
+    CameraSide, Instant, PanTilt, PanTiltUnit, Roi, RoverDrive, RoverLeds, StereoCamera, Tether,
+};
+use protocol::{DeframeEvent, Deframer};
+
+use crate::hardware::{SimControl, SimHal};
+
+/// How often a waiting server looks at its stop flag.
+const POLL_INTERVAL: Duration = Duration::from_millis(50);
+
+/// What the server has done so far.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ServeStats {
+    /// Requests answered.
+    pub answered: u64,
+    /// Frames that did not decode as a request (no answer sent).
+    pub rejected: u64,
+    /// Captures served.
+    pub captures: u64,
+    /// Pixels written to the frame file.
+    pub pixels: u64,
+}
+
+/// The devices of one simulated world, answering device-wire requests.
+pub struct DeviceServer {
+    hal: SimHal,
+    control: SimControl,
+    frame_path: PathBuf,
+    stats: ServeStats,
+}
+
+impl DeviceServer {
+    /// A server for `hal` (driven in time through `control`) that writes captures to
+    /// `frame_path` (an absolute path the board can open, at most
+    /// [`device_wire::MAX_PATH_LEN`] bytes).
+    pub fn new(hal: SimHal, control: SimControl, frame_path: PathBuf) -> Self {
+        Self {
+            hal,
+            control,
+            frame_path,
+            stats: ServeStats::default(),
+        }
+    }
+
+    /// The world's control handle (truth queries, faults).
+    pub fn control(&self) -> &SimControl {
+        &self.control
+    }
+
+    /// Counters so far.
+    pub fn stats(&self) -> ServeStats {
+        self.stats
+    }
+
+    /// Answers one request, after running the world to the request's time.
+    pub fn answer(&mut self, request: &RequestFrame) -> ResponseFrame {
+        self.control.set_time(Instant::from_micros(request.time_us));
+        let body = self.serve(request.body).unwrap_or_else(Response::Failed);
+        self.stats.answered += 1;
+        ResponseFrame {
+            sequence: request.sequence,
+            body,
+        }
+    }
+
+    fn serve(&mut self, request: Request) -> Result<Response, WireErrorKind> {
+        let hw = &mut self.hal;
+        let done = |r: Result<(), hal::ErrorKind>| r.map(|()| Response::Done).map_err(Into::into);
+        match request {
+            Request::Describe => Ok(Response::Description(describe(hw))),
+            Request::PanTiltCommand { pan, tilt } => {
+                done(hw.pan_tilt.command(PanTilt { pan, tilt }))
+            }
+            Request::PanTiltSettled => Ok(Response::Settled(hw.pan_tilt.is_settled()?)),
+            Request::PanTiltCounts => {
+                let c = hw.pan_tilt.read_counts()?;
+                Ok(Response::Counts {
+                    pan: c.pan,
+                    tilt: c.tilt,
+                })
+            }
+            Request::PanTiltStop => done(hw.pan_tilt.stop()),
+            Request::CapturePair(roi) => self.capture(roi.into(), None),
+            Request::Capture(side, roi) => self.capture(roi.into(), Some(side.into())),
+            Request::LedsSet(mask) => done(hw.leds.set(mask)),
+            Request::DriveTurn(angle) => done(hw.drive.start_turn(angle)),
+            Request::DriveStraight(distance) => done(hw.drive.start_drive(distance)),
+            Request::DriveStatus => Ok(Response::Drive(hw.drive.status()?.into())),
+            Request::DriveStop => done(hw.drive.stop()),
+            Request::TetherRead => {
+                let t = hw.tether.read()?;
+                Ok(Response::Tether {
+                    payout_m: t.payout_m,
+                    tension_n: t.tension_n,
+                })
+            }
+            _ => Err(WireErrorKind::Other),
+        }
+    }
+
+    /// Exposes one camera (`side`) or both, writes the pixels and names the file.
+    fn capture(&mut self, roi: Roi, side: Option<CameraSide>) -> Result<Response, WireErrorKind> {
+        let n = roi.pixels();
+        let mut pixels = vec![0u16; if side.is_some() { n } else { 2 * n }];
+        match side {
+            Some(side) => self.hal.camera.capture(side, roi, &mut pixels)?,
+            None => {
+                let (left, right) = pixels.split_at_mut(n);
+                self.hal.camera.capture_pair(roi, left, right)?;
+            }
+        }
+        let bytes: Vec<u8> = pixels.iter().flat_map(|p| p.to_le_bytes()).collect();
+        let path = frame_path_on_wire(&self.frame_path)?;
+        std::fs::write(&self.frame_path, &bytes).map_err(|_| WireErrorKind::Full)?;
+        self.stats.captures += 1;
+        self.stats.pixels += pixels.len() as u64;
+        Ok(Response::Frame(FrameFile {
+            pixels: u32::try_from(pixels.len()).map_err(|_| WireErrorKind::OutOfRange)?,
+            crc32: protocol::image_crc32(&bytes),
+            path,
+        }))
+    }
+
+    /// Serves requests from `stream` until it closes or `stop` is set; a read timeout on the
+    /// stream lets the flag be seen.
+    pub fn serve_stream<S: Read + Write>(
+        &mut self,
+        stream: &mut S,
+        stop: &AtomicBool,
+    ) -> std::io::Result<ServeStats> {
+        let mut deframer = Deframer::<MAX_PACKET_LEN>::new();
+        let mut buf = [0u8; 4096];
+        let mut requests = Vec::new();
+        while !stop.load(Ordering::Relaxed) {
+            let n = match stream.read(&mut buf) {
+                Ok(0) => break,
+                Ok(n) => n,
+                Err(e) if matches!(e.kind(), IoErrorKind::WouldBlock | IoErrorKind::TimedOut) => {
+                    continue;
+                }
+                Err(e) if e.kind() == IoErrorKind::Interrupted => continue,
+                Err(e) => return Err(e),
+            };
+            deframer.feed(&buf[..n], |event| {
+                if let DeframeEvent::Frame(packet) = event {
+                    requests.push(decode_request(packet));
+                }
+            });
+            for request in requests.drain(..) {
+                let Ok(request) = request else {
+                    self.stats.rejected += 1;
+                    continue;
+                };
+                let answer = self.answer(&request);
+                let mut out = [0u8; MAX_FRAME_LEN];
+                let len = encode_response(&answer, &mut out).map_err(|e| {
+                    std::io::Error::other(format!("device answer does not encode: {e:?}"))
+                })?;
+                stream.write_all(&out[..len])?;
+            }
+        }
+        Ok(self.stats)
+    }
+
+    /// Connects to the board's device UART at `addr` (QEMU's socket server), retrying for up to
+    /// `connect_for`, and serves it until it closes or `stop` is set.
+    pub fn serve_tcp(
+        &mut self,
+        addr: &str,
+        connect_for: Duration,
+        stop: &AtomicBool,
+    ) -> std::io::Result<ServeStats> {
+        let start = std::time::Instant::now();
+        let mut stream = loop {
+            match TcpStream::connect(addr) {
+                Ok(s) => break s,
+                Err(e) if start.elapsed() >= connect_for || stop.load(Ordering::Relaxed) => {
+                    return Err(std::io::Error::new(
+                        e.kind(),
+                        format!("device UART at {addr}: {e}"),
+                    ));
+                }
+                Err(_) => std::thread::sleep(POLL_INTERVAL),
+            }
+        };
+        stream.set_nodelay(true)?;
+        stream.set_read_timeout(Some(POLL_INTERVAL))?;
+        self.serve_stream(&mut stream, stop)
+    }
+}
+
+/// The devices' constant properties.
+fn describe(hw: &SimHal) -> DeviceDescription {
+    let format = hw.camera.format();
+    let scale = hw.pan_tilt.scale();
+    let limits = hw.pan_tilt.limits();
+    DeviceDescription {
+        width: format.width,
+        height: format.height,
+        bits: format.bits,
+        pan_rad_per_count: scale.pan_rad_per_count,
+        tilt_rad_per_count: scale.tilt_rad_per_count,
+        pan_range: [limits.pan_min, limits.pan_max],
+        tilt_range: [limits.tilt_min, limits.tilt_max],
+        led_count: hw.leds.count(),
+        tether_length_m: hw.tether.max_length_m(),
+    }
+}
+
+/// The frame file's path as the wire carries it; `OutOfRange` when it is not UTF-8 or too long.
+fn frame_path_on_wire(
+    path: &Path,
+) -> Result<heapless::String<{ device_wire::MAX_PATH_LEN }>, WireErrorKind> {
+    let text = path.to_str().ok_or(WireErrorKind::OutOfRange)?;
+    heapless::String::try_from(text).map_err(|_| WireErrorKind::OutOfRange)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::hardware::SimHardware;
+    use crate::scene::Scene;
+    use device_wire::encode_request;
+
+    fn server(dir: &Path) -> DeviceServer {
+        let mut scene = Scene::default().with_image_size(64);
+        scene.link.loss = 0.0;
+        let (hal, _clock, control) = SimHardware::build(&scene).unwrap();
+        DeviceServer::new(hal, control, dir.join("frame.bin"))
+    }
+
+    fn ask(s: &mut DeviceServer, time_us: u64, body: Request) -> Response {
+        s.answer(&RequestFrame {
+            sequence: 1,
+            time_us,
+            body,
+        })
+        .body
+    }
+
+    #[test]
+    fn slew_settles_in_the_firmware_s_time_and_captures_match_the_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut s = server(dir.path());
+        let Response::Description(d) = ask(&mut s, 0, Request::Describe) else {
+            panic!("no description")
+        };
+        assert_eq!((d.width, d.height), (64, 64));
+        let slew = Request::PanTiltCommand {
+            pan: 0.1,
+            tilt: 0.5,
+        };
+        assert_eq!(ask(&mut s, 0, slew), Response::Done);
+        assert_eq!(
+            ask(&mut s, 1000, Request::PanTiltSettled),
+            Response::Settled(false)
+        );
+        // Ten seconds later by the firmware's clock the head has settled.
+        assert_eq!(
+            ask(&mut s, 10_000_000, Request::PanTiltSettled),
+            Response::Settled(true)
+        );
+        let roi = device_wire::WireRoi {
+            x: 0,
+            y: 0,
+            width: 64,
+            height: 64,
+        };
+        let Response::Frame(f) = ask(&mut s, 10_000_000, Request::CapturePair(roi)) else {
+            panic!("no frame")
+        };
+        let bytes = std::fs::read(f.path.as_str()).unwrap();
+        assert_eq!(f.pixels, 2 * 64 * 64);
+        assert_eq!(bytes.len(), 4 * 64 * 64);
+        assert_eq!(protocol::image_crc32(&bytes), f.crc32);
+        // The rendered terrain is not blank: most pixels are lit.
+        let lit = bytes
+            .chunks(2)
+            .filter(|b| u16::from_le_bytes([b[0], b[1]]) > 0)
+            .count();
+        assert!(lit > 2 * 64 * 64 / 2, "{lit} lit pixels");
+    }
+
+    #[test]
+    fn refuses_an_roi_outside_the_sensor_by_kind() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut s = server(dir.path());
+        let roi = device_wire::WireRoi {
+            x: 60,
+            y: 0,
+            width: 10,
+            height: 1,
+        };
+        assert_eq!(
+            ask(&mut s, 0, Request::CapturePair(roi)),
+            Response::Failed(WireErrorKind::OutOfRange)
+        );
+    }
+
+    #[test]
+    fn answers_over_a_stream_and_skips_garbage() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut s = server(dir.path());
+        // A frame that deframes but is no request (two bytes: shorter than any header).
+        let mut input = vec![0x03, 0x01, 0x02, 0x00];
+        let mut framed = [0u8; MAX_FRAME_LEN];
+        let n = encode_request(
+            &RequestFrame {
+                sequence: 42,
+                time_us: 0,
+                body: Request::TetherRead,
+            },
+            &mut framed,
+        )
+        .unwrap();
+        input.extend_from_slice(&framed[..n]);
+        let mut stream = Duplex {
+            input: std::io::Cursor::new(input),
+            output: Vec::new(),
+        };
+        let stats = s
+            .serve_stream(&mut stream, &AtomicBool::new(false))
+            .unwrap();
+        assert_eq!((stats.answered, stats.rejected), (1, 1));
+        let packet = &stream.output[..stream.output.len() - 1];
+        let mut decoded = [0u8; MAX_PACKET_LEN];
+        let len = protocol::unframe(packet, &mut decoded).unwrap();
+        let answer = device_wire::decode_response(&decoded[..len]).unwrap();
+        assert_eq!(answer.sequence, 42);
+        assert!(matches!(answer.body, Response::Tether { .. }), "{answer:?}");
+    }
+
+    struct Duplex {
+        input: std::io::Cursor<Vec<u8>>,
+        output: Vec<u8>,
+    }
+
+    impl Read for Duplex {
+        fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+            self.input.read(buf)
+        }
+    }
+
+    impl Write for Duplex {
+        fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+            self.output.write(buf)
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+}

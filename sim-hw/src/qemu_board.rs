@@ -1,0 +1,142 @@
+//! The emulated lander board (issue 15): QEMU's `mps2-an386` running the lander firmware, with
+//! its UART0 (the space link) and UART1 (the device wire) as TCP servers on loopback, the
+//! device server of this crate on UART1, and the telecommand key passed by semihosting.
+//!
+//! QEMU waits at start for a client on each UART (`wait=on`, UART0 first), so the boot event
+//! is not lost before the ground connects: start the board, connect the ground to
+//! [`QemuBoard::link_addr`], and the board boots once the device server has connected too.
+
+use std::net::TcpListener;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use crate::SimError;
+use crate::device_server::{DeviceServer, ServeStats};
+use crate::hardware::{SimControl, SimHardware};
+use crate::scene::Scene;
+
+/// The QEMU binary.
+pub const QEMU: &str = "qemu-system-arm";
+/// How long the device server keeps trying to reach the board's UART1.
+const CONNECT_FOR: Duration = Duration::from_secs(60);
+
+/// A running emulated board and its device server.
+pub struct QemuBoard {
+    qemu: Child,
+    link_addr: String,
+    monitor_addr: String,
+    control: SimControl,
+    stop: Arc<AtomicBool>,
+    devices: Option<JoinHandle<std::io::Result<ServeStats>>>,
+    log: PathBuf,
+}
+
+impl QemuBoard {
+    /// Boots `firmware` (the ELF) on the world of `scene`, with the key file `key` (an
+    /// absolute path), in `dir` (the frame file and QEMU's log go there).
+    pub fn start(firmware: &Path, scene: &Scene, key: &Path, dir: &Path) -> Result<Self, SimError> {
+        let io = |path: &Path| {
+            let path = path.to_path_buf();
+            move |source| SimError::Io { path, source }
+        };
+        let (hal, _clock, control) = SimHardware::build(scene)?;
+        let link = free_port().map_err(io(dir))?;
+        let device = free_port().map_err(io(dir))?;
+        let monitor = free_port().map_err(io(dir))?;
+        let log = dir.join("qemu.log");
+        let log_file = std::fs::File::create(&log).map_err(io(&log))?;
+        let stderr = log_file.try_clone().map_err(io(&log))?;
+        let key_arg = format!(
+            "enable=on,target=native,arg=lander,arg=key={}",
+            key.display()
+        );
+        let qemu = Command::new(QEMU)
+            .args(["-M", "mps2-an386", "-nographic", "-nodefaults"])
+            .args([
+                "-monitor",
+                &format!("tcp:127.0.0.1:{monitor},server=on,wait=off"),
+            ])
+            .args([
+                "-serial",
+                &format!("tcp:127.0.0.1:{link},server=on,wait=on"),
+            ])
+            .args([
+                "-serial",
+                &format!("tcp:127.0.0.1:{device},server=on,wait=on"),
+            ])
+            .args(["-semihosting-config", &key_arg])
+            .arg("-kernel")
+            .arg(firmware)
+            .current_dir(dir)
+            .stdin(Stdio::null())
+            .stdout(log_file)
+            .stderr(stderr)
+            .spawn()
+            .map_err(io(Path::new(QEMU)))?;
+        let stop = Arc::new(AtomicBool::new(false));
+        let mut server = DeviceServer::new(hal, control.clone(), dir.join("frame.bin"));
+        let device_addr = format!("127.0.0.1:{device}");
+        let flag = stop.clone();
+        let devices =
+            std::thread::spawn(move || server.serve_tcp(&device_addr, CONNECT_FOR, &flag));
+        Ok(Self {
+            qemu,
+            link_addr: format!("127.0.0.1:{link}"),
+            monitor_addr: format!("127.0.0.1:{monitor}"),
+            control,
+            stop,
+            devices: Some(devices),
+            log,
+        })
+    }
+
+    /// The space link's address (a TCP server): the ground connects here.
+    pub fn link_addr(&self) -> &str {
+        &self.link_addr
+    }
+
+    /// QEMU's human monitor (a TCP server), for `system_reset`.
+    pub fn monitor_addr(&self) -> &str {
+        &self.monitor_addr
+    }
+
+    /// The simulated world behind the devices (truth, faults).
+    pub fn control(&self) -> &SimControl {
+        &self.control
+    }
+
+    /// What the board has logged so far (semihosting output, QEMU's messages).
+    pub fn log(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+
+    /// Stops QEMU and the device server; returns the server's counters.
+    pub fn stop(mut self) -> Option<ServeStats> {
+        self.shutdown()
+    }
+
+    fn shutdown(&mut self) -> Option<ServeStats> {
+        self.stop.store(true, Ordering::Relaxed);
+        let _ = self.qemu.kill();
+        let _ = self.qemu.wait();
+        self.devices
+            .take()
+            .and_then(|h| h.join().ok())
+            .and_then(Result::ok)
+    }
+}
+
+impl Drop for QemuBoard {
+    fn drop(&mut self) {
+        let _ = self.shutdown();
+    }
+}
+
+/// A loopback port free now (bound, then released for QEMU to bind).
+fn free_port() -> std::io::Result<u16> {
+    Ok(TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
+}

@@ -1,0 +1,172 @@
+//! The lander firmware on the emulated Cortex-M4 board (issue 15, item 5): QEMU `mps2-an386`
+//! boots the cross-built image, the ground daemon talks to its UART0, sim-hw's device server
+//! serves its UART1. The firmware must boot and say it is the board build, answer an
+//! authenticated telecommand, and capture a survey pair through the device server that reaches
+//! the ground's archive byte for byte.
+//!
+//! Installs `qemu-system-arm` with apt-get when it is missing (CI runs as root) and builds the
+//! firmware with `cargo build --release` in `firmware/` (a no-op when CI built it already).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use ground::daemon::{LinkSpec, RunningDaemon, StationConfig, StationNotice, write_random_key};
+use protocol::{CommandStatus, EventCode, EventValue, Telecommand};
+use sim_hw::qemu_board::{QEMU, QemuBoard};
+use tests::{scene, survey_of};
+
+/// The board's identity in its boot event ("AN38", firmware/src/main.rs `BOARD_ID`).
+const BOARD_ID: u32 = u32::from_be_bytes(*b"AN38");
+/// Image side for the test: small, so a capture renders and transfers in well under a second.
+const IMAGE_SIDE: u32 = 128;
+
+fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("tests/ has a parent")
+        .to_path_buf()
+}
+
+/// Makes sure QEMU is there, installing it with apt-get (as root) when it is not.
+fn ensure_qemu() {
+    let present = || {
+        Command::new(QEMU)
+            .arg("--version")
+            .output()
+            .is_ok_and(|o| o.status.success())
+    };
+    if present() {
+        return;
+    }
+    let status = Command::new("apt-get")
+        .args(["install", "-y", "qemu-system-arm"])
+        .status();
+    assert!(
+        status.is_ok_and(|s| s.success()) && present(),
+        "{QEMU} is missing and `apt-get install -y qemu-system-arm` did not install it"
+    );
+}
+
+/// Builds the firmware (README: `cd firmware && cargo build --release`); returns the ELF.
+fn build_firmware() -> PathBuf {
+    let dir = repo_root().join("firmware");
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let status = Command::new(cargo)
+        .args(["build", "--release", "--quiet"])
+        .current_dir(&dir)
+        .env_remove("RUSTFLAGS")
+        .env_remove("CARGO_TARGET_DIR")
+        .env_remove("CARGO_BUILD_TARGET")
+        .status()
+        .expect("cargo runs");
+    assert!(status.success(), "the firmware does not build");
+    dir.join("target/thumbv7em-none-eabihf/release/lander-firmware")
+}
+
+#[test]
+fn firmware_boots_in_qemu_acknowledges_and_downlinks_a_pair() {
+    ensure_qemu();
+    let firmware = build_firmware();
+    let dir = tempfile::tempdir().expect("temporary directory");
+    let key_path = dir.path().join("tc.key");
+    let key = write_random_key(&key_path).expect("key file");
+    let scene = scene(IMAGE_SIDE);
+    let started = Instant::now();
+    let board = QemuBoard::start(&firmware, &scene, &key_path, dir.path()).expect("QEMU starts");
+    let config = StationConfig {
+        command_timeout: Duration::from_secs(3),
+        ..StationConfig::default()
+    };
+    let link = LinkSpec::Tcp(board.link_addr().to_string());
+    let mut daemon =
+        RunningDaemon::start(link, &dir.path().join("archive"), key, config).expect("daemon");
+
+    // The firmware boots and says it is the board build: the second boot event carries the
+    // board id, the firmware version, the FPU access bits and the boot time.
+    let boot = daemon.wait_for(Duration::from_secs(20), |n| {
+        matches!(n, StationNotice::Event(_, e)
+            if e.code == EventCode::Boot && e.values.first() == Some(&EventValue::U32(BOARD_ID)))
+    });
+    let Some(StationNotice::Event(_, boot)) = boot else {
+        panic!("no board boot event in 20 s; board log:\n{}", board.log())
+    };
+    let boot_wall = started.elapsed();
+    // CPACR bits 20..23 (CP10, CP11 full access): the FPU is on (measured 0x00f0_0000).
+    assert_eq!(boot.values.get(2), Some(&EventValue::U32(0x00f0_0000)));
+    let Some(&EventValue::U32(boot_us)) = boot.values.get(3) else {
+        panic!("boot event without its boot time: {boot:?}")
+    };
+    // Boot (clock, UARTs, key, device description, Lander::new) measured 0.16 s of board time.
+    assert!(boot_us < 2_000_000, "boot took {boot_us} µs of board time");
+
+    // An authenticated telecommand is acknowledged over the space link.
+    let ping = daemon
+        .command(Telecommand::Ping { token: 15 })
+        .expect("daemon answers");
+    assert_eq!(ping, Some(CommandStatus::Accepted), "ping: {ping:?}");
+
+    // One survey pair through the device server, downlinked to the ground's reassembly.
+    let (survey, positions) = survey_of(&scene, 1);
+    assert_eq!(positions, 1);
+    let status = daemon.command(survey).expect("daemon answers");
+    assert_eq!(status, Some(CommandStatus::Accepted), "survey: {status:?}");
+    let mut complete = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(40);
+    while complete.len() < 2 && Instant::now() < deadline {
+        if let Some(StationNotice::ImageComplete { image_id, .. }) = daemon
+            .wait_for(Duration::from_secs(1), |n| {
+                matches!(n, StationNotice::ImageComplete { .. })
+            })
+        {
+            complete.push(image_id);
+        }
+    }
+    assert_eq!(
+        complete.len(),
+        2,
+        "images complete: {complete:?}; board log:\n{}",
+        board.log()
+    );
+
+    // The archived images are the pixels the device server rendered for the firmware, byte
+    // for byte (the last capture's frame file holds that pair: left, then right).
+    let frame = std::fs::read(dir.path().join("frame.bin")).expect("frame file");
+    let side = (IMAGE_SIDE * IMAGE_SIDE) as usize;
+    assert_eq!(frame.len(), 4 * side);
+    let rendered: Vec<u16> = frame
+        .chunks_exact(2)
+        .map(|b| u16::from_le_bytes([b[0], b[1]]))
+        .collect();
+    let archive = ground::archive::Archive::open(&dir.path().join("archive")).expect("archive");
+    for id in &complete {
+        let record = archive.image(*id).expect("archive").expect("image record");
+        let bytes = archive.image_bytes(*id).expect("image bytes");
+        let image = ground::archive::decode_image(&record, &bytes).expect("decodes");
+        let camera = record.manifest.camera.as_str();
+        let expected = if camera.eq_ignore_ascii_case("left") {
+            &rendered[..side]
+        } else {
+            &rendered[side..]
+        };
+        assert_eq!(
+            (image.width, image.height),
+            (IMAGE_SIDE as usize, IMAGE_SIDE as usize)
+        );
+        assert!(
+            image.pixels == expected,
+            "image {id} ({camera}) differs from what the device server rendered"
+        );
+    }
+    let wall = started.elapsed();
+    let _ = daemon.stop();
+    let stats = board.stop().expect("device server counters");
+    // One Describe at boot, the stops at boot, the slew and its settle polls, one capture.
+    assert_eq!(stats.captures, 1, "{stats:?}");
+    assert_eq!(stats.rejected, 0, "{stats:?}");
+    eprintln!(
+        "firmware in QEMU: boot event after {:.2} s wall ({boot_us} µs board time), pair downlinked after {:.2} s; {stats:?}",
+        boot_wall.as_secs_f64(),
+        wall.as_secs_f64()
+    );
+}
