@@ -32,6 +32,7 @@ impl<T> PsramBuffer<T> {
     }
 
     /// The buffer, the first time `taken` is seen false; `None` after.
+    #[allow(clippy::mut_from_ref)] // a cell: the flag makes the one `&mut` unique
     pub fn take(&'static self, taken: &'static AtomicBool) -> Option<&'static mut T> {
         if taken.swap(true, Ordering::AcqRel) {
             return None;

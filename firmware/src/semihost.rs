@@ -96,7 +96,9 @@ pub fn command_line(buf: &mut [u8]) -> Result<&str, HostError> {
     let mut block = [buf.as_mut_ptr() as usize, buf.len()];
     // SAFETY: SYS_GET_CMDLINE writes at most `buf.len()` bytes (NUL included) into `buf` and
     // the length into `block[1]`; both are borrowed mutably for the call.
-    let status = unsafe { cortex_m_semihosting::syscall(nr::GET_CMDLINE, &mut block) };
+    // (The block goes as a pointer made from `&mut`: the host writes through it.)
+    let status =
+        unsafe { cortex_m_semihosting::syscall1(nr::GET_CMDLINE, block.as_mut_ptr() as usize) };
     if status != 0 {
         return Err(HostError::NoCommandLine);
     }

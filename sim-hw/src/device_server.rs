@@ -12,6 +12,7 @@
 use std::io::{ErrorKind as IoErrorKind, Read, Write};
 use std::net::TcpStream;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
@@ -40,6 +41,8 @@ pub struct ServeStats {
     pub captures: u64,
     /// Pixels written to the frame file.
     pub pixels: u64,
+    /// Requests left unanswered on purpose (a silenced server: a device that stops answering).
+    pub ignored: u64,
 }
 
 /// The devices of one simulated world, answering device-wire requests.
@@ -48,6 +51,7 @@ pub struct DeviceServer {
     control: SimControl,
     frame_path: PathBuf,
     stats: ServeStats,
+    silent: Arc<AtomicBool>,
 }
 
 impl DeviceServer {
@@ -60,7 +64,14 @@ impl DeviceServer {
             control,
             frame_path,
             stats: ServeStats::default(),
+            silent: Arc::new(AtomicBool::new(false)),
         }
+    }
+
+    /// A flag that, once set, makes the server read requests and answer none: the devices
+    /// stop answering (issue 15, "Bad input").
+    pub fn silence_flag(&self) -> Arc<AtomicBool> {
+        self.silent.clone()
     }
 
     /// The world's control handle (truth queries, faults).
@@ -172,6 +183,10 @@ impl DeviceServer {
                     self.stats.rejected += 1;
                     continue;
                 };
+                if self.silent.load(Ordering::Relaxed) {
+                    self.stats.ignored += 1;
+                    continue;
+                }
                 let answer = self.answer(&request);
                 let mut out = [0u8; MAX_FRAME_LEN];
                 let len = encode_response(&answer, &mut out).map_err(|e| {

@@ -31,6 +31,7 @@ pub struct QemuBoard {
     monitor_addr: String,
     control: SimControl,
     stop: Arc<AtomicBool>,
+    silent: Arc<AtomicBool>,
     devices: Option<JoinHandle<std::io::Result<ServeStats>>>,
     log: PathBuf,
 }
@@ -79,6 +80,7 @@ impl QemuBoard {
             .map_err(io(Path::new(QEMU)))?;
         let stop = Arc::new(AtomicBool::new(false));
         let mut server = DeviceServer::new(hal, control.clone(), dir.join("frame.bin"));
+        let silent = server.silence_flag();
         let device_addr = format!("127.0.0.1:{device}");
         let flag = stop.clone();
         let devices =
@@ -89,6 +91,7 @@ impl QemuBoard {
             monitor_addr: format!("127.0.0.1:{monitor}"),
             control,
             stop,
+            silent,
             devices: Some(devices),
             log,
         })
@@ -107,6 +110,11 @@ impl QemuBoard {
     /// The simulated world behind the devices (truth, faults).
     pub fn control(&self) -> &SimControl {
         &self.control
+    }
+
+    /// From now on the devices answer nothing (a device that stops answering).
+    pub fn silence_devices(&self) {
+        self.silent.store(true, Ordering::Relaxed);
     }
 
     /// What the board has logged so far (semihosting output, QEMU's messages).

@@ -64,16 +64,28 @@ fn build_firmware() -> PathBuf {
     dir.join("target/thumbv7em-none-eabihf/release/lander-firmware")
 }
 
-#[test]
-fn firmware_boots_in_qemu_acknowledges_and_downlinks_a_pair() {
+/// A booted board with the ground daemon on its space link.
+struct Booted {
+    dir: tempfile::TempDir,
+    board: QemuBoard,
+    daemon: RunningDaemon,
+    /// The board's boot event.
+    boot: protocol::Event,
+    started: Instant,
+    boot_wall: Duration,
+}
+
+/// Starts QEMU with the firmware, the device server and the daemon; waits for the board's boot
+/// event.
+fn boot() -> Booted {
     ensure_qemu();
     let firmware = build_firmware();
     let dir = tempfile::tempdir().expect("temporary directory");
     let key_path = dir.path().join("tc.key");
     let key = write_random_key(&key_path).expect("key file");
-    let scene = scene(IMAGE_SIDE);
     let started = Instant::now();
-    let board = QemuBoard::start(&firmware, &scene, &key_path, dir.path()).expect("QEMU starts");
+    let board = QemuBoard::start(&firmware, &scene(IMAGE_SIDE), &key_path, dir.path())
+        .expect("QEMU starts");
     let config = StationConfig {
         command_timeout: Duration::from_secs(3),
         ..StationConfig::default()
@@ -81,7 +93,6 @@ fn firmware_boots_in_qemu_acknowledges_and_downlinks_a_pair() {
     let link = LinkSpec::Tcp(board.link_addr().to_string());
     let mut daemon =
         RunningDaemon::start(link, &dir.path().join("archive"), key, config).expect("daemon");
-
     // The firmware boots and says it is the board build: the second boot event carries the
     // board id, the firmware version, the FPU access bits and the boot time.
     let boot = daemon.wait_for(Duration::from_secs(20), |n| {
@@ -91,7 +102,27 @@ fn firmware_boots_in_qemu_acknowledges_and_downlinks_a_pair() {
     let Some(StationNotice::Event(_, boot)) = boot else {
         panic!("no board boot event in 20 s; board log:\n{}", board.log())
     };
-    let boot_wall = started.elapsed();
+    Booted {
+        boot_wall: started.elapsed(),
+        dir,
+        board,
+        daemon,
+        boot,
+        started,
+    }
+}
+
+#[test]
+fn firmware_boots_in_qemu_acknowledges_and_downlinks_a_pair() {
+    let Booted {
+        dir,
+        board,
+        mut daemon,
+        boot,
+        started,
+        boot_wall,
+    } = boot();
+    let scene = scene(IMAGE_SIDE);
     // CPACR bits 20..23 (CP10, CP11 full access): the FPU is on (measured 0x00f0_0000).
     assert_eq!(boot.values.get(2), Some(&EventValue::U32(0x00f0_0000)));
     let Some(&EventValue::U32(boot_us)) = boot.values.get(3) else {
@@ -169,4 +200,43 @@ fn firmware_boots_in_qemu_acknowledges_and_downlinks_a_pair() {
         boot_wall.as_secs_f64(),
         wall.as_secs_f64()
     );
+}
+
+#[test]
+fn a_device_that_stops_answering_is_a_fault_in_safe_mode_not_a_hang() {
+    let Booted {
+        board, mut daemon, ..
+    } = boot();
+    board.silence_devices();
+    let scene = scene(IMAGE_SIDE);
+    let (survey, _) = survey_of(&scene, 1);
+    let status = daemon.command(survey).expect("daemon answers");
+    assert_eq!(status, Some(CommandStatus::Accepted), "survey: {status:?}");
+    // The slew's request times out (2 s): a critical pan-tilt fault, device 0 (pan-tilt),
+    // kind 0 (timeout), and safe mode.
+    let fault = daemon.wait_for(
+        Duration::from_secs(30),
+        |n| matches!(n, StationNotice::Event(_, e) if e.code == EventCode::PanTiltFault),
+    );
+    let Some(StationNotice::Event(_, fault)) = fault else {
+        panic!("no pan-tilt fault in 30 s; board log:\n{}", board.log())
+    };
+    assert_eq!(fault.severity, protocol::Severity::Critical);
+    assert_eq!(
+        fault.values.as_slice(),
+        &[EventValue::U32(0), EventValue::U32(0)]
+    );
+    // The firmware has not hung: it still answers a telecommand.
+    let ping = daemon
+        .command(Telecommand::Ping { token: 16 })
+        .expect("daemon answers");
+    assert_eq!(
+        ping,
+        Some(CommandStatus::Accepted),
+        "ping after the fault: {ping:?}"
+    );
+    let _ = daemon.stop();
+    let stats = board.stop().expect("device server counters");
+    assert!(stats.ignored >= 1, "{stats:?}");
+    assert_eq!(stats.captures, 0, "{stats:?}");
 }
