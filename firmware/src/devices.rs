@@ -39,6 +39,8 @@ pub struct BusStats {
     pub corrupt: u32,
     /// Answers to an earlier request, ignored.
     pub stale: u32,
+    /// Timer ticks spent waiting for answers.
+    pub wait_ticks: u64,
 }
 
 /// The client end of the device wire.
@@ -60,6 +62,7 @@ impl DeviceBus {
                 timeouts: 0,
                 corrupt: 0,
                 stale: 0,
+                wait_ticks: 0,
             },
         }
     }
@@ -67,6 +70,16 @@ impl DeviceBus {
     /// Sends `request` and waits up to `timeout_us` for its answer. A refusal comes back as
     /// its `hal` kind; no answer in time is `Timeout`; a corrupt answer is `Other`.
     pub fn call(&mut self, request: Request, timeout_us: u64) -> Result<Response, ErrorKind> {
+        let start = clock::ticks();
+        let result = self.exchange(request, timeout_us);
+        self.stats.wait_ticks = self
+            .stats
+            .wait_ticks
+            .saturating_add(clock::ticks().saturating_sub(start));
+        result
+    }
+
+    fn exchange(&mut self, request: Request, timeout_us: u64) -> Result<Response, ErrorKind> {
         self.sequence = self.sequence.wrapping_add(1);
         let sent_at = clock::now();
         let frame = RequestFrame {

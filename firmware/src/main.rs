@@ -16,6 +16,7 @@
 mod clock;
 mod devices;
 mod mass_memory;
+mod meter;
 mod mmio;
 mod provision;
 mod psram;
@@ -185,13 +186,19 @@ fn main() -> ! {
         description.width, description.height
     ));
 
+    let mut meter = meter::PollMeter::new();
+    let waited = || bus.try_borrow().map_or(0, |b| b.stats.wait_ticks);
     loop {
         watchdog.feed();
         #[cfg(feature = "hang-in-poll")]
         loop {
             cortex_m::asm::nop();
         }
+        let (start, waited_before) = (clock::ticks(), waited());
         lander.poll(&mut hw, clock::now());
+        let end = clock::ticks();
+        meter.record(lander.mode(), end - start, waited() - waited_before);
+        meter.report_if_due(end);
         cortex_m::asm::wfi();
     }
 }

@@ -38,8 +38,24 @@ pub struct QemuBoard {
 
 impl QemuBoard {
     /// Boots `firmware` (the ELF) on the world of `scene`, with the key file `key` (an
-    /// absolute path), in `dir` (the frame file and QEMU's log go there).
+    /// absolute path), in `dir` (the frame file and QEMU's log go there). The board's clock
+    /// follows the host's.
     pub fn start(firmware: &Path, scene: &Scene, key: &Path, dir: &Path) -> Result<Self, SimError> {
+        Self::start_with(firmware, scene, key, dir, false)
+    }
+
+    /// As [`start`](Self::start); with `icount` the board runs under QEMU's
+    /// `-icount shift=0,sleep=off`: its clock advances one nanosecond per guest instruction (a
+    /// timer tick, 40 ns, is 40 instructions, so the board's own poll figures are instruction
+    /// counts) and jumps over idle time. Waits for the devices then cost board time at the
+    /// guest's instruction rate, so a mission runs slower than with the host's clock.
+    pub fn start_with(
+        firmware: &Path,
+        scene: &Scene,
+        key: &Path,
+        dir: &Path,
+        icount: bool,
+    ) -> Result<Self, SimError> {
         let io = |path: &Path| {
             let path = path.to_path_buf();
             move |source| SimError::Io { path, source }
@@ -57,6 +73,11 @@ impl QemuBoard {
         );
         let qemu = Command::new(QEMU)
             .args(["-M", "mps2-an386", "-nographic", "-nodefaults"])
+            .args(if icount {
+                &["-icount", "shift=0,align=off,sleep=off"][..]
+            } else {
+                &[][..]
+            })
             .args([
                 "-monitor",
                 &format!("tcp:127.0.0.1:{monitor},server=on,wait=off"),

@@ -78,13 +78,18 @@ struct Booted {
 /// Starts QEMU with the firmware, the device server and the daemon; waits for the board's boot
 /// event.
 fn boot() -> Booted {
+    boot_with(false)
+}
+
+/// [`boot`], optionally with QEMU's instruction-counting clock (`QemuBoard::start_with`).
+fn boot_with(icount: bool) -> Booted {
     ensure_qemu();
     let firmware = build_firmware();
     let dir = tempfile::tempdir().expect("temporary directory");
     let key_path = dir.path().join("tc.key");
     let key = write_random_key(&key_path).expect("key file");
     let started = Instant::now();
-    let board = QemuBoard::start(&firmware, &scene(IMAGE_SIDE), &key_path, dir.path())
+    let board = QemuBoard::start_with(&firmware, &scene(IMAGE_SIDE), &key_path, dir.path(), icount)
         .expect("QEMU starts");
     let config = StationConfig {
         command_timeout: Duration::from_secs(3),
@@ -205,7 +210,10 @@ fn firmware_boots_in_qemu_acknowledges_and_downlinks_a_pair() {
 #[test]
 fn a_device_that_stops_answering_is_a_fault_in_safe_mode_not_a_hang() {
     let Booted {
-        board, mut daemon, ..
+        dir: _dir,
+        board,
+        mut daemon,
+        ..
     } = boot();
     board.silence_devices();
     let scene = scene(IMAGE_SIDE);
@@ -239,4 +247,56 @@ fn a_device_that_stops_answering_is_a_fault_in_safe_mode_not_a_hang() {
     let stats = board.stop().expect("device server counters");
     assert!(stats.ignored >= 1, "{stats:?}");
     assert_eq!(stats.captures, 0, "{stats:?}");
+}
+
+/// The board's own figures under `-icount shift=0` (one tick = 40 instructions): boot, an
+/// acknowledged ping (receive with HMAC), a one-pair survey (settle, capture, compression,
+/// downlink), then the meter's report. Heavy (the board's clock runs at the guest's
+/// instruction rate): `cargo test --release -p tests --test firmware_qemu -- --ignored
+/// --nocapture`; the figures are in BENCHMARKS.md.
+#[test]
+#[ignore]
+fn board_measures_its_polls_and_stack_under_icount() {
+    let Booted {
+        dir: _dir,
+        board,
+        mut daemon,
+        ..
+    } = boot_with(true);
+    let ping = daemon
+        .command(Telecommand::Ping { token: 17 })
+        .expect("daemon answers");
+    assert_eq!(ping, Some(CommandStatus::Accepted), "ping: {ping:?}");
+    let (survey, _) = survey_of(&scene(IMAGE_SIDE), 1);
+    let status = daemon.command(survey).expect("daemon answers");
+    assert_eq!(status, Some(CommandStatus::Accepted), "survey: {status:?}");
+    let mut complete = 0;
+    let deadline = Instant::now() + Duration::from_secs(300);
+    while complete < 2 && Instant::now() < deadline {
+        if daemon
+            .wait_for(Duration::from_secs(1), |n| {
+                matches!(n, StationNotice::ImageComplete { .. })
+            })
+            .is_some()
+        {
+            complete += 1;
+        }
+    }
+    assert_eq!(complete, 2, "board log:\n{}", board.log());
+    // The meter reports every 10 s of board time; wait for one after the survey.
+    let reports_before = board.log().matches("stack high-water").count();
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while board.log().matches("stack high-water").count() == reports_before
+        && Instant::now() < deadline
+    {
+        std::thread::sleep(Duration::from_millis(500));
+    }
+    let log = board.log();
+    let _ = daemon.stop();
+    drop(board);
+    let report: Vec<&str> = log.lines().filter(|l| l.starts_with("meter:")).collect();
+    assert!(!report.is_empty(), "no meter report; board log:\n{log}");
+    for line in report.iter().rev().take(8).rev() {
+        eprintln!("{line}");
+    }
 }

@@ -1,0 +1,123 @@
+//! What the board measures of itself (issue 15, item 5): the length of each poll by the mode
+//! the lander was in, with the time spent waiting for device answers kept apart (the compute a
+//! poll costs is the rest), and the stack's high-water mark (cortex-m-rt paints the stack with
+//! `0xcccc_cccc` at reset; the first word from the bottom that is not paint is the deepest the
+//! stack has been). Logged every [`REPORT_PERIOD_TICKS`] by semihosting.
+//!
+//! Under QEMU's `-icount shift=0` one timer tick (40 ns) is 40 guest instructions, so the
+//! figures read as instruction counts as well as times.
+
+use core::ptr::{addr_of, read_volatile};
+
+use protocol::Mode;
+
+use crate::clock::PCLK_HZ;
+
+/// Ticks between two reports (10 s of board time).
+pub const REPORT_PERIOD_TICKS: u64 = 10 * PCLK_HZ as u64;
+/// Modes told apart (indices of `lander::mode_code`).
+const MODES: usize = 8;
+/// The paint cortex-m-rt fills the stack with.
+const PAINT: u32 = 0xcccc_cccc;
+
+unsafe extern "C" {
+    /// Bottom of the stack region (end of the statics), from memory.x.
+    static _stack_end: u32;
+    /// Top of the stack (initial SP), from cortex-m-rt's link.x.
+    static _stack_start: u32;
+}
+
+/// Per-mode poll figures, in timer ticks.
+#[derive(Debug, Clone, Copy, Default)]
+struct ModePolls {
+    polls: u64,
+    longest: u64,
+    longest_compute: u64,
+    compute: u64,
+}
+
+/// The poll meter.
+pub struct PollMeter {
+    modes: [ModePolls; MODES],
+    next_report: u64,
+}
+
+impl PollMeter {
+    /// A meter with nothing recorded.
+    pub const fn new() -> Self {
+        Self {
+            modes: [ModePolls {
+                polls: 0,
+                longest: 0,
+                longest_compute: 0,
+                compute: 0,
+            }; MODES],
+            next_report: REPORT_PERIOD_TICKS,
+        }
+    }
+
+    /// Records one poll made in `mode` that took `ticks`, `waiting` of them for devices.
+    pub fn record(&mut self, mode: Mode, ticks: u64, waiting: u64) {
+        let index = lander::mode_code(mode) as usize;
+        let Some(m) = self.modes.get_mut(index) else {
+            return;
+        };
+        let compute = ticks.saturating_sub(waiting);
+        m.polls += 1;
+        m.longest = m.longest.max(ticks);
+        m.longest_compute = m.longest_compute.max(compute);
+        m.compute += compute;
+    }
+
+    /// Logs the figures when a report is due at `now` (ticks).
+    pub fn report_if_due(&mut self, now: u64) {
+        if now < self.next_report {
+            return;
+        }
+        self.next_report = now + REPORT_PERIOD_TICKS;
+        for (index, m) in self.modes.iter().enumerate().filter(|(_, m)| m.polls > 0) {
+            crate::log_line(format_args!(
+                "meter: mode {index} polls {} longest {} ticks, longest compute {} ticks, mean compute {} ticks",
+                m.polls,
+                m.longest,
+                m.longest_compute,
+                m.compute / m.polls
+            ));
+        }
+        crate::log_line(format_args!(
+            "meter: stack high-water {} bytes of {}",
+            stack_high_water(),
+            stack_size()
+        ));
+    }
+}
+
+fn stack_bounds() -> (usize, usize) {
+    (
+        addr_of!(_stack_end) as usize,
+        addr_of!(_stack_start) as usize,
+    )
+}
+
+/// Bytes of the stack region.
+pub fn stack_size() -> usize {
+    let (bottom, top) = stack_bounds();
+    top.saturating_sub(bottom)
+}
+
+/// The deepest the stack has reached since reset, bytes.
+pub fn stack_high_water() -> usize {
+    let (bottom, top) = stack_bounds();
+    let mut at = (bottom + 3) & !3;
+    while at < top {
+        // SAFETY: `at` is a word-aligned address inside the stack region (between the linker's
+        // `_stack_end` and `_stack_start`), which is RAM painted at reset or written by the
+        // stack since: initialised memory; a volatile read of it changes nothing.
+        let word = unsafe { read_volatile(at as *const u32) };
+        if word != PAINT {
+            break;
+        }
+        at += 4;
+    }
+    top.saturating_sub(at)
+}
