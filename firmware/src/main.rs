@@ -109,7 +109,7 @@ fn main() -> ! {
         // sections, so unmasking cannot break a critical section of the main loop.
         unsafe { NVIC::unmask(irq) };
     }
-    let mut watchdog = Watchdog::arm();
+    let mut watchdog = Watchdog::arm(provision::watchdog_period_s());
     let Some(mut core) = cortex_m::Peripherals::take() else {
         halt("boot: core peripherals taken twice", &mut watchdog)
     };
@@ -191,15 +191,24 @@ fn main() -> ! {
     loop {
         watchdog.feed();
         #[cfg(feature = "hang-in-poll")]
-        loop {
-            cortex_m::asm::nop();
-        }
+        hang_in_poll();
         let (start, waited_before) = (clock::ticks(), waited());
         lander.poll(&mut hw, clock::now());
         let end = clock::ticks();
         meter.record(lander.mode(), end - start, waited() - waited_before);
         meter.report_if_due(end);
         cortex_m::asm::wfi();
+    }
+}
+
+/// The deliberately hung poll of the `hang-in-poll` build: 2⁶⁴ no-ops (never returns in
+/// practice; the watchdog resets the board).
+#[cfg(feature = "hang-in-poll")]
+fn hang_in_poll() {
+    let mut spins = 0u64;
+    while spins < u64::MAX {
+        spins += 1;
+        cortex_m::asm::nop();
     }
 }
 

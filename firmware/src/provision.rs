@@ -40,6 +40,18 @@ pub fn argument<'a>(line: &'a str, name: &str) -> Option<&'a str> {
         .map(|(_, v)| v)
 }
 
+/// The watchdog period, seconds: `watchdog_s=N` (1 ..= the default) on the command line, or the
+/// default [`crate::watchdog::PERIOD_S`].
+pub fn watchdog_period_s() -> u32 {
+    let mut line = [0u8; 256];
+    semihost::command_line(&mut line)
+        .ok()
+        .and_then(|line| argument(line, "watchdog_s"))
+        .and_then(|v| v.parse::<u32>().ok())
+        .filter(|s| (1..=crate::watchdog::PERIOD_S).contains(s))
+        .unwrap_or(crate::watchdog::PERIOD_S)
+}
+
 /// Reads the telecommand key named on the command line.
 pub fn telecommand_key() -> Result<AuthKey, ProvisionError> {
     let mut line = [0u8; 256];

@@ -7,7 +7,7 @@ use crate::mmio::Register;
 
 /// One watchdog period, seconds: longer than the longest device wait (a full-frame capture,
 /// [`crate::devices::CAPTURE_TIMEOUT_US`]) so that a slow but answering device never resets
-/// the board.
+/// the board. The launcher may shorten it (`watchdog_s=N`, see `provision`) for a test.
 pub const PERIOD_S: u32 = 40;
 
 const WATCHDOG: usize = 0x4000_8000;
@@ -23,10 +23,10 @@ const CTRL_RESEN: u32 = 1 << 1;
 pub struct Watchdog;
 
 impl Watchdog {
-    /// Arms the watchdog with [`PERIOD_S`].
-    pub fn arm() -> Self {
+    /// Arms the watchdog with a period of `period_s` seconds.
+    pub fn arm(period_s: u32) -> Self {
         Register::at(WATCHDOG, LOCK).write(UNLOCK_KEY);
-        Register::at(WATCHDOG, LOAD).write(PCLK_HZ.saturating_mul(PERIOD_S));
+        Register::at(WATCHDOG, LOAD).write(PCLK_HZ.saturating_mul(period_s));
         Register::at(WATCHDOG, CTRL).write(CTRL_INTEN | CTRL_RESEN);
         Register::at(WATCHDOG, LOCK).write(0);
         Self

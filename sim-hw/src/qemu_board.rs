@@ -24,6 +24,19 @@ pub const QEMU: &str = "qemu-system-arm";
 /// How long the device server keeps trying to reach the board's UART1.
 const CONNECT_FOR: Duration = Duration::from_secs(60);
 
+/// How to run the board.
+#[derive(Debug, Clone, Default)]
+pub struct BoardOptions {
+    /// Run under QEMU's `-icount shift=0,sleep=off`: the board's clock advances one nanosecond
+    /// per guest instruction (a timer tick, 40 ns, is 40 instructions, so the board's own poll
+    /// figures are instruction counts) and jumps over idle time. Waits for the devices then cost
+    /// board time at the guest's instruction rate, so a mission runs slower than on the host's
+    /// clock.
+    pub icount: bool,
+    /// More `NAME=VALUE` words for the board's semihosting command line (`watchdog_s=N`).
+    pub boot_args: Vec<String>,
+}
+
 /// A running emulated board and its device server.
 pub struct QemuBoard {
     qemu: Child,
@@ -41,20 +54,16 @@ impl QemuBoard {
     /// absolute path), in `dir` (the frame file and QEMU's log go there). The board's clock
     /// follows the host's.
     pub fn start(firmware: &Path, scene: &Scene, key: &Path, dir: &Path) -> Result<Self, SimError> {
-        Self::start_with(firmware, scene, key, dir, false)
+        Self::start_with(firmware, scene, key, dir, &BoardOptions::default())
     }
 
-    /// As [`start`](Self::start); with `icount` the board runs under QEMU's
-    /// `-icount shift=0,sleep=off`: its clock advances one nanosecond per guest instruction (a
-    /// timer tick, 40 ns, is 40 instructions, so the board's own poll figures are instruction
-    /// counts) and jumps over idle time. Waits for the devices then cost board time at the
-    /// guest's instruction rate, so a mission runs slower than with the host's clock.
+    /// As [`start`](Self::start), with `options`.
     pub fn start_with(
         firmware: &Path,
         scene: &Scene,
         key: &Path,
         dir: &Path,
-        icount: bool,
+        options: &BoardOptions,
     ) -> Result<Self, SimError> {
         let io = |path: &Path| {
             let path = path.to_path_buf();
@@ -67,13 +76,17 @@ impl QemuBoard {
         let log = dir.join("qemu.log");
         let log_file = std::fs::File::create(&log).map_err(io(&log))?;
         let stderr = log_file.try_clone().map_err(io(&log))?;
-        let key_arg = format!(
+        let mut boot_args = format!(
             "enable=on,target=native,arg=lander,arg=key={}",
             key.display()
         );
+        for arg in &options.boot_args {
+            boot_args.push_str(",arg=");
+            boot_args.push_str(arg);
+        }
         let qemu = Command::new(QEMU)
             .args(["-M", "mps2-an386", "-nographic", "-nodefaults"])
-            .args(if icount {
+            .args(if options.icount {
                 &["-icount", "shift=0,align=off,sleep=off"][..]
             } else {
                 &[][..]
@@ -90,7 +103,7 @@ impl QemuBoard {
                 "-serial",
                 &format!("tcp:127.0.0.1:{device},server=on,wait=on"),
             ])
-            .args(["-semihosting-config", &key_arg])
+            .args(["-semihosting-config", &boot_args])
             .arg("-kernel")
             .arg(firmware)
             .current_dir(dir)

@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 
 use ground::daemon::{LinkSpec, RunningDaemon, StationConfig, StationNotice, write_random_key};
 use protocol::{CommandStatus, EventCode, EventValue, Telecommand};
-use sim_hw::qemu_board::{QEMU, QemuBoard};
+use sim_hw::qemu_board::{BoardOptions, QEMU, QemuBoard};
 use tests::{scene, survey_of};
 
 /// The board's identity in its boot event ("AN38", firmware/src/main.rs `BOARD_ID`).
@@ -50,10 +50,16 @@ fn ensure_qemu() {
 
 /// Builds the firmware (README: `cd firmware && cargo build --release`); returns the ELF.
 fn build_firmware() -> PathBuf {
+    build_firmware_in("target", &[])
+}
+
+/// Builds the firmware with `args` into `firmware/<target_dir>`; returns the ELF.
+fn build_firmware_in(target_dir: &str, args: &[&str]) -> PathBuf {
     let dir = repo_root().join("firmware");
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let status = Command::new(cargo)
-        .args(["build", "--release", "--quiet"])
+        .args(["build", "--release", "--quiet", "--target-dir", target_dir])
+        .args(args)
         .current_dir(&dir)
         .env_remove("RUSTFLAGS")
         .env_remove("CARGO_TARGET_DIR")
@@ -61,7 +67,8 @@ fn build_firmware() -> PathBuf {
         .status()
         .expect("cargo runs");
     assert!(status.success(), "the firmware does not build");
-    dir.join("target/thumbv7em-none-eabihf/release/lander-firmware")
+    dir.join(target_dir)
+        .join("thumbv7em-none-eabihf/release/lander-firmware")
 }
 
 /// A booted board with the ground daemon on its space link.
@@ -83,14 +90,24 @@ fn boot() -> Booted {
 
 /// [`boot`], optionally with QEMU's instruction-counting clock (`QemuBoard::start_with`).
 fn boot_with(icount: bool) -> Booted {
+    let options = BoardOptions {
+        icount,
+        ..BoardOptions::default()
+    };
     ensure_qemu();
     let firmware = build_firmware();
     let dir = tempfile::tempdir().expect("temporary directory");
     let key_path = dir.path().join("tc.key");
     let key = write_random_key(&key_path).expect("key file");
     let started = Instant::now();
-    let board = QemuBoard::start_with(&firmware, &scene(IMAGE_SIDE), &key_path, dir.path(), icount)
-        .expect("QEMU starts");
+    let board = QemuBoard::start_with(
+        &firmware,
+        &scene(IMAGE_SIDE),
+        &key_path,
+        dir.path(),
+        &options,
+    )
+    .expect("QEMU starts");
     let config = StationConfig {
         command_timeout: Duration::from_secs(3),
         ..StationConfig::default()
@@ -299,4 +316,41 @@ fn board_measures_its_polls_and_stack_under_icount() {
     for line in report.iter().rev().take(8).rev() {
         eprintln!("{line}");
     }
+}
+
+/// The watchdog resets a poll that hangs: the `hang-in-poll` build never returns from its first
+/// poll; with a 1 s watchdog period (`watchdog_s=1`) the first expiry logs from the NMI and the
+/// second resets the board, which boots again (and hangs again).
+#[test]
+fn the_watchdog_resets_a_poll_that_hangs() {
+    ensure_qemu();
+    let firmware = build_firmware_in("target/hang-in-poll", &["--features", "hang-in-poll"]);
+    let dir = tempfile::tempdir().expect("temporary directory");
+    let key_path = dir.path().join("tc.key");
+    write_random_key(&key_path).expect("key file");
+    let options = BoardOptions {
+        boot_args: vec!["watchdog_s=1".into()],
+        ..BoardOptions::default()
+    };
+    let board = QemuBoard::start_with(&firmware, &scene(64), &key_path, dir.path(), &options)
+        .expect("QEMU starts");
+    // QEMU waits for a client on the space link before it runs the board.
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let _link = loop {
+        match std::net::TcpStream::connect(board.link_addr()) {
+            Ok(link) => break link,
+            Err(e) if Instant::now() > deadline => panic!("space link: {e}"),
+            Err(_) => std::thread::sleep(Duration::from_millis(50)),
+        }
+    };
+    let boots = || board.log().matches("lander firmware 1 booted").count();
+    while boots() < 2 && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    let log = board.log();
+    assert!(boots() >= 2, "no second boot in 30 s; board log:\n{log}");
+    assert!(
+        log.contains("watchdog: a poll has not finished in one period"),
+        "{log}"
+    );
 }
