@@ -43,6 +43,8 @@ pub struct ServeStats {
     pub pixels: u64,
     /// Requests left unanswered on purpose (a silenced server: a device that stops answering).
     pub ignored: u64,
+    /// Answers sent with a wrong checksum on purpose (a corrupting server).
+    pub corrupted: u64,
 }
 
 /// The devices of one simulated world, answering device-wire requests.
@@ -52,6 +54,7 @@ pub struct DeviceServer {
     frame_path: PathBuf,
     stats: ServeStats,
     silent: Arc<AtomicBool>,
+    corrupt: Arc<AtomicBool>,
 }
 
 impl DeviceServer {
@@ -65,6 +68,7 @@ impl DeviceServer {
             frame_path,
             stats: ServeStats::default(),
             silent: Arc::new(AtomicBool::new(false)),
+            corrupt: Arc::new(AtomicBool::new(false)),
         }
     }
 
@@ -82,6 +86,12 @@ impl DeviceServer {
     /// Counters so far.
     pub fn stats(&self) -> ServeStats {
         self.stats
+    }
+
+    /// A flag that, once set, makes the server answer every request with its CRC's last byte
+    /// flipped: a device whose answers arrive damaged (issue 15, "Bad input").
+    pub fn corruption_flag(&self) -> Arc<AtomicBool> {
+        self.corrupt.clone()
     }
 
     /// Answers one request, after running the world to the request's time.
@@ -192,6 +202,12 @@ impl DeviceServer {
                 let len = encode_response(&answer, &mut out).map_err(|e| {
                     std::io::Error::other(format!("device answer does not encode: {e:?}"))
                 })?;
+                let len = if self.corrupt.load(Ordering::Relaxed) {
+                    self.stats.corrupted += 1;
+                    corrupt_frame(&mut out, len)
+                } else {
+                    len
+                };
                 stream.write_all(&out[..len])?;
             }
         }
@@ -223,6 +239,19 @@ impl DeviceServer {
         stream.set_read_timeout(Some(POLL_INTERVAL))?;
         self.serve_stream(&mut stream, stop)
     }
+}
+
+/// Re-frames the framed answer in `out` (`len` bytes) with the last byte of its CRC flipped;
+/// returns the new length.
+fn corrupt_frame(out: &mut [u8; MAX_FRAME_LEN], len: usize) -> usize {
+    let mut packet = [0u8; MAX_PACKET_LEN];
+    let Ok(n) = protocol::unframe(&out[..len], &mut packet) else {
+        return len;
+    };
+    if let Some(last) = packet[..n].last_mut() {
+        *last ^= 0x5a;
+    }
+    protocol::frame_packet(&packet[..n], out).unwrap_or(len)
 }
 
 /// The devices' constant properties.

@@ -45,6 +45,7 @@ pub struct QemuBoard {
     control: SimControl,
     stop: Arc<AtomicBool>,
     silent: Arc<AtomicBool>,
+    corrupt: Arc<AtomicBool>,
     devices: Option<JoinHandle<std::io::Result<ServeStats>>>,
     log: PathBuf,
 }
@@ -115,6 +116,7 @@ impl QemuBoard {
         let stop = Arc::new(AtomicBool::new(false));
         let mut server = DeviceServer::new(hal, control.clone(), dir.join("frame.bin"));
         let silent = server.silence_flag();
+        let corrupt = server.corruption_flag();
         let device_addr = format!("127.0.0.1:{device}");
         let flag = stop.clone();
         let devices =
@@ -126,6 +128,7 @@ impl QemuBoard {
             control,
             stop,
             silent,
+            corrupt,
             devices: Some(devices),
             log,
         })
@@ -149,6 +152,11 @@ impl QemuBoard {
     /// From now on the devices answer nothing (a device that stops answering).
     pub fn silence_devices(&self) {
         self.silent.store(true, Ordering::Relaxed);
+    }
+
+    /// From now on every device answer arrives with a wrong checksum.
+    pub fn corrupt_device_answers(&self) {
+        self.corrupt.store(true, Ordering::Relaxed);
     }
 
     /// What the board has logged so far (semihosting output, QEMU's messages).

@@ -224,21 +224,23 @@ fn firmware_boots_in_qemu_acknowledges_and_downlinks_a_pair() {
     );
 }
 
-#[test]
-fn a_device_that_stops_answering_is_a_fault_in_safe_mode_not_a_hang() {
+/// Boots, breaks the devices with `fault`, starts a one-pair survey and checks that the slew's
+/// failure is a critical pan-tilt fault of `kind` (lander `error_kind_code`) with safe mode, and
+/// that the firmware still answers a telecommand; returns the device server's counters.
+fn survey_with_broken_devices(
+    fault: fn(&QemuBoard),
+    kind: u32,
+) -> sim_hw::device_server::ServeStats {
     let Booted {
         dir: _dir,
         board,
         mut daemon,
         ..
     } = boot();
-    board.silence_devices();
-    let scene = scene(IMAGE_SIDE);
-    let (survey, _) = survey_of(&scene, 1);
+    fault(&board);
+    let (survey, _) = survey_of(&scene(IMAGE_SIDE), 1);
     let status = daemon.command(survey).expect("daemon answers");
     assert_eq!(status, Some(CommandStatus::Accepted), "survey: {status:?}");
-    // The slew's request times out (2 s): a critical pan-tilt fault, device 0 (pan-tilt),
-    // kind 0 (timeout), and safe mode.
     let fault = daemon.wait_for(
         Duration::from_secs(30),
         |n| matches!(n, StationNotice::Event(_, e) if e.code == EventCode::PanTiltFault),
@@ -247,9 +249,10 @@ fn a_device_that_stops_answering_is_a_fault_in_safe_mode_not_a_hang() {
         panic!("no pan-tilt fault in 30 s; board log:\n{}", board.log())
     };
     assert_eq!(fault.severity, protocol::Severity::Critical);
+    // Values: device 0 (the pan-tilt unit), the error kind.
     assert_eq!(
         fault.values.as_slice(),
-        &[EventValue::U32(0), EventValue::U32(0)]
+        &[EventValue::U32(0), EventValue::U32(kind)]
     );
     // The firmware has not hung: it still answers a telecommand.
     let ping = daemon
@@ -262,8 +265,22 @@ fn a_device_that_stops_answering_is_a_fault_in_safe_mode_not_a_hang() {
     );
     let _ = daemon.stop();
     let stats = board.stop().expect("device server counters");
-    assert!(stats.ignored >= 1, "{stats:?}");
     assert_eq!(stats.captures, 0, "{stats:?}");
+    stats
+}
+
+#[test]
+fn a_device_that_stops_answering_is_a_fault_in_safe_mode_not_a_hang() {
+    // Kind 0: timeout (each request waits 2 s).
+    let stats = survey_with_broken_devices(QemuBoard::silence_devices, 0);
+    assert!(stats.ignored >= 1, "{stats:?}");
+}
+
+#[test]
+fn a_device_answer_with_a_wrong_checksum_is_a_fault_in_safe_mode() {
+    // Kind 7: other (the answer did not decode).
+    let stats = survey_with_broken_devices(QemuBoard::corrupt_device_answers, 7);
+    assert!(stats.corrupted >= 1, "{stats:?}");
 }
 
 /// The board's own figures under `-icount shift=0` (one tick = 40 instructions): boot, an
@@ -353,4 +370,126 @@ fn the_watchdog_resets_a_poll_that_hangs() {
         log.contains("watchdog: a poll has not finished in one period"),
         "{log}"
     );
+}
+
+/// The ground end of the space link without the daemon: raw bytes in, parsed telemetry out.
+struct RawGround {
+    link: std::net::TcpStream,
+    deframer: protocol::Deframer,
+}
+
+impl RawGround {
+    /// Reads telemetry until `done` accepts one or `timeout` passes; returns it.
+    fn wait_for(
+        &mut self,
+        timeout: Duration,
+        mut done: impl FnMut(&protocol::Telemetry) -> bool,
+    ) -> Option<protocol::Telemetry> {
+        use std::io::Read;
+        let deadline = Instant::now() + timeout;
+        let mut buf = [0u8; 4096];
+        let mut found = None;
+        while found.is_none() && Instant::now() < deadline {
+            let n = match self.link.read(&mut buf) {
+                Ok(0) => return None,
+                Ok(n) => n,
+                Err(_) => continue,
+            };
+            self.deframer.feed(&buf[..n], |event| {
+                if let protocol::DeframeEvent::Frame(packet) = event
+                    && let Ok((_, telemetry)) = protocol::parse_telemetry(packet)
+                    && found.is_none()
+                    && done(&telemetry)
+                {
+                    found = Some(telemetry);
+                }
+            });
+        }
+        found
+    }
+}
+
+/// 16 KiB of garbage on the space link (zeros among it, so it splits into many bad frames),
+/// then an authenticated ping: the garbage is dropped and counted, the ping answered.
+#[test]
+fn garbage_on_the_space_link_is_dropped_and_the_next_telecommand_answered() {
+    use std::io::Write;
+    ensure_qemu();
+    let firmware = build_firmware();
+    let dir = tempfile::tempdir().expect("temporary directory");
+    let key_path = dir.path().join("tc.key");
+    let key = write_random_key(&key_path).expect("key file");
+    let board =
+        QemuBoard::start(&firmware, &scene(64), &key_path, dir.path()).expect("QEMU starts");
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let link = loop {
+        match std::net::TcpStream::connect(board.link_addr()) {
+            Ok(link) => break link,
+            Err(e) if Instant::now() > deadline => panic!("space link: {e}"),
+            Err(_) => std::thread::sleep(Duration::from_millis(50)),
+        }
+    };
+    link.set_read_timeout(Some(Duration::from_millis(100)))
+        .expect("read timeout");
+    let mut ground = RawGround {
+        link,
+        deframer: protocol::Deframer::new(),
+    };
+    let booted = ground.wait_for(Duration::from_secs(20), |t| {
+        matches!(t, protocol::Telemetry::Event(e)
+            if e.code == EventCode::Boot && e.values.first() == Some(&EventValue::U32(BOARD_ID)))
+    });
+    assert!(
+        booted.is_some(),
+        "no boot event; board log:\n{}",
+        board.log()
+    );
+    // A fixed pseudo-random stream (64-bit LCG), about one byte in sixteen a zero.
+    let mut state = 0x2545_f491_4f6c_dd1du64;
+    let garbage: Vec<u8> = (0..16 * 1024)
+        .map(|_| {
+            state = state
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            let b = (state >> 56) as u8;
+            if b < 16 { 0 } else { b }
+        })
+        .collect();
+    ground.link.write_all(&garbage).expect("garbage written");
+    let mut packet = [0u8; protocol::MTU];
+    let n = protocol::encode_telecommand(
+        0,
+        protocol::MissionTime::from_micros(0),
+        1,
+        &Telecommand::Ping { token: 99 },
+        &key,
+        &mut packet,
+    )
+    .expect("ping encodes");
+    let mut framed = vec![0u8; protocol::MAX_FRAME_LEN + 1];
+    let m = protocol::frame_packet(&packet[..n], &mut framed[1..]).expect("ping frames");
+    // The leading delimiter ends whatever frame the garbage left open.
+    ground
+        .link
+        .write_all(&framed[..m + 1])
+        .expect("ping written");
+    let pong = ground.wait_for(Duration::from_secs(20), |t| {
+        matches!(t, protocol::Telemetry::Pong { token: 99 })
+    });
+    assert!(
+        pong.is_some(),
+        "no pong after the garbage; board log:\n{}",
+        board.log()
+    );
+    // Housekeeping (every 10 s) counts the dropped frames.
+    let housekeeping = ground.wait_for(
+        Duration::from_secs(25),
+        |t| matches!(t, protocol::Telemetry::Housekeeping(h) if h.frames_dropped > 0),
+    );
+    let Some(protocol::Telemetry::Housekeeping(h)) = housekeeping else {
+        panic!("no housekeeping counting the dropped frames")
+    };
+    // About one zero in sixteen bytes: hundreds of frames, nearly all malformed or unparsable.
+    assert!(h.frames_dropped >= 100, "{h:?}");
+    assert_eq!(h.commands_accepted, 1, "{h:?}");
 }
