@@ -41,6 +41,8 @@ pub struct BusStats {
     pub stale: u32,
     /// Timer ticks spent waiting for answers.
     pub wait_ticks: u64,
+    /// Captures pulled into the scratch.
+    pub captures: u32,
 }
 
 /// The client end of the device wire.
@@ -63,6 +65,7 @@ impl DeviceBus {
                 corrupt: 0,
                 stale: 0,
                 wait_ticks: 0,
+                captures: 0,
             },
         }
     }
@@ -216,6 +219,9 @@ pub struct BoardCamera {
 
 impl BoardCamera {
     fn frame(&mut self, request: Request) -> Result<FrameFile, ErrorKind> {
+        if let Ok(mut bus) = self.bus.try_borrow_mut() {
+            bus.stats.captures = bus.stats.captures.wrapping_add(1);
+        }
         match call(self.bus, request, CAPTURE_TIMEOUT_US)? {
             Response::Frame(f) => Ok(f),
             _ => Err(ErrorKind::Other),

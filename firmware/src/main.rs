@@ -47,6 +47,11 @@ pub const BOARD_ID: u32 = u32::from_be_bytes(*b"AN38");
 pub const FIRMWARE_VERSION: u32 = 1;
 /// Attempts to reach the device server at boot, one per [`devices::CONTROL_TIMEOUT_US`].
 const DESCRIBE_ATTEMPTS: u32 = 30;
+/// Image rows compressed per poll on this board. With the host default (32) the longest survey
+/// poll other than the capture was 10.6 M instructions at 1024² (106 ms at 100 MHz, QEMU
+/// `-icount`); with 5 it is 3.6 M (36 ms), of which about 2.4 M do not scale with the rows and
+/// are not yet accounted for (BENCHMARKS.md, "Lander firmware on the emulated board").
+const ROWS_PER_POLL: usize = 5;
 /// SysTick reload for a 1 kHz wake-up at the 25 MHz core clock.
 const SYSTICK_RELOAD: u32 = clock::PCLK_HZ / 1000 - 1;
 /// Coprocessor access control register (ARMv7-M ARM B3.2.20): CP10/CP11 full access = FPU on.
@@ -163,7 +168,8 @@ fn main() -> ! {
     let Ok(layout) = lander::config::default_layout() else {
         halt("boot: the default LED layout is invalid", &mut watchdog)
     };
-    let config = LanderConfig::new(key, layout);
+    let mut config = LanderConfig::new(key, layout);
+    config.rows_per_poll = ROWS_PER_POLL;
     // Two frames (a pair exposed at once) of the sensor's size.
     let pair = 2 * description.format().pixels();
     let scratch: &'static mut [u16] = scratch
@@ -187,7 +193,10 @@ fn main() -> ! {
     ));
 
     let mut meter = meter::PollMeter::new();
-    let waited = || bus.try_borrow().map_or(0, |b| b.stats.wait_ticks);
+    let waited = || {
+        bus.try_borrow()
+            .map_or((0, 0), |b| (b.stats.wait_ticks, b.stats.captures))
+    };
     loop {
         watchdog.feed();
         #[cfg(feature = "hang-in-poll")]
@@ -195,7 +204,13 @@ fn main() -> ! {
         let (start, waited_before) = (clock::ticks(), waited());
         lander.poll(&mut hw, clock::now());
         let end = clock::ticks();
-        meter.record(lander.mode(), end - start, waited() - waited_before);
+        let waited_after = waited();
+        meter.record(
+            lander.mode(),
+            end.saturating_sub(start),
+            waited_after.0.saturating_sub(waited_before.0),
+            waited_after.1 != waited_before.1,
+        );
         meter.report_if_due(end);
         cortex_m::asm::wfi();
     }

@@ -84,15 +84,16 @@ impl hal::MassMemory for PsramMemory {
     fn append(&mut self, id: ObjectId, data: &[u8]) -> Result<(), ErrorKind> {
         let i = self.find(id)?;
         let e = self.extents.get_mut(i).ok_or(ErrorKind::NotFound)?;
-        if e.sealed || e.len + data.len() > e.reserved {
+        let end = e.len.checked_add(data.len()).ok_or(ErrorKind::Full)?;
+        if e.sealed || end > e.reserved {
             return Err(ErrorKind::Full);
         }
         let at = e.offset + e.len;
         self.bytes
-            .get_mut(at..at + data.len())
+            .get_mut(at..e.offset + end)
             .ok_or(ErrorKind::Full)?
             .copy_from_slice(data);
-        e.len += data.len();
+        e.len = end;
         Ok(())
     }
 
@@ -131,7 +132,9 @@ impl hal::MassMemory for PsramMemory {
 
     fn delete(&mut self, id: ObjectId) -> Result<(), ErrorKind> {
         let i = self.find(id)?;
-        self.extents.remove(i);
+        if i < self.extents.len() {
+            self.extents.remove(i);
+        }
         Ok(())
     }
 

@@ -17,6 +17,8 @@ use crate::clock::PCLK_HZ;
 pub const REPORT_PERIOD_TICKS: u64 = 10 * PCLK_HZ as u64;
 /// Modes told apart (indices of `lander::mode_code`).
 const MODES: usize = 8;
+/// The row of polls that made a capture (whatever the mode), after the modes' rows.
+const CAPTURE_ROW: usize = MODES;
 /// The paint cortex-m-rt fills the stack with.
 const PAINT: u32 = 0xcccc_cccc;
 
@@ -38,7 +40,7 @@ struct ModePolls {
 
 /// The poll meter.
 pub struct PollMeter {
-    modes: [ModePolls; MODES],
+    modes: [ModePolls; MODES + 1],
     next_report: u64,
 }
 
@@ -51,22 +53,27 @@ impl PollMeter {
                 longest: 0,
                 longest_compute: 0,
                 compute: 0,
-            }; MODES],
+            }; MODES + 1],
             next_report: REPORT_PERIOD_TICKS,
         }
     }
 
-    /// Records one poll made in `mode` that took `ticks`, `waiting` of them for devices.
-    pub fn record(&mut self, mode: Mode, ticks: u64, waiting: u64) {
-        let index = lander::mode_code(mode) as usize;
+    /// Records one poll made in `mode` that took `ticks`, `waiting` of them for devices; a
+    /// poll that `captured` is counted in its own row (`capture`), not its mode's.
+    pub fn record(&mut self, mode: Mode, ticks: u64, waiting: u64, captured: bool) {
+        let index = if captured {
+            CAPTURE_ROW
+        } else {
+            lander::mode_code(mode) as usize
+        };
         let Some(m) = self.modes.get_mut(index) else {
             return;
         };
         let compute = ticks.saturating_sub(waiting);
-        m.polls += 1;
+        m.polls = m.polls.saturating_add(1);
         m.longest = m.longest.max(ticks);
         m.longest_compute = m.longest_compute.max(compute);
-        m.compute += compute;
+        m.compute = m.compute.saturating_add(compute);
     }
 
     /// Logs the figures when a report is due at `now` (ticks).
@@ -74,10 +81,15 @@ impl PollMeter {
         if now < self.next_report {
             return;
         }
-        self.next_report = now + REPORT_PERIOD_TICKS;
+        self.next_report = now.saturating_add(REPORT_PERIOD_TICKS);
         for (index, m) in self.modes.iter().enumerate().filter(|(_, m)| m.polls > 0) {
+            let row = if index == CAPTURE_ROW {
+                "capture"
+            } else {
+                "mode"
+            };
             crate::log_line(format_args!(
-                "meter: mode {index} polls {} longest {} ticks, longest compute {} ticks, mean compute {} ticks",
+                "meter: {row} {index} polls {} longest {} ticks, longest compute {} ticks, mean compute {} ticks",
                 m.polls,
                 m.longest,
                 m.longest_compute,

@@ -85,11 +85,12 @@ struct Booted {
 /// Starts QEMU with the firmware, the device server and the daemon; waits for the board's boot
 /// event.
 fn boot() -> Booted {
-    boot_with(false)
+    boot_with(false, IMAGE_SIDE)
 }
 
-/// [`boot`], optionally with QEMU's instruction-counting clock (`QemuBoard::start_with`).
-fn boot_with(icount: bool) -> Booted {
+/// [`boot`] at `side`² pixels, optionally with QEMU's instruction-counting clock
+/// (`QemuBoard::start_with`).
+fn boot_with(icount: bool, side: u32) -> Booted {
     let options = BoardOptions {
         icount,
         ..BoardOptions::default()
@@ -100,14 +101,8 @@ fn boot_with(icount: bool) -> Booted {
     let key_path = dir.path().join("tc.key");
     let key = write_random_key(&key_path).expect("key file");
     let started = Instant::now();
-    let board = QemuBoard::start_with(
-        &firmware,
-        &scene(IMAGE_SIDE),
-        &key_path,
-        dir.path(),
-        &options,
-    )
-    .expect("QEMU starts");
+    let board = QemuBoard::start_with(&firmware, &scene(side), &key_path, dir.path(), &options)
+        .expect("QEMU starts");
     let config = StationConfig {
         command_timeout: Duration::from_secs(3),
         ..StationConfig::default()
@@ -287,25 +282,30 @@ fn a_device_answer_with_a_wrong_checksum_is_a_fault_in_safe_mode() {
 /// acknowledged ping (receive with HMAC), a one-pair survey (settle, capture, compression,
 /// downlink), then the meter's report. Heavy (the board's clock runs at the guest's
 /// instruction rate): `cargo test --release -p tests --test firmware_qemu -- --ignored
-/// --nocapture`; the figures are in BENCHMARKS.md.
+/// --nocapture`, at `FIRMWARE_MEASURE_SIDE`² pixels (default 128); the figures are in
+/// BENCHMARKS.md.
 #[test]
 #[ignore]
 fn board_measures_its_polls_and_stack_under_icount() {
+    let measure_side = std::env::var("FIRMWARE_MEASURE_SIDE")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(IMAGE_SIDE);
     let Booted {
         dir: _dir,
         board,
         mut daemon,
         ..
-    } = boot_with(true);
+    } = boot_with(true, measure_side);
     let ping = daemon
         .command(Telecommand::Ping { token: 17 })
         .expect("daemon answers");
     assert_eq!(ping, Some(CommandStatus::Accepted), "ping: {ping:?}");
-    let (survey, _) = survey_of(&scene(IMAGE_SIDE), 1);
+    let (survey, _) = survey_of(&scene(measure_side), 1);
     let status = daemon.command(survey).expect("daemon answers");
     assert_eq!(status, Some(CommandStatus::Accepted), "survey: {status:?}");
     let mut complete = 0;
-    let deadline = Instant::now() + Duration::from_secs(300);
+    let deadline = Instant::now() + Duration::from_secs(900);
     while complete < 2 && Instant::now() < deadline {
         if daemon
             .wait_for(Duration::from_secs(1), |n| {
@@ -353,13 +353,7 @@ fn the_watchdog_resets_a_poll_that_hangs() {
         .expect("QEMU starts");
     // QEMU waits for a client on the space link before it runs the board.
     let deadline = Instant::now() + Duration::from_secs(30);
-    let _link = loop {
-        match std::net::TcpStream::connect(board.link_addr()) {
-            Ok(link) => break link,
-            Err(e) if Instant::now() > deadline => panic!("space link: {e}"),
-            Err(_) => std::thread::sleep(Duration::from_millis(50)),
-        }
-    };
+    let _link = connect_space_link(&board);
     let boots = || board.log().matches("lander firmware 1 booted").count();
     while boots() < 2 && Instant::now() < deadline {
         std::thread::sleep(Duration::from_millis(200));
@@ -370,6 +364,18 @@ fn the_watchdog_resets_a_poll_that_hangs() {
         log.contains("watchdog: a poll has not finished in one period"),
         "{log}"
     );
+}
+
+/// Connects to the board's space link as soon as QEMU listens (within 30 s).
+fn connect_space_link(board: &QemuBoard) -> std::net::TcpStream {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        match std::net::TcpStream::connect(board.link_addr()) {
+            Ok(link) => return link,
+            Err(e) if Instant::now() > deadline => panic!("space link: {e}"),
+            Err(_) => std::thread::sleep(Duration::from_millis(50)),
+        }
+    }
 }
 
 /// The ground end of the space link without the daemon: raw bytes in, parsed telemetry out.
@@ -421,14 +427,7 @@ fn garbage_on_the_space_link_is_dropped_and_the_next_telecommand_answered() {
     let key = write_random_key(&key_path).expect("key file");
     let board =
         QemuBoard::start(&firmware, &scene(64), &key_path, dir.path()).expect("QEMU starts");
-    let deadline = Instant::now() + Duration::from_secs(30);
-    let link = loop {
-        match std::net::TcpStream::connect(board.link_addr()) {
-            Ok(link) => break link,
-            Err(e) if Instant::now() > deadline => panic!("space link: {e}"),
-            Err(_) => std::thread::sleep(Duration::from_millis(50)),
-        }
-    };
+    let link = connect_space_link(&board);
     link.set_read_timeout(Some(Duration::from_millis(100)))
         .expect("read timeout");
     let mut ground = RawGround {
