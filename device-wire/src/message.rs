@@ -49,6 +49,27 @@ pub enum Request {
     TetherRead,
 }
 
+impl Request {
+    /// The request's name, for logs.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Request::Describe => "Describe",
+            Request::PanTiltCommand { .. } => "PanTiltCommand",
+            Request::PanTiltSettled => "PanTiltSettled",
+            Request::PanTiltCounts => "PanTiltCounts",
+            Request::PanTiltStop => "PanTiltStop",
+            Request::CapturePair(_) => "CapturePair",
+            Request::Capture(..) => "Capture",
+            Request::LedsSet(_) => "LedsSet",
+            Request::DriveTurn(_) => "DriveTurn",
+            Request::DriveStraight(_) => "DriveStraight",
+            Request::DriveStatus => "DriveStatus",
+            Request::DriveStop => "DriveStop",
+            Request::TetherRead => "TetherRead",
+        }
+    }
+}
+
 /// The device server's answer to one [`Request`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[non_exhaustive]

@@ -12,8 +12,8 @@
 use std::io::{ErrorKind as IoErrorKind, Read, Write};
 use std::net::TcpStream;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use device_wire::{
@@ -55,7 +55,11 @@ pub struct DeviceServer {
     stats: ServeStats,
     silent: Arc<AtomicBool>,
     corrupt: Arc<AtomicBool>,
+    journal: Arc<Mutex<Vec<&'static str>>>,
 }
+
+/// Requests the journal keeps (the oldest are dropped past this).
+const JOURNAL_LEN: usize = 4096;
 
 impl DeviceServer {
     /// A server for `hal` (driven in time through `control`) that writes captures to
@@ -69,6 +73,7 @@ impl DeviceServer {
             stats: ServeStats::default(),
             silent: Arc::new(AtomicBool::new(false)),
             corrupt: Arc::new(AtomicBool::new(false)),
+            journal: Arc::new(Mutex::new(Vec::new())),
         }
     }
 
@@ -94,9 +99,20 @@ impl DeviceServer {
         self.corrupt.clone()
     }
 
+    /// The names of the requests answered so far, oldest first (the last [`JOURNAL_LEN`]).
+    pub fn journal(&self) -> Arc<Mutex<Vec<&'static str>>> {
+        self.journal.clone()
+    }
+
     /// Answers one request, after running the world to the request's time.
     pub fn answer(&mut self, request: &RequestFrame) -> ResponseFrame {
         self.control.set_time(Instant::from_micros(request.time_us));
+        if let Ok(mut journal) = self.journal.lock() {
+            if journal.len() >= JOURNAL_LEN {
+                journal.remove(0);
+            }
+            journal.push(request.body.name());
+        }
         let body = self.serve(request.body).unwrap_or_else(Response::Failed);
         self.stats.answered += 1;
         ResponseFrame {

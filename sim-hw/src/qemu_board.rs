@@ -9,8 +9,8 @@
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
@@ -46,6 +46,7 @@ pub struct QemuBoard {
     stop: Arc<AtomicBool>,
     silent: Arc<AtomicBool>,
     corrupt: Arc<AtomicBool>,
+    journal: Arc<Mutex<Vec<&'static str>>>,
     devices: Option<JoinHandle<std::io::Result<ServeStats>>>,
     log: PathBuf,
 }
@@ -117,6 +118,7 @@ impl QemuBoard {
         let mut server = DeviceServer::new(hal, control.clone(), dir.join("frame.bin"));
         let silent = server.silence_flag();
         let corrupt = server.corruption_flag();
+        let journal = server.journal();
         let device_addr = format!("127.0.0.1:{device}");
         let flag = stop.clone();
         let devices =
@@ -129,6 +131,7 @@ impl QemuBoard {
             stop,
             silent,
             corrupt,
+            journal,
             devices: Some(devices),
             log,
         })
@@ -157,6 +160,25 @@ impl QemuBoard {
     /// From now on every device answer arrives with a wrong checksum.
     pub fn corrupt_device_answers(&self) {
         self.corrupt.store(true, Ordering::Relaxed);
+    }
+
+    /// The names of the device requests the board made so far, oldest first.
+    pub fn device_requests(&self) -> Vec<&'static str> {
+        self.journal.lock().map(|j| j.clone()).unwrap_or_default()
+    }
+
+    /// Resets the emulated board (QEMU monitor `system_reset`), as a power glitch would.
+    pub fn reset(&self) -> std::io::Result<()> {
+        use std::io::{Read, Write};
+        let mut monitor = std::net::TcpStream::connect(&self.monitor_addr)?;
+        monitor.set_read_timeout(Some(Duration::from_millis(500)))?;
+        monitor.write_all(b"system_reset\n")?;
+        // Read the prompt and the echo, so the command is taken before the socket closes.
+        let mut echo = [0u8; 512];
+        let _ = monitor.read(&mut echo);
+        std::thread::sleep(Duration::from_millis(200));
+        let _ = monitor.read(&mut echo);
+        Ok(())
     }
 
     /// What the board has logged so far (semihosting output, QEMU's messages).

@@ -492,3 +492,59 @@ fn garbage_on_the_space_link_is_dropped_and_the_next_telecommand_answered() {
     assert!(h.frames_dropped >= 100, "{h:?}");
     assert_eq!(h.commands_accepted, 1, "{h:?}");
 }
+
+/// A reset of the board (QEMU `system_reset`) during the downlink: the firmware boots again,
+/// stops every mechanism before anything else, and answers the ground. (What the lander keeps
+/// across a reset, and the replay check after it, need the non-volatile store of the
+/// resets-and-hostile-link issue; not tested here.)
+#[test]
+fn a_reset_during_the_downlink_boots_again_and_stops_every_mechanism_first() {
+    let Booted {
+        dir: _dir,
+        board,
+        mut daemon,
+        ..
+    } = boot();
+    let (survey, _) = survey_of(&scene(IMAGE_SIDE), 1);
+    let status = daemon.command(survey).expect("daemon answers");
+    assert_eq!(status, Some(CommandStatus::Accepted), "survey: {status:?}");
+    let first = daemon.wait_for(Duration::from_secs(40), |n| {
+        matches!(n, StationNotice::ImageComplete { .. })
+    });
+    assert!(
+        first.is_some(),
+        "no image downlinked; board log:\n{}",
+        board.log()
+    );
+    let before = board.device_requests().len();
+    board.reset().expect("monitor takes system_reset");
+    let boot = daemon.wait_for(Duration::from_secs(20), |n| {
+        matches!(n, StationNotice::Event(_, e)
+            if e.code == EventCode::Boot && e.values.first() == Some(&EventValue::U32(BOARD_ID)))
+    });
+    assert!(
+        boot.is_some(),
+        "no boot after the reset; board log:\n{}",
+        board.log()
+    );
+    let requests = board.device_requests();
+    let after: Vec<&str> = requests[before..].to_vec();
+    let describe = after
+        .iter()
+        .position(|r| *r == "Describe")
+        .expect("the rebooted board describes its devices");
+    assert_eq!(
+        &after[describe + 1..describe + 4],
+        &["DriveStop", "PanTiltStop", "LedsSet"],
+        "requests after the reset: {after:?}"
+    );
+    let ping = daemon
+        .command(Telecommand::Ping { token: 18 })
+        .expect("daemon answers");
+    assert_eq!(
+        ping,
+        Some(CommandStatus::Accepted),
+        "ping after the reset: {ping:?}"
+    );
+    assert_eq!(board.log().matches("lander firmware 1 booted").count(), 2);
+}
