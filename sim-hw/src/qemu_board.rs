@@ -1,0 +1,214 @@
+//! The emulated lander board (issue 15): QEMU's `mps2-an386` running the lander firmware, with
+//! its UART0 (the space link) and UART1 (the device wire) as TCP servers on loopback, the
+//! device server of this crate on UART1, and the telecommand key passed by semihosting.
+//!
+//! QEMU waits at start for a client on each UART (`wait=on`, UART0 first), so the boot event
+//! is not lost before the ground connects: start the board, connect the ground to
+//! [`QemuBoard::link_addr`], and the board boots once the device server has connected too.
+
+use std::net::TcpListener;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use crate::SimError;
+use crate::device_server::{DeviceServer, ServeStats};
+use crate::hardware::{SimControl, SimHardware};
+use crate::scene::Scene;
+
+/// The QEMU binary.
+pub const QEMU: &str = "qemu-system-arm";
+/// How long the device server keeps trying to reach the board's UART1.
+const CONNECT_FOR: Duration = Duration::from_secs(60);
+
+/// How to run the board.
+#[derive(Debug, Clone, Default)]
+pub struct BoardOptions {
+    /// Run under QEMU's `-icount shift=0,sleep=off`: the board's clock advances one nanosecond
+    /// per guest instruction (a timer tick, 40 ns, is 40 instructions, so the board's own poll
+    /// figures are instruction counts) and jumps over idle time. Waits for the devices then cost
+    /// board time at the guest's instruction rate, so a mission runs slower than on the host's
+    /// clock.
+    pub icount: bool,
+    /// More `NAME=VALUE` words for the board's semihosting command line (`watchdog_s=N`).
+    pub boot_args: Vec<String>,
+}
+
+/// A running emulated board and its device server.
+pub struct QemuBoard {
+    qemu: Child,
+    link_addr: String,
+    monitor_addr: String,
+    control: SimControl,
+    stop: Arc<AtomicBool>,
+    silent: Arc<AtomicBool>,
+    corrupt: Arc<AtomicBool>,
+    journal: Arc<Mutex<Vec<&'static str>>>,
+    devices: Option<JoinHandle<std::io::Result<ServeStats>>>,
+    log: PathBuf,
+}
+
+impl QemuBoard {
+    /// Boots `firmware` (the ELF) on the world of `scene`, with the key file `key` (an
+    /// absolute path), in `dir` (the frame file and QEMU's log go there). The board's clock
+    /// follows the host's.
+    pub fn start(firmware: &Path, scene: &Scene, key: &Path, dir: &Path) -> Result<Self, SimError> {
+        Self::start_with(firmware, scene, key, dir, &BoardOptions::default())
+    }
+
+    /// As [`start`](Self::start), with `options`.
+    pub fn start_with(
+        firmware: &Path,
+        scene: &Scene,
+        key: &Path,
+        dir: &Path,
+        options: &BoardOptions,
+    ) -> Result<Self, SimError> {
+        let io = |path: &Path| {
+            let path = path.to_path_buf();
+            move |source| SimError::Io { path, source }
+        };
+        let (hal, _clock, control) = SimHardware::build(scene)?;
+        let link = free_port().map_err(io(dir))?;
+        let device = free_port().map_err(io(dir))?;
+        let monitor = free_port().map_err(io(dir))?;
+        let log = dir.join("qemu.log");
+        let log_file = std::fs::File::create(&log).map_err(io(&log))?;
+        let stderr = log_file.try_clone().map_err(io(&log))?;
+        let mut boot_args = format!(
+            "enable=on,target=native,arg=lander,arg=key={}",
+            key.display()
+        );
+        for arg in &options.boot_args {
+            boot_args.push_str(",arg=");
+            boot_args.push_str(arg);
+        }
+        let qemu = Command::new(QEMU)
+            .args(["-M", "mps2-an386", "-nographic", "-nodefaults"])
+            .args(if options.icount {
+                &["-icount", "shift=0,align=off,sleep=off"][..]
+            } else {
+                &[][..]
+            })
+            .args([
+                "-monitor",
+                &format!("tcp:127.0.0.1:{monitor},server=on,wait=off"),
+            ])
+            .args([
+                "-serial",
+                &format!("tcp:127.0.0.1:{link},server=on,wait=on"),
+            ])
+            .args([
+                "-serial",
+                &format!("tcp:127.0.0.1:{device},server=on,wait=on"),
+            ])
+            .args(["-semihosting-config", &boot_args])
+            .arg("-kernel")
+            .arg(firmware)
+            .current_dir(dir)
+            .stdin(Stdio::null())
+            .stdout(log_file)
+            .stderr(stderr)
+            .spawn()
+            .map_err(io(Path::new(QEMU)))?;
+        let stop = Arc::new(AtomicBool::new(false));
+        let mut server = DeviceServer::new(hal, control.clone(), dir.join("frame.bin"));
+        let silent = server.silence_flag();
+        let corrupt = server.corruption_flag();
+        let journal = server.journal();
+        let device_addr = format!("127.0.0.1:{device}");
+        let flag = stop.clone();
+        let devices =
+            std::thread::spawn(move || server.serve_tcp(&device_addr, CONNECT_FOR, &flag));
+        Ok(Self {
+            qemu,
+            link_addr: format!("127.0.0.1:{link}"),
+            monitor_addr: format!("127.0.0.1:{monitor}"),
+            control,
+            stop,
+            silent,
+            corrupt,
+            journal,
+            devices: Some(devices),
+            log,
+        })
+    }
+
+    /// The space link's address (a TCP server): the ground connects here.
+    pub fn link_addr(&self) -> &str {
+        &self.link_addr
+    }
+
+    /// QEMU's human monitor (a TCP server), for `system_reset`.
+    pub fn monitor_addr(&self) -> &str {
+        &self.monitor_addr
+    }
+
+    /// The simulated world behind the devices (truth, faults).
+    pub fn control(&self) -> &SimControl {
+        &self.control
+    }
+
+    /// From now on the devices answer nothing (a device that stops answering).
+    pub fn silence_devices(&self) {
+        self.silent.store(true, Ordering::Relaxed);
+    }
+
+    /// From now on every device answer arrives with a wrong checksum.
+    pub fn corrupt_device_answers(&self) {
+        self.corrupt.store(true, Ordering::Relaxed);
+    }
+
+    /// The names of the device requests the board made so far, oldest first.
+    pub fn device_requests(&self) -> Vec<&'static str> {
+        self.journal.lock().map(|j| j.clone()).unwrap_or_default()
+    }
+
+    /// Resets the emulated board (QEMU monitor `system_reset`), as a power glitch would.
+    pub fn reset(&self) -> std::io::Result<()> {
+        use std::io::{Read, Write};
+        let mut monitor = std::net::TcpStream::connect(&self.monitor_addr)?;
+        monitor.set_read_timeout(Some(Duration::from_millis(500)))?;
+        monitor.write_all(b"system_reset\n")?;
+        // Read the prompt and the echo, so the command is taken before the socket closes.
+        let mut echo = [0u8; 512];
+        let _ = monitor.read(&mut echo);
+        std::thread::sleep(Duration::from_millis(200));
+        let _ = monitor.read(&mut echo);
+        Ok(())
+    }
+
+    /// What the board has logged so far (semihosting output, QEMU's messages).
+    pub fn log(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+
+    /// Stops QEMU and the device server; returns the server's counters.
+    pub fn stop(mut self) -> Option<ServeStats> {
+        self.shutdown()
+    }
+
+    fn shutdown(&mut self) -> Option<ServeStats> {
+        self.stop.store(true, Ordering::Relaxed);
+        let _ = self.qemu.kill();
+        let _ = self.qemu.wait();
+        self.devices
+            .take()
+            .and_then(|h| h.join().ok())
+            .and_then(Result::ok)
+    }
+}
+
+impl Drop for QemuBoard {
+    fn drop(&mut self) {
+        let _ = self.shutdown();
+    }
+}
+
+/// A loopback port free now (bound, then released for QEMU to bind).
+fn free_port() -> std::io::Result<u16> {
+    Ok(TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
+}

@@ -1,0 +1,550 @@
+//! The lander firmware on the emulated Cortex-M4 board (issue 15, item 5): QEMU `mps2-an386`
+//! boots the cross-built image, the ground daemon talks to its UART0, sim-hw's device server
+//! serves its UART1. The firmware must boot and say it is the board build, answer an
+//! authenticated telecommand, and capture a survey pair through the device server that reaches
+//! the ground's archive byte for byte.
+//!
+//! Installs `qemu-system-arm` with apt-get when it is missing (CI runs as root) and builds the
+//! firmware with `cargo build --release` in `firmware/` (a no-op when CI built it already).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use station::daemon::{LinkSpec, RunningDaemon, StationConfig, StationNotice, write_random_key};
+use protocol::{CommandStatus, EventCode, EventValue, Telecommand};
+use sim_hw::qemu_board::{BoardOptions, QEMU, QemuBoard};
+use tests::{scene, survey_of};
+
+/// The board's identity in its boot event ("AN38", firmware/src/main.rs `BOARD_ID`).
+const BOARD_ID: u32 = u32::from_be_bytes(*b"AN38");
+/// Image side for the test: small, so a capture renders and transfers in well under a second.
+const IMAGE_SIDE: u32 = 128;
+
+fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("tests/ has a parent")
+        .to_path_buf()
+}
+
+/// Makes sure QEMU is there, installing it with apt-get (as root) when it is not.
+fn ensure_qemu() {
+    let present = || {
+        Command::new(QEMU)
+            .arg("--version")
+            .output()
+            .is_ok_and(|o| o.status.success())
+    };
+    if present() {
+        return;
+    }
+    let status = Command::new("apt-get")
+        .args(["install", "-y", "qemu-system-arm"])
+        .status();
+    assert!(
+        status.is_ok_and(|s| s.success()) && present(),
+        "{QEMU} is missing and `apt-get install -y qemu-system-arm` did not install it"
+    );
+}
+
+/// Builds the firmware (README: `cd firmware && cargo build --release`); returns the ELF.
+fn build_firmware() -> PathBuf {
+    build_firmware_in("target", &[])
+}
+
+/// Builds the firmware with `args` into `firmware/<target_dir>`; returns the ELF.
+fn build_firmware_in(target_dir: &str, args: &[&str]) -> PathBuf {
+    let dir = repo_root().join("firmware");
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let status = Command::new(cargo)
+        .args(["build", "--release", "--quiet", "--target-dir", target_dir])
+        .args(args)
+        .current_dir(&dir)
+        .env_remove("RUSTFLAGS")
+        .env_remove("CARGO_TARGET_DIR")
+        .env_remove("CARGO_BUILD_TARGET")
+        .status()
+        .expect("cargo runs");
+    assert!(status.success(), "the firmware does not build");
+    dir.join(target_dir)
+        .join("thumbv7em-none-eabihf/release/lander-firmware")
+}
+
+/// A booted board with the ground daemon on its space link.
+struct Booted {
+    dir: tempfile::TempDir,
+    board: QemuBoard,
+    daemon: RunningDaemon,
+    /// The board's boot event.
+    boot: protocol::Event,
+    started: Instant,
+    boot_wall: Duration,
+}
+
+/// Starts QEMU with the firmware, the device server and the daemon; waits for the board's boot
+/// event.
+fn boot() -> Booted {
+    boot_with(false, IMAGE_SIDE)
+}
+
+/// [`boot`] at `side`² pixels, optionally with QEMU's instruction-counting clock
+/// (`QemuBoard::start_with`).
+fn boot_with(icount: bool, side: u32) -> Booted {
+    let options = BoardOptions {
+        icount,
+        ..BoardOptions::default()
+    };
+    ensure_qemu();
+    let firmware = build_firmware();
+    let dir = tempfile::tempdir().expect("temporary directory");
+    let key_path = dir.path().join("tc.key");
+    let key = write_random_key(&key_path).expect("key file");
+    let started = Instant::now();
+    let board = QemuBoard::start_with(&firmware, &scene(side), &key_path, dir.path(), &options)
+        .expect("QEMU starts");
+    let config = StationConfig {
+        command_timeout: Duration::from_secs(3),
+        ..StationConfig::default()
+    };
+    let link = LinkSpec::Tcp(board.link_addr().to_string());
+    let mut daemon =
+        RunningDaemon::start(link, &dir.path().join("archive"), key, config).expect("daemon");
+    // The firmware boots and says it is the board build: the second boot event carries the
+    // board id, the firmware version, the FPU access bits and the boot time.
+    let boot = daemon.wait_for(Duration::from_secs(20), |n| {
+        matches!(n, StationNotice::Event(_, e)
+            if e.code == EventCode::Boot && e.values.first() == Some(&EventValue::U32(BOARD_ID)))
+    });
+    let Some(StationNotice::Event(_, boot)) = boot else {
+        panic!("no board boot event in 20 s; board log:\n{}", board.log())
+    };
+    Booted {
+        boot_wall: started.elapsed(),
+        dir,
+        board,
+        daemon,
+        boot,
+        started,
+    }
+}
+
+#[test]
+fn firmware_boots_in_qemu_acknowledges_and_downlinks_a_pair() {
+    let Booted {
+        dir,
+        board,
+        mut daemon,
+        boot,
+        started,
+        boot_wall,
+    } = boot();
+    let scene = scene(IMAGE_SIDE);
+    // CPACR bits 20..23 (CP10, CP11 full access): the FPU is on (measured 0x00f0_0000).
+    assert_eq!(boot.values.get(2), Some(&EventValue::U32(0x00f0_0000)));
+    let Some(&EventValue::U32(boot_us)) = boot.values.get(3) else {
+        panic!("boot event without its boot time: {boot:?}")
+    };
+    // Boot (clock, UARTs, key, device description, Lander::new) measured 0.16 s of board time.
+    assert!(boot_us < 2_000_000, "boot took {boot_us} µs of board time");
+
+    // An authenticated telecommand is acknowledged over the space link.
+    let ping = daemon
+        .command(Telecommand::Ping { token: 15 })
+        .expect("daemon answers");
+    assert_eq!(ping, Some(CommandStatus::Accepted), "ping: {ping:?}");
+
+    // One survey pair through the device server, downlinked to the ground's reassembly.
+    let (survey, positions) = survey_of(&scene, 1);
+    assert_eq!(positions, 1);
+    let status = daemon.command(survey).expect("daemon answers");
+    assert_eq!(status, Some(CommandStatus::Accepted), "survey: {status:?}");
+    let mut complete = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(40);
+    while complete.len() < 2 && Instant::now() < deadline {
+        if let Some(StationNotice::ImageComplete { image_id, .. }) = daemon
+            .wait_for(Duration::from_secs(1), |n| {
+                matches!(n, StationNotice::ImageComplete { .. })
+            })
+        {
+            complete.push(image_id);
+        }
+    }
+    assert_eq!(
+        complete.len(),
+        2,
+        "images complete: {complete:?}; board log:\n{}",
+        board.log()
+    );
+
+    // The archived images are the pixels the device server rendered for the firmware, byte
+    // for byte (the last capture's frame file holds that pair: left, then right).
+    let frame = std::fs::read(dir.path().join("frame.bin")).expect("frame file");
+    let side = (IMAGE_SIDE * IMAGE_SIDE) as usize;
+    assert_eq!(frame.len(), 4 * side);
+    let rendered: Vec<u16> = frame
+        .chunks_exact(2)
+        .map(|b| u16::from_le_bytes([b[0], b[1]]))
+        .collect();
+    let archive = station::archive::Archive::open(&dir.path().join("archive")).expect("archive");
+    for id in &complete {
+        let record = archive.image(*id).expect("archive").expect("image record");
+        let bytes = archive.image_bytes(*id).expect("image bytes");
+        let image = station::archive::decode_image(&record, &bytes).expect("decodes");
+        let camera = record.manifest.camera.as_str();
+        let expected = if camera.eq_ignore_ascii_case("left") {
+            &rendered[..side]
+        } else {
+            &rendered[side..]
+        };
+        assert_eq!(
+            (image.width, image.height),
+            (IMAGE_SIDE as usize, IMAGE_SIDE as usize)
+        );
+        assert!(
+            image.pixels == expected,
+            "image {id} ({camera}) differs from what the device server rendered"
+        );
+    }
+    let wall = started.elapsed();
+    let _ = daemon.stop();
+    let stats = board.stop().expect("device server counters");
+    // One Describe at boot, the stops at boot, the slew and its settle polls, one capture.
+    assert_eq!(stats.captures, 1, "{stats:?}");
+    assert_eq!(stats.rejected, 0, "{stats:?}");
+    eprintln!(
+        "firmware in QEMU: boot event after {:.2} s wall ({boot_us} µs board time), pair downlinked after {:.2} s; {stats:?}",
+        boot_wall.as_secs_f64(),
+        wall.as_secs_f64()
+    );
+}
+
+/// Boots, breaks the devices with `fault`, starts a one-pair survey and checks that the slew's
+/// failure is a critical pan-tilt fault of `kind` (lander `error_kind_code`) with safe mode, and
+/// that the firmware still answers a telecommand; returns the device server's counters.
+fn survey_with_broken_devices(
+    fault: fn(&QemuBoard),
+    kind: u32,
+) -> sim_hw::device_server::ServeStats {
+    let Booted {
+        dir: _dir,
+        board,
+        mut daemon,
+        ..
+    } = boot();
+    fault(&board);
+    let (survey, _) = survey_of(&scene(IMAGE_SIDE), 1);
+    let status = daemon.command(survey).expect("daemon answers");
+    assert_eq!(status, Some(CommandStatus::Accepted), "survey: {status:?}");
+    let fault = daemon.wait_for(
+        Duration::from_secs(30),
+        |n| matches!(n, StationNotice::Event(_, e) if e.code == EventCode::PanTiltFault),
+    );
+    let Some(StationNotice::Event(_, fault)) = fault else {
+        panic!("no pan-tilt fault in 30 s; board log:\n{}", board.log())
+    };
+    assert_eq!(fault.severity, protocol::Severity::Critical);
+    // Values: device 0 (the pan-tilt unit), the error kind.
+    assert_eq!(
+        fault.values.as_slice(),
+        &[EventValue::U32(0), EventValue::U32(kind)]
+    );
+    // The firmware has not hung: it still answers a telecommand.
+    let ping = daemon
+        .command(Telecommand::Ping { token: 16 })
+        .expect("daemon answers");
+    assert_eq!(
+        ping,
+        Some(CommandStatus::Accepted),
+        "ping after the fault: {ping:?}"
+    );
+    let _ = daemon.stop();
+    let stats = board.stop().expect("device server counters");
+    assert_eq!(stats.captures, 0, "{stats:?}");
+    stats
+}
+
+#[test]
+fn a_device_that_stops_answering_is_a_fault_in_safe_mode_not_a_hang() {
+    // Kind 0: timeout (each request waits 2 s).
+    let stats = survey_with_broken_devices(QemuBoard::silence_devices, 0);
+    assert!(stats.ignored >= 1, "{stats:?}");
+}
+
+#[test]
+fn a_device_answer_with_a_wrong_checksum_is_a_fault_in_safe_mode() {
+    // Kind 7: other (the answer did not decode).
+    let stats = survey_with_broken_devices(QemuBoard::corrupt_device_answers, 7);
+    assert!(stats.corrupted >= 1, "{stats:?}");
+}
+
+/// The board's own figures under `-icount shift=0` (one tick = 40 instructions): boot, an
+/// acknowledged ping (receive with HMAC), a one-pair survey (settle, capture, compression,
+/// downlink), then the meter's report. Heavy (the board's clock runs at the guest's
+/// instruction rate): `cargo test --release -p tests --test firmware_qemu -- --ignored
+/// --nocapture`, at `FIRMWARE_MEASURE_SIDE`² pixels (default 128); the figures are in
+/// BENCHMARKS.md.
+#[test]
+#[ignore]
+fn board_measures_its_polls_and_stack_under_icount() {
+    let measure_side = std::env::var("FIRMWARE_MEASURE_SIDE")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(IMAGE_SIDE);
+    let Booted {
+        dir: _dir,
+        board,
+        mut daemon,
+        ..
+    } = boot_with(true, measure_side);
+    let ping = daemon
+        .command(Telecommand::Ping { token: 17 })
+        .expect("daemon answers");
+    assert_eq!(ping, Some(CommandStatus::Accepted), "ping: {ping:?}");
+    let (survey, _) = survey_of(&scene(measure_side), 1);
+    let status = daemon.command(survey).expect("daemon answers");
+    assert_eq!(status, Some(CommandStatus::Accepted), "survey: {status:?}");
+    let mut complete = 0;
+    let deadline = Instant::now() + Duration::from_secs(900);
+    while complete < 2 && Instant::now() < deadline {
+        if daemon
+            .wait_for(Duration::from_secs(1), |n| {
+                matches!(n, StationNotice::ImageComplete { .. })
+            })
+            .is_some()
+        {
+            complete += 1;
+        }
+    }
+    assert_eq!(complete, 2, "board log:\n{}", board.log());
+    // The meter reports every 10 s of board time; wait for one after the survey.
+    let reports_before = board.log().matches("stack high-water").count();
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while board.log().matches("stack high-water").count() == reports_before
+        && Instant::now() < deadline
+    {
+        std::thread::sleep(Duration::from_millis(500));
+    }
+    let log = board.log();
+    let _ = daemon.stop();
+    drop(board);
+    let report: Vec<&str> = log.lines().filter(|l| l.starts_with("meter:")).collect();
+    assert!(!report.is_empty(), "no meter report; board log:\n{log}");
+    for line in report.iter().rev().take(8).rev() {
+        eprintln!("{line}");
+    }
+}
+
+/// The watchdog resets a poll that hangs: the `hang-in-poll` build never returns from its first
+/// poll; with a 1 s watchdog period (`watchdog_s=1`) the first expiry logs from the NMI and the
+/// second resets the board, which boots again (and hangs again).
+#[test]
+fn the_watchdog_resets_a_poll_that_hangs() {
+    ensure_qemu();
+    let firmware = build_firmware_in("target/hang-in-poll", &["--features", "hang-in-poll"]);
+    let dir = tempfile::tempdir().expect("temporary directory");
+    let key_path = dir.path().join("tc.key");
+    write_random_key(&key_path).expect("key file");
+    let options = BoardOptions {
+        boot_args: vec!["watchdog_s=1".into()],
+        ..BoardOptions::default()
+    };
+    let board = QemuBoard::start_with(&firmware, &scene(64), &key_path, dir.path(), &options)
+        .expect("QEMU starts");
+    // QEMU waits for a client on the space link before it runs the board.
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let _link = connect_space_link(&board);
+    let boots = || board.log().matches("lander firmware 1 booted").count();
+    while boots() < 2 && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    let log = board.log();
+    assert!(boots() >= 2, "no second boot in 30 s; board log:\n{log}");
+    assert!(
+        log.contains("watchdog: a poll has not finished in one period"),
+        "{log}"
+    );
+}
+
+/// Connects to the board's space link as soon as QEMU listens (within 30 s).
+fn connect_space_link(board: &QemuBoard) -> std::net::TcpStream {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        match std::net::TcpStream::connect(board.link_addr()) {
+            Ok(link) => return link,
+            Err(e) if Instant::now() > deadline => panic!("space link: {e}"),
+            Err(_) => std::thread::sleep(Duration::from_millis(50)),
+        }
+    }
+}
+
+/// The ground end of the space link without the daemon: raw bytes in, parsed telemetry out.
+struct RawGround {
+    link: std::net::TcpStream,
+    deframer: protocol::Deframer,
+}
+
+impl RawGround {
+    /// Reads telemetry until `done` accepts one or `timeout` passes; returns it.
+    fn wait_for(
+        &mut self,
+        timeout: Duration,
+        mut done: impl FnMut(&protocol::Telemetry) -> bool,
+    ) -> Option<protocol::Telemetry> {
+        use std::io::Read;
+        let deadline = Instant::now() + timeout;
+        let mut buf = [0u8; 4096];
+        let mut found = None;
+        while found.is_none() && Instant::now() < deadline {
+            let n = match self.link.read(&mut buf) {
+                Ok(0) => return None,
+                Ok(n) => n,
+                Err(_) => continue,
+            };
+            self.deframer.feed(&buf[..n], |event| {
+                if let protocol::DeframeEvent::Frame(packet) = event
+                    && let Ok((_, telemetry)) = protocol::parse_telemetry(packet)
+                    && found.is_none()
+                    && done(&telemetry)
+                {
+                    found = Some(telemetry);
+                }
+            });
+        }
+        found
+    }
+}
+
+/// 16 KiB of garbage on the space link (zeros among it, so it splits into many bad frames),
+/// then an authenticated ping: the garbage is dropped and counted, the ping answered.
+#[test]
+fn garbage_on_the_space_link_is_dropped_and_the_next_telecommand_answered() {
+    use std::io::Write;
+    ensure_qemu();
+    let firmware = build_firmware();
+    let dir = tempfile::tempdir().expect("temporary directory");
+    let key_path = dir.path().join("tc.key");
+    let key = write_random_key(&key_path).expect("key file");
+    let board =
+        QemuBoard::start(&firmware, &scene(64), &key_path, dir.path()).expect("QEMU starts");
+    let link = connect_space_link(&board);
+    link.set_read_timeout(Some(Duration::from_millis(100)))
+        .expect("read timeout");
+    let mut ground = RawGround {
+        link,
+        deframer: protocol::Deframer::new(),
+    };
+    let booted = ground.wait_for(Duration::from_secs(20), |t| {
+        matches!(t, protocol::Telemetry::Event(e)
+            if e.code == EventCode::Boot && e.values.first() == Some(&EventValue::U32(BOARD_ID)))
+    });
+    assert!(
+        booted.is_some(),
+        "no boot event; board log:\n{}",
+        board.log()
+    );
+    // A fixed pseudo-random stream (64-bit LCG), about one byte in sixteen a zero.
+    let mut state = 0x2545_f491_4f6c_dd1du64;
+    let garbage: Vec<u8> = (0..16 * 1024)
+        .map(|_| {
+            state = state
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            let b = (state >> 56) as u8;
+            if b < 16 { 0 } else { b }
+        })
+        .collect();
+    ground.link.write_all(&garbage).expect("garbage written");
+    let mut packet = [0u8; protocol::MTU];
+    let n = protocol::encode_telecommand(
+        0,
+        protocol::MissionTime::from_micros(0),
+        1,
+        &Telecommand::Ping { token: 99 },
+        &key,
+        &mut packet,
+    )
+    .expect("ping encodes");
+    let mut framed = vec![0u8; protocol::MAX_FRAME_LEN + 1];
+    let m = protocol::frame_packet(&packet[..n], &mut framed[1..]).expect("ping frames");
+    // The leading delimiter ends whatever frame the garbage left open.
+    ground
+        .link
+        .write_all(&framed[..m + 1])
+        .expect("ping written");
+    let pong = ground.wait_for(Duration::from_secs(20), |t| {
+        matches!(t, protocol::Telemetry::Pong { token: 99 })
+    });
+    assert!(
+        pong.is_some(),
+        "no pong after the garbage; board log:\n{}",
+        board.log()
+    );
+    // Housekeeping (every 10 s) counts the dropped frames.
+    let housekeeping = ground.wait_for(
+        Duration::from_secs(25),
+        |t| matches!(t, protocol::Telemetry::Housekeeping(h) if h.frames_dropped > 0),
+    );
+    let Some(protocol::Telemetry::Housekeeping(h)) = housekeeping else {
+        panic!("no housekeeping counting the dropped frames")
+    };
+    // About one zero in sixteen bytes: hundreds of frames, nearly all malformed or unparsable.
+    assert!(h.frames_dropped >= 100, "{h:?}");
+    assert_eq!(h.commands_accepted, 1, "{h:?}");
+}
+
+/// A reset of the board (QEMU `system_reset`) during the downlink: the firmware boots again,
+/// stops every mechanism before anything else, and answers the ground. (What the lander keeps
+/// across a reset, and the replay check after it, need the non-volatile store of the
+/// resets-and-hostile-link issue; not tested here.)
+#[test]
+fn a_reset_during_the_downlink_boots_again_and_stops_every_mechanism_first() {
+    let Booted {
+        dir: _dir,
+        board,
+        mut daemon,
+        ..
+    } = boot();
+    let (survey, _) = survey_of(&scene(IMAGE_SIDE), 1);
+    let status = daemon.command(survey).expect("daemon answers");
+    assert_eq!(status, Some(CommandStatus::Accepted), "survey: {status:?}");
+    let first = daemon.wait_for(Duration::from_secs(40), |n| {
+        matches!(n, StationNotice::ImageComplete { .. })
+    });
+    assert!(
+        first.is_some(),
+        "no image downlinked; board log:\n{}",
+        board.log()
+    );
+    let before = board.device_requests().len();
+    board.reset().expect("monitor takes system_reset");
+    let boot = daemon.wait_for(Duration::from_secs(20), |n| {
+        matches!(n, StationNotice::Event(_, e)
+            if e.code == EventCode::Boot && e.values.first() == Some(&EventValue::U32(BOARD_ID)))
+    });
+    assert!(
+        boot.is_some(),
+        "no boot after the reset; board log:\n{}",
+        board.log()
+    );
+    let requests = board.device_requests();
+    let after: Vec<&str> = requests[before..].to_vec();
+    let describe = after
+        .iter()
+        .position(|r| *r == "Describe")
+        .expect("the rebooted board describes its devices");
+    assert_eq!(
+        &after[describe + 1..describe + 4],
+        &["DriveStop", "PanTiltStop", "LedsSet"],
+        "requests after the reset: {after:?}"
+    );
+    let ping = daemon
+        .command(Telecommand::Ping { token: 18 })
+        .expect("daemon answers");
+    assert_eq!(
+        ping,
+        Some(CommandStatus::Accepted),
+        "ping after the reset: {ping:?}"
+    );
+    assert_eq!(board.log().matches("lander firmware 1 booted").count(), 2);
+}
