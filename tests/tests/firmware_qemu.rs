@@ -11,9 +11,9 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use station::daemon::{LinkSpec, RunningDaemon, StationConfig, StationNotice, write_random_key};
 use protocol::{CommandStatus, EventCode, EventValue, Telecommand};
 use sim_hw::qemu_board::{BoardOptions, QEMU, QemuBoard};
+use station::daemon::{LinkSpec, RunningDaemon, StationConfig, StationNotice, write_random_key};
 use tests::{scene, survey_of};
 
 /// The board's identity in its boot event ("AN38", firmware/src/main.rs `BOARD_ID`).
