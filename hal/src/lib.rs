@@ -32,6 +32,7 @@ mod link;
 mod memory;
 mod pan_tilt;
 mod rover;
+pub mod sensor;
 mod time;
 
 pub use board::{Board, Devices};

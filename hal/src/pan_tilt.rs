@@ -5,7 +5,7 @@
 //! encoders, and the encoders, not the commands, say where the head is: the reached angle differs
 //! from the commanded one.
 
-use crate::ErrorType;
+use crate::{Error as _, ErrorType};
 
 /// A pan and tilt angle pair, radians.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -94,6 +94,14 @@ pub trait PanTiltUnit: ErrorType {
     fn read_angles(&mut self) -> Result<PanTilt, Self::Error> {
         let counts = self.read_counts()?;
         Ok(self.scale().to_angles(counts))
+    }
+
+    /// [`read_angles`](Self::read_angles), checked plausible ([`PanTilt::checked`] against
+    /// [`limits`](Self::limits)): a non-finite angle (a NaN scale) or one far past the limits is
+    /// [`ErrorKind::SensorFault`](crate::ErrorKind::SensorFault).
+    fn read_angles_checked(&mut self) -> Result<PanTilt, crate::ErrorKind> {
+        let angles = self.read_angles().map_err(|e| e.kind())?;
+        angles.checked(&self.limits())
     }
 }
 

@@ -4,7 +4,7 @@
 //! (positive counter-clockwise seen from above) and a straight drive by a signed distance
 //! (positive forward). Both start at once and are followed with [`RoverDrive::status`].
 
-use crate::ErrorType;
+use crate::{Error as _, ErrorType};
 
 /// The rover's LEDs, observed by the stereo head to find the rover (paper section 1.2).
 pub trait RoverLeds: ErrorType {
@@ -92,6 +92,12 @@ pub trait RoverDrive: ErrorType {
 
     /// Stops at once.
     fn stop(&mut self) -> Result<(), Self::Error>;
+
+    /// [`status`](Self::status), checked plausible ([`DriveStatus::checked`]): a remaining
+    /// motion that is not finite is [`ErrorKind::SensorFault`](crate::ErrorKind::SensorFault).
+    fn status_checked(&mut self) -> Result<DriveStatus, crate::ErrorKind> {
+        self.status().map_err(|e| e.kind())?.checked()
+    }
 }
 
 /// One reading of the tether sensors.
@@ -110,6 +116,14 @@ pub trait Tether: ErrorType {
 
     /// The cable's total length, metres: the rover can never be further along its path.
     fn max_length_m(&self) -> f32;
+
+    /// [`read`](Self::read), checked plausible ([`TetherReading::checked`] against
+    /// [`max_length_m`](Self::max_length_m)): a NaN, infinite, negative or impossible value is
+    /// [`ErrorKind::SensorFault`](crate::ErrorKind::SensorFault).
+    fn read_checked(&mut self) -> Result<TetherReading, crate::ErrorKind> {
+        let reading = self.read().map_err(|e| e.kind())?;
+        reading.checked(self.max_length_m())
+    }
 }
 
 impl<T: RoverLeds + ?Sized> RoverLeds for &mut T {
