@@ -8,7 +8,9 @@
 //! Everything is `f32`: at 20 m one ulp is a few micrometres, far below the stereo error.
 
 use hal::{PanTilt, PanTiltLimits};
-use nalgebra::{Isometry3, Matrix3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
+use nalgebra::{
+    Isometry3, Matrix3, Point3, Rotation3, Translation3, Unit, UnitQuaternion, Vector3,
+};
 
 /// Iterations of [`HeadModel::aim_at`]; each one roughly squares the pointing error.
 pub const AIM_ITERATIONS: usize = 8;
@@ -37,6 +39,7 @@ pub use hal::CameraSide;
 
 /// Why an uplinked head calibration was refused.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum CalibrationError {
     /// A value is NaN or infinite.
     NotFinite,
@@ -80,11 +83,41 @@ pub fn isometry_from_parts(
     if off > ROTATION_TOLERANCE || r.determinant() <= 0.0 {
         return Err(CalibrationError::NotARotation);
     }
-    let rotation = UnitQuaternion::from_matrix(&r);
+    let rotation = quaternion_from_rotation(&r).ok_or(CalibrationError::NotARotation)?;
     Ok(Isometry3::from_parts(
         Translation3::new(translation[0], translation[1], translation[2]),
         rotation,
     ))
+}
+
+/// Iterations refining [`quaternion_from_rotation`]'s closed form towards the nearest rotation.
+pub const ROTATION_REFINE_ITERATIONS: usize = 8;
+
+/// The unit quaternion of a rotation matrix, in closed form (Shepperd's method, from the
+/// largest of the trace and the diagonal) refined by at most [`ROTATION_REFINE_ITERATIONS`]
+/// steps towards the nearest rotation, or `None` when an entry or the result is not finite.
+///
+/// Replaces nalgebra's `UnitQuaternion::from_matrix`, which iterates until convergence with no
+/// cap and never returns for a NaN, infinite or huge entry. For a matrix within
+/// [`ROTATION_TOLERANCE`] of a rotation the result is the nearest rotation to float precision.
+pub fn quaternion_from_rotation(r: &Matrix3<f32>) -> Option<UnitQuaternion<f32>> {
+    if !r.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let guess = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(*r));
+    if !guess.coords.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    // A few capped steps towards the nearest rotation, from the closed form (which is off by
+    // up to ~3× the matrix's own error); `max_iter` 0 would mean "until convergence".
+    let nearest = Rotation3::from_matrix_eps(
+        r,
+        f32::EPSILON,
+        ROTATION_REFINE_ITERATIONS,
+        guess.to_rotation_matrix(),
+    );
+    let q = UnitQuaternion::from_rotation_matrix(&nearest);
+    q.coords.iter().all(|v| v.is_finite()).then_some(q)
 }
 
 impl HeadModel {

@@ -125,8 +125,32 @@ pub struct RoverFix {
     pub leds_used: u8,
 }
 
+/// Most iterations of the 3 × 3 SVD of the Kabsch fit (a well-posed 3 × 3 converges in well
+/// under 20).
+pub const SVD_MAX_ITERATIONS: usize = 64;
+
+impl RoverFix {
+    /// Whether every value is finite and both standard deviations are non-negative: a fix
+    /// that is not is never reported nor acted on (a NaN deviation passes every limit).
+    pub fn is_finite(&self) -> bool {
+        let values = [
+            self.heading,
+            self.pitch,
+            self.roll,
+            self.sigma_position_m,
+            self.sigma_heading_rad,
+            self.residual_rms_m,
+        ];
+        self.position.iter().all(|v| v.is_finite())
+            && values.iter().all(|v| v.is_finite())
+            && self.sigma_position_m >= 0.0
+            && self.sigma_heading_rad >= 0.0
+    }
+}
+
 /// Why no fix came out.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum FixError {
     /// Fewer than [`MIN_LEDS_FOR_FIX`] candidates match the layout.
     TooFewLeds {
@@ -135,6 +159,8 @@ pub enum FixError {
     },
     /// The rigid fit did not converge to a proper rotation.
     Degenerate,
+    /// A candidate, the fit or its covariance is not finite (NaN or infinite input).
+    NotFinite,
 }
 
 /// One LED-to-candidate assignment: `assignment[led] = Some(candidate index)`.
@@ -394,7 +420,7 @@ fn refine(
         let heading = libm::atan2f(m[(1, 0)], m[(0, 0)]);
         let pitch = -libm::asinf(m[(2, 0)].clamp(-1.0, 1.0));
         let roll = libm::atan2f(m[(2, 1)], m[(2, 2)]);
-        return Ok(RoverFix {
+        let fix = RoverFix {
             position: Point3::from(translation),
             heading,
             pitch,
@@ -403,7 +429,12 @@ fn refine(
             sigma_heading_rad: sigma_heading,
             residual_rms_m: residual_rms,
             leds_used,
-        });
+        };
+        return if fix.is_finite() {
+            Ok(fix)
+        } else {
+            Err(FixError::NotFinite)
+        };
     }
     Err(FixError::Degenerate)
 }
@@ -539,7 +570,13 @@ fn kabsch(
     for (r, s) in pairs() {
         h += (r - mean_r) * (s - mean_s).transpose();
     }
-    let svd = h.svd(true, true);
+    // Capped: nalgebra's plain `svd` iterates until convergence, which NaN never reaches.
+    if !h.iter().all(|x| x.is_finite()) {
+        return Err(FixError::NotFinite);
+    }
+    let Some(svd) = h.try_svd(true, true, f32::EPSILON, SVD_MAX_ITERATIONS) else {
+        return Err(FixError::Degenerate);
+    };
     let (Some(u), Some(v_t)) = (svd.u, svd.v_t) else {
         return Err(FixError::Degenerate);
     };
