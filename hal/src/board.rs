@@ -1,7 +1,10 @@
 //! The lander's board: one device of each kind, as one trait with an associated type per
 //! device, so the flight software names a single bound (`B: Board`) instead of seven.
 
-use crate::{Hardware, Link, MassMemory, PanTiltUnit, RoverDrive, RoverLeds, StereoCamera, Tether};
+use crate::{
+    Hardware, Link, MassMemory, NonVolatileMemory, PanTiltUnit, RoverDrive, RoverLeds,
+    StereoCamera, Tether,
+};
 
 /// Every device of a board, each borrowed mutably on its own, so several can be used at once
 /// (capture while the memory stores, drive while the tether is read).
@@ -18,6 +21,8 @@ pub struct Devices<'a, B: Board + ?Sized> {
     pub tether: &'a mut B::Tether,
     /// Mass memory.
     pub memory: &'a mut B::Memory,
+    /// Non-volatile record memory.
+    pub nv: &'a mut B::NonVolatile,
     /// The radio link.
     pub link: &'a mut B::Link,
 }
@@ -36,6 +41,8 @@ pub trait Board {
     type Tether: Tether;
     /// Mass memory.
     type Memory: MassMemory;
+    /// Non-volatile record memory.
+    type NonVolatile: NonVolatileMemory;
     /// The radio link.
     type Link: Link;
 
@@ -66,13 +73,17 @@ pub trait Board {
     fn memory(&mut self) -> &mut Self::Memory {
         self.devices().memory
     }
+    /// Non-volatile record memory.
+    fn nv(&mut self) -> &mut Self::NonVolatile {
+        self.devices().nv
+    }
     /// The radio link.
     fn link(&mut self) -> &mut Self::Link {
         self.devices().link
     }
 }
 
-impl<P, C, L, D, T, M, N> Board for Hardware<P, C, L, D, T, M, N>
+impl<P, C, L, D, T, M, V, N> Board for Hardware<P, C, L, D, T, M, V, N>
 where
     P: PanTiltUnit,
     C: StereoCamera,
@@ -80,6 +91,7 @@ where
     D: RoverDrive,
     T: Tether,
     M: MassMemory,
+    V: NonVolatileMemory,
     N: Link,
 {
     type PanTilt = P;
@@ -88,6 +100,7 @@ where
     type Drive = D;
     type Tether = T;
     type Memory = M;
+    type NonVolatile = V;
     type Link = N;
 
     fn devices(&mut self) -> Devices<'_, Self> {
@@ -98,6 +111,7 @@ where
             drive: &mut self.drive,
             tether: &mut self.tether,
             memory: &mut self.memory,
+            nv: &mut self.nv,
             link: &mut self.link,
         }
     }

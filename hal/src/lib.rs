@@ -30,6 +30,7 @@ mod camera;
 mod error;
 mod link;
 mod memory;
+mod nv_store;
 mod pan_tilt;
 mod rover;
 pub mod sensor;
@@ -40,6 +41,9 @@ pub use camera::{CameraSide, ImageFormat, Roi, StereoCamera};
 pub use error::{Error, ErrorKind, ErrorType};
 pub use link::Link;
 pub use memory::{MassMemory, ObjectId};
+pub use nv_store::{
+    MAX_RECORD_LEN, NonVolatileMemory, RecordError, RecordId, RecordStore, SLOT_LEN,
+};
 pub use pan_tilt::{EncoderCounts, EncoderScale, PanTilt, PanTiltLimits, PanTiltUnit};
 pub use rover::{DriveFault, DriveStatus, GpioLeds, RoverDrive, RoverLeds, Tether, TetherReading};
 pub use time::{Clock, Duration, Instant};
@@ -48,7 +52,7 @@ pub use time::{Clock, Duration, Instant};
 /// at once (capture while the memory stores, drive while the tether is read).
 ///
 /// The fields are public: the lander borrows each one separately.
-pub struct Hardware<P, C, L, D, T, M, N> {
+pub struct Hardware<P, C, L, D, T, M, V, N> {
     /// The pan-tilt unit carrying the stereo head.
     pub pan_tilt: P,
     /// The stereo camera pair.
@@ -61,11 +65,13 @@ pub struct Hardware<P, C, L, D, T, M, N> {
     pub tether: T,
     /// Mass memory for stored images.
     pub memory: M,
+    /// Non-volatile memory for the lander's records (anti-replay counter, image ids, keys).
+    pub nv: V,
     /// The radio link to the ground.
     pub link: N,
 }
 
-impl<P, C, L, D, T, M, N> Hardware<P, C, L, D, T, M, N>
+impl<P, C, L, D, T, M, V, N> Hardware<P, C, L, D, T, M, V, N>
 where
     P: PanTiltUnit,
     C: StereoCamera,
@@ -73,10 +79,21 @@ where
     D: RoverDrive,
     T: Tether,
     M: MassMemory,
+    V: NonVolatileMemory,
     N: Link,
 {
     /// Bundles the devices.
-    pub fn new(pan_tilt: P, camera: C, leds: L, drive: D, tether: T, memory: M, link: N) -> Self {
+    #[allow(clippy::too_many_arguments)] // one per device
+    pub fn new(
+        pan_tilt: P,
+        camera: C,
+        leds: L,
+        drive: D,
+        tether: T,
+        memory: M,
+        nv: V,
+        link: N,
+    ) -> Self {
         Self {
             pan_tilt,
             camera,
@@ -84,6 +101,7 @@ where
             drive,
             tether,
             memory,
+            nv,
             link,
         }
     }

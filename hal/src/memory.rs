@@ -37,6 +37,10 @@ pub trait MassMemory: ErrorType {
     /// Bytes still free for new objects.
     fn free_bytes(&mut self) -> u32;
 
+    /// The object directory: the smallest id above `after` (from the first with `None`), or
+    /// `None` past the last. The lander lists what survived a reset with it.
+    fn next_object(&mut self, after: Option<ObjectId>) -> Result<Option<ObjectId>, Self::Error>;
+
     /// Total capacity in bytes.
     fn capacity_bytes(&self) -> u32;
 }
@@ -62,6 +66,9 @@ impl<T: MassMemory + ?Sized> MassMemory for &mut T {
     }
     fn free_bytes(&mut self) -> u32 {
         T::free_bytes(self)
+    }
+    fn next_object(&mut self, after: Option<ObjectId>) -> Result<Option<ObjectId>, Self::Error> {
+        T::next_object(self, after)
     }
     fn capacity_bytes(&self) -> u32 {
         T::capacity_bytes(self)

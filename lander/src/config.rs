@@ -3,7 +3,7 @@
 
 use hal::Duration;
 use nalgebra::Point3;
-use protocol::{AuthKey, SafetyLimits};
+use protocol::SafetyLimits;
 
 use crate::head_model::HeadModel;
 use crate::led_spots::SpotParams;
@@ -58,11 +58,6 @@ pub const DEFAULT_LED_LAYOUT: [[f32; 3]; 4] = [
 /// Everything the lander is configured with at boot.
 #[derive(Debug, Clone)]
 pub struct LanderConfig {
-    /// Pre-shared telecommand key.
-    pub auth_key: AuthKey,
-    /// Last accepted anti-replay counter, restored from non-volatile memory (`None` at first
-    /// boot).
-    pub last_counter: Option<u32>,
     /// Housekeeping period (by telecommand); zero stops housekeeping.
     pub housekeeping_period: Duration,
     /// Path safety limits (by telecommand).
@@ -99,11 +94,10 @@ pub fn default_layout() -> Result<LedLayout, LayoutError> {
 }
 
 impl LanderConfig {
-    /// The paper's defaults with the given key and LED layout.
-    pub fn new(auth_key: AuthKey, layout: LedLayout) -> Self {
+    /// The paper's defaults with the given LED layout. (The telecommand key is not part of the
+    /// configuration: [`Lander::boot`](crate::Lander::boot) takes it, so there is one copy.)
+    pub fn new(layout: LedLayout) -> Self {
         Self {
-            auth_key,
-            last_counter: None,
             housekeeping_period: DEFAULT_HOUSEKEEPING_PERIOD,
             limits: DEFAULT_LIMITS,
             head: None,

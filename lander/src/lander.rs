@@ -13,7 +13,7 @@ use hal::{
 use heapless::Vec;
 use nalgebra::Point3;
 use protocol::{
-    ActivityOutcome, CommandAck, CommandStatus, DeframeEvent, Deframer, Event, EventCode,
+    ActivityOutcome, AuthKey, CommandAck, CommandStatus, DeframeEvent, Deframer, Event, EventCode,
     EventValue, Housekeeping, MAX_EVENT_VALUES, MTU, MissionTime, Mode, PathProgress, PathState,
     PlanarPose, PoseFix, Severity, StopReason, TelecommandVerifier,
 };
@@ -24,6 +24,7 @@ use crate::downlink::{Downlink, DownlinkNotice};
 use crate::localise::{Device, HardwareFault, Localisation, LocaliseError, LocaliseOutcome};
 use crate::outbox::{Outbox, Queued};
 use crate::path::{PathRequest, PathRun};
+use crate::persistence::{HighWaterMark, reserve_image_id};
 use crate::rover_fix::RoverFix;
 use crate::survey::{SurveyConfig, SurveyError, SurveyOutcome, SurveyRun};
 
@@ -71,7 +72,11 @@ pub struct Lander<'s> {
     pub(crate) accepted: u32,
     pub(crate) rejected: u32,
     next_housekeeping: Instant,
-    next_image_id: u32,
+    pub(crate) next_image_id: u32,
+    /// The persisted anti-replay ceiling (`None` until the non-volatile memory was read).
+    pub(crate) counters: Option<HighWaterMark>,
+    /// The persisted image-id ceiling (`None` until the non-volatile memory was read).
+    pub(crate) image_ids: Option<HighWaterMark>,
     last_encoder: PanTilt,
     pub(crate) last_tether: TetherReading,
     last_fix: Option<RoverFix>,
@@ -82,13 +87,24 @@ pub struct Lander<'s> {
 }
 
 impl<'s> Lander<'s> {
-    /// A lander in idle mode with `scratch` as its image buffer (one full frame at least for a
-    /// survey; a quarter of it is the largest localisation region).
-    pub fn new(config: LanderConfig, scratch: &'s mut [u16], now: Instant) -> Self {
-        let verifier = match config.last_counter {
-            Some(last) => TelecommandVerifier::resume(config.auth_key.clone(), last),
-            None => TelecommandVerifier::new(config.auth_key.clone()),
-        };
+    /// Boots the lander in idle mode with `key` (the provisioned telecommand key; one copy,
+    /// moved in) and `scratch` as its image buffer (one full frame at least for a survey; a
+    /// quarter of it is the largest localisation region). Restores what the board's
+    /// non-volatile memory and mass memory kept across the reset ([`crate::persistence`]).
+    pub fn boot<B: Board>(
+        config: LanderConfig,
+        key: AuthKey,
+        scratch: &'s mut [u16],
+        hw: &mut B,
+        now: Instant,
+    ) -> Self {
+        let mut lander = Self::fresh(config, key, scratch, now);
+        lander.restore(hw);
+        lander
+    }
+
+    fn fresh(config: LanderConfig, key: AuthKey, scratch: &'s mut [u16], now: Instant) -> Self {
+        let verifier = TelecommandVerifier::new(key);
         let mut lander = Self {
             next_housekeeping: now,
             config,
@@ -103,6 +119,8 @@ impl<'s> Lander<'s> {
             accepted: 0,
             rejected: 0,
             next_image_id: 1,
+            counters: None,
+            image_ids: None,
             last_encoder: PanTilt::default(),
             last_tether: TetherReading::default(),
             last_fix: None,
@@ -223,6 +241,8 @@ impl<'s> Lander<'s> {
         let (sequence_count, counter, status) =
             match protocol::parse_telecommand(bytes, &mut self.verifier) {
                 Ok((header, command)) => {
+                    // Persisted before the command takes effect: after a reset it is refused.
+                    let persisted = self.persist_counter(hw, header.counter);
                     let id = CommandId {
                         sequence_count: header.primary.sequence_count,
                         counter: header.counter,
@@ -239,15 +259,16 @@ impl<'s> Lander<'s> {
                         Some(a) => self.activities.check(a, id, now, window),
                         None => Duplicate::No,
                     };
-                    let status = match duplicate {
+                    let status = match (persisted, duplicate) {
+                        (Err(reason), _) => Err(reason),
                         // A copy sent again because its acknowledgement was lost: accepted
                         // again, not executed again.
-                        Duplicate::OfRunning => Ok(()),
-                        Duplicate::OfEnded => {
+                        (Ok(()), Duplicate::OfRunning) => Ok(()),
+                        (Ok(()), Duplicate::OfEnded) => {
                             then_completed = Some(completed(id));
                             Ok(())
                         }
-                        Duplicate::No => self.execute(command, hw, now).inspect(|()| {
+                        (Ok(()), Duplicate::No) => self.execute(command, hw, now).inspect(|()| {
                             if let Some(a) = activity {
                                 self.activities.begin(a, id);
                             } else if changes_state {
@@ -299,15 +320,20 @@ impl<'s> Lander<'s> {
                     rows_per_poll: self.config.rows_per_poll,
                 };
                 let next_id = &mut self.next_image_id;
+                let image_ids = &mut self.image_ids;
                 let room = self.downlink.has_room();
                 let d = hw.devices();
+                let nv = d.nv;
                 let outcome = run.poll(
                     &config,
                     d.pan_tilt,
                     d.camera,
                     d.memory,
                     self.scratch,
-                    |memory: &mut B::Memory| allocate_image_id(next_id, memory, room),
+                    |memory: &mut B::Memory| {
+                        let id = allocate_image_id(next_id, memory, room)?;
+                        reserve_image_id(&mut *nv, image_ids, id).then_some(id)
+                    },
                     now,
                 );
                 let plan_id = u32::from(run.plan_id());

@@ -96,7 +96,13 @@ fn run_for(lander: &mut Lander<'_>, hw: &mut Hw, world: &Shared, ground: &mut Gr
 fn resent_survey_while_running_is_accepted_again_and_runs_once() {
     let (world, mut hw, mut ground) = setup();
     let mut scratch = vec![0u16; 4 * 64 * 48];
-    let mut lander = Lander::new(lander_config(), &mut scratch, Instant::from_micros(0));
+    let mut lander = Lander::boot(
+        lander_config(),
+        protocol::AuthKey::test_key(),
+        &mut scratch,
+        &mut hw,
+        Instant::from_micros(0),
+    );
     let now = Instant::from_micros(0);
     ground.send(&mut hw.link, &survey(3, 3), now);
     run(&mut lander, &mut hw, &world, &mut ground, 10, 1, |_, _| {
@@ -142,7 +148,13 @@ fn resent_survey_while_running_is_accepted_again_and_runs_once() {
 fn resent_capture_after_it_ended_is_acknowledged_completed_without_capturing() {
     let (world, mut hw, mut ground) = setup();
     let mut scratch = vec![0u16; 4 * 64 * 48];
-    let mut lander = Lander::new(lander_config(), &mut scratch, Instant::from_micros(0));
+    let mut lander = Lander::boot(
+        lander_config(),
+        protocol::AuthKey::test_key(),
+        &mut scratch,
+        &mut hw,
+        Instant::from_micros(0),
+    );
     capture_to_its_end(&mut lander, &mut hw, &world, &mut ground, 0.3);
     assert_eq!(world.borrow().frames.len(), 1);
     // The copy arrives after the capture ended: accepted, completed at once, not captured.
@@ -181,7 +193,13 @@ fn resent_capture_after_it_ended_is_acknowledged_completed_without_capturing() {
 fn aborted_survey_is_reported_stopped_in_every_housekeeping_sample() {
     let (world, mut hw, mut ground) = setup();
     let mut scratch = vec![0u16; 4 * 64 * 48];
-    let mut lander = Lander::new(lander_config(), &mut scratch, Instant::from_micros(0));
+    let mut lander = Lander::boot(
+        lander_config(),
+        protocol::AuthKey::test_key(),
+        &mut scratch,
+        &mut hw,
+        Instant::from_micros(0),
+    );
     let now = Instant::from_micros(0);
     ground.send(&mut hw.link, &survey(8, 5), now);
     run(&mut lander, &mut hw, &world, &mut ground, 10, 1, |_, _| {
@@ -222,7 +240,13 @@ fn aborted_survey_is_reported_stopped_in_every_housekeeping_sample() {
 fn same_capture_after_new_limits_is_a_new_command_and_runs_again() {
     let (world, mut hw, mut ground) = setup();
     let mut scratch = vec![0u16; 4 * 64 * 48];
-    let mut lander = Lander::new(lander_config(), &mut scratch, Instant::from_micros(0));
+    let mut lander = Lander::boot(
+        lander_config(),
+        protocol::AuthKey::test_key(),
+        &mut scratch,
+        &mut hw,
+        Instant::from_micros(0),
+    );
     capture_to_its_end(&mut lander, &mut hw, &world, &mut ground, 0.3);
     assert_eq!(world.borrow().frames.len(), 1);
     // New limits change what the lander would do: the ended capture's copy window closes.

@@ -27,7 +27,13 @@ fn last_status(ground: &Ground) -> CommandStatus {
 fn ping_is_accepted_and_answered() {
     let (world, mut hw, mut ground) = setup();
     let mut scratch = vec![0u16; 4 * 64 * 48];
-    let mut lander = Lander::new(config(), &mut scratch, Instant::from_micros(0));
+    let mut lander = Lander::boot(
+        config(),
+        protocol::AuthKey::test_key(),
+        &mut scratch,
+        &mut hw,
+        Instant::from_micros(0),
+    );
     ground.send(
         &mut hw.link,
         &Telecommand::Ping { token: 77 },
@@ -48,7 +54,13 @@ fn ping_is_accepted_and_answered() {
 fn rejects_bad_tag_replayed_and_old_counters() {
     let (world, mut hw, mut ground) = setup();
     let mut scratch = vec![0u16; 4 * 64 * 48];
-    let mut lander = Lander::new(config(), &mut scratch, Instant::from_micros(0));
+    let mut lander = Lander::boot(
+        config(),
+        protocol::AuthKey::test_key(),
+        &mut scratch,
+        &mut hw,
+        Instant::from_micros(0),
+    );
     let now = Instant::from_micros(0);
 
     // Wrong key.
@@ -102,7 +114,13 @@ fn rejects_bad_tag_replayed_and_old_counters() {
 fn validation_rejects_with_specific_reasons_and_keeps_state() {
     let (world, mut hw, mut ground) = setup();
     let mut scratch = vec![0u16; 4 * 64 * 48];
-    let mut lander = Lander::new(config(), &mut scratch, Instant::from_micros(0));
+    let mut lander = Lander::boot(
+        config(),
+        protocol::AuthKey::test_key(),
+        &mut scratch,
+        &mut hw,
+        Instant::from_micros(0),
+    );
     let now = Instant::from_micros(0);
     let plan = |pan: f32, n: usize| {
         let mut positions = heapless::Vec::new();
@@ -208,7 +226,13 @@ fn validation_rejects_with_specific_reasons_and_keeps_state() {
 fn abort_returns_to_idle_from_a_survey_and_stops_it() {
     let (world, mut hw, mut ground) = setup();
     let mut scratch = vec![0u16; 4 * 64 * 48];
-    let mut lander = Lander::new(config(), &mut scratch, Instant::from_micros(0));
+    let mut lander = Lander::boot(
+        config(),
+        protocol::AuthKey::test_key(),
+        &mut scratch,
+        &mut hw,
+        Instant::from_micros(0),
+    );
     let mut positions = heapless::Vec::new();
     for i in 0..5 {
         positions
@@ -271,7 +295,13 @@ fn abort_returns_to_idle_from_a_survey_and_stops_it() {
 fn no_malformed_or_mutated_telecommand_panics_or_changes_state() {
     let (world, mut hw, mut ground) = setup();
     let mut scratch = vec![0u16; 4 * 64 * 48];
-    let mut lander = Lander::new(config(), &mut scratch, Instant::from_micros(0));
+    let mut lander = Lander::boot(
+        config(),
+        protocol::AuthKey::test_key(),
+        &mut scratch,
+        &mut hw,
+        Instant::from_micros(0),
+    );
     let now = Instant::from_micros(0);
     let valid = ground.frame(
         &Telecommand::SetLimits(protocol::SafetyLimits {

@@ -39,7 +39,13 @@ fn localise(range: f32, bearing: f32, heading: f32, faults: Faults) -> Option<Tr
     let mut cfg = config();
     cfg.localise.search_radius_m = 0.35;
     let mut scratch = vec![0u16; 4 * 620 * 620];
-    let mut lander = Lander::new(cfg, &mut scratch, Instant::from_micros(0));
+    let mut lander = Lander::boot(
+        cfg,
+        protocol::AuthKey::test_key(),
+        &mut scratch,
+        &mut hw,
+        Instant::from_micros(0),
+    );
     let head = world.borrow().head;
     let now = Instant::from_micros(0);
     ground.send(

@@ -58,7 +58,13 @@ fn execute(faults: Faults, slip: f32) -> (Shared, Ground, Mode) {
     cfg.localise.search_radius_m = 0.35;
     cfg.housekeeping_period = hal::Duration::from_secs(1);
     let mut scratch = vec![0u16; 4 * 620 * 620];
-    let mut lander = Lander::new(cfg, &mut scratch, Instant::from_micros(0));
+    let mut lander = Lander::boot(
+        cfg,
+        protocol::AuthKey::test_key(),
+        &mut scratch,
+        &mut hw,
+        Instant::from_micros(0),
+    );
     let head = world.borrow().head;
     let now = Instant::from_micros(0);
     ground.send(

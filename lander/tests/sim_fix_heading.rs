@@ -89,10 +89,7 @@ fn fixes_at(x: f64, y: f64, heading_deg: f64, captures: u32, merge: bool) -> Tal
         rover.pose()
     });
     let head = head_of(&control);
-    let lander_config = lander::LanderConfig::new(
-        protocol::AuthKey::test_key(),
-        lander::config::default_layout().unwrap(),
-    );
+    let lander_config = lander::LanderConfig::new(lander::config::default_layout().unwrap());
     let mut config = lander_config.localise.clone();
     if !merge {
         config.spots.led_radius_m = 0.0;

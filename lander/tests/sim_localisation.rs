@@ -29,10 +29,7 @@ fn localise(range: f64, bearing: f64, heading: f64) -> (f32, f32) {
         let head = sim_head::lander_head(&world.head);
         (head, rover.pose())
     });
-    let mut config = lander::LanderConfig::new(
-        protocol::AuthKey::test_key(),
-        lander::config::default_layout().unwrap(),
-    );
+    let mut config = lander::LanderConfig::new(lander::config::default_layout().unwrap());
     config.localise.search_radius_m = 0.35;
     let target = Point3::new(
         truth.x as f32 + 0.1,

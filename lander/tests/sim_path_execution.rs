@@ -204,15 +204,18 @@ fn execute(fault: Fault) -> Outcome {
     scene.link.duplication = 0.0;
     scene.link.reorder = 0.0;
     let (mut hal, _clock, control) = SimHardware::build(&scene).unwrap();
-    let mut config = lander::LanderConfig::new(
-        AuthKey::test_key(),
-        lander::config::default_layout().unwrap(),
-    );
+    let mut config = lander::LanderConfig::new(lander::config::default_layout().unwrap());
     config.localise.search_radius_m = 0.35;
     config.housekeeping_period = hal::Duration::from_secs(2);
     config.drive_timeout = hal::Duration::from_secs(90);
     let mut scratch = vec![0u16; 4 * 620 * 620];
-    let mut lander = Lander::new(config, &mut scratch, Instant::from_micros(0));
+    let mut lander = Lander::boot(
+        config,
+        protocol::AuthKey::test_key(),
+        &mut scratch,
+        &mut hal,
+        Instant::from_micros(0),
+    );
     let mut ground = Ground::new();
 
     ground.send(

@@ -47,7 +47,13 @@ fn survey_over_lossy_link_delivers_every_image_byte_identical() {
     let mut cfg = config();
     cfg.rows_per_poll = 16;
     cfg.housekeeping_period = hal::Duration::from_secs(1);
-    let mut lander = Lander::new(cfg, &mut scratch, Instant::from_micros(0));
+    let mut lander = Lander::boot(
+        cfg,
+        protocol::AuthKey::test_key(),
+        &mut scratch,
+        &mut hw,
+        Instant::from_micros(0),
+    );
     // The survey command (or its ack) may be lost: resend until the lander surveys; a resend
     // that arrives after the first is accepted again but not run twice (at most once).
     let tc = plan();
@@ -134,7 +140,13 @@ fn survey_over_lossy_link_delivers_every_image_byte_identical() {
 fn unacknowledged_image_is_announced_a_bounded_number_of_times_then_given_up() {
     let (world, mut hw, mut ground) = rover_at_5_m(FORMAT, 4_000_000, 1 << 20);
     let mut scratch = vec![0u16; FORMAT.pixels()];
-    let mut lander = Lander::new(config(), &mut scratch, Instant::from_micros(0));
+    let mut lander = Lander::boot(
+        config(),
+        protocol::AuthKey::test_key(),
+        &mut scratch,
+        &mut hw,
+        Instant::from_micros(0),
+    );
     ground.send(
         &mut hw.link,
         &Telecommand::CaptureAt(protocol::CaptureAt {
@@ -210,7 +222,13 @@ fn lose_frames(link: &mut MockLink, mut lose: impl FnMut(&Telemetry) -> bool) {
 fn lost_manifest_and_lost_final_chunks_are_recovered_by_bounded_reannouncement() {
     let (world, mut hw, mut ground) = rover_at_5_m(FORMAT, 4_000_000, 2500);
     let mut scratch = vec![0u16; FORMAT.pixels()];
-    let mut lander = Lander::new(config(), &mut scratch, Instant::from_micros(0));
+    let mut lander = Lander::boot(
+        config(),
+        protocol::AuthKey::test_key(),
+        &mut scratch,
+        &mut hw,
+        Instant::from_micros(0),
+    );
     ground.send(
         &mut hw.link,
         &Telecommand::CaptureAt(protocol::CaptureAt {

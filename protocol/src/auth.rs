@@ -101,6 +101,15 @@ impl TelecommandVerifier {
         }
     }
 
+    /// Raises the floor to `last_accepted` (restored from non-volatile memory at boot): every
+    /// counter at or below it is refused from now on. Never lowers it.
+    pub fn skip_to(&mut self, last_accepted: u32) {
+        self.last_accepted = Some(
+            self.last_accepted
+                .map_or(last_accepted, |l| l.max(last_accepted)),
+        );
+    }
+
     /// The last counter accepted, if any.
     pub const fn last_accepted(&self) -> Option<u32> {
         self.last_accepted

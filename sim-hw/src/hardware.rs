@@ -72,8 +72,16 @@ fn lock(core: &Shared) -> MutexGuard<'_, SimCore> {
 }
 
 /// The `hal` bundle of simulated devices.
-pub type SimHal =
-    hal::Hardware<SimPanTilt, SimCamera, SimLeds, SimDrive, SimTether, SimMemory, SimLink>;
+pub type SimHal = hal::Hardware<
+    SimPanTilt,
+    SimCamera,
+    SimLeds,
+    SimDrive,
+    SimTether,
+    SimMemory,
+    crate::SimNvMemory,
+    SimLink,
+>;
 
 /// Builds the simulated devices of a scene.
 pub struct SimHardware;
@@ -103,6 +111,7 @@ impl SimHardware {
             SimDrive { core: core.clone() },
             SimTether { core: core.clone() },
             SimMemory::new(MASS_MEMORY_BYTES),
+            crate::SimNvMemory::default(),
             SimLink { core: core.clone() },
         );
         (hal, SimClock { core: core.clone() }, SimControl { core })
@@ -562,6 +571,18 @@ impl MassMemory for SimMemory {
 
     fn capacity_bytes(&self) -> u32 {
         self.capacity
+    }
+
+    fn next_object(&mut self, after: Option<ObjectId>) -> Result<Option<ObjectId>, ErrorKind> {
+        let next = match after {
+            None => self.objects.keys().next(),
+            Some(id) => self
+                .objects
+                .range((std::ops::Bound::Excluded(id), std::ops::Bound::Unbounded))
+                .map(|(k, _)| k)
+                .next(),
+        };
+        Ok(next.copied())
     }
 }
 

@@ -108,7 +108,7 @@ impl SimLander {
             .map_err(SimLanderError::Listen)?;
         let addr = listener.local_addr().map_err(SimLanderError::Listen)?;
         let layout = lander::config::default_layout().map_err(SimLanderError::Layout)?;
-        let config = LanderConfig::new(key, layout);
+        let config = LanderConfig::new(layout);
         let pixels = (scene.camera.width * scene.camera.height) as usize;
         let stop = Arc::new(AtomicBool::new(false));
         let (changes, change_rx) = mpsc::channel();
@@ -125,7 +125,7 @@ impl SimLander {
             };
             std::thread::Builder::new()
                 .name("sim-lander".into())
-                .spawn(move || run(world, config, pixels, listener, speedup, watch))
+                .spawn(move || run(world, (config, key), pixels, listener, speedup, watch))
                 .map_err(SimLanderError::Listen)?
         };
         Ok(Self {
@@ -206,7 +206,7 @@ struct Watch {
 
 fn run(
     world: World,
-    config: LanderConfig,
+    (config, key): (LanderConfig, AuthKey),
     pixels: usize,
     listener: TcpListener,
     speedup: f64,
@@ -221,7 +221,7 @@ fn run(
     } = watch;
     let (mut hal, _clock, control) = SimHardware::from_world(world);
     let mut scratch = vec![0u16; pixels];
-    let mut lander = Lander::new(config, &mut scratch, control.now());
+    let mut lander = Lander::boot(config, key, &mut scratch, &mut hal, control.now());
     let mut ground: Option<TcpLinkEnd> = None;
     let mut lengths: BTreeMap<u32, (u32, u32)> = BTreeMap::new();
     let started = Instant::now();

@@ -12,7 +12,7 @@ use core::sync::atomic::{AtomicU32, Ordering};
 
 use hal::{
     CameraSide, DriveStatus, EncoderCounts, EncoderScale, ErrorType, Hardware, ImageFormat,
-    Instant, Link, MassMemory, ObjectId, PanTilt, PanTiltLimits, PanTiltUnit, Roi, RoverDrive,
+    Instant, Link, MassMemory, NonVolatileMemory, ObjectId, PanTilt, PanTiltLimits, PanTiltUnit, Roi, RoverDrive,
     RoverLeds, StereoCamera, Tether, TetherReading,
 };
 use lander::{Lander, LanderConfig};
@@ -170,6 +170,27 @@ impl MassMemory for Dev {
     fn capacity_bytes(&self) -> u32 {
         64 << 20
     }
+    fn next_object(&mut self, _after: Option<ObjectId>) -> Result<Option<ObjectId>, Infallible> {
+        Ok((reg() != 0).then(|| ObjectId(reg())))
+    }
+}
+
+impl NonVolatileMemory for Dev {
+    fn capacity(&self) -> u32 {
+        8 << 10
+    }
+    fn read(&mut self, _offset: u32, buf: &mut [u8]) -> Result<(), Infallible> {
+        for b in buf.iter_mut() {
+            *b = reg() as u8;
+        }
+        Ok(())
+    }
+    fn write(&mut self, _offset: u32, data: &[u8]) -> Result<(), Infallible> {
+        for b in data {
+            REG.store(u32::from(*b), Ordering::Relaxed);
+        }
+        Ok(())
+    }
 }
 
 impl Link for Dev {
@@ -220,9 +241,11 @@ pub extern "C" fn main() -> ! {
     let Ok(layout) = lander::config::default_layout() else {
         loop {}
     };
-    let config = LanderConfig::new(AuthKey::new([0x5a; 32]), layout);
-    let mut hw = Hardware::new(Dev, Dev, Dev, Dev, Dev, Dev, Dev);
-    let mut lander = Lander::new(config, scratch, Instant::from_micros(0));
+    let config = LanderConfig::new(layout);
+    // The key comes from the board's provisioning store (here a register), never the image.
+    let key = AuthKey::new(core::array::from_fn(|_| reg() as u8));
+    let mut hw = Hardware::new(Dev, Dev, Dev, Dev, Dev, Dev, Dev, Dev);
+    let mut lander = Lander::boot(config, key, scratch, &mut hw, Instant::from_micros(0));
     let mut now = 0u64;
     loop {
         now = now.wrapping_add(u64::from(reg()));

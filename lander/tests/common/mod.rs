@@ -525,6 +525,15 @@ impl MassMemory for MockMemory {
     fn capacity_bytes(&self) -> u32 {
         self.capacity
     }
+    fn next_object(&mut self, after: Option<ObjectId>) -> Result<Option<ObjectId>, ErrorKind> {
+        let above = after.map_or(0, |id| u64::from(id.0) + 1);
+        Ok(self
+            .objects
+            .keys()
+            .filter(|&&k| u64::from(k) >= above)
+            .min()
+            .map(|&k| ObjectId(k)))
+    }
 }
 
 /// The lander's end of the radio: bytes up and down, with a per-poll downlink credit.
@@ -558,8 +567,16 @@ impl Link for MockLink {
     }
 }
 
-pub type Hw =
-    Hardware<MockPanTilt, MockCamera, MockLeds, MockDrive, MockTether, MockMemory, MockLink>;
+pub type Hw = Hardware<
+    MockPanTilt,
+    MockCamera,
+    MockLeds,
+    MockDrive,
+    MockTether,
+    MockMemory,
+    sim_hw::SimNvMemory,
+    MockLink,
+>;
 
 pub fn hardware(world: &Shared, memory_bytes: u32, credit_per_poll: usize) -> Hw {
     Hardware::new(
@@ -569,6 +586,7 @@ pub fn hardware(world: &Shared, memory_bytes: u32, credit_per_poll: usize) -> Hw
         MockDrive(world.clone()),
         MockTether(world.clone()),
         MockMemory::new(memory_bytes),
+        sim_hw::SimNvMemory::default(),
         MockLink {
             up: VecDeque::new(),
             down: Vec::new(),
@@ -607,10 +625,7 @@ pub fn rover_at_5_m(
 
 /// The lander's default configuration with the test key and layout.
 pub fn config() -> LanderConfig {
-    let mut c = LanderConfig::new(
-        AuthKey::test_key(),
-        lander::config::default_layout().unwrap(),
-    );
+    let mut c = LanderConfig::new(lander::config::default_layout().unwrap());
     c.ack_timeout = hal::Duration::from_secs(2);
     c
 }
