@@ -13,8 +13,9 @@ use protocol::{
 
 use crate::config::{MIN_HOUSEKEEPING_PERIOD_MS, limits_valid};
 use crate::head_model::{HeadModel, Intrinsics, isometry_from_parts};
-use crate::lander::{Activity, Lander, PathUpload};
+use crate::lander::{Activity, Lander};
 use crate::path::PathRun;
+use crate::path_upload::{ChunkOutcome, PathUpload};
 use crate::survey::{SurveyRun, default_plan};
 
 impl Lander<'_> {
@@ -88,19 +89,19 @@ impl Lander<'_> {
             Telecommand::ExecutePath { path_id } => {
                 self.require_idle()?;
                 let upload = self.path.as_ref().ok_or(RejectReason::PathIncomplete)?;
-                if upload.path_id != path_id || !upload.is_complete() {
+                if upload.path_id() != path_id || !upload.is_complete() {
                     return Err(RejectReason::PathIncomplete);
                 }
                 if self.config.head.is_none() {
                     return Err(RejectReason::NotCalibrated);
                 }
-                if upload.poses.len() < 2 {
+                if upload.poses().len() < 2 {
                     return Err(RejectReason::InvalidParameter);
                 }
                 // The tether pays out along the travelled path: what is out already plus the
                 // path's length must stay within the cable and the payout limit.
                 let length: f32 = upload
-                    .poses
+                    .poses()
                     .windows(2)
                     .map(|w| libm::hypotf(w[1].x - w[0].x, w[1].y - w[0].y))
                     .sum();
@@ -115,7 +116,7 @@ impl Lander<'_> {
                 if payout.payout_m + length > allowed || !length.is_finite() {
                     return Err(RejectReason::InvalidParameter);
                 }
-                let run = PathRun::new(path_id, upload.poses.clone());
+                let run = PathRun::new(path_id, upload.path());
                 self.start_path(run);
                 self.event(
                     Severity::Info,
@@ -224,46 +225,19 @@ impl Lander<'_> {
         Ok(())
     }
 
-    /// Path chunks must arrive complete and in order; poses must be finite, within the site
-    /// and within reach of the tether. Nothing is stored unless the whole chunk is valid.
+    /// Path chunks must arrive in order; a chunk resent with the same content is an accepted
+    /// duplicate ([`crate::path_upload`]). Poses must be finite, within the site and within
+    /// reach of the tether. Nothing is stored unless the whole chunk is valid.
     fn accept_path_chunk(&mut self, chunk: &PathChunk, tether_m: f32) -> Result<(), RejectReason> {
-        if chunk.total_chunks == 0 || chunk.chunk_index >= chunk.total_chunks {
-            return Err(RejectReason::InvalidParameter);
-        }
         let reach = self.config.site_radius_m.min(tether_m);
         if !chunk.poses.iter().all(|p| pose_in_site(p, reach)) {
             return Err(RejectReason::InvalidParameter);
         }
-        if chunk.chunk_index == 0 {
-            if chunk.poses.len() > protocol::MAX_PATH_POSES {
-                return Err(RejectReason::InvalidParameter);
-            }
-            let mut poses = Vec::new();
-            for p in &chunk.poses {
-                let _ = poses.push(*p);
-            }
-            self.path = Some(PathUpload {
-                path_id: chunk.path_id,
-                total_chunks: chunk.total_chunks,
-                next_chunk: 1,
-                poses,
-            });
-            return Ok(());
+        let outcome = PathUpload::accept(&mut self.path, chunk)?;
+        if outcome != ChunkOutcome::Duplicate {
+            // A changed path: a later copy of the ended activity's command is a new command.
+            self.activities.forget_ended();
         }
-        let upload = self.path.as_mut().ok_or(RejectReason::PathIncomplete)?;
-        if upload.path_id != chunk.path_id
-            || upload.total_chunks != chunk.total_chunks
-            || upload.next_chunk != chunk.chunk_index
-        {
-            return Err(RejectReason::PathIncomplete);
-        }
-        if upload.poses.len() + chunk.poses.len() > upload.poses.capacity() {
-            return Err(RejectReason::InvalidParameter);
-        }
-        for p in &chunk.poses {
-            let _ = upload.poses.push(*p);
-        }
-        upload.next_chunk += 1;
         Ok(())
     }
 }

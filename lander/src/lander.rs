@@ -24,6 +24,7 @@ use crate::downlink::{Downlink, DownlinkNotice};
 use crate::localise::{Device, HardwareFault, Localisation, LocaliseError, LocaliseOutcome};
 use crate::outbox::{Outbox, Queued};
 use crate::path::{PathRequest, PathRun};
+use crate::path_upload::PathUpload;
 use crate::persistence::{HighWaterMark, reserve_image_id};
 use crate::rover_fix::RoverFix;
 use crate::survey::{SurveyConfig, SurveyError, SurveyOutcome, SurveyRun};
@@ -41,21 +42,6 @@ pub(crate) enum Activity {
         run: PathRun,
         localisation: Option<Localisation>,
     },
-}
-
-/// A path being uploaded in chunks.
-#[derive(Debug, Clone)]
-pub(crate) struct PathUpload {
-    pub(crate) path_id: u16,
-    pub(crate) total_chunks: u16,
-    pub(crate) next_chunk: u16,
-    pub(crate) poses: Vec<PlanarPose, { protocol::MAX_PATH_POSES }>,
-}
-
-impl PathUpload {
-    pub(crate) fn is_complete(&self) -> bool {
-        self.next_chunk >= self.total_chunks
-    }
 }
 
 /// The flight software.
@@ -81,7 +67,7 @@ pub struct Lander<'s> {
     pub(crate) last_tether: TetherReading,
     last_fix: Option<RoverFix>,
     safe_reason: Option<HardwareFault>,
-    activities: ActivityLog,
+    pub(crate) activities: ActivityLog,
     /// Time of the current poll.
     clock: Instant,
 }
@@ -248,10 +234,10 @@ impl<'s> Lander<'s> {
                         counter: header.counter,
                     };
                     let activity = ActivityCommand::of(&command, telecommand_payload(bytes));
+                    // (A path chunk forgets the ended activity itself, unless it is a duplicate.)
                     let changes_state = matches!(
                         command,
-                        protocol::Telecommand::UploadPathChunk(_)
-                            | protocol::Telecommand::SetCalibration(_)
+                        protocol::Telecommand::SetCalibration(_)
                             | protocol::Telecommand::SetLimits(_)
                     );
                     let window = self.config.duplicate_window;

@@ -20,6 +20,7 @@ pub mod led_spots;
 pub mod localise;
 pub mod outbox;
 pub mod path;
+pub mod path_upload;
 pub mod persistence;
 pub mod rover_fix;
 pub mod survey;

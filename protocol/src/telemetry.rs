@@ -223,6 +223,9 @@ pub enum RejectReason {
     UnknownImage,
     /// A hardware fault prevented execution.
     HardwareFault,
+    /// A path chunk differs from the chunk already stored under the same path id and index
+    /// (or names another chunk count): a changed path needs a new path id.
+    PathConflict,
 }
 
 impl From<crate::Error> for RejectReason {
