@@ -107,7 +107,7 @@ impl Lander<'_> {
                     .sum();
                 let payout = hw
                     .tether()
-                    .read()
+                    .read_checked()
                     .map_err(|_| RejectReason::HardwareFault)?;
                 let allowed = hw
                     .tether()

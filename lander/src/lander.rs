@@ -7,8 +7,7 @@
 //! device failed and how. Telecommand handling is in [`crate::commands`].
 
 use hal::{
-    Board, Instant, Link, MassMemory, ObjectId, PanTilt, PanTiltUnit, RoverDrive, RoverLeds,
-    Tether, TetherReading,
+    Board, Instant, Link, MassMemory, ObjectId, PanTilt, PanTiltUnit, Tether, TetherReading,
 };
 use heapless::Vec;
 use nalgebra::Point3;
@@ -31,6 +30,11 @@ use crate::survey::{SurveyConfig, SurveyError, SurveyOutcome, SurveyRun};
 
 /// Attempts to find a free image id before a capture gives up.
 const IMAGE_ID_ATTEMPTS: usize = 16;
+/// Shortest time between two [`EventCode::UnauthenticatedFrames`] events.
+pub const UNAUTHENTICATED_EVENT_PERIOD: hal::Duration = hal::Duration::from_secs(60);
+/// Most NAKs for authentic but stale or malformed telecommands (a replayed copy) in one poll;
+/// more are counted as rejected and not answered.
+pub const STALE_NAKS_PER_POLL: u8 = 4;
 
 /// What the lander is doing.
 #[allow(clippy::large_enum_variant)] // no heap: the biggest activity is the survey's encoder
@@ -57,6 +61,12 @@ pub struct Lander<'s> {
     pub(crate) path: Option<PathUpload>,
     pub(crate) accepted: u32,
     pub(crate) rejected: u32,
+    /// Frames dropped unanswered because they failed authentication, since boot.
+    unauthenticated: u32,
+    /// Earliest time of the next [`EventCode::UnauthenticatedFrames`] event.
+    next_unauthenticated_event: Instant,
+    /// NAKs of stale telecommands sent in this poll.
+    stale_naks: u8,
     next_housekeeping: Instant,
     pub(crate) next_image_id: u32,
     /// The persisted anti-replay ceiling (`None` until the non-volatile memory was read).
@@ -67,6 +77,10 @@ pub struct Lander<'s> {
     pub(crate) last_tether: TetherReading,
     last_fix: Option<RoverFix>,
     safe_reason: Option<HardwareFault>,
+    /// Whether the first poll has stopped every mechanism.
+    booted: bool,
+    /// The last stop that could not be confirmed, retried every poll until it is.
+    stop_unconfirmed: Option<HardwareFault>,
     pub(crate) activities: ActivityLog,
     /// Time of the current poll.
     clock: Instant,
@@ -104,6 +118,9 @@ impl<'s> Lander<'s> {
             path: None,
             accepted: 0,
             rejected: 0,
+            unauthenticated: 0,
+            next_unauthenticated_event: now,
+            stale_naks: 0,
             next_image_id: 1,
             counters: None,
             image_ids: None,
@@ -111,6 +128,8 @@ impl<'s> Lander<'s> {
             last_tether: TetherReading::default(),
             last_fix: None,
             safe_reason: None,
+            booted: false,
+            stop_unconfirmed: None,
             activities: ActivityLog::new(),
             clock: now,
         };
@@ -161,6 +180,17 @@ impl<'s> Lander<'s> {
     /// One bounded step of everything.
     pub fn poll<B: Board>(&mut self, hw: &mut B, now: Instant) {
         self.clock = self.clock.max(now);
+        if !self.booted {
+            // After a reset (a watchdog mid-drive) the mechanisms may still be moving.
+            self.booted = true;
+            if !self.stop_mechanisms(hw)
+                && let Some(fault) = self.stop_unconfirmed
+            {
+                self.enter_safe(hw, fault);
+            }
+        } else if self.stop_unconfirmed.is_some() {
+            self.stop_mechanisms(hw);
+        }
         self.receive(hw, now);
         self.step_activity(hw, now);
         self.housekeeping(hw, now);
@@ -193,6 +223,7 @@ impl<'s> Lander<'s> {
         let mut bytes = [0u8; 256];
         let mut packet = [0u8; MTU];
         let mut budget = RX_BYTES_PER_POLL;
+        self.stale_naks = 0;
         while budget > 0 {
             let want = budget.min(bytes.len());
             let n = match hw.link().read(bytes.get_mut(..want).unwrap_or_default()) {
@@ -268,9 +299,23 @@ impl<'s> Lander<'s> {
                     };
                     (header.primary.sequence_count, header.counter, status)
                 }
+                Err(error) if !passed_authentication(&error) => {
+                    // Not from the ground (or damaged on the way): nothing in it can be trusted,
+                    // not even the sequence count to answer, so it is counted and dropped. A NAK
+                    // for each would let a flood crowd real acknowledgements and events out of
+                    // the downlink queue.
+                    self.drop_unauthenticated(now);
+                    return;
+                }
                 Err(error) => {
-                    // Unauthenticated: the header fields are echoed only to help the ground
-                    // match the NAK; nothing in the packet is acted on.
+                    // Authentic but stale or malformed: the ground needs the NAK (a "replayed"
+                    // answer proves an earlier copy was accepted), but a recorded frame replayed
+                    // in a flood gets at most `STALE_NAKS_PER_POLL` answers a poll.
+                    self.rejected = self.rejected.saturating_add(1);
+                    if self.stale_naks >= STALE_NAKS_PER_POLL {
+                        return;
+                    }
+                    self.stale_naks += 1;
                     let sequence = match (bytes.get(2), bytes.get(3)) {
                         (Some(&a), Some(&b)) => u16::from_be_bytes([a & 0x3f, b]),
                         _ => 0,
@@ -280,7 +325,12 @@ impl<'s> Lander<'s> {
                         _ => 0,
                     };
                     let reason = protocol::RejectReason::from(error);
-                    (sequence, counter, CommandStatus::Rejected(reason))
+                    self.outbox.push(Queued::Ack(CommandAck {
+                        sequence_count: sequence,
+                        counter,
+                        status: CommandStatus::Rejected(reason),
+                    }));
+                    return;
                 }
             };
         match status {
@@ -294,6 +344,20 @@ impl<'s> Lander<'s> {
         }));
         if let Some(ack) = then_completed {
             self.outbox.push(Queued::Ack(ack));
+        }
+    }
+
+    /// Counts an unauthenticated frame; says so in an event at most once per
+    /// [`UNAUTHENTICATED_EVENT_PERIOD`].
+    fn drop_unauthenticated(&mut self, now: Instant) {
+        self.unauthenticated = self.unauthenticated.saturating_add(1);
+        if now >= self.next_unauthenticated_event {
+            self.next_unauthenticated_event = now + UNAUTHENTICATED_EVENT_PERIOD;
+            self.event(
+                Severity::Warning,
+                EventCode::UnauthenticatedFrames,
+                &[EventValue::U32(self.unauthenticated)],
+            );
         }
     }
 
@@ -485,7 +549,7 @@ impl<'s> Lander<'s> {
                 self.finish_activity(ActivityOutcome::Completed);
             }
             PathRequest::Stop(reason) => {
-                let _ = hw.drive().stop();
+                self.stop_mechanisms(hw);
                 progress.state = PathState::Stopped(reason);
                 self.outbox.push(Queued::Progress(progress));
                 self.event(
@@ -511,17 +575,23 @@ impl<'s> Lander<'s> {
             return;
         }
         self.next_housekeeping = now + period;
-        match hw.pan_tilt().read_angles() {
+        match hw.pan_tilt().read_angles_checked() {
             Ok(a) => self.last_encoder = a,
-            Err(e) => {
-                let fault = HardwareFault::of(Device::PanTilt, &e);
+            Err(kind) => {
+                let fault = HardwareFault {
+                    device: Device::PanTilt,
+                    kind,
+                };
                 self.enter_safe(hw, fault);
             }
         }
-        match hw.tether().read() {
+        match hw.tether().read_checked() {
             Ok(t) => self.last_tether = t,
-            Err(e) => {
-                let fault = HardwareFault::of(Device::Tether, &e);
+            Err(kind) => {
+                let fault = HardwareFault {
+                    device: Device::Tether,
+                    kind,
+                };
                 self.enter_safe(hw, fault);
             }
         }
@@ -541,6 +611,7 @@ impl<'s> Lander<'s> {
             commands_accepted: self.accepted,
             commands_rejected: self.rejected,
             frames_dropped: self.deframer.stats().dropped(),
+            frames_unauthenticated: self.unauthenticated,
             packets_sent: self.outbox.packets_sent,
             last_command_counter: self.verifier.last_accepted().unwrap_or(0),
             last_activity: self.activities.report(),
@@ -548,9 +619,14 @@ impl<'s> Lander<'s> {
         self.outbox.push(Queued::Housekeeping(sample));
     }
 
-    /// Stops every mechanism, drops the activity and enters safe mode with an event.
+    /// Stops every mechanism, drops the activity and enters safe mode with an event. The same
+    /// fault again while already in safe mode (a dead link fails every poll) only repeats the
+    /// stop: its event was sent once.
     pub(crate) fn enter_safe<B: Board>(&mut self, hw: &mut B, fault: HardwareFault) {
         self.stop_mechanisms(hw);
+        if self.mode == Mode::Safe && self.safe_reason == Some(fault) {
+            return;
+        }
         if let Activity::Path { run, .. } = &self.activity {
             self.outbox.push(Queued::Progress(PathProgress {
                 path_id: run.path_id(),
@@ -563,10 +639,12 @@ impl<'s> Lander<'s> {
         }
         let code = match fault.device {
             Device::PanTilt => EventCode::PanTiltFault,
-            Device::Drive | Device::Tether => EventCode::DriveFault,
+            Device::Drive => EventCode::DriveFault,
+            Device::Tether => EventCode::TetherFault,
+            Device::Link => EventCode::LinkFault,
             Device::Leds => EventCode::RoverFixLost,
             Device::Memory if fault.kind == hal::ErrorKind::Full => EventCode::StorageFull,
-            Device::Camera | Device::Memory | Device::Link => EventCode::CaptureFailed,
+            Device::Camera | Device::Memory => EventCode::CaptureFailed,
         };
         self.event(
             Severity::Critical,
@@ -582,12 +660,26 @@ impl<'s> Lander<'s> {
         self.set_mode(Mode::Safe);
     }
 
-    /// Stops the drive and the pan-tilt and switches the LEDs off; errors are ignored (this is
-    /// what is done when something has already failed).
-    pub(crate) fn stop_mechanisms<B: Board>(&mut self, hw: &mut B) {
-        let _ = hw.drive().stop();
-        let _ = hw.pan_tilt().stop();
-        let _ = hw.leds().all_off();
+    /// Stops the drive, the pan-tilt and the LEDs, each retried up to [`crate::safe_stop::STOP_ATTEMPTS`] times,
+    /// and confirms the drive stopped by its status. A stop that cannot be confirmed is a
+    /// critical [`EventCode::StopUnconfirmed`] (once, until it is confirmed) and is tried again
+    /// every poll. Returns whether every stop was confirmed.
+    pub(crate) fn stop_mechanisms<B: Board>(&mut self, hw: &mut B) -> bool {
+        let failure = crate::safe_stop::stop_all(hw);
+        if let Some(f) = failure
+            && self.stop_unconfirmed != Some(f)
+        {
+            self.event(
+                Severity::Critical,
+                EventCode::StopUnconfirmed,
+                &[
+                    EventValue::U32(f.device as u32),
+                    EventValue::U32(error_kind_code(f.kind)),
+                ],
+            );
+        }
+        self.stop_unconfirmed = failure;
+        failure.is_none()
     }
 
     /// Ends the running activity with `outcome` and returns to idle.
@@ -702,6 +794,22 @@ fn telecommand_payload(packet: &[u8]) -> &[u8] {
     packet.get(start..end).unwrap_or_default()
 }
 
+/// Whether a telecommand refused with `error` had a valid tag (it failed a later check: the
+/// anti-replay counter or the payload). Anything else, including any error this version does
+/// not know, is treated as unauthenticated.
+fn passed_authentication(error: &protocol::Error) -> bool {
+    use protocol::Error as E;
+    matches!(
+        error,
+        E::ReplayedCounter { .. }
+            | E::OldCounter { .. }
+            | E::EmptyPayload
+            | E::UnknownMessageType(_)
+            | E::MalformedPayload(_)
+            | E::TrailingPayloadBytes { .. }
+    )
+}
+
 /// Mean LED height above the rover's ground point: what the head aims at.
 fn led_height(config: &LanderConfig) -> f32 {
     let leds = &config.localise.layout.leds;
@@ -718,7 +826,11 @@ fn allocate_image_id<M: MassMemory>(next: &mut u32, memory: &mut M, room: bool) 
     for _ in 0..IMAGE_ID_ATTEMPTS {
         let id = (*next).max(1);
         *next = id.wrapping_add(1);
-        if memory.len(ObjectId(id)).is_err() {
+        // Only "no such object" means free: a memory that fails to answer says nothing of the
+        // id, and reusing it could overwrite an image not yet downlinked.
+        if let Err(e) = memory.len(ObjectId(id))
+            && hal::Error::kind(&e) == hal::ErrorKind::NotFound
+        {
             return Some(id);
         }
     }

@@ -23,6 +23,7 @@ pub mod path;
 pub mod path_upload;
 pub mod persistence;
 pub mod rover_fix;
+pub mod safe_stop;
 pub mod survey;
 
 pub use commands::head_from_calibration;

@@ -355,9 +355,9 @@ impl Localisation {
                 Err(e) => hardware(Device::PanTilt, e.kind()),
             },
             Step::Capture => {
-                let angles = match pan_tilt.read_angles() {
+                let angles = match pan_tilt.read_angles_checked() {
                     Ok(a) => a,
-                    Err(e) => return hardware(Device::PanTilt, e.kind()),
+                    Err(kind) => return hardware(Device::PanTilt, kind),
                 };
                 let quarter = scratch.len() / 4;
                 let rois = match plan_rois(

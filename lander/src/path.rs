@@ -135,7 +135,7 @@ impl PathRun {
         let Phase::Moving { motion, deadline } = self.phase else {
             return PathRequest::Localise(self.predicted);
         };
-        match tether.read() {
+        match tether.read_checked() {
             Ok(t) if t.payout_m > limits.max_tether_payout_m => {
                 return PathRequest::Stop(StopReason::TetherPayout);
             }
@@ -143,11 +143,11 @@ impl PathRun {
                 return PathRequest::Stop(StopReason::TetherTension);
             }
             Ok(_) => {}
-            Err(e) => return fault(Device::Tether, e.kind()),
+            Err(kind) => return fault(Device::Tether, kind),
         }
-        let status = match drive.status() {
+        let status = match drive.status_checked() {
             Ok(s) => s,
-            Err(e) => return fault(Device::Drive, e.kind()),
+            Err(kind) => return fault(Device::Drive, kind),
         };
         match status {
             DriveStatus::Faulted(_) => PathRequest::Stop(StopReason::DriveFault),
@@ -188,7 +188,8 @@ impl PathRun {
         drive_timeout: Duration,
         now: Instant,
     ) -> PathRequest {
-        let Some(fix) = fix else {
+        // A fix with a NaN in it would pass every limit below: it counts as lost.
+        let Some(fix) = fix.filter(|f| f.is_finite()) else {
             return self.retake(limits, StopReason::LostFix);
         };
         let measured = PlanarPose {

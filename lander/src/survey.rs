@@ -202,9 +202,9 @@ impl SurveyRun {
                 Err(e) => fault(Device::PanTilt, e.kind()),
             },
             Step::Capture => {
-                match pan_tilt.read_angles() {
+                match pan_tilt.read_angles_checked() {
                     Ok(a) => self.encoder_angles = a,
-                    Err(e) => return fault(Device::PanTilt, e.kind()),
+                    Err(kind) => return fault(Device::PanTilt, kind),
                 }
                 self.captured_at = now;
                 let format = camera.format();

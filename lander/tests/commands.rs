@@ -77,10 +77,8 @@ fn rejects_bad_tag_replayed_and_old_counters() {
     let m = frame_packet(&packet[..n], &mut framed).unwrap();
     hw.link.up.extend(&framed[..m]);
     poll_once(&mut lander, &mut hw, &world, &mut ground);
-    assert_eq!(
-        last_status(&ground),
-        CommandStatus::Rejected(RejectReason::BadTag)
-    );
+    // A wrong key's frame is dropped unanswered (issue 16 item 3) and counted.
+    assert!(ground.acks().is_empty(), "{:?}", ground.acks());
 
     // A valid command (counter 1), then the same bytes again, then an older counter.
     let first = ground.frame(&Telecommand::Ping { token: 1 }, now);
@@ -107,7 +105,7 @@ fn rejects_bad_tag_replayed_and_old_counters() {
         .filter(|t| matches!(t, protocol::Telemetry::Pong { .. }))
         .count();
     assert_eq!(pongs, 1, "only the fresh command ran");
-    assert_eq!(lander.command_counts(), (1, 3));
+    assert_eq!(lander.command_counts(), (1, 2));
 }
 
 #[test]

@@ -30,6 +30,7 @@ fn housekeeping() -> Telemetry {
         commands_accepted: 40,
         commands_rejected: 2,
         frames_dropped: 1,
+        frames_unauthenticated: 0,
         packets_sent: 1234,
         last_command_counter: 41,
         last_activity: None,

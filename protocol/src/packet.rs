@@ -36,7 +36,7 @@ use crate::{Error, MissionTime, PayloadFault, Telecommand, Telemetry, apid};
 
 /// Version of this protocol, first byte of every secondary header. Bump it whenever a message
 /// layout changes.
-pub const PROTOCOL_VERSION: u8 = 2;
+pub const PROTOCOL_VERSION: u8 = 3;
 
 /// Largest packet on the link, bytes, primary header to CRC. 2048 makes the fixed per-packet
 /// cost (28 bytes of headers, CRC and postcard framing on an image chunk) 1.4 % of the chunk

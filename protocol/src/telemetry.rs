@@ -56,6 +56,9 @@ pub struct Housekeeping {
     pub commands_rejected: u32,
     /// Uplink frames the deframer dropped since boot.
     pub frames_dropped: u32,
+    /// Uplink packets that failed authentication (CRC, header, length or tag) since boot:
+    /// dropped and not answered, so a flood of them cannot crowd out real telemetry.
+    pub frames_unauthenticated: u32,
     /// Telemetry packets sent since boot.
     pub packets_sent: u32,
     /// Last accepted anti-replay counter (0 before the first).
@@ -163,6 +166,18 @@ pub enum EventCode {
     CalibrationUpdated,
     /// The safety limits were replaced. Values: none.
     LimitsUpdated,
+    /// The tether's sensors failed or read an implausible value. Values: [U32 device index,
+    /// U32 hal error kind].
+    TetherFault,
+    /// The radio link failed. Values: [U32 device index, U32 hal error kind].
+    LinkFault,
+    /// A mechanism could not be confirmed stopped after every retry (critical: it may still be
+    /// moving). Values: [U32 device index, U32 hal error kind, or the drive's state].
+    StopUnconfirmed,
+    /// Uplink frames failed authentication (CRC, header, length or tag) and were dropped
+    /// unanswered; sent at most once per rate-limit period. Values: [U32 such frames since
+    /// boot].
+    UnauthenticatedFrames,
 }
 
 /// A typed event argument.

@@ -256,6 +256,7 @@ fn rejects_payload_faults_each_with_its_error() {
         commands_accepted: 0,
         commands_rejected: 0,
         frames_dropped: 0,
+        frames_unauthenticated: 0,
         packets_sent: 0,
         last_command_counter: 0,
         last_activity: None,

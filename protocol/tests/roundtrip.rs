@@ -200,6 +200,7 @@ fn telemetry() -> impl Strategy<Value = Telemetry> {
                     commands_accepted: n.2,
                     commands_rejected: n.3,
                     frames_dropped: n.4,
+                    frames_unauthenticated: n.4 / 2,
                     packets_sent: n.5,
                     last_command_counter: n.6,
                     last_activity,

@@ -183,6 +183,7 @@ pub fn sample_telemetry() -> Vec<(&'static str, Telemetry)> {
                 commands_accepted: 40,
                 commands_rejected: 2,
                 frames_dropped: 1,
+                frames_unauthenticated: 5,
                 packets_sent: 1234,
                 last_command_counter: 41,
                 last_activity: Some(ActivityReport {
@@ -329,6 +330,7 @@ pub fn largest_telemetry() -> Vec<Telemetry> {
             commands_accepted: u32::MAX,
             commands_rejected: u32::MAX,
             frames_dropped: u32::MAX,
+            frames_unauthenticated: u32::MAX,
             packets_sent: u32::MAX,
             last_command_counter: u32::MAX,
             last_activity: Some(ActivityReport {
