@@ -218,6 +218,26 @@ fn command_counter_strictly_increases_across_reopen() {
 }
 
 #[test]
+fn command_counter_continues_above_the_landers_floor_after_its_reset() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut archive = Archive::open(dir.path()).unwrap();
+    for _ in 0..5 {
+        archive.next_command_counter().unwrap();
+    }
+    // The lander reset and reports its persisted ceiling 69 (counter 5 + a window of 64).
+    assert!(archive.raise_command_counter(69).unwrap());
+    assert_eq!(archive.next_command_counter().unwrap(), 70);
+    // Never lowered; a jump past MAX_COUNTER_RESYNC (a forged housekeeping) is ignored.
+    assert!(!archive.raise_command_counter(10).unwrap());
+    assert!(
+        !archive
+            .raise_command_counter(70 + ground::archive::MAX_COUNTER_RESYNC + 1)
+            .unwrap()
+    );
+    assert_eq!(archive.next_command_counter().unwrap(), 71);
+}
+
+#[test]
 fn command_outcome_is_recorded_once_and_survives_reopen() {
     let dir = tempfile::tempdir().unwrap();
     {

@@ -28,6 +28,9 @@ pub struct StoredImage {
     waiting_since: Option<Instant>,
     announcements: u8,
     abandoned: bool,
+    /// Restored from mass memory after a reset: announce it again, then wait for the ground to
+    /// ask for what it misses.
+    announce_pending: bool,
 }
 
 /// Why a request about an image was refused.
@@ -86,8 +89,41 @@ impl Downlink {
                 waiting_since: None,
                 announcements: 1,
                 abandoned: false,
+                announce_pending: false,
             })
             .map_err(|_| DownlinkError::Full)
+    }
+
+    /// Adds an image found in mass memory at boot: it may have been sent in whole or in part
+    /// before the reset, so it is announced again (by [`tick`](Self::tick)) and its chunks go
+    /// out when the ground asks for them.
+    pub fn restore(&mut self, manifest: ImageManifest) -> Result<(), DownlinkError> {
+        if self
+            .images
+            .iter()
+            .any(|i| i.manifest.image_id == manifest.image_id)
+        {
+            return Ok(());
+        }
+        let chunks = manifest
+            .chunk_count()
+            .map_err(|_| DownlinkError::BadRange)?;
+        self.images
+            .push(StoredImage {
+                manifest,
+                chunks,
+                next_chunk: chunks,
+                waiting_since: None,
+                announcements: 0,
+                abandoned: false,
+                announce_pending: true,
+            })
+            .map_err(|_| DownlinkError::Full)
+    }
+
+    /// Whether an image of this id is held.
+    pub fn holds(&self, image_id: u32) -> bool {
+        self.images.iter().any(|i| i.manifest.image_id == image_id)
     }
 
     /// The ground holds `image_id` whole: forget it (the caller deletes it from memory).
@@ -195,6 +231,12 @@ impl Downlink {
         ack_timeout: Duration,
         max_announcements: u8,
     ) -> Option<DownlinkNotice> {
+        if let Some(image) = self.images.iter_mut().find(|i| i.announce_pending) {
+            image.announce_pending = false;
+            image.announcements = 1;
+            image.waiting_since = Some(now);
+            return Some(DownlinkNotice::Announce(image.manifest));
+        }
         let image = self.images.iter_mut().find(|i| {
             !i.abandoned
                 && i.waiting_since

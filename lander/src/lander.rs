@@ -477,6 +477,15 @@ impl<'s> Lander<'s> {
         match outcome {
             SurveyOutcome::Busy => {}
             SurveyOutcome::Stored(manifest) => {
+                // Without its manifest object the image would not survive a reset; it is still
+                // sent now (a warning says so).
+                if crate::persistence::store_manifest(hw.memory(), &manifest).is_err() {
+                    self.event(
+                        Severity::Warning,
+                        EventCode::StorageFull,
+                        &[EventValue::U32(manifest.image_id), EventValue::U32(3)],
+                    );
+                }
                 // Room was checked when the id was allocated.
                 let _ = self.downlink.add(manifest);
                 self.outbox.push(Queued::Manifest(manifest));
@@ -777,6 +786,7 @@ impl<'s> Lander<'s> {
     /// Deletes an acknowledged image from memory.
     pub(crate) fn delete_image<M: MassMemory>(&mut self, memory: &mut M, image_id: u32) {
         let _ = memory.delete(ObjectId(image_id));
+        let _ = memory.delete(crate::persistence::manifest_object(image_id));
         self.event(
             Severity::Info,
             EventCode::ImageDeleted,

@@ -50,7 +50,9 @@ fn send(
         .acks()
         .into_iter()
         .find(|a| a.counter == counter && a.status != CommandStatus::Completed);
-    answer.unwrap_or_else(|| panic!("no answer to {}", tc.name())).status
+    answer
+        .unwrap_or_else(|| panic!("no answer to {}", tc.name()))
+        .status
 }
 
 fn total_poses_executed(ground: &Ground) -> Option<u16> {

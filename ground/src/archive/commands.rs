@@ -61,6 +61,10 @@ pub struct CommandRecord {
 }
 
 const COUNTER_KEY: &str = "last_command_counter";
+/// Largest jump of the command counter taken from the lander's housekeeping: the lander
+/// reserves 64 counters per write of its anti-replay ceiling, so a reset moves its floor at
+/// most that far past the last counter it accepted.
+pub const MAX_COUNTER_RESYNC: u32 = 1024;
 
 impl Archive {
     /// Reserves the next anti-replay counter (strictly above every counter this archive ever
@@ -83,6 +87,34 @@ impl Archive {
             )
             .map_err(|e| db_err(tx, e))?;
             Ok(next)
+        })
+    }
+
+    /// Raises the last handed-out counter to `floor` when it is below it and at most
+    /// [`MAX_COUNTER_RESYNC`] above it: after a reset the lander refuses every counter up to
+    /// its persisted ceiling (housekeeping's `last_command_counter`), so the ground continues
+    /// above it. Never lowers the counter. Returns whether it was raised. (The bound limits
+    /// what a forged housekeeping packet can burn until telemetry is authenticated.)
+    pub fn raise_command_counter(&mut self, floor: u32) -> Result<bool, ArchiveError> {
+        self.transaction(true, |tx| {
+            let last: Option<String> = tx
+                .query_row(
+                    "SELECT value FROM meta WHERE key = ?1",
+                    params![COUNTER_KEY],
+                    |r| r.get(0),
+                )
+                .optional()
+                .map_err(|e| db_err(tx, e))?;
+            let last = last.and_then(|v| v.parse::<u32>().ok()).unwrap_or(0);
+            if floor <= last || floor - last > MAX_COUNTER_RESYNC {
+                return Ok(false);
+            }
+            tx.execute(
+                "INSERT OR REPLACE INTO meta (key, value) VALUES (?1, ?2)",
+                params![COUNTER_KEY, floor.to_string()],
+            )
+            .map_err(|e| db_err(tx, e))?;
+            Ok(true)
         })
     }
 

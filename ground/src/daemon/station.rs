@@ -423,6 +423,15 @@ impl GroundStation {
             Telemetry::Housekeeping(hk) => {
                 self.archive
                     .record_telemetry(packet_id, "Housekeeping", time_s, &to_json(&hk))?;
+                if self
+                    .archive
+                    .raise_command_counter(hk.last_command_counter)?
+                {
+                    tracing::info!(
+                        floor = hk.last_command_counter,
+                        "lander's anti-replay floor is ahead (a reset): counters continue above it"
+                    );
+                }
                 self.notices
                     .push_back(StationNotice::Housekeeping(time, hk));
             }

@@ -733,6 +733,17 @@ impl Ground {
 
     fn react(&mut self, tm: &Telemetry, link: &mut MockLink, now: Instant) {
         match tm {
+            // After a reset the lander refuses counters up to its persisted ceiling, which
+            // housekeeping reports: continue above it.
+            Telemetry::Housekeeping(h)
+                if self
+                    .creator
+                    .next_counter()
+                    .is_some_and(|next| next <= h.last_command_counter) =>
+            {
+                self.creator =
+                    TelecommandCreator::new(AuthKey::test_key(), h.last_command_counter + 1);
+            }
             Telemetry::ImageManifest(m) => {
                 if self.images.contains_key(&m.image_id) {
                     self.send(
