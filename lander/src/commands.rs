@@ -171,6 +171,7 @@ impl Lander<'_> {
                 self.config.housekeeping_period = hal::Duration::from_millis(u64::from(period_ms));
                 Ok(())
             }
+            Telecommand::Rekey(rekey) => self.rekey(hw, &rekey),
             Telecommand::LocaliseRover { predicted } => {
                 self.require_idle()?;
                 if self.config.head.is_none() {

@@ -255,11 +255,13 @@ impl<'s> Lander<'s> {
 
     fn handle_packet<B: Board>(&mut self, bytes: &[u8], hw: &mut B, now: Instant) {
         let mut then_completed = None;
+        let key_id_before = self.verifier.key_id();
         let (sequence_count, counter, status) =
             match protocol::parse_telecommand(bytes, &mut self.verifier) {
                 Ok((header, command)) => {
                     // Persisted before the command takes effect: after a reset it is refused.
                     let persisted = self.persist_counter(hw, header.counter);
+                    self.persist_confirmed_key(hw, key_id_before);
                     let id = CommandId {
                         sequence_count: header.primary.sequence_count,
                         counter: header.counter,

@@ -15,6 +15,7 @@ mod commands;
 pub mod config;
 pub mod downlink;
 pub mod head_model;
+mod keys;
 mod lander;
 pub mod led_spots;
 pub mod localise;

@@ -115,6 +115,7 @@ impl Lander<'_> {
     /// Restores what survived the reset: the anti-replay floor and the next image id from the
     /// non-volatile memory (the images themselves in [`crate::downlink`]).
     pub(crate) fn restore<B: Board>(&mut self, hw: &mut B) {
+        self.restore_keys(hw.nv());
         self.restore_marks(hw.nv());
         self.restore_images(hw.memory());
     }

@@ -87,7 +87,7 @@ fn reset_mid_downlink_loses_and_duplicates_no_image() {
         .chain(stored_at_reset.keys().copied())
         .collect();
     assert!(
-        stored_at_reset.len() >= 1,
+        !stored_at_reset.is_empty(),
         "images were waiting in mass memory at the reset"
     );
 

@@ -5,12 +5,21 @@
 //!
 //! The counter is authenticated with the rest, so a [`TelecommandVerifier`] that remembers the
 //! last accepted counter rejects every replayed ([`Error::ReplayedCounter`]) and every older
-//! ([`Error::OldCounter`]) telecommand. The lander should keep the last accepted counter across
-//! restarts (mass memory); after re-keying it starts again from `None`.
+//! ([`Error::OldCounter`]) telecommand. The lander keeps a ceiling of the accepted counters in
+//! non-volatile memory and resumes from it after a reset ([`TelecommandVerifier::skip_to`]); the
+//! counter runs on across re-keying.
+//!
+//! Keys (issue 16, item 9): an [`AuthKey`] is wiped (`zeroize`) when dropped and never printed.
+//! Re-keying uplinks a new key under a key id, wrapped by the key in use
+//! ([`AuthKey::wrap_key`]); the verifier then accepts telecommands under either key until the
+//! first one under the new key confirms it, and drops the old one
+//! ([`TelecommandVerifier::set_pending`]). The test key exists only for tests (`cfg(test)` or
+//! the `test-keys` feature).
 #![deny(clippy::indexing_slicing)]
 
 use hmac::{Hmac, Mac};
 use sha2::Sha256;
+use zeroize::Zeroize;
 
 use crate::Error;
 
@@ -22,9 +31,18 @@ pub const KEY_LEN: usize = 32;
 
 type HmacSha256 = Hmac<Sha256>;
 
-/// A pre-shared telecommand key. `Debug` does not print it.
+/// Domain-separation label of the key-wrapping keystream.
+const KEY_WRAP_LABEL: &[u8] = b"ROBUST key wrap v1";
+
+/// A pre-shared telecommand key. `Debug` does not print it; dropping it wipes it.
 #[derive(Clone, PartialEq, Eq)]
 pub struct AuthKey([u8; KEY_LEN]);
+
+impl Drop for AuthKey {
+    fn drop(&mut self) {
+        self.0.zeroize();
+    }
+}
 
 impl core::fmt::Debug for AuthKey {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
@@ -38,13 +56,55 @@ impl AuthKey {
         Self(bytes)
     }
 
-    /// TEST ONLY, NEVER FLY IT: the key whose bytes are 0, 1, 2, ..., 31. The golden vectors,
-    /// the tests and the simulated demo use it; a real mission loads its own secret key.
+    /// TEST ONLY, NEVER FLY IT: the key whose bytes are 0, 1, 2, ..., 31, for the golden
+    /// vectors and the tests. Compiled only for this crate's tests and with the `test-keys`
+    /// feature, which only dev-dependencies enable.
+    #[cfg(any(test, feature = "test-keys"))]
     pub const fn test_key() -> Self {
         Self([
             0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23,
             24, 25, 26, 27, 28, 29, 30, 31,
         ])
+    }
+
+    /// The key's bytes, for the on-board key store only (writing a re-keyed key to
+    /// non-volatile memory); wipe any copy made of them.
+    pub fn expose_secret(&self) -> &[u8; KEY_LEN] {
+        &self.0
+    }
+
+    /// `new` wrapped for uplink as key `key_id` under this key: XOR with the keystream
+    /// HMAC-SHA-256(this key, label ‖ key_id), HMAC as a PRF (the flight crates carry SHA-2 only,
+    /// not AES key wrap). Key ids only increase, so no keystream is used twice; the re-keying
+    /// telecommand's own tag protects the wrapped bytes.
+    pub fn wrap_key(&self, key_id: u16, new: &AuthKey) -> Result<[u8; KEY_LEN], Error> {
+        let mut wrapped = self.keystream(key_id)?;
+        for (w, k) in wrapped.iter_mut().zip(new.0.iter()) {
+            *w ^= *k;
+        }
+        Ok(wrapped)
+    }
+
+    /// The key `key_id` from its wrapped bytes (the inverse of [`wrap_key`](Self::wrap_key)).
+    pub fn unwrap_key(&self, key_id: u16, wrapped: &[u8; KEY_LEN]) -> Result<AuthKey, Error> {
+        let mut key = AuthKey(self.keystream(key_id)?);
+        for (k, w) in key.0.iter_mut().zip(wrapped.iter()) {
+            *k ^= *w;
+        }
+        Ok(key)
+    }
+
+    fn keystream(&self, key_id: u16) -> Result<[u8; KEY_LEN], Error> {
+        let mut mac = self.mac()?;
+        mac.update(KEY_WRAP_LABEL);
+        mac.update(&key_id.to_be_bytes());
+        let mut full = mac.finalize().into_bytes();
+        let mut stream = [0u8; KEY_LEN];
+        for (s, f) in stream.iter_mut().zip(full.iter()) {
+            *s = *f;
+        }
+        full.as_mut_slice().zeroize();
+        Ok(stream)
     }
 
     fn mac(&self) -> Result<HmacSha256, Error> {
@@ -77,18 +137,38 @@ impl AuthKey {
     }
 }
 
-/// The lander's telecommand gate: the key and the last accepted anti-replay counter.
+/// Which of the verifier's keys authenticated a telecommand.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum KeyUsed {
+    /// The key in use.
+    Active,
+    /// The uplinked key waiting for confirmation.
+    Pending,
+}
+
+/// The lander's telecommand gate: the key in use (with its id), a re-keyed key waiting for
+/// confirmation, and the last accepted anti-replay counter. (`Clone` is for tests; the lander
+/// holds one.)
 #[derive(Debug, Clone)]
 pub struct TelecommandVerifier {
     key: AuthKey,
+    key_id: u16,
+    pending: Option<(u16, AuthKey)>,
     last_accepted: Option<u32>,
 }
 
 impl TelecommandVerifier {
-    /// A verifier that has accepted nothing yet (any counter is new).
+    /// A verifier with the provisioned key (key id 0) that has accepted nothing yet.
     pub const fn new(key: AuthKey) -> Self {
+        Self::with_key_id(key, 0)
+    }
+
+    /// A verifier with key `key_id` (restored after a re-keying) that has accepted nothing yet.
+    pub const fn with_key_id(key: AuthKey, key_id: u16) -> Self {
         Self {
             key,
+            key_id,
+            pending: None,
             last_accepted: None,
         }
     }
@@ -97,7 +177,60 @@ impl TelecommandVerifier {
     pub const fn resume(key: AuthKey, last_accepted: u32) -> Self {
         Self {
             key,
+            key_id: 0,
+            pending: None,
             last_accepted: Some(last_accepted),
+        }
+    }
+
+    /// The id of the key in use (0: the provisioned key).
+    pub const fn key_id(&self) -> u16 {
+        self.key_id
+    }
+
+    /// The key in use, for unwrapping a re-keyed key and for the key store.
+    pub const fn active_key(&self) -> &AuthKey {
+        &self.key
+    }
+
+    /// The id of the key waiting for confirmation, if any.
+    pub fn pending_key_id(&self) -> Option<u16> {
+        self.pending.as_ref().map(|(id, _)| *id)
+    }
+
+    /// Accepts `key` as key `key_id` beside the key in use, until a telecommand authenticated
+    /// by it confirms it (then the old key is dropped and wiped). Key ids only increase: a
+    /// `key_id` not above the key in use and any pending one is
+    /// [`Error::StaleKeyId`](Error::StaleKeyId).
+    pub fn set_pending(&mut self, key_id: u16, key: AuthKey) -> Result<(), Error> {
+        let floor = self
+            .pending_key_id()
+            .unwrap_or(self.key_id)
+            .max(self.key_id);
+        if key_id <= floor {
+            return Err(Error::StaleKeyId { key_id });
+        }
+        self.pending = Some((key_id, key));
+        Ok(())
+    }
+
+    /// Checks `tag` over `signed` with the key in use, then the pending key.
+    pub(crate) fn authenticate(&self, signed: &[u8], tag: &[u8]) -> Result<KeyUsed, Error> {
+        match self.key.verify(signed, tag) {
+            Ok(()) => Ok(KeyUsed::Active),
+            Err(Error::BadTag) => match &self.pending {
+                Some((_, pending)) => pending.verify(signed, tag).map(|()| KeyUsed::Pending),
+                None => Err(Error::BadTag),
+            },
+            Err(e) => Err(e),
+        }
+    }
+
+    /// The pending key authenticated an accepted telecommand: it becomes the key in use.
+    pub(crate) fn confirm_pending(&mut self) {
+        if let Some((id, key)) = self.pending.take() {
+            self.key = key;
+            self.key_id = id;
         }
     }
 
@@ -113,11 +246,6 @@ impl TelecommandVerifier {
     /// The last counter accepted, if any.
     pub const fn last_accepted(&self) -> Option<u32> {
         self.last_accepted
-    }
-
-    /// The key.
-    pub const fn key(&self) -> &AuthKey {
-        &self.key
     }
 
     /// Whether `counter` would be fresh: strictly above the last accepted one.
@@ -169,6 +297,52 @@ mod tests {
         );
         let other = AuthKey::new([7; KEY_LEN]);
         assert_eq!(other.verify(b"abc", &tag), Err(Error::BadTag));
+    }
+
+    #[test]
+    fn wrapped_key_unwraps_only_under_its_key_and_id() {
+        let old = AuthKey::test_key();
+        let new = AuthKey::new([0xa5; KEY_LEN]);
+        let wrapped = old.wrap_key(3, &new).unwrap();
+        assert_ne!(&wrapped, new.expose_secret(), "sent in the clear");
+        assert_eq!(old.unwrap_key(3, &wrapped).unwrap(), new);
+        assert_ne!(old.unwrap_key(4, &wrapped).unwrap(), new);
+        assert_ne!(
+            AuthKey::new([7; KEY_LEN]).unwrap_key(3, &wrapped).unwrap(),
+            new
+        );
+        // Two ids give unrelated keystreams: 0 equal bytes of 32 expected about 0.1.
+        let other = old.wrap_key(4, &new).unwrap();
+        let equal = wrapped
+            .iter()
+            .zip(other.iter())
+            .filter(|(a, b)| a == b)
+            .count();
+        assert!(equal <= 2, "{equal} equal bytes");
+    }
+
+    #[test]
+    fn old_key_is_accepted_until_the_new_one_is_confirmed() {
+        let old = AuthKey::test_key();
+        let new = AuthKey::new([0x42; KEY_LEN]);
+        let mut v = TelecommandVerifier::new(old.clone());
+        v.set_pending(1, new.clone()).unwrap();
+        let under_old = old.tag(b"m").unwrap();
+        let under_new = new.tag(b"m").unwrap();
+        assert_eq!(v.authenticate(b"m", &under_old), Ok(KeyUsed::Active));
+        assert_eq!(v.authenticate(b"m", &under_new), Ok(KeyUsed::Pending));
+        assert_eq!((v.key_id(), v.pending_key_id()), (0, Some(1)));
+        v.confirm_pending();
+        assert_eq!((v.key_id(), v.pending_key_id()), (1, None));
+        assert_eq!(v.authenticate(b"m", &under_new), Ok(KeyUsed::Active));
+        assert_eq!(v.authenticate(b"m", &under_old), Err(Error::BadTag));
+        // Key ids only increase.
+        assert_eq!(
+            v.set_pending(1, old.clone()),
+            Err(Error::StaleKeyId { key_id: 1 })
+        );
+        v.set_pending(5, old.clone()).unwrap();
+        assert_eq!(v.set_pending(4, old), Err(Error::StaleKeyId { key_id: 4 }));
     }
 
     #[test]

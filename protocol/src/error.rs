@@ -74,6 +74,11 @@ pub enum Error {
     },
     /// The telecommand creator has used every anti-replay counter value; re-key.
     CounterExhausted,
+    /// A re-keying names a key id not above the key in use or the one waiting for confirmation.
+    StaleKeyId {
+        /// The key id given.
+        key_id: u16,
+    },
     /// The payload is empty: no message type.
     EmptyPayload,
     /// The payload's message type (its first varint) is not one this protocol version knows.
@@ -236,6 +241,10 @@ impl fmt::Display for Error {
                 "old telecommand: counter {counter} is below last accepted {last_accepted}"
             ),
             Self::CounterExhausted => write!(f, "anti-replay counter exhausted"),
+            Self::StaleKeyId { key_id } => write!(
+                f,
+                "key id {key_id} is not above the key in use or the one pending"
+            ),
             Self::EmptyPayload => write!(f, "empty payload"),
             Self::UnknownMessageType(t) => write!(f, "unknown message type {t}"),
             Self::MalformedPayload(fault) => write!(f, "malformed payload: {fault:?}"),

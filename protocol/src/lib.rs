@@ -67,8 +67,8 @@ pub use sequence::{SequenceCheck, SequenceCounters, SequenceGapDetector, Sequenc
 pub use space_packet::{PacketType, PrimaryHeader, SequenceFlags, SpacePacketReader};
 pub use telecommand::{
     CaptureAt, ChunkRange, MAX_LOST_FIXES_LIMIT, MAX_NAK_RANGES, MAX_PATH_POSES,
-    MAX_POSES_PER_CHUNK, MAX_SURVEY_POSITIONS, PathChunk, RetransmissionRequest, SafetyLimits,
-    SurveyPlan, SurveyPosition, Telecommand,
+    MAX_POSES_PER_CHUNK, MAX_SURVEY_POSITIONS, PathChunk, Rekey, RetransmissionRequest,
+    SafetyLimits, SurveyPlan, SurveyPosition, Telecommand,
 };
 pub use telemetry::{
     ActivityKind, ActivityOutcome, ActivityReport, CodecId, CommandAck, CommandStatus, Event,

@@ -187,11 +187,14 @@ pub fn parse_telecommand(
     let (payload, tag) = body.split_at_checked(payload_len).ok_or(Error::BadTag)?;
     let tag_start = bytes.len().saturating_sub(CRC_LEN + TAG_LEN);
     let signed = bytes.get(..tag_start).ok_or(Error::BadTag)?;
-    verifier.key().verify(signed, tag)?;
+    let key_used = verifier.authenticate(signed, tag)?;
     let counter = read_u32(bytes, field::COUNTER.start);
     verifier.check_counter(counter)?;
     let telecommand: Telecommand = decode_payload(payload, Telecommand::MESSAGE_TYPES)?;
     verifier.accept(counter);
+    if key_used == crate::auth::KeyUsed::Pending {
+        verifier.confirm_pending();
+    }
     let mut tag_bytes = [0u8; TAG_LEN];
     tag_bytes.copy_from_slice(tag);
     let header = TelecommandHeader {

@@ -115,6 +115,18 @@ pub struct RetransmissionRequest {
     pub missing: Vec<ChunkRange, MAX_NAK_RANGES>,
 }
 
+/// A new telecommand key (issue 16, item 9), wrapped by the key in use with
+/// [`AuthKey::wrap_key`](crate::AuthKey::wrap_key) under `key_id`. The lander accepts
+/// telecommands under either key until the first one under the new key confirms it; key ids
+/// only increase.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Rekey {
+    /// Id of the new key (above every key id used before; the provisioned key is 0).
+    pub key_id: u16,
+    /// The new key XOR the keystream of the key in use for `key_id`.
+    pub wrapped_key: [u8; crate::KEY_LEN],
+}
+
 /// Every telecommand of this protocol version. The variant order is the wire's message type:
 /// never reorder, only append (with a new protocol version).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -160,11 +172,13 @@ pub enum Telecommand {
         /// Where the ground expects the rover, in S.
         predicted: PlanarPose,
     },
+    /// Install a new telecommand key.
+    Rekey(Rekey),
 }
 
 impl Telecommand {
     /// Number of telecommand message types in this protocol version.
-    pub const MESSAGE_TYPES: u32 = 12;
+    pub const MESSAGE_TYPES: u32 = 13;
 
     /// The message type: the variant index, which is the payload's first byte on the wire.
     pub const fn message_type(&self) -> u8 {
@@ -181,6 +195,7 @@ impl Telecommand {
             Self::AcknowledgeImage { .. } => 9,
             Self::SetHousekeepingPeriod { .. } => 10,
             Self::LocaliseRover { .. } => 11,
+            Self::Rekey(_) => 12,
         }
     }
 
@@ -199,6 +214,7 @@ impl Telecommand {
             Self::AcknowledgeImage { .. } => "AcknowledgeImage",
             Self::SetHousekeepingPeriod { .. } => "SetHousekeepingPeriod",
             Self::LocaliseRover { .. } => "LocaliseRover",
+            Self::Rekey(_) => "Rekey",
         }
     }
 }

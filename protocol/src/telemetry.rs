@@ -178,6 +178,10 @@ pub enum EventCode {
     /// unanswered; sent at most once per rate-limit period. Values: [U32 such frames since
     /// boot].
     UnauthenticatedFrames,
+    /// The telecommand key changed (issue 16, item 9). Values: [U32 key id, U32 0 when a
+    /// re-keyed key was stored and is accepted beside the key in use, 1 when a telecommand under
+    /// it confirmed it and the old key was dropped].
+    KeyChanged,
 }
 
 /// A typed event argument.

@@ -633,6 +633,8 @@ pub fn config() -> LanderConfig {
 /// A minimal ground station: authenticates telecommands, decodes telemetry, reassembles images.
 pub struct Ground {
     pub creator: TelecommandCreator,
+    /// The key the creator signs with (kept to continue above the lander's floor).
+    pub key: AuthKey,
     pub deframer: Deframer,
     pub telemetry: Vec<Telemetry>,
     pub receptions: HashMap<u32, (ImageReception, Vec<u8>)>,
@@ -648,6 +650,7 @@ impl Ground {
     pub fn new() -> Self {
         Self {
             creator: TelecommandCreator::new(AuthKey::test_key(), 1),
+            key: AuthKey::test_key(),
             deframer: Deframer::new(),
             telemetry: Vec::new(),
             receptions: HashMap::new(),
@@ -742,7 +745,7 @@ impl Ground {
                     .is_some_and(|next| next <= h.last_command_counter) =>
             {
                 self.creator =
-                    TelecommandCreator::new(AuthKey::test_key(), h.last_command_counter + 1);
+                    TelecommandCreator::new(self.key.clone(), h.last_command_counter + 1);
             }
             Telemetry::ImageManifest(m) => {
                 if self.images.contains_key(&m.image_id) {

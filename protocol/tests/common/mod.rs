@@ -155,6 +155,13 @@ pub fn sample_telecommands() -> Vec<(&'static str, Telecommand)> {
                 },
             },
         ),
+        (
+            "tc_rekey",
+            Telecommand::Rekey(Rekey {
+                key_id: 1,
+                wrapped_key: core::array::from_fn(|i| (i as u8).wrapping_mul(37)),
+            }),
+        ),
     ]
 }
 
@@ -313,6 +320,10 @@ pub fn largest_telecommands() -> Vec<Telecommand> {
         Telecommand::LocaliseRover {
             predicted: widest_pose(),
         },
+        Telecommand::Rekey(Rekey {
+            key_id: u16::MAX,
+            wrapped_key: [0xff; KEY_LEN],
+        }),
     ]
 }
 
