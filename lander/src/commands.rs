@@ -103,7 +103,10 @@ impl Lander<'_> {
                 let length: f32 = upload
                     .poses()
                     .windows(2)
-                    .map(|w| libm::hypotf(w[1].x - w[0].x, w[1].y - w[0].y))
+                    .map(|w| match w {
+                        [a, b] => libm::hypotf(b.x - a.x, b.y - a.y),
+                        _ => 0.0,
+                    })
                     .sum();
                 let payout = hw
                     .tether()

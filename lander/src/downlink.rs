@@ -35,6 +35,7 @@ pub struct StoredImage {
 
 /// Why a request about an image was refused.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum DownlinkError {
     /// No stored image has that id.
     UnknownImage,
@@ -46,6 +47,7 @@ pub enum DownlinkError {
 
 /// What the downlink wants the lander to report.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
 pub enum DownlinkNotice {
     /// Re-announce this manifest (no acknowledgement came in time).
     Announce(ImageManifest),

@@ -78,7 +78,7 @@ pub fn isometry_from_parts(
     if !all_finite {
         return Err(CalibrationError::NotFinite);
     }
-    let r = Matrix3::from_fn(|i, j| rotation_row_major[i][j]);
+    let r = Matrix3::from_row_iterator(rotation_row_major.iter().flatten().copied());
     let off = (r.transpose() * r - Matrix3::identity()).abs().max();
     if off > ROTATION_TOLERANCE || r.determinant() <= 0.0 {
         return Err(CalibrationError::NotARotation);

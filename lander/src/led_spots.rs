@@ -103,6 +103,7 @@ pub struct Spot {
 
 /// Why no spots could be extracted.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum SpotError {
     /// A buffer is shorter than the region.
     BufferTooShort,

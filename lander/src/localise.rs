@@ -45,6 +45,7 @@ pub struct LocaliseConfig {
 
 /// Why a localisation gave no fix.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum LocaliseError {
     /// The head model has not been uplinked.
     NotCalibrated,
@@ -73,6 +74,7 @@ pub struct HardwareFault {
 
 /// The lander's devices, for fault reports.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum Device {
     /// Pan-tilt unit.
     PanTilt,
@@ -286,6 +288,7 @@ enum Step {
 
 /// What one step of the activity produced.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
 pub enum LocaliseOutcome {
     /// Still working.
     Busy,

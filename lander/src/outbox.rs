@@ -21,6 +21,7 @@ pub const MAX_PACKETS_PER_POLL: usize = 16;
 
 /// A telemetry message waiting in the queue (everything but image chunks).
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
 pub enum Queued {
     /// Answer to a ping.
     Pong(u32),

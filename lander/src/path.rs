@@ -32,6 +32,7 @@ pub const PROGRESS_CHECK_MIN_M: f32 = 0.05;
 
 /// What the executor wants next.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
 pub enum PathRequest {
     /// Localise the rover; it is expected near this pose.
     Localise(PlanarPose),

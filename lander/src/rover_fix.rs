@@ -30,6 +30,7 @@ pub struct LedLayout {
 
 /// Why a layout was refused.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum LayoutError {
     /// Fewer than [`MIN_LEDS_FOR_FIX`] LEDs, or a coordinate that is not finite.
     TooFewLeds,
@@ -411,8 +412,8 @@ fn refine(
             weighted_refine(layout, candidates, &assignment, rotation, translation);
         let (sigma_position, sigma_heading) = match covariance {
             Some(c) => (
-                libm::sqrtf(c[(3, 3)].max(c[(4, 4)]).max(0.0)).max(residual_rms / libm::sqrtf(nf)),
-                libm::sqrtf(c[(2, 2)].max(0.0)),
+                libm::sqrtf(c.m44.max(c.m55).max(0.0)).max(residual_rms / libm::sqrtf(nf)),
+                libm::sqrtf(c.m33.max(0.0)),
             ),
             None => (sigma_position, sigma_heading),
         };
@@ -487,9 +488,9 @@ fn weighted_refine(
         if !step.iter().all(|v| v.is_finite()) {
             return (rotation, translation, None);
         }
-        let omega = Vector3::new(-step[0], -step[1], -step[2]);
+        let omega = Vector3::new(-step.x, -step.y, -step.z);
         rotation = Rotation3::new(omega) * rotation;
-        translation -= Vector3::new(step[3], step[4], step[5]);
+        translation -= Vector3::new(step.w, step.a, step.b);
         covariance = Some(chol.inverse());
     }
     (rotation, translation, covariance)

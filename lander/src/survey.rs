@@ -14,7 +14,7 @@ use hal::{
     PanTiltUnit, StereoCamera,
 };
 use heapless::Vec;
-use protocol::codec::{Encoder, ImageHeader, line_buffer_len, max_row_len};
+use protocol::codec::{CodecError, Encoder, ImageHeader, line_buffer_len, max_row_len};
 use protocol::{
     Camera, CameraSelection, CodecId, ImageManifest, MAX_SURVEY_POSITIONS, MissionTime,
     SurveyPosition,
@@ -61,6 +61,7 @@ pub fn default_plan(limits: &PanTiltLimits) -> Vec<SurveyPosition, MAX_SURVEY_PO
 
 /// Why a survey stopped early without a hardware fault.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum SurveyError {
     /// Mass memory is full.
     StorageFull,
@@ -76,6 +77,7 @@ pub enum SurveyError {
 
 /// What one step produced.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
 pub enum SurveyOutcome {
     /// Still working.
     Busy,
@@ -252,16 +254,24 @@ impl SurveyRun {
                         break;
                     }
                     let start = job.offset + job.encoder.rows_done() * width;
-                    let Some(row) = scratch.get(start..start + width) else {
-                        return SurveyOutcome::Failed(SurveyError::ScratchTooSmall);
+                    let id = ObjectId(job.manifest.image_id);
+                    let Some(row) = scratch.get_mut(start..start + width) else {
+                        return abandon(
+                            memory,
+                            id,
+                            SurveyOutcome::Failed(SurveyError::ScratchTooSmall),
+                        );
                     };
-                    let Ok(n) = job.encoder.encode_row(row, &mut out) else {
-                        return SurveyOutcome::Failed(SurveyError::UnsupportedFormat);
+                    let Some(n) = encode_saturating(&mut job.encoder, row, &mut out) else {
+                        return abandon(
+                            memory,
+                            id,
+                            SurveyOutcome::Failed(SurveyError::UnsupportedFormat),
+                        );
                     };
                     let coded = out.get(..n).unwrap_or_default();
-                    let id = ObjectId(job.manifest.image_id);
                     if let Err(e) = memory.append(id, coded) {
-                        return memory_failure(e.kind());
+                        return abandon(memory, id, memory_failure(e.kind()));
                     }
                     job.crc.update(coded);
                     job.manifest.byte_len = job.manifest.byte_len.saturating_add(n as u32);
@@ -270,8 +280,9 @@ impl SurveyRun {
                     return SurveyOutcome::Busy;
                 }
                 let mut manifest = job.manifest;
-                if let Err(e) = memory.seal(ObjectId(manifest.image_id)) {
-                    return memory_failure(e.kind());
+                let id = ObjectId(manifest.image_id);
+                if let Err(e) = memory.seal(id) {
+                    return abandon(memory, id, memory_failure(e.kind()));
                 }
                 let Step::Compress(job) = core::mem::replace(&mut self.step, Step::NextImage)
                 else {
@@ -325,15 +336,24 @@ impl SurveyRun {
         if let Err(e) = memory.create(ObjectId(image_id), capacity) {
             return memory_failure(e.kind());
         }
+        let id = ObjectId(image_id);
         let mut head = [0u8; protocol::codec::HEADER_LEN];
         let Ok(n) = header.emit(&mut head) else {
-            return SurveyOutcome::Failed(SurveyError::UnsupportedFormat);
+            return abandon(
+                memory,
+                id,
+                SurveyOutcome::Failed(SurveyError::UnsupportedFormat),
+            );
         };
-        if let Err(e) = memory.append(ObjectId(image_id), head.get(..n).unwrap_or_default()) {
-            return memory_failure(e.kind());
+        if let Err(e) = memory.append(id, head.get(..n).unwrap_or_default()) {
+            return abandon(memory, id, memory_failure(e.kind()));
         }
         let Ok(encoder) = Encoder::new(header, [0u16; LINE_LEN]) else {
-            return SurveyOutcome::Failed(SurveyError::UnsupportedFormat);
+            return abandon(
+                memory,
+                id,
+                SurveyOutcome::Failed(SurveyError::UnsupportedFormat),
+            );
         };
         let mut crc = IMAGE_CRC.digest();
         crc.update(head.get(..n).unwrap_or_default());
@@ -374,6 +394,33 @@ impl SurveyRun {
             _ => image_id,
         }
     }
+}
+
+/// Encodes one row; a pixel past the sensor's full scale (a camera glitch, which the codec
+/// refuses) is taken as saturated and the row encoded again, so one bad pixel does not end the
+/// survey. `None` if the row still cannot be encoded.
+fn encode_saturating(
+    encoder: &mut Encoder<[u16; LINE_LEN]>,
+    row: &mut [u16],
+    out: &mut [u8],
+) -> Option<usize> {
+    match encoder.encode_row(&*row, out) {
+        Ok(n) => Some(n),
+        Err(CodecError::SampleOutOfRange { max, .. }) => {
+            for p in row.iter_mut() {
+                *p = (*p).min(max);
+            }
+            encoder.encode_row(&*row, out).ok()
+        }
+        Err(_) => None,
+    }
+}
+
+/// Deletes the unsealed object of an image that will never be completed (it would otherwise
+/// hold memory and, after a reset, look like an image), then hands back `outcome`.
+fn abandon<M: MassMemory>(memory: &mut M, id: ObjectId, outcome: SurveyOutcome) -> SurveyOutcome {
+    let _ = memory.delete(id);
+    outcome
 }
 
 fn fault(device: Device, kind: ErrorKind) -> SurveyOutcome {

@@ -57,6 +57,7 @@ fn localise(range: f64, bearing: f64, heading: f64) -> (f32, f32) {
                 return ((dx * dx + dy * dy).sqrt(), dh.abs());
             }
             LocaliseOutcome::Failed(e) => panic!("no fix at {range} m, heading {heading}: {e:?}"),
+            other => panic!("unexpected {other:?}"),
         }
     }
     let _ = PanTilt::default();

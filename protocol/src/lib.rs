@@ -34,12 +34,23 @@
 #![warn(missing_docs)]
 #![cfg_attr(
     not(test),
-    deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
+    deny(
+        clippy::unwrap_used,
+        clippy::expect_used,
+        clippy::panic,
+        clippy::indexing_slicing
+    )
 )]
 
 pub mod apid;
 pub mod auth;
 pub mod cobs;
+// Indexing is denied in flight code (above) except in the image codec: its LOCO-I inner loops
+// index line buffers and context tables whose lengths `Encoder::new` / `Decoder::new` check
+// against the image header once, and header fields whose length is checked before they are
+// read; `get` on every sample would cost the per-pixel loop. Panic-freedom there rests on those
+// checks, the codec's property tests and the `deframe_and_parse` fuzz target.
+#[allow(clippy::indexing_slicing)]
 pub mod codec;
 pub mod deframer;
 pub mod error;
