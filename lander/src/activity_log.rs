@@ -9,7 +9,8 @@
 //! second time.
 //!
 //! How an activity ended is kept as a [`protocol::ActivityReport`] that every housekeeping
-//! sample repeats, and is also sent once as a [`protocol::CommandStatus::Completed`]
+//! sample repeats, and is also sent once as a [`protocol::CommandStatus::Completed`] (or
+//! [`protocol::CommandStatus::Ended`] with the outcome, for one that did not complete)
 //! acknowledgement for each accepted copy of its command.
 
 use hal::{Duration, Instant};
@@ -158,19 +159,24 @@ impl ActivityLog {
             outcome,
             sequence: self.ended_count,
         });
-        ack(completed(ticket.first));
+        ack(completed(ticket.first, outcome));
         if ticket.latest != ticket.first {
-            ack(completed(ticket.latest));
+            ack(completed(ticket.latest, outcome));
         }
         self.ended = Some((ticket, now));
     }
 }
 
-/// The completion acknowledgement of one command copy.
-pub fn completed(id: CommandId) -> CommandAck {
+/// The end acknowledgement of one command copy: [`protocol::CommandStatus::Completed`] for an
+/// activity that completed, [`protocol::CommandStatus::Ended`] with the outcome otherwise.
+pub fn completed(id: CommandId, outcome: ActivityOutcome) -> CommandAck {
+    let status = match outcome {
+        ActivityOutcome::Completed => protocol::CommandStatus::Completed,
+        other => protocol::CommandStatus::Ended(other),
+    };
     CommandAck {
         sequence_count: id.sequence_count,
         counter: id.counter,
-        status: protocol::CommandStatus::Completed,
+        status,
     }
 }

@@ -284,7 +284,11 @@ impl<'s> Lander<'s> {
                         // again, not executed again.
                         (Ok(()), Duplicate::OfRunning) => Ok(()),
                         (Ok(()), Duplicate::OfEnded) => {
-                            then_completed = Some(completed(id));
+                            let outcome = self
+                                .activities
+                                .report()
+                                .map_or(ActivityOutcome::Completed, |r| r.outcome);
+                            then_completed = Some(completed(id, outcome));
                             Ok(())
                         }
                         (Ok(()), Duplicate::No) => self.execute(command, hw, now).inspect(|()| {

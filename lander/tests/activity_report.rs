@@ -208,9 +208,13 @@ fn aborted_survey_is_reported_stopped_in_every_housekeeping_sample() {
     ground.send(&mut hw.link, &Telecommand::Abort, now);
     run_for(&mut lander, &mut hw, &world, &mut ground, 5);
     assert_eq!(lander.mode(), Mode::Idle);
+    // Its end is not "completed": the ack carries the outcome (issue 16 item 10).
     assert_eq!(
         statuses_of(&ground, 1),
-        [CommandStatus::Accepted, CommandStatus::Completed]
+        [
+            CommandStatus::Accepted,
+            CommandStatus::Ended(ActivityOutcome::Stopped(StopReason::Aborted))
+        ]
     );
     let samples: Vec<_> = ground
         .telemetry

@@ -280,12 +280,17 @@ impl From<crate::Error> for RejectReason {
 pub enum CommandStatus {
     /// Accepted and started (or, for instantaneous commands, done).
     Accepted,
-    /// A long command (survey, capture, localisation, path) ended, however it ended: sent once,
-    /// with the starting command's counter and sequence count, when the activity stops. How it
-    /// ended is in [`Housekeeping::last_activity`], which is repeated.
+    /// A long command (survey, capture, localisation, path) ended having done everything it
+    /// was asked ([`ActivityOutcome::Completed`]): sent once, with the starting command's
+    /// counter and sequence count, when the activity stops. The outcome is also in
+    /// [`Housekeeping::last_activity`], which is repeated.
     Completed,
     /// Rejected; not executed.
     Rejected(RejectReason),
+    /// A long command ended without completing: it failed, was aborted, stopped on a limit or
+    /// by a hardware fault (the outcome says which). Sent instead of
+    /// [`Completed`](Self::Completed), in the same way.
+    Ended(ActivityOutcome),
 }
 
 /// Acknowledgement of one telecommand.

@@ -249,7 +249,7 @@ impl Uplink {
         } else {
             counter
         };
-        if status == AckStatus::Completed {
+        if matches!(status, AckStatus::Completed | AckStatus::Ended(_)) {
             return Ok(self.running.remove(&counter).map(|(ticket, kind)| Answer {
                 ticket,
                 counter,
