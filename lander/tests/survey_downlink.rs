@@ -185,8 +185,11 @@ fn unacknowledged_image_is_announced_a_bounded_number_of_times_then_given_up() {
         lander::config::DEFAULT_MAX_ANNOUNCEMENTS as usize
     );
     assert!(gave_up, "an event says the lander gave up");
-    // Given up, but never deleted without an acknowledgement.
-    assert_eq!(hw.memory.objects.len(), 1);
+    // Given up, but never deleted without an acknowledgement: the image and its manifest
+    // object (kept for a reset) are both still there.
+    let image = lander::persistence::MANIFEST_OBJECT_BIT - 1;
+    let images = hw.memory.objects.keys().filter(|&&id| id <= image).count();
+    assert_eq!((images, hw.memory.objects.len()), (1, 2));
 }
 
 /// Drops the complete telemetry frames waiting on the downlink for which `lose` says so.
