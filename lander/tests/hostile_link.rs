@@ -338,3 +338,69 @@ fn a_flood_of_forged_frames_during_a_localisation_delays_no_fix() {
         );
     });
 }
+
+/// What one poll costs the lander with its whole receive budget full of forged frames (each
+/// has a valid CRC, so its tag is computed: the dearest frame to refuse) and of random bytes,
+/// against a clean link, on the same lander in the same run. Heavy: run by hand (BENCHMARKS.md,
+/// "Hostile link"):
+/// `cargo test --release -p lander --test hostile_link -- --ignored --nocapture poll_cost`
+#[test]
+#[ignore]
+fn poll_cost_under_a_flood() {
+    let (world, mut hw, _ground) = rover_at_5_m(TINY_FORMAT, 20_000_000, 1 << 20);
+    let mut scratch = vec![0u16; TINY_FORMAT.pixels()];
+    let mut cfg = config();
+    cfg.housekeeping_period = hal::Duration::from_secs(0);
+    let mut lander = Lander::boot(
+        cfg,
+        AuthKey::test_key(),
+        &mut scratch,
+        &mut hw,
+        Instant::from_micros(0),
+    );
+    // Smallest forged telecommands (a ping, 44 bytes framed) back to back, and random bytes.
+    let mut intruder = TelecommandCreator::new(AuthKey::new([0x5a; 32]), 1);
+    let mut forged = Vec::new();
+    while forged.len() + 64 < RX_BYTES_PER_POLL {
+        let mut packet = [0u8; protocol::MTU];
+        let n = intruder
+            .emit(
+                MissionTime::default(),
+                &Telecommand::Ping { token: 1 },
+                &mut packet,
+            )
+            .unwrap();
+        forged.extend(Attacker::framed(&packet[..n]));
+    }
+    let mut rng = Rng(7);
+    let random: Vec<u8> = (0..RX_BYTES_PER_POLL)
+        .map(|_| rng.next_u64() as u8)
+        .collect();
+    let mut median = |fill: &dyn Fn(&mut std::collections::VecDeque<u8>)| {
+        let mut times = Vec::new();
+        for _ in 0..201 {
+            fill(&mut hw.link.up);
+            let now = world.borrow().now;
+            let t = std::time::Instant::now();
+            lander.poll(&mut hw, now);
+            times.push(t.elapsed().as_secs_f64() * 1e6);
+            hw.link.down.clear();
+            hw.link.credit = 1 << 20;
+            let mut w = world.borrow_mut();
+            w.now = w.now + hal::Duration::from_millis(10);
+        }
+        times.sort_by(f64::total_cmp);
+        times[100]
+    };
+    let clean = median(&|_| {});
+    let forged_us = median(&|up| up.extend(&forged));
+    let random_us = median(&|up| up.extend(&random));
+    let frames = forged.iter().filter(|&&b| b == 0).count();
+    eprintln!(
+        "poll median: clean {clean:.1} µs, {frames} forged frames {forged_us:.1} µs ({:.0}×), \
+         {} random bytes {random_us:.1} µs ({:.0}×)",
+        forged_us / clean,
+        random.len(),
+        random_us / clean
+    );
+}
