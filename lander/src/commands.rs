@@ -141,6 +141,7 @@ impl Lander<'_> {
                             tether_payout_m: self.last_tether.payout_m,
                         }));
                 }
+                self.discard_open_image(hw);
                 self.finish_activity(protocol::ActivityOutcome::Stopped(
                     protocol::StopReason::Aborted,
                 ));

@@ -670,6 +670,7 @@ impl<'s> Lander<'s> {
             ],
         );
         self.safe_reason = Some(fault);
+        self.discard_open_image(hw);
         self.end_activity(ActivityOutcome::Stopped(StopReason::HardwareFault));
         self.activity = Activity::None;
         self.set_mode(Mode::Safe);
@@ -695,6 +696,16 @@ impl<'s> Lander<'s> {
         }
         self.stop_unconfirmed = failure;
         failure.is_none()
+    }
+
+    /// Deletes the image a survey dropped part-way was writing (unsealed, it would hold memory
+    /// and never be announced).
+    pub(crate) fn discard_open_image<B: Board>(&mut self, hw: &mut B) {
+        if let Activity::Survey(run) = &self.activity
+            && let Some(id) = run.open_image()
+        {
+            let _ = hw.memory().delete(id);
+        }
     }
 
     /// Ends the running activity with `outcome` and returns to idle.

@@ -156,6 +156,15 @@ impl SurveyRun {
         self.plan_id
     }
 
+    /// The image object being written, if one is (created, not yet sealed): what a survey
+    /// dropped part-way must delete.
+    pub fn open_image(&self) -> Option<ObjectId> {
+        match &self.step {
+            Step::Compress(job) => Some(ObjectId(job.manifest.image_id)),
+            _ => None,
+        }
+    }
+
     /// Number of positions done so far.
     pub fn positions_done(&self) -> usize {
         self.index

@@ -232,3 +232,56 @@ fn an_id_whose_lookup_fails_is_not_taken_as_free() {
         ground.images.keys()
     );
 }
+
+#[test]
+fn an_abort_mid_image_leaves_no_unsealed_object() {
+    let world = world();
+    let mut hw = survey_hardware(&world, false, u32::MAX, None);
+    let mut ground = Ground::new();
+    let mut scratch = vec![0u16; TINY_FORMAT.pixels()];
+    let mut cfg = config();
+    cfg.rows_per_poll = 2; // 48 rows: the image is open for 24 polls
+    let mut lander = Lander::boot(
+        cfg,
+        AuthKey::test_key(),
+        &mut scratch,
+        &mut hw,
+        Instant::from_micros(0),
+    );
+    let tc = Telecommand::CaptureAt(CaptureAt {
+        pan_tilt: PanTilt {
+            pan: 0.2,
+            tilt: 0.3,
+        },
+        cameras: CameraSelection::Left,
+    });
+    ground.send(&mut hw.link, &tc, Instant::from_micros(0));
+    let mut aborted = false;
+    for _ in 0..200 {
+        let now = world.borrow().now;
+        lander.poll(&mut hw, now);
+        ground.receive(&mut hw.link, now);
+        let open = hw
+            .memory
+            .inner
+            .objects
+            .values()
+            .any(|(_, _, sealed)| !sealed);
+        if open && !aborted {
+            ground.send(&mut hw.link, &Telecommand::Abort, now);
+            aborted = true;
+        }
+        let mut w = world.borrow_mut();
+        w.now = w.now + hal::Duration::from_millis(100);
+    }
+    assert!(aborted, "the capture opened an image");
+    assert_eq!(lander.mode(), Mode::Idle);
+    let unsealed = hw
+        .memory
+        .inner
+        .objects
+        .values()
+        .filter(|(_, _, sealed)| !sealed)
+        .count();
+    assert_eq!(unsealed, 0, "unsealed objects left after the abort");
+}
