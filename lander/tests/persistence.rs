@@ -200,3 +200,38 @@ fn torn_ceiling_write_refuses_the_command_and_keeps_the_previous_floor() {
     poll(&mut lander, &mut hw, &world, &mut ground, 4);
     assert_eq!(lander.command_counts().0, 0, "{:?}", ground.acks());
 }
+
+#[test]
+fn unreadable_store_refuses_commands_until_it_answers_again() {
+    let (world, mut hw, mut ground) = rover_at_5_m(TINY_FORMAT, 10_000_000, 1 << 20);
+    let mut scratch = vec![0u16; 4 * 64 * 48];
+    {
+        let mut lander = boot(&mut scratch, &mut hw, now(&world));
+        ground.send(&mut hw.link, &Telecommand::Ping { token: 1 }, now(&world));
+        poll(&mut lander, &mut hw, &world, &mut ground, 1);
+    }
+    // Reset with the store failing: the floor cannot be read, so nothing may run.
+    hw.nv.set_failing(true);
+    let mut lander = boot(&mut scratch, &mut hw, now(&world));
+    let limits = Telecommand::SetLimits(SafetyLimits {
+        max_deviation_m: 0.5,
+        ..lander::config::DEFAULT_LIMITS
+    });
+    ground.creator = TelecommandCreator::new(AuthKey::test_key(), 2 + COUNTER_WINDOW);
+    ground.send(&mut hw.link, &limits, now(&world));
+    poll(&mut lander, &mut hw, &world, &mut ground, 1);
+    assert_eq!(
+        ground.acks().last().unwrap().status,
+        CommandStatus::Rejected(protocol::RejectReason::HardwareFault)
+    );
+    assert_eq!(lander.config().limits, lander::config::DEFAULT_LIMITS);
+    // The store answers again: the floor is read and the next command runs.
+    hw.nv.set_failing(false);
+    ground.send(&mut hw.link, &limits, now(&world));
+    poll(&mut lander, &mut hw, &world, &mut ground, 1);
+    assert_eq!(
+        ground.acks().last().unwrap().status,
+        CommandStatus::Accepted
+    );
+    assert_eq!(lander.config().limits.max_deviation_m, 0.5);
+}
