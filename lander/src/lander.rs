@@ -7,13 +7,12 @@
 //! device failed and how. Telecommand handling is in [`crate::commands`].
 
 use hal::{
-    Board, Instant, Link, MassMemory, ObjectId, PanTilt, PanTiltUnit, RoverDrive, RoverLeds,
-    Tether, TetherReading,
+    Board, Instant, Link, MassMemory, ObjectId, PanTilt, PanTiltUnit, Tether, TetherReading,
 };
 use heapless::Vec;
 use nalgebra::Point3;
 use protocol::{
-    ActivityOutcome, CommandAck, CommandStatus, DeframeEvent, Deframer, Event, EventCode,
+    ActivityOutcome, AuthKey, CommandAck, CommandStatus, DeframeEvent, Deframer, Event, EventCode,
     EventValue, Housekeeping, MAX_EVENT_VALUES, MTU, MissionTime, Mode, PathProgress, PathState,
     PlanarPose, PoseFix, Severity, StopReason, TelecommandVerifier,
 };
@@ -24,11 +23,18 @@ use crate::downlink::{Downlink, DownlinkNotice};
 use crate::localise::{Device, HardwareFault, Localisation, LocaliseError, LocaliseOutcome};
 use crate::outbox::{Outbox, Queued};
 use crate::path::{PathRequest, PathRun};
+use crate::path_upload::PathUpload;
+use crate::persistence::{HighWaterMark, reserve_image_id};
 use crate::rover_fix::RoverFix;
 use crate::survey::{SurveyConfig, SurveyError, SurveyOutcome, SurveyRun};
 
 /// Attempts to find a free image id before a capture gives up.
 const IMAGE_ID_ATTEMPTS: usize = 16;
+/// Shortest time between two [`EventCode::UnauthenticatedFrames`] events.
+pub const UNAUTHENTICATED_EVENT_PERIOD: hal::Duration = hal::Duration::from_secs(60);
+/// Most NAKs for authentic but stale or malformed telecommands (a replayed copy) in one poll;
+/// more are counted as rejected and not answered.
+pub const STALE_NAKS_PER_POLL: u8 = 4;
 
 /// What the lander is doing.
 #[allow(clippy::large_enum_variant)] // no heap: the biggest activity is the survey's encoder
@@ -40,21 +46,6 @@ pub(crate) enum Activity {
         run: PathRun,
         localisation: Option<Localisation>,
     },
-}
-
-/// A path being uploaded in chunks.
-#[derive(Debug, Clone)]
-pub(crate) struct PathUpload {
-    pub(crate) path_id: u16,
-    pub(crate) total_chunks: u16,
-    pub(crate) next_chunk: u16,
-    pub(crate) poses: Vec<PlanarPose, { protocol::MAX_PATH_POSES }>,
-}
-
-impl PathUpload {
-    pub(crate) fn is_complete(&self) -> bool {
-        self.next_chunk >= self.total_chunks
-    }
 }
 
 /// The flight software.
@@ -70,25 +61,50 @@ pub struct Lander<'s> {
     pub(crate) path: Option<PathUpload>,
     pub(crate) accepted: u32,
     pub(crate) rejected: u32,
+    /// Frames dropped unanswered because they failed authentication, since boot.
+    unauthenticated: u32,
+    /// Earliest time of the next [`EventCode::UnauthenticatedFrames`] event.
+    next_unauthenticated_event: Instant,
+    /// NAKs of stale telecommands sent in this poll.
+    stale_naks: u8,
     next_housekeeping: Instant,
-    next_image_id: u32,
+    pub(crate) next_image_id: u32,
+    /// The persisted anti-replay ceiling (`None` until the non-volatile memory was read).
+    pub(crate) counters: Option<HighWaterMark>,
+    /// The persisted image-id ceiling (`None` until the non-volatile memory was read).
+    pub(crate) image_ids: Option<HighWaterMark>,
     last_encoder: PanTilt,
     pub(crate) last_tether: TetherReading,
     last_fix: Option<RoverFix>,
     safe_reason: Option<HardwareFault>,
-    activities: ActivityLog,
+    /// Whether the first poll has stopped every mechanism.
+    booted: bool,
+    /// The last stop that could not be confirmed, retried every poll until it is.
+    stop_unconfirmed: Option<HardwareFault>,
+    pub(crate) activities: ActivityLog,
     /// Time of the current poll.
     clock: Instant,
 }
 
 impl<'s> Lander<'s> {
-    /// A lander in idle mode with `scratch` as its image buffer (one full frame at least for a
-    /// survey; a quarter of it is the largest localisation region).
-    pub fn new(config: LanderConfig, scratch: &'s mut [u16], now: Instant) -> Self {
-        let verifier = match config.last_counter {
-            Some(last) => TelecommandVerifier::resume(config.auth_key.clone(), last),
-            None => TelecommandVerifier::new(config.auth_key.clone()),
-        };
+    /// Boots the lander in idle mode with `key` (the provisioned telecommand key; one copy,
+    /// moved in) and `scratch` as its image buffer (one full frame at least for a survey; a
+    /// quarter of it is the largest localisation region). Restores what the board's
+    /// non-volatile memory and mass memory kept across the reset ([`crate::persistence`]).
+    pub fn boot<B: Board>(
+        config: LanderConfig,
+        key: AuthKey,
+        scratch: &'s mut [u16],
+        hw: &mut B,
+        now: Instant,
+    ) -> Self {
+        let mut lander = Self::fresh(config, key, scratch, now);
+        lander.restore(hw);
+        lander
+    }
+
+    fn fresh(config: LanderConfig, key: AuthKey, scratch: &'s mut [u16], now: Instant) -> Self {
+        let verifier = TelecommandVerifier::new(key);
         let mut lander = Self {
             next_housekeeping: now,
             config,
@@ -102,11 +118,18 @@ impl<'s> Lander<'s> {
             path: None,
             accepted: 0,
             rejected: 0,
+            unauthenticated: 0,
+            next_unauthenticated_event: now,
+            stale_naks: 0,
             next_image_id: 1,
+            counters: None,
+            image_ids: None,
             last_encoder: PanTilt::default(),
             last_tether: TetherReading::default(),
             last_fix: None,
             safe_reason: None,
+            booted: false,
+            stop_unconfirmed: None,
             activities: ActivityLog::new(),
             clock: now,
         };
@@ -164,6 +187,17 @@ impl<'s> Lander<'s> {
     /// One bounded step of everything.
     pub fn poll<B: Board>(&mut self, hw: &mut B, now: Instant) {
         self.clock = self.clock.max(now);
+        if !self.booted {
+            // After a reset (a watchdog mid-drive) the mechanisms may still be moving.
+            self.booted = true;
+            if !self.stop_mechanisms(hw)
+                && let Some(fault) = self.stop_unconfirmed
+            {
+                self.enter_safe(hw, fault);
+            }
+        } else if self.stop_unconfirmed.is_some() {
+            self.stop_mechanisms(hw);
+        }
         self.receive(hw, now);
         self.step_activity(hw, now);
         self.housekeeping(hw, now);
@@ -196,6 +230,7 @@ impl<'s> Lander<'s> {
         let mut bytes = [0u8; 256];
         let mut packet = [0u8; MTU];
         let mut budget = RX_BYTES_PER_POLL;
+        self.stale_naks = 0;
         while budget > 0 {
             let want = budget.min(bytes.len());
             let n = match hw.link().read(bytes.get_mut(..want).unwrap_or_default()) {
@@ -227,18 +262,22 @@ impl<'s> Lander<'s> {
 
     fn handle_packet<B: Board>(&mut self, bytes: &[u8], hw: &mut B, now: Instant) {
         let mut then_completed = None;
+        let key_id_before = self.verifier.key_id();
         let (sequence_count, counter, status) =
             match protocol::parse_telecommand(bytes, &mut self.verifier) {
                 Ok((header, command)) => {
+                    // Persisted before the command takes effect: after a reset it is refused.
+                    let persisted = self.persist_counter(hw, header.counter);
+                    self.persist_confirmed_key(hw, key_id_before);
                     let id = CommandId {
                         sequence_count: header.primary.sequence_count,
                         counter: header.counter,
                     };
                     let activity = ActivityCommand::of(&command, telecommand_payload(bytes));
+                    // (A path chunk forgets the ended activity itself, unless it is a duplicate.)
                     let changes_state = matches!(
                         command,
-                        protocol::Telecommand::UploadPathChunk(_)
-                            | protocol::Telecommand::SetCalibration(_)
+                        protocol::Telecommand::SetCalibration(_)
                             | protocol::Telecommand::SetLimits(_)
                     );
                     let window = self.config.duplicate_window;
@@ -246,15 +285,20 @@ impl<'s> Lander<'s> {
                         Some(a) => self.activities.check(a, id, now, window),
                         None => Duplicate::No,
                     };
-                    let status = match duplicate {
+                    let status = match (persisted, duplicate) {
+                        (Err(reason), _) => Err(reason),
                         // A copy sent again because its acknowledgement was lost: accepted
                         // again, not executed again.
-                        Duplicate::OfRunning => Ok(()),
-                        Duplicate::OfEnded => {
-                            then_completed = Some(completed(id));
+                        (Ok(()), Duplicate::OfRunning) => Ok(()),
+                        (Ok(()), Duplicate::OfEnded) => {
+                            let outcome = self
+                                .activities
+                                .report()
+                                .map_or(ActivityOutcome::Completed, |r| r.outcome);
+                            then_completed = Some(completed(id, outcome));
                             Ok(())
                         }
-                        Duplicate::No => self.execute(command, hw, now).inspect(|()| {
+                        (Ok(()), Duplicate::No) => self.execute(command, hw, now).inspect(|()| {
                             if let Some(a) = activity {
                                 self.activities.begin(a, id);
                             } else if changes_state {
@@ -268,9 +312,23 @@ impl<'s> Lander<'s> {
                     };
                     (header.primary.sequence_count, header.counter, status)
                 }
+                Err(error) if !passed_authentication(&error) => {
+                    // Not from the ground (or damaged on the way): nothing in it can be trusted,
+                    // not even the sequence count to answer, so it is counted and dropped. A NAK
+                    // for each would let a flood crowd real acknowledgements and events out of
+                    // the downlink queue.
+                    self.drop_unauthenticated(now);
+                    return;
+                }
                 Err(error) => {
-                    // Unauthenticated: the header fields are echoed only to help the ground
-                    // match the NAK; nothing in the packet is acted on.
+                    // Authentic but stale or malformed: the ground needs the NAK (a "replayed"
+                    // answer proves an earlier copy was accepted), but a recorded frame replayed
+                    // in a flood gets at most `STALE_NAKS_PER_POLL` answers a poll.
+                    self.rejected = self.rejected.saturating_add(1);
+                    if self.stale_naks >= STALE_NAKS_PER_POLL {
+                        return;
+                    }
+                    self.stale_naks += 1;
                     let sequence = match (bytes.get(2), bytes.get(3)) {
                         (Some(&a), Some(&b)) => u16::from_be_bytes([a & 0x3f, b]),
                         _ => 0,
@@ -280,7 +338,12 @@ impl<'s> Lander<'s> {
                         _ => 0,
                     };
                     let reason = protocol::RejectReason::from(error);
-                    (sequence, counter, CommandStatus::Rejected(reason))
+                    self.outbox.push(Queued::Ack(CommandAck {
+                        sequence_count: sequence,
+                        counter,
+                        status: CommandStatus::Rejected(reason),
+                    }));
+                    return;
                 }
             };
         match status {
@@ -297,6 +360,20 @@ impl<'s> Lander<'s> {
         }
     }
 
+    /// Counts an unauthenticated frame; says so in an event at most once per
+    /// [`UNAUTHENTICATED_EVENT_PERIOD`].
+    fn drop_unauthenticated(&mut self, now: Instant) {
+        self.unauthenticated = self.unauthenticated.saturating_add(1);
+        if now >= self.next_unauthenticated_event {
+            self.next_unauthenticated_event = now + UNAUTHENTICATED_EVENT_PERIOD;
+            self.event(
+                Severity::Warning,
+                EventCode::UnauthenticatedFrames,
+                &[EventValue::U32(self.unauthenticated)],
+            );
+        }
+    }
+
     fn step_activity<B: Board>(&mut self, hw: &mut B, now: Instant) {
         match &mut self.activity {
             Activity::None => {}
@@ -306,15 +383,20 @@ impl<'s> Lander<'s> {
                     rows_per_poll: self.config.rows_per_poll,
                 };
                 let next_id = &mut self.next_image_id;
+                let image_ids = &mut self.image_ids;
                 let room = self.downlink.has_room();
                 let d = hw.devices();
+                let nv = d.nv;
                 let outcome = run.poll(
                     &config,
                     d.pan_tilt,
                     d.camera,
                     d.memory,
                     self.scratch,
-                    |memory: &mut B::Memory| allocate_image_id(next_id, memory, room),
+                    |memory: &mut B::Memory| {
+                        let id = allocate_image_id(next_id, memory, room)?;
+                        reserve_image_id(&mut *nv, image_ids, id).then_some(id)
+                    },
                     now,
                 );
                 let plan_id = u32::from(run.plan_id());
@@ -408,6 +490,15 @@ impl<'s> Lander<'s> {
         match outcome {
             SurveyOutcome::Busy => {}
             SurveyOutcome::Stored(manifest) => {
+                // Without its manifest object the image would not survive a reset; it is still
+                // sent now (a warning says so).
+                if crate::persistence::store_manifest(hw.memory(), &manifest).is_err() {
+                    self.event(
+                        Severity::Warning,
+                        EventCode::StorageFull,
+                        &[EventValue::U32(manifest.image_id), EventValue::U32(3)],
+                    );
+                }
                 // Room was checked when the id was allocated.
                 let _ = self.downlink.add(manifest);
                 self.outbox.push(Queued::Manifest(manifest));
@@ -480,7 +571,7 @@ impl<'s> Lander<'s> {
                 self.finish_activity(ActivityOutcome::Completed);
             }
             PathRequest::Stop(reason) => {
-                let _ = hw.drive().stop();
+                self.stop_mechanisms(hw);
                 progress.state = PathState::Stopped(reason);
                 self.outbox.push(Queued::Progress(progress));
                 self.event(
@@ -506,17 +597,23 @@ impl<'s> Lander<'s> {
             return;
         }
         self.next_housekeeping = now + period;
-        match hw.pan_tilt().read_angles() {
+        match hw.pan_tilt().read_angles_checked() {
             Ok(a) => self.last_encoder = a,
-            Err(e) => {
-                let fault = HardwareFault::of(Device::PanTilt, &e);
+            Err(kind) => {
+                let fault = HardwareFault {
+                    device: Device::PanTilt,
+                    kind,
+                };
                 self.enter_safe(hw, fault);
             }
         }
-        match hw.tether().read() {
+        match hw.tether().read_checked() {
             Ok(t) => self.last_tether = t,
-            Err(e) => {
-                let fault = HardwareFault::of(Device::Tether, &e);
+            Err(kind) => {
+                let fault = HardwareFault {
+                    device: Device::Tether,
+                    kind,
+                };
                 self.enter_safe(hw, fault);
             }
         }
@@ -536,6 +633,7 @@ impl<'s> Lander<'s> {
             commands_accepted: self.accepted,
             commands_rejected: self.rejected,
             frames_dropped: self.deframer.stats().dropped(),
+            frames_unauthenticated: self.unauthenticated,
             packets_sent: self.outbox.packets_sent,
             last_command_counter: self.verifier.last_accepted().unwrap_or(0),
             last_activity: self.activities.report(),
@@ -543,9 +641,14 @@ impl<'s> Lander<'s> {
         self.outbox.push(Queued::Housekeeping(sample));
     }
 
-    /// Stops every mechanism, drops the activity and enters safe mode with an event.
+    /// Stops every mechanism, drops the activity and enters safe mode with an event. The same
+    /// fault again while already in safe mode (a dead link fails every poll) only repeats the
+    /// stop: its event was sent once.
     pub(crate) fn enter_safe<B: Board>(&mut self, hw: &mut B, fault: HardwareFault) {
         self.stop_mechanisms(hw);
+        if self.mode == Mode::Safe && self.safe_reason == Some(fault) {
+            return;
+        }
         if let Activity::Path { run, .. } = &self.activity {
             self.outbox.push(Queued::Progress(PathProgress {
                 path_id: run.path_id(),
@@ -558,10 +661,12 @@ impl<'s> Lander<'s> {
         }
         let code = match fault.device {
             Device::PanTilt => EventCode::PanTiltFault,
-            Device::Drive | Device::Tether => EventCode::DriveFault,
+            Device::Drive => EventCode::DriveFault,
+            Device::Tether => EventCode::TetherFault,
+            Device::Link => EventCode::LinkFault,
             Device::Leds => EventCode::RoverFixLost,
             Device::Memory if fault.kind == hal::ErrorKind::Full => EventCode::StorageFull,
-            Device::Camera | Device::Memory | Device::Link => EventCode::CaptureFailed,
+            Device::Camera | Device::Memory => EventCode::CaptureFailed,
         };
         self.event(
             Severity::Critical,
@@ -572,17 +677,42 @@ impl<'s> Lander<'s> {
             ],
         );
         self.safe_reason = Some(fault);
+        self.discard_open_image(hw);
         self.end_activity(ActivityOutcome::Stopped(StopReason::HardwareFault));
         self.activity = Activity::None;
         self.set_mode(Mode::Safe);
     }
 
-    /// Stops the drive and the pan-tilt and switches the LEDs off; errors are ignored (this is
-    /// what is done when something has already failed).
-    pub(crate) fn stop_mechanisms<B: Board>(&mut self, hw: &mut B) {
-        let _ = hw.drive().stop();
-        let _ = hw.pan_tilt().stop();
-        let _ = hw.leds().all_off();
+    /// Stops the drive, the pan-tilt and the LEDs, each retried up to [`crate::safe_stop::STOP_ATTEMPTS`] times,
+    /// and confirms the drive stopped by its status. A stop that cannot be confirmed is a
+    /// critical [`EventCode::StopUnconfirmed`] (once, until it is confirmed) and is tried again
+    /// every poll. Returns whether every stop was confirmed.
+    pub(crate) fn stop_mechanisms<B: Board>(&mut self, hw: &mut B) -> bool {
+        let failure = crate::safe_stop::stop_all(hw);
+        if let Some(f) = failure
+            && self.stop_unconfirmed != Some(f)
+        {
+            self.event(
+                Severity::Critical,
+                EventCode::StopUnconfirmed,
+                &[
+                    EventValue::U32(f.device as u32),
+                    EventValue::U32(error_kind_code(f.kind)),
+                ],
+            );
+        }
+        self.stop_unconfirmed = failure;
+        failure.is_none()
+    }
+
+    /// Deletes the image a survey dropped part-way was writing (unsealed, it would hold memory
+    /// and never be announced).
+    pub(crate) fn discard_open_image<B: Board>(&mut self, hw: &mut B) {
+        if let Activity::Survey(run) = &self.activity
+            && let Some(id) = run.open_image()
+        {
+            let _ = hw.memory().delete(id);
+        }
     }
 
     /// Ends the running activity with `outcome` and returns to idle.
@@ -680,6 +810,7 @@ impl<'s> Lander<'s> {
     /// Deletes an acknowledged image from memory.
     pub(crate) fn delete_image<M: MassMemory>(&mut self, memory: &mut M, image_id: u32) {
         let _ = memory.delete(ObjectId(image_id));
+        let _ = memory.delete(crate::persistence::manifest_object(image_id));
         self.event(
             Severity::Info,
             EventCode::ImageDeleted,
@@ -695,6 +826,22 @@ fn telecommand_payload(packet: &[u8]) -> &[u8] {
     let start = TC_OVERHEAD - protocol::TAG_LEN - CRC_LEN;
     let end = packet.len().saturating_sub(protocol::TAG_LEN + CRC_LEN);
     packet.get(start..end).unwrap_or_default()
+}
+
+/// Whether a telecommand refused with `error` had a valid tag (it failed a later check: the
+/// anti-replay counter or the payload). Anything else, including any error this version does
+/// not know, is treated as unauthenticated.
+fn passed_authentication(error: &protocol::Error) -> bool {
+    use protocol::Error as E;
+    matches!(
+        error,
+        E::ReplayedCounter { .. }
+            | E::OldCounter { .. }
+            | E::EmptyPayload
+            | E::UnknownMessageType(_)
+            | E::MalformedPayload(_)
+            | E::TrailingPayloadBytes { .. }
+    )
 }
 
 /// Mean LED height above the rover's ground point: what the head aims at.
@@ -713,7 +860,11 @@ fn allocate_image_id<M: MassMemory>(next: &mut u32, memory: &mut M, room: bool) 
     for _ in 0..IMAGE_ID_ATTEMPTS {
         let id = (*next).max(1);
         *next = id.wrapping_add(1);
-        if memory.len(ObjectId(id)).is_err() {
+        // Only "no such object" means free: a memory that fails to answer says nothing of the
+        // id, and reusing it could overwrite an image not yet downlinked.
+        if let Err(e) = memory.len(ObjectId(id))
+            && hal::Error::kind(&e) == hal::ErrorKind::NotFound
+        {
             return Some(id);
         }
     }

@@ -7,7 +7,12 @@
 #![warn(missing_docs)]
 #![cfg_attr(
     not(test),
-    deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
+    deny(
+        clippy::unwrap_used,
+        clippy::expect_used,
+        clippy::panic,
+        clippy::indexing_slicing
+    )
 )]
 
 pub mod activity_log;
@@ -15,12 +20,16 @@ mod commands;
 pub mod config;
 pub mod downlink;
 pub mod head_model;
+mod keys;
 mod lander;
 pub mod led_spots;
 pub mod localise;
 pub mod outbox;
 pub mod path;
+pub mod path_upload;
+pub mod persistence;
 pub mod rover_fix;
+pub mod safe_stop;
 pub mod survey;
 
 pub use commands::head_from_calibration;

@@ -30,6 +30,7 @@ pub struct LedLayout {
 
 /// Why a layout was refused.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum LayoutError {
     /// Fewer than [`MIN_LEDS_FOR_FIX`] LEDs, or a coordinate that is not finite.
     TooFewLeds,
@@ -125,8 +126,32 @@ pub struct RoverFix {
     pub leds_used: u8,
 }
 
+/// Most iterations of the 3 × 3 SVD of the Kabsch fit (a well-posed 3 × 3 converges in well
+/// under 20).
+pub const SVD_MAX_ITERATIONS: usize = 64;
+
+impl RoverFix {
+    /// Whether every value is finite and both standard deviations are non-negative: a fix
+    /// that is not is never reported nor acted on (a NaN deviation passes every limit).
+    pub fn is_finite(&self) -> bool {
+        let values = [
+            self.heading,
+            self.pitch,
+            self.roll,
+            self.sigma_position_m,
+            self.sigma_heading_rad,
+            self.residual_rms_m,
+        ];
+        self.position.iter().all(|v| v.is_finite())
+            && values.iter().all(|v| v.is_finite())
+            && self.sigma_position_m >= 0.0
+            && self.sigma_heading_rad >= 0.0
+    }
+}
+
 /// Why no fix came out.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum FixError {
     /// Fewer than [`MIN_LEDS_FOR_FIX`] candidates match the layout.
     TooFewLeds {
@@ -135,6 +160,8 @@ pub enum FixError {
     },
     /// The rigid fit did not converge to a proper rotation.
     Degenerate,
+    /// A candidate, the fit or its covariance is not finite (NaN or infinite input).
+    NotFinite,
 }
 
 /// One LED-to-candidate assignment: `assignment[led] = Some(candidate index)`.
@@ -385,8 +412,8 @@ fn refine(
             weighted_refine(layout, candidates, &assignment, rotation, translation);
         let (sigma_position, sigma_heading) = match covariance {
             Some(c) => (
-                libm::sqrtf(c[(3, 3)].max(c[(4, 4)]).max(0.0)).max(residual_rms / libm::sqrtf(nf)),
-                libm::sqrtf(c[(2, 2)].max(0.0)),
+                libm::sqrtf(c.m44.max(c.m55).max(0.0)).max(residual_rms / libm::sqrtf(nf)),
+                libm::sqrtf(c.m33.max(0.0)),
             ),
             None => (sigma_position, sigma_heading),
         };
@@ -394,7 +421,7 @@ fn refine(
         let heading = libm::atan2f(m[(1, 0)], m[(0, 0)]);
         let pitch = -libm::asinf(m[(2, 0)].clamp(-1.0, 1.0));
         let roll = libm::atan2f(m[(2, 1)], m[(2, 2)]);
-        return Ok(RoverFix {
+        let fix = RoverFix {
             position: Point3::from(translation),
             heading,
             pitch,
@@ -403,7 +430,12 @@ fn refine(
             sigma_heading_rad: sigma_heading,
             residual_rms_m: residual_rms,
             leds_used,
-        });
+        };
+        return if fix.is_finite() {
+            Ok(fix)
+        } else {
+            Err(FixError::NotFinite)
+        };
     }
     Err(FixError::Degenerate)
 }
@@ -456,9 +488,9 @@ fn weighted_refine(
         if !step.iter().all(|v| v.is_finite()) {
             return (rotation, translation, None);
         }
-        let omega = Vector3::new(-step[0], -step[1], -step[2]);
+        let omega = Vector3::new(-step.x, -step.y, -step.z);
         rotation = Rotation3::new(omega) * rotation;
-        translation -= Vector3::new(step[3], step[4], step[5]);
+        translation -= Vector3::new(step.w, step.a, step.b);
         covariance = Some(chol.inverse());
     }
     (rotation, translation, covariance)
@@ -539,7 +571,13 @@ fn kabsch(
     for (r, s) in pairs() {
         h += (r - mean_r) * (s - mean_s).transpose();
     }
-    let svd = h.svd(true, true);
+    // Capped: nalgebra's plain `svd` iterates until convergence, which NaN never reaches.
+    if !h.iter().all(|x| x.is_finite()) {
+        return Err(FixError::NotFinite);
+    }
+    let Some(svd) = h.try_svd(true, true, f32::EPSILON, SVD_MAX_ITERATIONS) else {
+        return Err(FixError::Degenerate);
+    };
     let (Some(u), Some(v_t)) = (svd.u, svd.v_t) else {
         return Err(FixError::Degenerate);
     };

@@ -27,7 +27,13 @@ fn last_status(ground: &Ground) -> CommandStatus {
 fn ping_is_accepted_and_answered() {
     let (world, mut hw, mut ground) = setup();
     let mut scratch = vec![0u16; 4 * 64 * 48];
-    let mut lander = Lander::new(config(), &mut scratch, Instant::from_micros(0));
+    let mut lander = Lander::boot(
+        config(),
+        protocol::AuthKey::test_key(),
+        &mut scratch,
+        &mut hw,
+        Instant::from_micros(0),
+    );
     ground.send(
         &mut hw.link,
         &Telecommand::Ping { token: 77 },
@@ -48,7 +54,13 @@ fn ping_is_accepted_and_answered() {
 fn rejects_bad_tag_replayed_and_old_counters() {
     let (world, mut hw, mut ground) = setup();
     let mut scratch = vec![0u16; 4 * 64 * 48];
-    let mut lander = Lander::new(config(), &mut scratch, Instant::from_micros(0));
+    let mut lander = Lander::boot(
+        config(),
+        protocol::AuthKey::test_key(),
+        &mut scratch,
+        &mut hw,
+        Instant::from_micros(0),
+    );
     let now = Instant::from_micros(0);
 
     // Wrong key.
@@ -65,10 +77,8 @@ fn rejects_bad_tag_replayed_and_old_counters() {
     let m = frame_packet(&packet[..n], &mut framed).unwrap();
     hw.link.up.extend(&framed[..m]);
     poll_once(&mut lander, &mut hw, &world, &mut ground);
-    assert_eq!(
-        last_status(&ground),
-        CommandStatus::Rejected(RejectReason::BadTag)
-    );
+    // A wrong key's frame is dropped unanswered (issue 16 item 3) and counted.
+    assert!(ground.acks().is_empty(), "{:?}", ground.acks());
 
     // A valid command (counter 1), then the same bytes again, then an older counter.
     let first = ground.frame(&Telecommand::Ping { token: 1 }, now);
@@ -95,14 +105,20 @@ fn rejects_bad_tag_replayed_and_old_counters() {
         .filter(|t| matches!(t, protocol::Telemetry::Pong { .. }))
         .count();
     assert_eq!(pongs, 1, "only the fresh command ran");
-    assert_eq!(lander.command_counts(), (1, 3));
+    assert_eq!(lander.command_counts(), (1, 2));
 }
 
 #[test]
 fn validation_rejects_with_specific_reasons_and_keeps_state() {
     let (world, mut hw, mut ground) = setup();
     let mut scratch = vec![0u16; 4 * 64 * 48];
-    let mut lander = Lander::new(config(), &mut scratch, Instant::from_micros(0));
+    let mut lander = Lander::boot(
+        config(),
+        protocol::AuthKey::test_key(),
+        &mut scratch,
+        &mut hw,
+        Instant::from_micros(0),
+    );
     let now = Instant::from_micros(0);
     let plan = |pan: f32, n: usize| {
         let mut positions = heapless::Vec::new();
@@ -208,7 +224,13 @@ fn validation_rejects_with_specific_reasons_and_keeps_state() {
 fn abort_returns_to_idle_from_a_survey_and_stops_it() {
     let (world, mut hw, mut ground) = setup();
     let mut scratch = vec![0u16; 4 * 64 * 48];
-    let mut lander = Lander::new(config(), &mut scratch, Instant::from_micros(0));
+    let mut lander = Lander::boot(
+        config(),
+        protocol::AuthKey::test_key(),
+        &mut scratch,
+        &mut hw,
+        Instant::from_micros(0),
+    );
     let mut positions = heapless::Vec::new();
     for i in 0..5 {
         positions
@@ -271,7 +293,13 @@ fn abort_returns_to_idle_from_a_survey_and_stops_it() {
 fn no_malformed_or_mutated_telecommand_panics_or_changes_state() {
     let (world, mut hw, mut ground) = setup();
     let mut scratch = vec![0u16; 4 * 64 * 48];
-    let mut lander = Lander::new(config(), &mut scratch, Instant::from_micros(0));
+    let mut lander = Lander::boot(
+        config(),
+        protocol::AuthKey::test_key(),
+        &mut scratch,
+        &mut hw,
+        Instant::from_micros(0),
+    );
     let now = Instant::from_micros(0);
     let valid = ground.frame(
         &Telecommand::SetLimits(protocol::SafetyLimits {

@@ -56,6 +56,9 @@ pub struct Housekeeping {
     pub commands_rejected: u32,
     /// Uplink frames the deframer dropped since boot.
     pub frames_dropped: u32,
+    /// Uplink packets that failed authentication (CRC, header, length or tag) since boot:
+    /// dropped and not answered, so a flood of them cannot crowd out real telemetry.
+    pub frames_unauthenticated: u32,
     /// Telemetry packets sent since boot.
     pub packets_sent: u32,
     /// Last accepted anti-replay counter (0 before the first).
@@ -163,6 +166,22 @@ pub enum EventCode {
     CalibrationUpdated,
     /// The safety limits were replaced. Values: none.
     LimitsUpdated,
+    /// The tether's sensors failed or read an implausible value. Values: [U32 device index,
+    /// U32 hal error kind].
+    TetherFault,
+    /// The radio link failed. Values: [U32 device index, U32 hal error kind].
+    LinkFault,
+    /// A mechanism could not be confirmed stopped after every retry (critical: it may still be
+    /// moving). Values: [U32 device index, U32 hal error kind, or the drive's state].
+    StopUnconfirmed,
+    /// Uplink frames failed authentication (CRC, header, length or tag) and were dropped
+    /// unanswered; sent at most once per rate-limit period. Values: [U32 such frames since
+    /// boot].
+    UnauthenticatedFrames,
+    /// The telecommand key changed (issue 16, item 9). Values: [U32 key id, U32 0 when a
+    /// re-keyed key was stored and is accepted beside the key in use, 1 when a telecommand under
+    /// it confirmed it and the old key was dropped].
+    KeyChanged,
 }
 
 /// A typed event argument.
@@ -223,6 +242,9 @@ pub enum RejectReason {
     UnknownImage,
     /// A hardware fault prevented execution.
     HardwareFault,
+    /// A path chunk differs from the chunk already stored under the same path id and index
+    /// (or names another chunk count): a changed path needs a new path id.
+    PathConflict,
 }
 
 impl From<crate::Error> for RejectReason {
@@ -258,12 +280,17 @@ impl From<crate::Error> for RejectReason {
 pub enum CommandStatus {
     /// Accepted and started (or, for instantaneous commands, done).
     Accepted,
-    /// A long command (survey, capture, localisation, path) ended, however it ended: sent once,
-    /// with the starting command's counter and sequence count, when the activity stops. How it
-    /// ended is in [`Housekeeping::last_activity`], which is repeated.
+    /// A long command (survey, capture, localisation, path) ended having done everything it
+    /// was asked ([`ActivityOutcome::Completed`]): sent once, with the starting command's
+    /// counter and sequence count, when the activity stops. The outcome is also in
+    /// [`Housekeeping::last_activity`], which is repeated.
     Completed,
     /// Rejected; not executed.
     Rejected(RejectReason),
+    /// A long command ended without completing: it failed, was aborted, stopped on a limit or
+    /// by a hardware fault (the outcome says which). Sent instead of
+    /// [`Completed`](Self::Completed), in the same way.
+    Ended(ActivityOutcome),
 }
 
 /// Acknowledgement of one telecommand.

@@ -155,6 +155,13 @@ pub fn sample_telecommands() -> Vec<(&'static str, Telecommand)> {
                 },
             },
         ),
+        (
+            "tc_rekey",
+            Telecommand::Rekey(Rekey {
+                key_id: 1,
+                wrapped_key: core::array::from_fn(|i| (i as u8).wrapping_mul(37)),
+            }),
+        ),
     ]
 }
 
@@ -183,6 +190,7 @@ pub fn sample_telemetry() -> Vec<(&'static str, Telemetry)> {
                 commands_accepted: 40,
                 commands_rejected: 2,
                 frames_dropped: 1,
+                frames_unauthenticated: 5,
                 packets_sent: 1234,
                 last_command_counter: 41,
                 last_activity: Some(ActivityReport {
@@ -312,6 +320,10 @@ pub fn largest_telecommands() -> Vec<Telecommand> {
         Telecommand::LocaliseRover {
             predicted: widest_pose(),
         },
+        Telecommand::Rekey(Rekey {
+            key_id: u16::MAX,
+            wrapped_key: [0xff; KEY_LEN],
+        }),
     ]
 }
 
@@ -329,6 +341,7 @@ pub fn largest_telemetry() -> Vec<Telemetry> {
             commands_accepted: u32::MAX,
             commands_rejected: u32::MAX,
             frames_dropped: u32::MAX,
+            frames_unauthenticated: u32::MAX,
             packets_sent: u32::MAX,
             last_command_counter: u32::MAX,
             last_activity: Some(ActivityReport {
