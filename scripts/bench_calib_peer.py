@@ -2,7 +2,7 @@
 """Corner-stage speed peer for the calibration (issue 5): our Harris detector against OpenCV's on
 the same 1024 x 1024 images in the same run.
 
-Ours (from `cargo bench -p ground --bench calib -- --harris RUNS IMAGE...`, median of RUNS):
+Ours (from `cargo bench -p vision --bench calib -- --harris RUNS IMAGE...`, median of RUNS):
   response  the Harris response image alone (gradients, Gaussian-integrated structure tensor,
             det - k trace^2),
   detect    response + 3x3 maxima + grid spread + sub-pixel refinement (what calibration uses),
@@ -17,7 +17,7 @@ integration, not the same filter.
 
 Usage: python3 scripts/bench_calib_peer.py [--runs 11] [--root WORKSPACE] [IMAGE ...]
 Default images: the left image of the calibration preset's first pair (rendered by
-`cargo bench -p ground --bench calib` into the temp dir) when present, and the real MSL Navcam
+`cargo bench -p vision --bench calib` into the temp dir) when present, and the real MSL Navcam
 left image. Uses the system's cv2 when importable, else installs opencv-python-headless into a venv
 under ~/.cache/robust-bench-calib.
 """
@@ -117,7 +117,7 @@ def main():
     ensure_opencv()
     images = args.images or [p for p in (PRESET, NAVCAM) if os.path.exists(p)]
     if not images:
-        sys.exit("no images: pass some, or render the preset with cargo bench -p ground --bench calib")
+        sys.exit("no images: pass some, or render the preset with cargo bench -p vision --bench calib")
     print("| image | ours response ms | OpenCV cornerHarris ms | ratio | ours detect ms "
           "(corners) | OpenCV goodFeaturesToTrack + cornerSubPix ms (corners) | ratio |")
     print("|---|---|---|---|---|---|---|")

@@ -11,7 +11,7 @@
 //! heuristic (straight distance × least cost per metre). Times are the search only (corridor +
 //! tables + heuristic + lattice A*); the cost map is built once per area and timed apart.
 //!
-//! Run: `cargo bench -p ground --bench plan_hierarchy -- --pairs 8` (`--weight W` weights the
+//! Run: `cargo bench -p planning --bench plan_hierarchy -- --pairs 8` (`--weight W` weights the
 //! hierarchical search's heuristic, default the planner's default; `--margin N` and `--block M`
 //! set its corridor's margin in low-resolution cells and their side in metres; `--refine M` and
 //! `--refine-margin N` the corridor's second level (0: off); `--no-euclid` skips the slow

@@ -4,7 +4,7 @@
 //! default rocky terrain, each compared with the truth in the paper's metrics, with the time per
 //! stage.
 //!
-//! `cargo bench -p ground --bench calib` (optionally `-- SIZE` for another image size, or
+//! `cargo bench -p vision --bench calib` (optionally `-- SIZE` for another image size, or
 //! `-- --dir SURVEY_DIR` to calibrate an existing survey against its truth.json, or
 //! `-- --harris RUNS IMAGE...` to time the corner stage per image for
 //! `scripts/bench_calib_peer.py`).

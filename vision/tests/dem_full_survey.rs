@@ -21,7 +21,7 @@ use vision::dem::{
 /// hidden cells and the σ tail (hidden beyond 3σ 0.0 / 0.03 / 0.3 %, visible σ over 5 cm 0.49 /
 /// 1.43 / 3.61 %: limits 0.5 / 0.5 / 0.6 % and 1 / 3 / 5 %). Heavy (minutes on the shared 2-core
 /// machine): run by hand,
-/// `cargo test --release -p ground --test dem_full_survey full_size -- --ignored --nocapture`.
+/// `cargo test --release -p vision --test dem_full_survey full_size -- --ignored --nocapture`.
 #[test]
 #[ignore]
 fn dem_of_the_full_size_default_survey_figures_and_time() {
@@ -50,7 +50,7 @@ fn dem_of_the_full_size_default_survey_figures_and_time() {
 /// the small survey of scene seed `DEM_SEED` (default 2: the CI test renders seed 1, on which
 /// the passes' defaults were chosen), 384² or `DEM_SIZE`, held to the CI test's limit on hidden
 /// cells. By hand:
-/// `cargo test --release -p ground --test dem_full_survey another_scene_seed -- --ignored --nocapture`.
+/// `cargo test --release -p vision --test dem_full_survey another_scene_seed -- --ignored --nocapture`.
 #[test]
 #[ignore]
 fn shadow_pass_figures_on_another_scene_seed() {
@@ -73,7 +73,7 @@ fn shadow_pass_figures_on_another_scene_seed() {
 /// The shadow pass's time and figures on the full-size survey at `ground dem`'s default 2 cm
 /// cells (the figures above are at 5 cm), against the build without it. By hand (reuses
 /// DEM_FULL_SURVEY_DIR when set):
-/// `cargo test --release -p ground --test dem_full_survey pass_time_at_2_cm -- --ignored --nocapture`.
+/// `cargo test --release -p vision --test dem_full_survey pass_time_at_2_cm -- --ignored --nocapture`.
 #[test]
 #[ignore]
 fn shadow_pass_time_at_2_cm_cells() {
@@ -153,7 +153,7 @@ fn shadow_pass_time_at_2_cm_cells() {
 /// completeness, hidden cells filled and filled more than 3σ off, median |e|/σ, and where the
 /// truth-visible cells left unseen are lost (for each such cell the furthest step of the walk
 /// any pair reached, [`Refusal`] being ordered by the walk). By hand (reuses DEM_FULL_SURVEY_DIR
-/// when set): `cargo test --release -p ground --test dem_full_survey settings -- --ignored --nocapture`.
+/// when set): `cargo test --release -p vision --test dem_full_survey settings -- --ignored --nocapture`.
 #[test]
 #[ignore]
 fn vertical_line_settings_compared_at_full_size() {
@@ -240,7 +240,7 @@ fn vertical_line_settings_compared_at_full_size() {
 /// or hidden cell (the best-seeing pair's), as CSV for fitting the unresolved-relief model: the 384²
 /// small survey of scene seed `DEM_SEED` (default 2, not the seed the CI test checks) into
 /// `DEM_SIGMA_CSV`. By hand:
-/// `DEM_SIGMA_CSV=/tmp/terms.csv cargo test --release -p ground --test dem_full_survey sigma_terms -- --ignored --nocapture`.
+/// `DEM_SIGMA_CSV=/tmp/terms.csv cargo test --release -p vision --test dem_full_survey sigma_terms -- --ignored --nocapture`.
 #[test]
 #[ignore]
 fn sigma_terms_of_the_small_survey_as_csv() {

@@ -146,7 +146,7 @@ fn right_disparities_agree_with_left_on_cones() {
     assert!(agree as f64 / n as f64 > 0.97, "{agree}/{n}");
 }
 
-/// Parameter sweep, run by hand: `cargo test --release -p ground --test stereo_cones -- --ignored
+/// Parameter sweep, run by hand: `cargo test --release -p vision --test stereo_cones -- --ignored
 /// --nocapture`.
 #[test]
 #[ignore]

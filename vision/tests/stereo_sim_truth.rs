@@ -295,7 +295,7 @@ fn sgm_gross_outliers_under_0_2_percent_on_rendered_near_ring() {
 }
 
 /// The middle segment of each ring of the default survey, at 384² and 1024², by hand:
-/// `cargo test --release -p ground --test stereo_sim_truth -- --ignored --nocapture`
+/// `cargo test --release -p vision --test stereo_sim_truth -- --ignored --nocapture`
 /// (`STEREO_TRUTH_SIZES=384` for one size; `STEREO_NO_FILL_MASK=1` turns the fill mask off).
 #[test]
 #[ignore = "a few seconds per pair; run by hand for BENCHMARKS.md"]
