@@ -18,6 +18,7 @@ mod devices;
 mod mass_memory;
 mod meter;
 mod mmio;
+mod nv_memory;
 mod provision;
 mod psram;
 mod semihost;
@@ -37,6 +38,7 @@ use crate::devices::{
     BoardCamera, BoardDrive, BoardLeds, BoardPanTilt, BoardTether, DeviceBus, describe,
 };
 use crate::mass_memory::PsramMemory;
+use crate::nv_memory::RamNvMemory;
 use crate::uart::{Port, SpaceLink};
 use crate::watchdog::Watchdog;
 
@@ -158,6 +160,7 @@ fn main() -> ! {
         BoardDrive { bus },
         BoardTether { bus, description },
         PsramMemory::new(bytes),
+        RamNvMemory::new(),
         SpaceLink,
     );
     // Whatever moved before the reset stops first (issue 15, item 4).
@@ -168,7 +171,7 @@ fn main() -> ! {
     let Ok(layout) = lander::config::default_layout() else {
         halt("boot: the default LED layout is invalid", &mut watchdog)
     };
-    let mut config = LanderConfig::new(key, layout);
+    let mut config = LanderConfig::new(layout);
     config.rows_per_poll = ROWS_PER_POLL;
     // Two frames (a pair exposed at once) of the sensor's size.
     let pair = 2 * description.format().pixels();
@@ -176,7 +179,7 @@ fn main() -> ! {
         .get_mut(..pair.min(psram::SCRATCH_PIXELS))
         .unwrap_or_default();
     let Some(lander) = cortex_m::singleton!(: Lander<'static> =
-        Lander::new(config, scratch, clock::now()))
+        Lander::boot(config, key, scratch, &mut hw, clock::now()))
     else {
         halt("boot: lander built twice", &mut watchdog)
     };

@@ -145,4 +145,15 @@ impl hal::MassMemory for PsramMemory {
     fn capacity_bytes(&self) -> u32 {
         self.bytes.len() as u32
     }
+
+    /// The smallest id above `after` (the table is sorted by offset, not id: one scan of at
+    /// most [`MAX_OBJECTS`] extents). After a reset the table is empty, so this lists nothing.
+    fn next_object(&mut self, after: Option<ObjectId>) -> Result<Option<ObjectId>, ErrorKind> {
+        Ok(self
+            .extents
+            .iter()
+            .map(|e| e.id)
+            .filter(|id| after.is_none_or(|a| *id > a))
+            .min())
+    }
 }
