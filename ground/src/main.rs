@@ -2,12 +2,16 @@
 //!
 //! Each subcommand lives in the module that owns its stage; this file only dispatches.
 
+use std::process::ExitCode;
+
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 
+use ground::cli::exit;
+
 /// ROBUST ground segment: calibration, terrain model, path planning, link daemon and demo.
 #[derive(Parser)]
-#[command(version, about)]
+#[command(version, about, after_help = exit::EXIT_STATUS_HELP)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -30,9 +34,20 @@ enum Command {
     Calibrate(ground::cli::calibrate::CalibrateArgs),
 }
 
-fn main() -> Result<()> {
+fn main() -> ExitCode {
+    // A usage error exits with clap's status 2 (exit::USAGE) after its usage message.
     let cli = Cli::parse();
-    match cli.command {
+    match run(cli.command) {
+        Ok(()) => ExitCode::from(exit::SUCCESS),
+        Err(err) => {
+            eprintln!("{}", exit::report(&err));
+            ExitCode::from(exit::code_for(&err))
+        }
+    }
+}
+
+fn run(command: Command) -> Result<()> {
+    match command {
         Command::Stereo(args) => args.run()?,
         Command::Serve(args) => {
             let stats = args.run()?;

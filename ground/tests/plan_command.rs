@@ -3,7 +3,7 @@
 
 use formats::dem_raster::{ElevationMap, GridGeometry};
 use formats::geotiff::write_dem;
-use ground::cli::plan::{PlanArgs, PlanCommandError, run};
+use ground::cli::plan::{PlanArgs, run};
 use planning::path_file::{PATH_FORMAT, PathFile};
 use planning::{PlanError, PlanarPose, Planner, PlannerConfig, SearchMode};
 
@@ -43,8 +43,8 @@ fn plan_command_writes_a_simulated_path_and_the_pictures() {
     let out = dir.path().join("path.json");
     let args = PlanArgs {
         dem: tif,
-        start: "1.5,-1.5,0".into(),
-        goal: "4.5,0.2,90d".into(),
+        start: "1.5,-1.5,0".parse().unwrap(),
+        goal: "4.5,0.2,90d".parse().unwrap(),
         out: out.clone(),
         config: None,
         full_resolution: false,
@@ -115,23 +115,4 @@ fn plan_refuses_unseen_impassable_out_of_reach_and_unreachable_goals() {
         tethered.plan(start, pose(2.5, -1.0, 0.0), SearchMode::Hierarchical),
         Err(PlanError::BeyondTetherReach { .. })
     ));
-}
-
-#[test]
-fn plan_command_names_a_bad_pose_argument() {
-    let args = PlanArgs {
-        dem: "missing.tif".into(),
-        start: "1,2".into(),
-        goal: "1,2,0".into(),
-        out: "p.json".into(),
-        config: None,
-        full_resolution: false,
-        tether_m: None,
-    };
-    let e = run(&args).unwrap_err();
-    assert!(matches!(
-        e,
-        PlanCommandError::BadPose { which: "start", .. }
-    ));
-    assert!(e.to_string().contains("--start"), "{e}");
 }

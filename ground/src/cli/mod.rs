@@ -2,6 +2,7 @@
 
 pub mod calibrate;
 pub mod dem;
+pub mod exit;
 pub mod plan;
 pub mod serve;
 pub mod stereo;

@@ -23,11 +23,11 @@ pub struct PlanArgs {
     #[arg(long)]
     pub dem: PathBuf,
     /// Start pose "x,y,heading" in S (metres, radians or degrees with a `d` suffix).
-    #[arg(long, allow_hyphen_values = true)]
-    pub start: String,
+    #[arg(long, allow_hyphen_values = true, value_name = "X,Y,HEADING")]
+    pub start: PoseArg,
     /// Goal pose "x,y,heading".
-    #[arg(long, allow_hyphen_values = true)]
-    pub goal: String,
+    #[arg(long, allow_hyphen_values = true, value_name = "X,Y,HEADING")]
+    pub goal: PoseArg,
     /// The path file to write.
     #[arg(long)]
     pub out: PathBuf,
@@ -47,14 +47,6 @@ pub struct PlanArgs {
 #[derive(Debug, Error)]
 #[non_exhaustive]
 pub enum PlanCommandError {
-    /// A pose argument is malformed.
-    #[error("--{which} {value:?}: expected x,y,heading (metres, radians or e.g. 90d)")]
-    BadPose {
-        /// "start" or "goal".
-        which: &'static str,
-        /// What was given.
-        value: String,
-    },
     /// The configuration file could not be read or parsed.
     #[error("{path}: {reason}")]
     Config {
@@ -82,24 +74,35 @@ pub enum PlanCommandError {
     },
 }
 
-/// Parses "x,y,heading" (heading in radians, or degrees with a `d` suffix).
-pub fn parse_pose(which: &'static str, value: &str) -> Result<PlanarPose, PlanCommandError> {
-    let bad = || PlanCommandError::BadPose {
-        which,
-        value: value.to_owned(),
-    };
-    let parts: Vec<&str> = value.split(',').map(str::trim).collect();
-    let [x, y, h] = parts[..] else {
-        return Err(bad());
-    };
-    let num = |s: &str| s.parse::<f64>().ok().filter(|v| v.is_finite());
-    let heading = match h.strip_suffix('d') {
-        Some(deg) => num(deg).map(f64::to_radians),
-        None => num(h),
-    };
-    match (num(x), num(y), heading) {
-        (Some(x), Some(y), Some(heading)) => Ok(PlanarPose { x, y, heading }),
-        _ => Err(bad()),
+/// A pose on the command line, "x,y,heading" (heading in radians, or degrees with a `d`
+/// suffix), parsed by clap so that a malformed pose gets a usage message.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PoseArg(pub PlanarPose);
+
+/// A pose argument that is not "x,y,heading" with finite numbers.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+#[error(
+    "expected x,y,heading (metres, then radians or degrees with a `d` suffix, e.g. 1.5,-2,90d)"
+)]
+pub struct PoseArgError;
+
+impl std::str::FromStr for PoseArg {
+    type Err = PoseArgError;
+
+    fn from_str(value: &str) -> Result<Self, PoseArgError> {
+        let parts: Vec<&str> = value.split(',').map(str::trim).collect();
+        let [x, y, h] = parts[..] else {
+            return Err(PoseArgError);
+        };
+        let num = |s: &str| s.parse::<f64>().ok().filter(|v| v.is_finite());
+        let heading = match h.strip_suffix('d') {
+            Some(deg) => num(deg).map(f64::to_radians),
+            None => num(h),
+        };
+        match (num(x), num(y), heading) {
+            (Some(x), Some(y), Some(heading)) => Ok(PoseArg(PlanarPose { x, y, heading })),
+            _ => Err(PoseArgError),
+        }
     }
 }
 
@@ -145,8 +148,7 @@ impl std::fmt::Display for PlanSummary {
 
 /// Runs `ground plan`.
 pub fn run(args: &PlanArgs) -> Result<PlanSummary, PlanCommandError> {
-    let start = parse_pose("start", &args.start)?;
-    let goal = parse_pose("goal", &args.goal)?;
+    let (start, goal) = (args.start.0, args.goal.0);
     let mut config = match &args.config {
         Some(path) => {
             let cfg_err = |reason: String| PlanCommandError::Config {
@@ -214,11 +216,13 @@ mod tests {
 
     #[test]
     fn parses_poses_in_radians_and_degrees() {
-        let p = parse_pose("start", "1.5,-2,90d").unwrap();
+        let pose = |s: &str| s.parse::<PoseArg>().map(|p| p.0);
+        let p = pose("1.5,-2,90d").unwrap();
         assert_eq!((p.x, p.y), (1.5, -2.0));
         assert!((p.heading - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
-        assert_eq!(parse_pose("goal", "1, 2, 0.5").unwrap().heading, 0.5);
-        assert!(parse_pose("goal", "1,2").is_err());
-        assert!(parse_pose("goal", "1,x,0").is_err());
+        assert_eq!(pose("1, 2, 0.5").unwrap().heading, 0.5);
+        assert_eq!(pose("1,2"), Err(PoseArgError));
+        assert_eq!(pose("1,x,0"), Err(PoseArgError));
+        assert_eq!(pose("1,2,inf"), Err(PoseArgError));
     }
 }
