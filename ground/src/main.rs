@@ -13,6 +13,12 @@ use ground::cli::exit;
 #[derive(Parser)]
 #[command(version, about, after_help = exit::EXIT_STATUS_HELP)]
 struct Cli {
+    /// More log output on stderr: -v debug, -vv trace (RUST_LOG overrides).
+    #[arg(short, long, action = clap::ArgAction::Count, global = true)]
+    verbose: u8,
+    /// Only warnings and errors on stderr.
+    #[arg(short, long, global = true, conflicts_with = "verbose")]
+    quiet: bool,
     #[command(subcommand)]
     command: Command,
 }
@@ -37,6 +43,13 @@ enum Command {
 fn main() -> ExitCode {
     // A usage error exits with clap's status 2 (exit::USAGE) after its usage message.
     let cli = Cli::parse();
+    let level = match (cli.quiet, cli.verbose) {
+        (true, _) => "warn",
+        (false, 0) => "info",
+        (false, 1) => "debug",
+        (false, _) => "trace",
+    };
+    station::daemon::init_logging_at(level);
     match run(cli.command) {
         Ok(()) => ExitCode::from(exit::SUCCESS),
         Err(err) => {

@@ -53,11 +53,20 @@ pub enum KeyFileError {
 /// Sets up `tracing` output on stderr for the daemon's commands (`RUST_LOG` overrides the
 /// default level, info); a no-op if a subscriber is already set.
 pub fn init_logging() {
+    init_logging_at("info");
+}
+
+/// Sets up `tracing` output on stderr at level `default` ("warn", "info", "debug", "trace";
+/// `RUST_LOG` overrides it), with colour only when stderr is a terminal; a no-op if a subscriber
+/// is already set.
+pub fn init_logging_at(default: &str) {
+    use std::io::IsTerminal;
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
         .try_init();
 }
 
