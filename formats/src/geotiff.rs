@@ -53,7 +53,7 @@ const SITE_FRAME_CITATION: &str = "ROBUST site frame S (lander), metres|";
 #[non_exhaustive]
 pub enum DemFileError {
     /// The file could not be opened or created.
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         /// The file.
         path: PathBuf,
@@ -61,7 +61,7 @@ pub enum DemFileError {
         source: std::io::Error,
     },
     /// The TIFF encoder or decoder failed.
-    #[error("{path}: not a readable TIFF: {source}")]
+    #[error("{path}: not a readable TIFF")]
     Tiff {
         /// The file.
         path: PathBuf,
@@ -85,7 +85,7 @@ pub enum DemFileError {
         found: String,
     },
     /// The sibling JSON is not valid JSON or lacks a field.
-    #[error("{path}: bad DEM metadata: {source}")]
+    #[error("{path}: bad DEM metadata")]
     Metadata {
         /// The JSON file.
         path: PathBuf,
@@ -109,7 +109,7 @@ pub enum DemFileError {
         what: String,
     },
     /// The grid or its samples are not a valid elevation map.
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Grid {
         /// The file.
         path: PathBuf,

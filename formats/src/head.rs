@@ -344,7 +344,7 @@ pub fn pan_rotation(pan: f64) -> Isometry3<f64> {
 #[non_exhaustive]
 pub enum HeadModelError {
     /// The file could not be read or written.
-    #[error("calibration file {path}: {source}")]
+    #[error("calibration file {path}")]
     Io {
         /// The file.
         path: String,
@@ -352,7 +352,7 @@ pub enum HeadModelError {
         source: std::io::Error,
     },
     /// The text is not valid JSON or lacks a field.
-    #[error("calibration file: {0}")]
+    #[error("calibration file")]
     Json(#[from] serde_json::Error),
     /// The `format` field is missing or names a version this reader does not know.
     #[error(

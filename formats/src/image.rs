@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, thiserror::Error)]
 pub enum ImageError {
     /// The file could not be opened or decoded.
-    #[error("cannot read image {path}: {source}")]
+    #[error("cannot read image {path}")]
     Read {
         /// The file.
         path: PathBuf,
@@ -26,7 +26,7 @@ pub enum ImageError {
         kind: image::ColorType,
     },
     /// The file could not be written.
-    #[error("cannot write image {path}: {source}")]
+    #[error("cannot write image {path}")]
     Write {
         /// The file.
         path: PathBuf,

@@ -123,7 +123,7 @@ pub struct PathFile {
 #[non_exhaustive]
 pub enum PathFileError {
     /// The file could not be opened, read or written.
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         /// The file.
         path: PathBuf,
@@ -131,7 +131,7 @@ pub enum PathFileError {
         source: std::io::Error,
     },
     /// The file is not valid JSON of this format.
-    #[error("{path}: bad path file: {source}")]
+    #[error("{path}: bad path file")]
     Json {
         /// The file.
         path: PathBuf,

@@ -22,7 +22,7 @@ pub const SURVEY_FILE: &str = "survey.json";
 #[derive(Debug, thiserror::Error)]
 pub enum SurveyError {
     /// `survey.json` could not be read.
-    #[error("cannot read {path}: {source}")]
+    #[error("cannot read {path}")]
     Io {
         /// The file.
         path: PathBuf,
@@ -30,7 +30,7 @@ pub enum SurveyError {
         source: std::io::Error,
     },
     /// `survey.json` is not valid JSON of the survey format.
-    #[error("{path} is not a valid survey file: {source}")]
+    #[error("{path} is not a valid survey file")]
     Parse {
         /// The file.
         path: PathBuf,
@@ -106,7 +106,7 @@ pub enum SurveyError {
         camera_height: u32,
     },
     /// The survey file could not be written.
-    #[error("cannot write {path}: {source}")]
+    #[error("cannot write {path}")]
     Write {
         /// The file.
         path: PathBuf,

@@ -1,5 +1,6 @@
 //! The `ground` binary's exit status: 2 with a usage error naming the argument for a malformed
-//! pose, 3 when the planner finds no path, 4 when the DEM file is missing.
+//! pose, 3 when the planner finds no path, 4 when the DEM file is missing (its OS error printed
+//! once).
 
 use std::process::Command;
 
@@ -78,6 +79,8 @@ fn a_missing_dem_exits_with_the_io_status() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(4), "{stderr}");
     assert!(stderr.contains("missing.tif"), "{stderr}");
+    // The OS error is printed once, as the cause, not also inside the DEM error's message.
+    assert_eq!(stderr.matches("os error").count(), 1, "{stderr}");
 }
 
 #[test]

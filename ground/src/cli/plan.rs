@@ -65,7 +65,7 @@ pub enum PlanCommandError {
     #[error(transparent)]
     PathFile(#[from] PathFileError),
     /// A PNG could not be written.
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Png {
         /// The file.
         path: PathBuf,

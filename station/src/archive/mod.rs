@@ -46,7 +46,7 @@ const SEQUENCE_MODULUS: u32 = 1 << 14;
 #[derive(Debug, thiserror::Error)]
 pub enum ArchiveError {
     /// The database said no.
-    #[error("archive database {path}: {source}")]
+    #[error("archive database {path}")]
     Database {
         /// The database file.
         path: PathBuf,
@@ -54,7 +54,7 @@ pub enum ArchiveError {
         source: rusqlite::Error,
     },
     /// A file beside the database could not be read or written.
-    #[error("archive file {path}: {source}")]
+    #[error("archive file {path}")]
     Io {
         /// The file.
         path: PathBuf,
@@ -93,7 +93,7 @@ pub enum ArchiveError {
         why: String,
     },
     /// A stored value could not be (de)serialised.
-    #[error("archive record {what}: {source}")]
+    #[error("archive record {what}")]
     Json {
         /// What was being (de)serialised.
         what: &'static str,

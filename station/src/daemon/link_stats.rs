@@ -10,7 +10,7 @@ pub enum StationError {
     #[error(transparent)]
     Archive(#[from] ArchiveError),
     /// A telecommand could not be encoded (a bug in the caller: too large for the MTU).
-    #[error("telecommand {kind} cannot be encoded: {source}")]
+    #[error("telecommand {kind} cannot be encoded")]
     Encode {
         /// The message name.
         kind: &'static str,

@@ -28,7 +28,7 @@ pub use uplink::CommandTicket;
 #[derive(Debug, thiserror::Error)]
 pub enum KeyFileError {
     /// The file could not be read.
-    #[error("cannot read key file {path}: {source}")]
+    #[error("cannot read key file {path}")]
     Io {
         /// The file.
         path: PathBuf,

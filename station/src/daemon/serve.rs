@@ -104,7 +104,7 @@ pub enum DaemonError {
     #[error("{0}")]
     Config(String),
     /// The link could not be opened.
-    #[error("link {link}: {source}")]
+    #[error("link {link}")]
     Link {
         /// The link.
         link: String,

@@ -40,7 +40,7 @@ pub const MISSION_FORMAT: &str = "robust-mission/1";
 #[derive(Debug, thiserror::Error)]
 pub enum MissionError {
     /// The file could not be read.
-    #[error("cannot read mission file {path}: {source}")]
+    #[error("cannot read mission file {path}")]
     Io {
         /// The file.
         path: PathBuf,

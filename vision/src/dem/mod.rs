@@ -181,7 +181,7 @@ pub enum DemError {
     #[error(transparent)]
     Survey(#[from] SurveyError),
     /// A pair could not be rectified.
-    #[error("pair {pair}: {source}")]
+    #[error("pair {pair}")]
     Rectify {
         /// The pair's id.
         pair: String,
@@ -189,7 +189,7 @@ pub enum DemError {
         source: RectifyError,
     },
     /// Dense stereo failed on a pair.
-    #[error("pair {pair}: {source}")]
+    #[error("pair {pair}")]
     Stereo {
         /// The pair's id.
         pair: String,

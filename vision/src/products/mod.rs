@@ -52,7 +52,7 @@ pub enum ProductError {
     #[error(transparent)]
     Survey(#[from] SurveyError),
     /// A file could not be written or copied.
-    #[error("cannot write {path}: {source}")]
+    #[error("cannot write {path}")]
     Io {
         /// The file.
         path: PathBuf,
@@ -95,7 +95,7 @@ pub enum ProductError {
         why: &'static str,
     },
     /// The glTF JSON could not be serialised.
-    #[error("cannot serialise the glTF JSON: {0}")]
+    #[error("cannot serialise the glTF JSON")]
     Json(#[from] serde_json::Error),
 }
 

@@ -76,7 +76,7 @@ pub enum StereoError {
     #[error(transparent)]
     Image(#[from] ImageError),
     /// A TIFF could not be read or written.
-    #[error("TIFF {path}: {source}")]
+    #[error("TIFF {path}")]
     Tiff {
         /// The file.
         path: String,
@@ -90,7 +90,7 @@ pub enum StereoError {
         path: String,
     },
     /// A file could not be opened or created.
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         /// The file.
         path: String,
