@@ -634,6 +634,23 @@ impl Scene {
 
     /// Checks every value against its documented range; the error names the field.
     pub fn validate(&self) -> Result<(), SimError> {
+        self.validate_camera()?;
+        self.validate_head()?;
+        self.validate_perturbation()?;
+        self.validate_pan_tilt()?;
+        self.validate_terrain()?;
+        self.validate_texture()?;
+        self.validate_sun()?;
+        self.validate_sensor()?;
+        self.validate_survey()?;
+        self.validate_rover()?;
+        self.validate_tether()?;
+        self.validate_link()?;
+        Ok(())
+    }
+
+    /// Checks the `[camera]` section; the error names the field.
+    fn validate_camera(&self) -> Result<(), SimError> {
         let c = &self.camera;
         check_range("camera.width", f64::from(c.width), 8.0, 8192.0)?;
         check_range("camera.height", f64::from(c.height), 8.0, 8192.0)?;
@@ -647,6 +664,11 @@ impl Scene {
             1.0,
             8.0,
         )?;
+        Ok(())
+    }
+
+    /// Checks the `[head]` section; the error names the field.
+    fn validate_head(&self) -> Result<(), SimError> {
         let h = &self.head;
         check_range("head.height_m", h.height_m, 0.1, 10.0)?;
         check_range("head.baseline_m", h.baseline_m, 0.01, 5.0)?;
@@ -654,6 +676,11 @@ impl Scene {
         check_range("head.rig_forward_m", h.rig_forward_m, -1.0, 1.0)?;
         check_range("head.rig_up_m", h.rig_up_m, -1.0, 1.0)?;
         check_range("head.tilt_axis_forward_m", h.tilt_axis_forward_m, -1.0, 1.0)?;
+        Ok(())
+    }
+
+    /// Checks the `[perturbation]` section; the error names the field.
+    fn validate_perturbation(&self) -> Result<(), SimError> {
         let p = &self.perturbation;
         check_range(
             "perturbation.tilt_axis_direction_deg",
@@ -691,6 +718,11 @@ impl Scene {
             0.0,
             10.0,
         )?;
+        Ok(())
+    }
+
+    /// Checks the `[pan_tilt]` section; the error names the field.
+    fn validate_pan_tilt(&self) -> Result<(), SimError> {
         let pt = &self.pan_tilt;
         check_range("pan_tilt.slew_rate_deg_s", pt.slew_rate_deg_s, 0.01, 360.0)?;
         check_range("pan_tilt.settle_time_s", pt.settle_time_s, 0.0, 60.0)?;
@@ -711,6 +743,11 @@ impl Scene {
         check_range("pan_tilt.pan_max_deg", pt.pan_max_deg, 0.0, 360.0)?;
         check_range("pan_tilt.tilt_min_deg", pt.tilt_min_deg, -90.0, 0.0)?;
         check_range("pan_tilt.tilt_max_deg", pt.tilt_max_deg, 0.0, 90.0)?;
+        Ok(())
+    }
+
+    /// Checks the `[terrain]` section; the error names the field.
+    fn validate_terrain(&self) -> Result<(), SimError> {
         let t = &self.terrain;
         check_range("terrain.half_extent_m", t.half_extent_m, 1.0, 200.0)?;
         check_range("terrain.cell_m", t.cell_m, 0.002, 2.0)?;
@@ -778,20 +815,41 @@ impl Scene {
                 "terrain.tiff_path is required when terrain.kind = \"tiff\"".into(),
             ));
         }
+        Ok(())
+    }
+
+    /// Checks the `[texture]` section; the error names the field.
+    fn validate_texture(&self) -> Result<(), SimError> {
         let x = &self.texture;
         check_range("texture.image_m_per_px", x.image_m_per_px, 1e-4, 10.0)?;
         check_range("texture.mean_albedo", x.mean_albedo, 0.0, 1.0)?;
         check_range("texture.image_floor", x.image_floor, 0.0, 1.0)?;
         check_range("texture.contrast", x.contrast, 0.0, 1.0)?;
         check_range("texture.feature_m", x.feature_m, 0.01, 1000.0)?;
+        Ok(())
+    }
+
+    /// Checks the `[sun]` section; the error names the field.
+    fn validate_sun(&self) -> Result<(), SimError> {
         let s = &self.sun;
         check_range("sun.azimuth_deg", s.azimuth_deg, -360.0, 360.0)?;
         check_range("sun.elevation_deg", s.elevation_deg, 0.5, 90.0)?;
         check_range("sun.ambient", s.ambient, 0.0, 1.0)?;
+        Ok(())
+    }
+
+    /// Checks the `[sensor]` section; the error names the field.
+    fn validate_sensor(&self) -> Result<(), SimError> {
         let n = &self.sensor;
         check_range("sensor.exposure", n.exposure, 0.0, 1000.0)?;
         check_range("sensor.full_well_e", n.full_well_e, 1.0, 1e7)?;
         check_range("sensor.read_noise_e", n.read_noise_e, 0.0, 1e5)?;
+        Ok(())
+    }
+
+    /// Checks the `[survey]` section; the error names the field.
+    fn validate_survey(&self) -> Result<(), SimError> {
+        let pt = &self.pan_tilt;
         let v = &self.survey;
         check_range("survey.near_range_m", v.near_range_m, 0.1, 100.0)?;
         check_range("survey.far_range_m", v.far_range_m, v.near_range_m, 1000.0)?;
@@ -828,6 +886,12 @@ impl Scene {
                 )?;
             }
         }
+        Ok(())
+    }
+
+    /// Checks the `[rover]` section; the error names the field.
+    fn validate_rover(&self) -> Result<(), SimError> {
+        let t = &self.terrain;
         let r = &self.rover;
         check_range(
             "rover.start_x_m",
@@ -883,6 +947,11 @@ impl Scene {
                 ));
             }
         }
+        Ok(())
+    }
+
+    /// Checks the `[tether]` section; the error names the field.
+    fn validate_tether(&self) -> Result<(), SimError> {
         let e = &self.tether;
         check_range("tether.anchor_x_m", e.anchor_x_m, -10.0, 10.0)?;
         check_range("tether.anchor_y_m", e.anchor_y_m, -10.0, 10.0)?;
@@ -892,6 +961,11 @@ impl Scene {
         if let Some(snag) = e.snag_at_m {
             check_range("tether.snag_at_m", snag, 0.0, e.max_length_m)?;
         }
+        Ok(())
+    }
+
+    /// Checks the `[link]` section; the error names the field.
+    fn validate_link(&self) -> Result<(), SimError> {
         let l = &self.link;
         check_range("link.downlink_bps", l.downlink_bps, 1.0, 1e10)?;
         check_range("link.uplink_bps", l.uplink_bps, 1.0, 1e10)?;
