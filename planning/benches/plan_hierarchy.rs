@@ -79,18 +79,7 @@ fn main() -> anyhow::Result<()> {
     let run_relaxed = !args.iter().any(|a| a == "--no-relaxed");
     let diagonal = (defaults.corridor.diagonal_moves || args.iter().any(|a| a == "--diagonal"))
         && !args.iter().any(|a| a == "--four");
-    let hier_h = match args
-        .iter()
-        .position(|a| a == "--hier-h")
-        .and_then(|i| args.get(i + 1))
-        .map(String::as_str)
-    {
-        None => defaults.corridor.heuristic,
-        Some("heading") => HeuristicKind::HeadingDijkstra,
-        Some("relaxed") => HeuristicKind::RelaxedDijkstra,
-        Some("euclid") => HeuristicKind::Euclidean,
-        Some(other) => anyhow::bail!("--hier-h {other}: expected heading, relaxed or euclid"),
-    };
+    let hier_h = hierarchical_heuristic(&args, &defaults)?;
     let margin: usize = arg(&args, "--margin").unwrap_or(defaults.corridor.margin_cells);
     let block_m: f64 = arg(&args, "--block").unwrap_or(defaults.corridor.cell_m);
     let scene = Scene::default();
@@ -142,21 +131,7 @@ fn main() -> anyhow::Result<()> {
         hier_config.corridor.cell_m = block_m;
         hier_config.corridor.heuristic = hier_h;
         hier_config.corridor.diagonal_moves = diagonal;
-        if let Some(r) = arg::<f64>(&args, "--refine") {
-            hier_config.corridor.refine_cell_m = r;
-        }
-        if let Some(m) = arg::<usize>(&args, "--refine-margin") {
-            hier_config.corridor.refine_margin_cells = m;
-        }
-        if let Some(x) = arg::<f64>(&args, "--slack") {
-            hier_config.corridor.refine_slack = x;
-        }
-        if let Some(f) = arg::<f64>(&args, "--min-passable") {
-            hier_config.corridor.min_passable_fraction = f;
-        }
-        if let Some(a) = arg::<f64>(&args, "--alt") {
-            hier_config.corridor.alternative_within = a;
-        }
+        apply_refine_args(&mut hier_config, &args);
         hier = Planner::with_cost_map(&dem, full.cost_map().clone(), hier_config);
         let textbook = with(1.0, HeuristicKind::Euclidean);
         let relaxed_full = with(1.0, HeuristicKind::RelaxedDijkstra);
@@ -246,41 +221,94 @@ fn main() -> anyhow::Result<()> {
                 euclid: ep,
                 relaxed: rd,
             };
-            print!(
-                "  ({:.2},{:.2}) → ({:.2},{:.2}) {:.2} m: hierarchical {:.3} s cost {:.3} ({} states, {:?}, {} replans); full {:.3} s cost {:.3} ({} states, {} replans) → {:.1}× faster, cost ×{:.4}",
-                start.x,
-                start.y,
-                goal.x,
-                goal.y,
-                hp.length_m,
-                row.hier.0,
-                row.hier.1,
-                row.hier.2,
-                hp.mode,
-                hp.replans,
-                row.full.0,
-                row.full.1,
-                row.full.2,
-                fp.replans,
-                row.full.0 / row.hier.0,
-                row.hier.1 / row.full.1
-            );
-            for (label, r) in [("euclidean", row.euclid), ("relaxed-dijkstra", row.relaxed)] {
-                if let Some(e) = r {
-                    print!(
-                        "; {label} {:.3} s cost {:.3} ({} states) → {:.1}×",
-                        e.0,
-                        e.1,
-                        e.2,
-                        e.0 / row.hier.0
-                    );
-                }
-            }
-            println!();
+            print_pair(start, goal, &hp, &fp, &row);
             rows.push(row);
             done += 1;
         }
     }
+    print_table(&rows);
+    Ok(())
+}
+
+/// `--hier-h heading|relaxed|euclid`: the corridor search's heuristic (the default config's without it).
+fn hierarchical_heuristic(
+    args: &[String],
+    defaults: &PlannerConfig,
+) -> anyhow::Result<HeuristicKind> {
+    Ok(
+        match args
+            .iter()
+            .position(|a| a == "--hier-h")
+            .and_then(|i| args.get(i + 1))
+            .map(String::as_str)
+        {
+            None => defaults.corridor.heuristic,
+            Some("heading") => HeuristicKind::HeadingDijkstra,
+            Some("relaxed") => HeuristicKind::RelaxedDijkstra,
+            Some("euclid") => HeuristicKind::Euclidean,
+            Some(other) => anyhow::bail!("--hier-h {other}: expected heading, relaxed or euclid"),
+        },
+    )
+}
+
+/// The refinement and corridor flags (`--refine`, `--refine-margin`, `--slack`, `--min-passable`,
+/// `--alt`) applied to the hierarchical planner's configuration.
+fn apply_refine_args(hier_config: &mut PlannerConfig, args: &[String]) {
+    if let Some(r) = arg::<f64>(args, "--refine") {
+        hier_config.corridor.refine_cell_m = r;
+    }
+    if let Some(m) = arg::<usize>(args, "--refine-margin") {
+        hier_config.corridor.refine_margin_cells = m;
+    }
+    if let Some(x) = arg::<f64>(args, "--slack") {
+        hier_config.corridor.refine_slack = x;
+    }
+    if let Some(f) = arg::<f64>(args, "--min-passable") {
+        hier_config.corridor.min_passable_fraction = f;
+    }
+    if let Some(a) = arg::<f64>(args, "--alt") {
+        hier_config.corridor.alternative_within = a;
+    }
+}
+
+/// One pair's line: the hierarchical and full searches, and the peers that ran.
+fn print_pair(start: PlanarPose, goal: PlanarPose, hp: &PlannedPath, fp: &PlannedPath, row: &Row) {
+    print!(
+        "  ({:.2},{:.2}) → ({:.2},{:.2}) {:.2} m: hierarchical {:.3} s cost {:.3} ({} states, {:?}, {} replans); full {:.3} s cost {:.3} ({} states, {} replans) → {:.1}× faster, cost ×{:.4}",
+        start.x,
+        start.y,
+        goal.x,
+        goal.y,
+        hp.length_m,
+        row.hier.0,
+        row.hier.1,
+        row.hier.2,
+        hp.mode,
+        hp.replans,
+        row.full.0,
+        row.full.1,
+        row.full.2,
+        fp.replans,
+        row.full.0 / row.hier.0,
+        row.hier.1 / row.full.1
+    );
+    for (label, r) in [("euclidean", row.euclid), ("relaxed-dijkstra", row.relaxed)] {
+        if let Some(e) = r {
+            print!(
+                "; {label} {:.3} s cost {:.3} ({} states) → {:.1}×",
+                e.0,
+                e.1,
+                e.2,
+                e.0 / row.hier.0
+            );
+        }
+    }
+    println!();
+}
+
+/// The BENCHMARKS.md table: per area, the hierarchical times, each full search's time and
+/// speed-up, and the cost ratio.
+fn print_table(rows: &[Row]) {
     println!();
     println!(
         "| area | pairs | hierarchical time (median, max) | full, heading-Dijkstra h (the goal's reference): time (median); speed-up (median, min) | full, relaxed-Dijkstra h | full, Euclidean h | cost ratio hier/full (median, max) |"
@@ -318,5 +346,4 @@ fn main() -> anyhow::Result<()> {
             cr.iter().cloned().fold(0.0, f64::max),
         );
     }
-    Ok(())
 }
