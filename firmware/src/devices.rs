@@ -27,6 +27,12 @@ use crate::{clock, semihost};
 pub const CONTROL_TIMEOUT_US: u64 = 2_000_000;
 /// Longest wait for a capture (the server renders the frame), microseconds.
 pub const CAPTURE_TIMEOUT_US: u64 = 30_000_000;
+/// After a request times out, how long every further request fails at once with `Timeout`
+/// instead of waiting again, microseconds. All devices share UART1, so a silent server would
+/// otherwise cost a whole timeout per request: the lander's safe stop alone asks three devices
+/// up to three times each in one poll (9 × 2 s). One probe per quiet period bounds a poll's
+/// waiting to one timeout, so the lander keeps answering the link while the devices are dead.
+pub const QUIET_AFTER_TIMEOUT_US: u64 = 1_000_000;
 
 /// Counters of the device wire, for the board's log and measurements.
 #[derive(Debug, Clone, Copy, Default)]
@@ -35,6 +41,9 @@ pub struct BusStats {
     pub requests: u32,
     /// Requests that timed out.
     pub timeouts: u32,
+    /// Requests refused at once because the bus timed out less than
+    /// [`QUIET_AFTER_TIMEOUT_US`] ago.
+    pub quiet_refusals: u32,
     /// Answers dropped as corrupt (CRC, version, body).
     pub corrupt: u32,
     /// Answers to an earlier request, ignored.
@@ -49,6 +58,8 @@ pub struct BusStats {
 pub struct DeviceBus {
     sequence: u16,
     deframer: Deframer<MAX_PACKET_LEN>,
+    /// Board time until which requests fail at once (0: the bus answered last time).
+    quiet_until_us: u64,
     /// Counters so far.
     pub stats: BusStats,
 }
@@ -59,9 +70,11 @@ impl DeviceBus {
         Self {
             sequence: 0,
             deframer: Deframer::new(),
+            quiet_until_us: 0,
             stats: BusStats {
                 requests: 0,
                 timeouts: 0,
+                quiet_refusals: 0,
                 corrupt: 0,
                 stale: 0,
                 wait_ticks: 0,
@@ -73,8 +86,16 @@ impl DeviceBus {
     /// Sends `request` and waits up to `timeout_us` for its answer. A refusal comes back as
     /// its `hal` kind; no answer in time is `Timeout`; a corrupt answer is `Other`.
     pub fn call(&mut self, request: Request, timeout_us: u64) -> Result<Response, ErrorKind> {
+        if clock::now().micros < self.quiet_until_us {
+            self.stats.quiet_refusals = self.stats.quiet_refusals.saturating_add(1);
+            return Err(ErrorKind::Timeout);
+        }
         let start = clock::ticks();
         let result = self.exchange(request, timeout_us);
+        self.quiet_until_us = match result {
+            Err(ErrorKind::Timeout) => clock::now().micros.saturating_add(QUIET_AFTER_TIMEOUT_US),
+            _ => 0,
+        };
         self.stats.wait_ticks = self
             .stats
             .wait_ticks
@@ -121,7 +142,7 @@ impl DeviceBus {
                     }
                 }
             }
-            if got == 0 && clock::now().micros >= deadline {
+            if clock::now().micros >= deadline {
                 self.stats.timeouts = self.stats.timeouts.saturating_add(1);
                 return Err(ErrorKind::Timeout);
             }

@@ -197,6 +197,7 @@ impl DeviceServer {
                     continue;
                 }
                 Err(e) if e.kind() == IoErrorKind::Interrupted => continue,
+                Err(e) if board_gone(&e) => break,
                 Err(e) => return Err(e),
             };
             deframer.feed(&buf[..n], |event| {
@@ -224,7 +225,11 @@ impl DeviceServer {
                 } else {
                     len
                 };
-                stream.write_all(&out[..len])?;
+                match stream.write_all(&out[..len]) {
+                    Ok(()) => {}
+                    Err(e) if board_gone(&e) => return Ok(self.stats),
+                    Err(e) => return Err(e),
+                }
             }
         }
         Ok(self.stats)
@@ -259,6 +264,18 @@ impl DeviceServer {
 
 /// Re-frames the framed answer in `out` (`len` bytes) with the last byte of its CRC flipped;
 /// returns the new length.
+/// Whether an I/O error means the board closed its end (QEMU stopped or reset its chardev):
+/// the end of the service, not a failure of it.
+fn board_gone(e: &std::io::Error) -> bool {
+    matches!(
+        e.kind(),
+        IoErrorKind::ConnectionReset
+            | IoErrorKind::ConnectionAborted
+            | IoErrorKind::BrokenPipe
+            | IoErrorKind::UnexpectedEof
+    )
+}
+
 fn corrupt_frame(out: &mut [u8; MAX_FRAME_LEN], len: usize) -> usize {
     let mut packet = [0u8; MAX_PACKET_LEN];
     let Ok(n) = protocol::unframe(&out[..len], &mut packet) else {
