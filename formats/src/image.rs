@@ -1,7 +1,11 @@
 //! The one grey image type of the ground segment, with loading and saving.
 //!
 //! Survey images are 8- or 16-bit grey PNGs (DESIGN section 8); benchmarks bring TIFF, PGM and
-//! JPEG too. Every stage works on [`GreyImage`]: row-major `u16` samples with the number of
+//! JPEG too. An image of fewer than 16 significant bits (the 12-bit cameras) is written as a
+//! 16-bit PNG with its samples scaled to the full range (shifted left, as the PNG standard asks)
+//! and an `sBIT` chunk naming the significant bits; reading such a file shifts back, so a
+//! round trip keeps `bits` and every sample. This is the one PNG writer of the project: the
+//! simulator's survey, the archive's export and the products all use it. Every stage works on [`GreyImage`]: row-major `u16` samples with the number of
 //! significant bits, (0, 0) the centre of the top-left pixel (DESIGN section 3).
 
 use std::path::{Path, PathBuf};
@@ -32,6 +36,24 @@ pub enum ImageError {
         path: PathBuf,
         /// What the encoder said.
         source: image::ImageError,
+    },
+    /// The PNG encoder failed (an image too large for PNG, ...).
+    #[error("cannot encode a {width} × {height} PNG")]
+    Encode {
+        /// Width of the image.
+        width: usize,
+        /// Height of the image.
+        height: usize,
+        /// What the encoder said.
+        source: png::EncodingError,
+    },
+    /// The encoded file could not be written.
+    #[error("cannot write {path}")]
+    WriteFile {
+        /// The file.
+        path: PathBuf,
+        /// What the file system said.
+        source: std::io::Error,
     },
     /// A buffer does not match the stated size.
     #[error("image buffer holds {got} samples, {width} × {height} needs {want}")]
@@ -146,12 +168,20 @@ impl GreyImage {
                 bits: 8,
                 pixels: img.into_raw().into_iter().map(u16::from).collect(),
             }),
-            image::DynamicImage::ImageLuma16(img) => Ok(Self {
-                width,
-                height,
-                bits: 16,
-                pixels: img.into_raw(),
-            }),
+            image::DynamicImage::ImageLuma16(img) => {
+                let mut image = Self {
+                    width,
+                    height,
+                    bits: 16,
+                    pixels: img.into_raw(),
+                };
+                if let Some(bits) = png_significant_bits(path) {
+                    let shift = 16 - u32::from(bits);
+                    image.pixels.iter_mut().for_each(|p| *p >>= shift);
+                    image.bits = bits;
+                }
+                Ok(image)
+            }
             other => Err(ImageError::NotGrey {
                 path: path.to_path_buf(),
                 kind: other.color(),
@@ -159,31 +189,71 @@ impl GreyImage {
         }
     }
 
-    /// Writes an 8-bit grey PNG when `bits <= 8`, else a 16-bit one (samples as stored).
-    pub fn save_png(&self, path: &Path) -> Result<(), ImageError> {
-        let write_err = |source| ImageError::Write {
-            path: path.to_path_buf(),
+    /// The image as a grey PNG file in memory: 8-bit when `bits <= 8`, else 16-bit with the
+    /// samples scaled to the full range and an `sBIT` chunk when `bits < 16` (module docs).
+    pub fn encode_png(&self) -> Result<Vec<u8>, ImageError> {
+        let encode_err = |source| ImageError::Encode {
+            width: self.width,
+            height: self.height,
             source,
         };
-        let (w, h) = (self.width as u32, self.height as u32);
-        if self.bits <= 8 {
-            let raw: Vec<u8> = self.pixels.iter().map(|&p| p.min(255) as u8).collect();
-            image::save_buffer(path, &raw, w, h, image::ExtendedColorType::L8).map_err(write_err)
+        let too_big = |_| encode_err(png::EncodingError::LimitsExceeded);
+        let w = u32::try_from(self.width).map_err(too_big)?;
+        let h = u32::try_from(self.height).map_err(too_big)?;
+        let bits = self.bits.clamp(1, 16);
+        let (depth, data): (png::BitDepth, Vec<u8>) = if bits <= 8 {
+            let data = self.pixels.iter().map(|&p| p.min(255) as u8).collect();
+            (png::BitDepth::Eight, data)
         } else {
-            let buf = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(
-                w,
-                h,
-                self.pixels.clone(),
-            )
-            .ok_or(ImageError::SizeMismatch {
-                width: self.width,
-                height: self.height,
-                want: self.width * self.height,
-                got: self.pixels.len(),
-            })?;
-            buf.save(path).map_err(write_err)
+            let shift = 16 - u32::from(bits);
+            let data = self
+                .pixels
+                .iter()
+                .flat_map(|&p| (p << shift).to_be_bytes())
+                .collect();
+            (png::BitDepth::Sixteen, data)
+        };
+        let mut out = Vec::new();
+        {
+            let mut encoder = png::Encoder::new(&mut out, w, h);
+            encoder.set_color(png::ColorType::Grayscale);
+            encoder.set_depth(depth);
+            let mut writer = encoder.write_header().map_err(encode_err)?;
+            if (9..16).contains(&bits) {
+                writer
+                    .write_chunk(png::chunk::sBIT, &[bits])
+                    .map_err(encode_err)?;
+            }
+            writer.write_image_data(&data).map_err(encode_err)?;
+            writer.finish().map_err(encode_err)?;
         }
+        Ok(out)
     }
+
+    /// Writes the image as a grey PNG file ([`encode_png`](Self::encode_png)).
+    pub fn save_png(&self, path: &Path) -> Result<(), ImageError> {
+        let bytes = self.encode_png()?;
+        std::fs::write(path, bytes).map_err(|source| ImageError::WriteFile {
+            path: path.to_path_buf(),
+            source,
+        })
+    }
+}
+
+/// The significant bits a 16-bit PNG's `sBIT` chunk names, when it names fewer than 16; `None`
+/// for a file that is not a PNG, has no such chunk, or cannot be read (the caller has decoded it
+/// already, so a read error here leaves the samples as decoded).
+fn png_significant_bits(path: &Path) -> Option<u8> {
+    let file = std::fs::File::open(path).ok()?;
+    let reader = png::Decoder::new(std::io::BufReader::new(file))
+        .read_info()
+        .ok()?;
+    let info = reader.info();
+    if info.bit_depth != png::BitDepth::Sixteen {
+        return None;
+    }
+    let bits = *info.sbit.as_ref()?.first()?;
+    (9..16).contains(&bits).then_some(bits)
 }
 
 #[cfg(test)]
@@ -203,6 +273,21 @@ mod tests {
             img.save_png(&path).unwrap();
             assert_eq!(GreyImage::load(&path).unwrap(), img);
         }
+    }
+
+    #[test]
+    fn a_12_bit_image_is_written_full_range_with_sbit_and_read_back_as_12_bit() {
+        let dir = tempfile::tempdir().unwrap();
+        let pixels: Vec<u16> = (0..35u32).map(|i| ((i * 2963) % 4096) as u16).collect();
+        let img = GreyImage::from_pixels(7, 5, 12, pixels).unwrap();
+        let path = dir.path().join("t12.png");
+        img.save_png(&path).unwrap();
+        // Another reader (the image crate) sees the samples at the full 16-bit scale.
+        let other = image::open(&path).unwrap().into_luma16();
+        let expected: Vec<u16> = img.pixels.iter().map(|&p| p << 4).collect();
+        assert_eq!(other.into_raw(), expected);
+        assert_eq!(png_significant_bits(&path), Some(12));
+        assert_eq!(GreyImage::load(&path).unwrap(), img);
     }
 
     #[test]

@@ -32,6 +32,16 @@ pub enum SearchMode {
     FullResolution,
 }
 
+impl std::fmt::Display for SearchMode {
+    /// The mode as written in the path file (`hierarchical`, `full_resolution`).
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Hierarchical => "hierarchical",
+            Self::FullResolution => "full_resolution",
+        })
+    }
+}
+
 /// The rover's attitude and safety figures at one planar pose.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Attitude {

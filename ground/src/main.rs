@@ -49,7 +49,7 @@ fn main() -> ExitCode {
         (false, 1) => "debug",
         (false, _) => "trace",
     };
-    station::daemon::init_logging_at(level);
+    ground::cli::logging::init(level);
     match run(cli.command) {
         Ok(()) => ExitCode::from(exit::SUCCESS),
         Err(err) => {
@@ -64,7 +64,7 @@ fn run(command: Command) -> Result<()> {
         Command::Stereo(args) => args.run()?,
         Command::Serve(args) => {
             let stats = args.run()?;
-            eprintln!("{stats:?}");
+            eprintln!("{stats}");
         }
         #[cfg(feature = "sim")]
         Command::Demo(args) => {

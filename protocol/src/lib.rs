@@ -61,6 +61,7 @@ pub mod space_packet;
 pub mod telecommand;
 pub mod telemetry;
 pub mod values;
+mod words;
 
 pub use auth::{AuthKey, KEY_LEN, TAG_LEN, TelecommandVerifier};
 pub use cobs::{DELIMITER, frame_packet, max_framed_len, unframe};

@@ -114,6 +114,9 @@ pub enum SimError {
         /// What went wrong.
         what: String,
     },
+    /// A survey image could not be written.
+    #[error(transparent)]
+    Image(#[from] formats::image::ImageError),
     /// The survey file could not be written.
     #[error(transparent)]
     Survey(#[from] formats::survey::SurveyError),

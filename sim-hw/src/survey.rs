@@ -3,13 +3,10 @@
 //! (so each pair carries the encoder readings, not the commands) and written as the survey
 //! directory of DESIGN section 8 with the ground truth beside it.
 
-use std::fs::File;
-use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 use formats::dem_raster::{ElevationMap, GridGeometry};
 use formats::geotiff::write_dem;
-use formats::image::GreyImage;
 use formats::survey::{SURVEY_FORMAT, Survey, SurveyFile, SurveyPair};
 
 use crate::head::nominal_head;
@@ -187,8 +184,8 @@ pub fn write_survey(
             format!("pair_{:03}_left.png", pos.id),
             format!("pair_{:03}_right.png", pos.id),
         );
-        write_png(&dir.join(&names.0), &left)?;
-        write_png(&dir.join(&names.1), &right)?;
+        left.save_png(&dir.join(&names.0))?;
+        right.save_png(&dir.join(&names.1))?;
         pairs.push(SurveyPair {
             id: pos.id.to_string(),
             ring: pos.ring,
@@ -281,48 +278,6 @@ fn write_json(path: &Path, value: &serde_json::Value) -> Result<(), SimError> {
         path: path.to_owned(),
         source,
     })
-}
-
-/// Writes a grey image as PNG: 8-bit for 8-bit images, else 16-bit with the samples scaled to
-/// the full 16-bit range (12-bit values × 16).
-pub fn write_png(path: &Path, image: &GreyImage) -> Result<(), SimError> {
-    let enc = |what: String| SimError::Encode {
-        path: path.to_owned(),
-        what,
-    };
-    let file = File::create(path).map_err(|source| SimError::Io {
-        path: path.to_owned(),
-        source,
-    })?;
-    let too_big = |_| {
-        enc(format!(
-            "{} × {} is too large for a PNG",
-            image.width, image.height
-        ))
-    };
-    let (width, height) = (
-        u32::try_from(image.width).map_err(too_big)?,
-        u32::try_from(image.height).map_err(too_big)?,
-    );
-    let mut encoder = png::Encoder::new(BufWriter::new(file), width, height);
-    encoder.set_color(png::ColorType::Grayscale);
-    let data: Vec<u8> = if image.bits <= 8 {
-        encoder.set_depth(png::BitDepth::Eight);
-        image.pixels.iter().map(|&p| p.min(255) as u8).collect()
-    } else {
-        encoder.set_depth(png::BitDepth::Sixteen);
-        let shift = 16 - u32::from(image.bits.min(16));
-        image
-            .pixels
-            .iter()
-            .flat_map(|&p| (p << shift).to_be_bytes())
-            .collect()
-    };
-    let mut writer = encoder.write_header().map_err(|e| enc(e.to_string()))?;
-    writer
-        .write_image_data(&data)
-        .map_err(|e| enc(e.to_string()))?;
-    writer.finish().map_err(|e| enc(e.to_string()))
 }
 
 #[cfg(test)]

@@ -87,9 +87,9 @@ impl CalibrateArgs {
             }
         }
         println!(
-            "wrote {} ({:?} estimate) in {:.2} s",
+            "wrote {} ({} estimate) in {:.2} s",
             self.out.display(),
-            self.method,
+            super::value_name(&self.method),
             t0.elapsed().as_secs_f64()
         );
         Ok(())

@@ -128,12 +128,12 @@ impl DemArgs {
         let heights = result.dem.heights();
         let filled = heights.iter().filter(|h| h.is_finite()).count();
         Ok(format!(
-            "DEM {} × {} cells of {} m ({:?}) from {} pairs, {filled} filled ({:.1} %), built in \
+            "DEM {} × {} cells of {} m ({}) from {} pairs, {filled} filled ({:.1} %), built in \
              {:.1} s, products in {:.1} s; wrote {} and {} disparity PNGs",
             params.grid.width,
             params.grid.height,
             self.cell,
-            self.construction,
+            super::value_name(&self.construction),
             result.pairs.len(),
             100.0 * filled as f64 / heights.len().max(1) as f64,
             built.as_secs_f64(),

@@ -123,7 +123,7 @@ impl std::fmt::Display for PlanSummary {
         let s = &p.simulation;
         write!(
             f,
-            "{} poses, {:.2} m, cost {:.2} ({:?}, cost map {:.2} s, corridor {:.3} s, search {:.3} s, {} states, {} re-plans); max tilt {:.1}°, min tip margin {:.1}°, min clearance {:.3} m, max step {:.3} m; wrote {}",
+            "{} poses, {:.2} m, cost {:.2} ({}, cost map {:.2} s, corridor {:.3} s, search {:.3} s, {} states, {} re-plans); max tilt {:.1}°, min tip margin {:.1}°, min clearance {:.3} m, max step {:.3} m; wrote {}",
             p.poses.len(),
             p.length_m,
             p.cost,

@@ -35,7 +35,7 @@ pub struct ServeArgs {
 impl ServeArgs {
     /// Runs the daemon until Ctrl-C and returns the link counters.
     pub fn run(&self) -> Result<LinkStats, DaemonError> {
-        station::daemon::init_logging();
+        crate::cli::logging::init("info");
         let key = load_key(&self.key)?;
         let archive = Archive::open(&self.archive)?;
         let positive = |name: &'static str, s: f64| {

@@ -95,7 +95,7 @@ impl StereoArgs {
                 "width": left.width,
                 "height": left.height,
                 "disparities": params.disparity_count(),
-                "matcher": format!("{:?}", params.matcher),
+                "matcher": super::value_name(&self.matcher),
                 "density": disp.left.density(),
                 "match_ms": times_ms,
             })

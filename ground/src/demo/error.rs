@@ -25,9 +25,10 @@ pub enum DemoError {
     /// A DEM product could not be written.
     #[error(transparent)]
     Products(#[from] vision::products::ProductError),
-    /// A file could not be written or read.
-    #[error("{0}")]
-    Files(String),
+    /// A file could not be written or read, or its contents were wrong: the cause is the
+    /// error's source (an I/O error among the causes makes `ground` exit with status 4).
+    #[error("a demo file could not be written or read")]
+    Files(#[source] Box<dyn std::error::Error + Send + Sync>),
     /// A stage did not finish.
     #[error("stage {stage}: {why}")]
     Stage {
@@ -38,7 +39,12 @@ pub enum DemoError {
     },
 }
 
-/// A file error of any kind as [`DemoError::Files`], with its message.
-pub(super) fn files(e: impl std::fmt::Display) -> DemoError {
-    DemoError::Files(e.to_string())
+/// A file error of any kind as [`DemoError::Files`], keeping it as the source.
+pub(super) fn files(e: impl Into<Box<dyn std::error::Error + Send + Sync>>) -> DemoError {
+    DemoError::Files(e.into())
+}
+
+/// The lander's answer to a telecommand as an operator reads it ("no answer" when none came).
+pub(super) fn answer_text(answer: Option<protocol::CommandStatus>) -> String {
+    answer.map_or_else(|| "no answer".to_string(), |a| a.to_string())
 }

@@ -146,7 +146,7 @@ pub fn uplink_calibration(model: &HeadModel) -> protocol::Calibration {
 impl DemoArgs {
     /// Runs the demo and writes its products and report into `--out`.
     pub fn run(&self) -> Result<DemoReport, DemoError> {
-        station::daemon::init_logging();
+        crate::cli::logging::init("info");
         let started = Instant::now();
         let out = &self.out;
         std::fs::create_dir_all(out).map_err(files)?;

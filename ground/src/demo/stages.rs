@@ -36,11 +36,11 @@ impl Stages {
     /// Starts stage `name` with `total` steps (0: a spinner) at mission time `mission_now`.
     pub fn begin(&mut self, name: &'static str, total: u64, mission_now: f64) -> ProgressBar {
         tracing::info!(stage = name, "stage started");
-        let bar = if total > 0 {
+        let bar = crate::cli::logging::bars().add(if total > 0 {
             ProgressBar::new(total)
         } else {
             ProgressBar::new_spinner()
-        };
+        });
         let style = ProgressStyle::with_template(
             "{prefix:>18} [{elapsed_precise}] {bar:30} {pos}/{len} {msg}",
         )

@@ -12,7 +12,7 @@ use protocol::{
     PathState, PoseFix, Telecommand,
 };
 
-use super::error::DemoError;
+use super::error::{DemoError, answer_text};
 
 mod records;
 
@@ -206,7 +206,10 @@ fn uplink_limits(
     if answer != Some(CommandStatus::Accepted) {
         return Err(stage_error(
             "uplink-limits",
-            format!("the lander answered {answer:?} to SetLimits {limits:?}"),
+            format!(
+                "the lander answered {} to SetLimits ({limits})",
+                answer_text(answer)
+            ),
         ));
     }
     stages.end(
@@ -356,7 +359,10 @@ fn start_fix(
         if answer != Some(CommandStatus::Accepted) {
             return Err(stage_error(
                 "localise-rover",
-                format!("the lander answered {answer:?} to LocaliseRover"),
+                format!(
+                    "the lander answered {} to LocaliseRover",
+                    answer_text(answer)
+                ),
             ));
         }
         let deadline = Instant::now() + LEG_TIMEOUT;
@@ -384,7 +390,12 @@ fn start_fix(
     }
     Err(stage_error(
         "localise-rover",
-        format!("no LED fix of the rover near {expected:?} after {FIX_ATTEMPTS} attempts"),
+        format!(
+            "no LED fix of the rover near ({:.2}, {:.2}) m, heading {:.1}°, after {FIX_ATTEMPTS} attempts",
+            expected.x,
+            expected.y,
+            expected.heading.to_degrees()
+        ),
     ))
 }
 
@@ -416,7 +427,10 @@ fn upload_path(
             }))?;
             if answer != Some(CommandStatus::Accepted) {
                 // Chunk 0 starts the upload afresh: begin again.
-                why = format!("chunk {i} of path {path_id} answered {answer:?}");
+                why = format!(
+                    "chunk {i} of path {path_id} answered {}",
+                    answer_text(answer)
+                );
                 continue 'attempt;
             }
         }
@@ -442,7 +456,10 @@ fn execute(
     if answer != Some(CommandStatus::Accepted) {
         return Err(stage_error(
             "execute",
-            format!("the lander answered {answer:?} to ExecutePath {path_id}"),
+            format!(
+                "the lander answered {} to ExecutePath {path_id}",
+                answer_text(answer)
+            ),
         ));
     }
     let deadline = Instant::now() + LEG_TIMEOUT;
@@ -452,7 +469,10 @@ fn execute(
         if Instant::now() > deadline {
             return Err(stage_error(
                 "execute",
-                format!("path {path_id} not finished after {LEG_TIMEOUT:?}"),
+                format!(
+                    "path {path_id} not finished after {} s",
+                    LEG_TIMEOUT.as_secs()
+                ),
             ));
         }
         for n in daemon.drain_notices() {
@@ -466,7 +486,7 @@ fn execute(
                     match p.state {
                         PathState::Running => {}
                         PathState::Completed => outcome = Some("Completed".to_string()),
-                        PathState::Stopped(r) => outcome = Some(format!("Stopped({r:?})")),
+                        PathState::Stopped(r) => outcome = Some(format!("Stopped: {r}")),
                     }
                 }
                 StationNotice::Event(_, e) if e.code == EventCode::PathCompleted => {
@@ -487,8 +507,8 @@ fn execute(
                     {
                         outcome.get_or_insert_with(|| match a.outcome {
                             ActivityOutcome::Completed => "Completed".to_string(),
-                            ActivityOutcome::Stopped(r) => format!("Stopped({r:?})"),
-                            other => format!("{other:?}"),
+                            ActivityOutcome::Stopped(r) => format!("Stopped: {r}"),
+                            other => format!("Ended: {other}"),
                         });
                     }
                 }

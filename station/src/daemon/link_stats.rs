@@ -49,3 +49,28 @@ pub struct LinkStats {
     /// Packets the per-APID sequence counts say were lost.
     pub sequence_gaps: u64,
 }
+
+impl std::fmt::Display for LinkStats {
+    /// One line for an operator: bytes and packets each way, then what went wrong.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "link: {} B down in {} packets ({} rejected, {} lost by sequence count), {} B up in \
+             {} packets ({} re-sent); image payload {} B, other telemetry {} B; {} duplicate \
+             chunks, {} retransmission requests for {} chunks, {} images failed their CRC",
+            self.bytes_down,
+            self.packets_down,
+            self.packets_rejected,
+            self.sequence_gaps,
+            self.bytes_up,
+            self.packets_up,
+            self.command_retries,
+            self.image_payload_bytes,
+            self.telemetry_payload_bytes,
+            self.duplicate_chunks,
+            self.retransmission_requests,
+            self.chunks_requested,
+            self.image_crc_failures
+        )
+    }
+}

@@ -202,20 +202,11 @@ fn check_size(
 
 /// An 8-bit grey PNG of `image` (its top 8 significant bits) in memory.
 fn encode_png_u8(what: &'static str, image: &GreyImage) -> Result<Vec<u8>, ProductError> {
-    let mut out = Vec::new();
-    let encode_err = |e: png::EncodingError| ProductError::Encode {
-        what,
-        reason: e.to_string(),
-    };
-    {
-        let mut encoder = png::Encoder::new(&mut out, image.width as u32, image.height as u32);
-        encoder.set_color(png::ColorType::Grayscale);
-        encoder.set_depth(png::BitDepth::Eight);
-        let mut writer = encoder.write_header().map_err(encode_err)?;
-        writer
-            .write_image_data(&image.to_u8())
-            .map_err(encode_err)?;
-        writer.finish().map_err(encode_err)?;
-    }
-    Ok(out)
+    let pixels = image.to_u8().into_iter().map(u16::from).collect();
+    GreyImage::from_pixels(image.width, image.height, 8, pixels)
+        .and_then(|eight| eight.encode_png())
+        .map_err(|e| ProductError::Encode {
+            what,
+            reason: e.to_string(),
+        })
 }

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use protocol::{CommandStatus, EventCode, Telecommand};
 
 use super::super::dem_check::dem_figures;
-use super::super::error::{DemoError, files};
+use super::super::error::{DemoError, answer_text, files};
 use super::super::report::{CalibrationErrorRecord, DemRecord};
 use super::super::sim_lander::SimLander;
 use super::super::stages::Stages;
@@ -41,7 +41,10 @@ pub(super) fn survey_and_downlink(
     if answer != Some(CommandStatus::Accepted) {
         return Err(DemoError::Stage {
             stage: "survey",
-            why: format!("the lander answered {answer:?} to the survey plan"),
+            why: format!(
+                "the lander answered {} to the survey plan",
+                answer_text(answer)
+            ),
         });
     }
     let deadline = Instant::now() + STAGE_TIMEOUT;
@@ -66,7 +69,7 @@ pub(super) fn survey_and_downlink(
                         if a.outcome != protocol::ActivityOutcome::Completed {
                             return Err(DemoError::Stage {
                                 stage: "survey",
-                                why: format!("the survey ended {:?}", a.outcome),
+                                why: format!("the survey ended: {}", a.outcome),
                             });
                         }
                         survey_done = true;
@@ -94,7 +97,13 @@ pub(super) fn survey_and_downlink(
         if Instant::now() > deadline {
             return Err(DemoError::Stage {
                 stage: "survey",
-                why: format!("not finished after {STAGE_TIMEOUT:?}: {s:?}, lander {view:?}"),
+                why: format!(
+                    "not finished after {} s: {} of {images} images archived, {} still \
+                     stored on the lander",
+                    STAGE_TIMEOUT.as_secs(),
+                    s.images_complete,
+                    view.images_stored
+                ),
             });
         }
         std::thread::sleep(Duration::from_millis(100));
@@ -252,10 +261,13 @@ pub(super) fn terrain_and_traverse(
     stages.end(
         "uplink-calibration",
         now(),
-        format!("lander answered {answer:?}"),
+        format!("lander answered {}", answer_text(answer)),
     );
     if answer != Some(CommandStatus::Accepted) {
-        not_run.push(("traverse".into(), format!("calibration uplink: {answer:?}")));
+        not_run.push((
+            "traverse".into(),
+            format!("calibration uplink: {}", answer_text(answer)),
+        ));
     }
     // The DEM from the downlinked survey with the calibration as written and uplinked.
     stages.begin("dem", survey.pairs().len() as u64, now());

@@ -65,7 +65,7 @@ pub struct LegRecord {
     pub sim_min_tip_margin_deg: f64,
     /// Path chunks sent.
     pub chunks: usize,
-    /// How the execution ended ("Completed", "Stopped(...)", ...).
+    /// How the execution ended ("Completed", "Stopped: deviation limit passed", ...).
     pub outcome: String,
     /// Pose fixes received while it ran.
     pub fixes: usize,
