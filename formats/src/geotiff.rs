@@ -393,7 +393,6 @@ pub fn read_raster(path: &Path) -> Result<(GridGeometry, Vec<f32>), DemFileError
     })?;
     let mut decoder = Decoder::new(BufReader::new(file)).map_err(tiff_err)?;
     let (width, height) = decoder.dimensions().map_err(tiff_err)?;
-    let colortype = decoder.colortype().map_err(tiff_err)?;
     let scale = decoder
         .find_tag(Tag::ModelPixelScaleTag)
         .map_err(tiff_err)?
@@ -456,7 +455,49 @@ pub fn read_raster(path: &Path) -> Result<(GridGeometry, Vec<f32>), DemFileError
             .and_then(|s| s.trim().trim_end_matches('\0').parse::<f64>().ok()),
         None => None,
     };
-    let mut samples = match decoder.read_image().map_err(tiff_err)? {
+    let mut samples = float_samples(&mut decoder, path)?;
+    if let Some(nd) = nodata.filter(|v| v.is_finite()) {
+        let nd = nd as f32;
+        samples
+            .iter_mut()
+            .filter(|z| **z == nd)
+            .for_each(|z| *z = f32::NAN);
+    }
+    Ok((grid, samples))
+}
+
+/// Reads a one-band float TIFF (float32 or float64 samples) with or without georeferencing:
+/// its width, height and samples, north-up row-major as stored. For rasters whose geometry is
+/// given elsewhere (a simulator scene's terrain file); a DEM is read with [`read_dem`].
+pub fn read_float_tiff(path: &Path) -> Result<(usize, usize, Vec<f32>), DemFileError> {
+    let file = File::open(path).map_err(|source| DemFileError::Io {
+        path: path.to_owned(),
+        source,
+    })?;
+    let mut decoder = Decoder::new(BufReader::new(file)).map_err(|source| DemFileError::Tiff {
+        path: path.to_owned(),
+        source,
+    })?;
+    let (width, height) = decoder.dimensions().map_err(|source| DemFileError::Tiff {
+        path: path.to_owned(),
+        source,
+    })?;
+    let samples = float_samples(&mut decoder, path)?;
+    Ok((width as usize, height as usize, samples))
+}
+
+/// The decoder's one band of float samples (float64 narrowed to f32), checked to fill the image.
+fn float_samples<R: std::io::Read + std::io::Seek>(
+    decoder: &mut Decoder<R>,
+    path: &Path,
+) -> Result<Vec<f32>, DemFileError> {
+    let tiff_err = |source| DemFileError::Tiff {
+        path: path.to_owned(),
+        source,
+    };
+    let (width, height) = decoder.dimensions().map_err(tiff_err)?;
+    let colortype = decoder.colortype().map_err(tiff_err)?;
+    let samples = match decoder.read_image().map_err(tiff_err)? {
         DecodingResult::F32(v) => v,
         DecodingResult::F64(v) => v.into_iter().map(|z| z as f32).collect(),
         _ => {
@@ -466,7 +507,7 @@ pub fn read_raster(path: &Path) -> Result<(GridGeometry, Vec<f32>), DemFileError
             });
         }
     };
-    if samples.len() != grid.len() {
+    if samples.len() != width as usize * height as usize {
         return Err(DemFileError::SampleType {
             path: path.to_owned(),
             found: format!(
@@ -475,14 +516,7 @@ pub fn read_raster(path: &Path) -> Result<(GridGeometry, Vec<f32>), DemFileError
             ),
         });
     }
-    if let Some(nd) = nodata.filter(|v| v.is_finite()) {
-        let nd = nd as f32;
-        samples
-            .iter_mut()
-            .filter(|z| **z == nd)
-            .for_each(|z| *z = f32::NAN);
-    }
-    Ok((grid, samples))
+    Ok(samples)
 }
 
 fn geokey_value(dir: &[u16], key: u16) -> Option<u16> {

@@ -123,7 +123,7 @@ pub enum SimError {
     /// A calibration file (truth or nominal) could not be made.
     #[error(transparent)]
     Calibration(#[from] formats::head::HeadModelError),
-    /// The true DEM could not be written.
+    /// The true DEM could not be written, or a terrain TIFF read.
     #[error(transparent)]
     Dem(#[from] formats::geotiff::DemFileError),
 }

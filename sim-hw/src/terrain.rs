@@ -204,28 +204,8 @@ impl Grid {
 /// Loads heights from a one-band float TIFF, `cell` metres apart, centred on the pan axis. Row 0
 /// of the file is the largest y (north-up, the DEM convention of DESIGN section 3).
 pub fn load_tiff(path: &Path, cell: f64) -> Result<Heightfield, SimError> {
-    use tiff::decoder::{Decoder, DecodingResult};
-    let file = std::fs::File::open(path).map_err(|source| SimError::Io {
-        path: path.to_owned(),
-        source,
-    })?;
+    let (w, h, samples) = formats::geotiff::read_float_tiff(path)?;
     let bad = |what: String| SimError::Terrain(format!("{}: {what}", path.display()));
-    let mut decoder =
-        Decoder::new(std::io::BufReader::new(file)).map_err(|e| bad(e.to_string()))?;
-    let (w, h) = decoder.dimensions().map_err(|e| bad(e.to_string()))?;
-    let samples: Vec<f32> = match decoder.read_image().map_err(|e| bad(e.to_string()))? {
-        DecodingResult::F32(v) => v,
-        DecodingResult::F64(v) => v.into_iter().map(|x| x as f32).collect(),
-        _ => return Err(bad("heights must be float32 or float64 samples".into())),
-    };
-    let (w, h) = (w as usize, h as usize);
-    if samples.len() != w * h {
-        return Err(bad(format!(
-            "expected {} samples (one band), found {}",
-            w * h,
-            samples.len()
-        )));
-    }
     // Flip to rows of increasing y.
     let mut heights = Vec::with_capacity(w * h);
     for row in (0..h).rev() {
@@ -246,6 +226,29 @@ mod tests {
         s.terrain.cell_m = 0.04;
         s.terrain.rock_density_per_m2 = 0.5;
         s
+    }
+
+    #[test]
+    fn a_terrain_tiff_loads_north_up_and_centred_and_an_integer_one_is_refused() {
+        use formats::dem_raster::GridGeometry;
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("terrain.tif");
+        // 3 columns × 2 rows; file row 0 is the north (largest y) row.
+        let grid = GridGeometry::new(0.0, 0.0, 1.0, 3, 2).unwrap();
+        let samples = [10.0f32, 11.0, 12.0, 20.0, 21.0, 22.0];
+        formats::geotiff::write_raster(&path, &grid, &samples).unwrap();
+        let hf = load_tiff(&path, 0.5).unwrap();
+        // Centred on the pan axis: x in {-0.5, 0, 0.5}, y in {-0.25, 0.25}.
+        assert_eq!(hf.height(-0.5, 0.25), 10.0, "north-west corner");
+        assert_eq!(hf.height(0.5, -0.25), 22.0, "south-east corner");
+        let ints = dir.path().join("ints.tif");
+        let file = std::fs::File::create(&ints).unwrap();
+        tiff::encoder::TiffEncoder::new(file)
+            .unwrap()
+            .write_image::<tiff::encoder::colortype::Gray16>(2, 2, &[1, 2, 3, 4])
+            .unwrap();
+        let err = load_tiff(&ints, 0.5).unwrap_err().to_string();
+        assert!(err.contains("ints.tif") && err.contains("float32"), "{err}");
     }
 
     #[test]
