@@ -70,164 +70,223 @@ fn summary(p: &PlannedPath) -> (f64, f64, usize) {
     (p.corridor_s + p.refine_s, p.cost, p.expanded)
 }
 
+/// The bench's command-line options.
+struct Options {
+    args: Vec<String>,
+    pairs: usize,
+    weight: f64,
+    euclid: bool,
+    run_relaxed: bool,
+    diagonal: bool,
+    hier_h: HeuristicKind,
+    margin: usize,
+    block_m: f64,
+    only_area: Option<usize>,
+    pair_seed: u64,
+    hier_only: bool,
+}
+
+impl Options {
+    fn parse(defaults: &PlannerConfig) -> anyhow::Result<Self> {
+        let args: Vec<String> = std::env::args().collect();
+        let flag = |name: &str| args.iter().any(|a| a == name);
+        Ok(Self {
+            pairs: arg(&args, "--pairs").unwrap_or(5),
+            weight: arg(&args, "--weight").unwrap_or(defaults.lattice.heuristic_weight),
+            euclid: !flag("--no-euclid"),
+            run_relaxed: !flag("--no-relaxed"),
+            diagonal: (defaults.corridor.diagonal_moves || flag("--diagonal")) && !flag("--four"),
+            hier_h: hierarchical_heuristic(&args, defaults)?,
+            margin: arg(&args, "--margin").unwrap_or(defaults.corridor.margin_cells),
+            block_m: arg(&args, "--block").unwrap_or(defaults.corridor.cell_m),
+            only_area: arg(&args, "--area"),
+            // Seed of the start/goal pairs (5: the pairs of every table in BENCHMARKS.md).
+            pair_seed: arg(&args, "--seed").unwrap_or(5),
+            hier_only: flag("--hier-only"),
+            args,
+        })
+    }
+}
+
+/// The planners compared on one area, sharing one cost map, and the cells a pair may use.
+struct AreaPlanners<'a> {
+    hier: Planner<'a>,
+    heading_full: Planner<'a>,
+    textbook: Planner<'a>,
+    relaxed_full: Planner<'a>,
+    passable: Vec<(f64, f64)>,
+}
+
 fn main() -> anyhow::Result<()> {
-    let args: Vec<String> = std::env::args().collect();
-    let pairs: usize = arg(&args, "--pairs").unwrap_or(5);
     let defaults = PlannerConfig::default();
-    let weight: f64 = arg(&args, "--weight").unwrap_or(defaults.lattice.heuristic_weight);
-    let euclid = !args.iter().any(|a| a == "--no-euclid");
-    let run_relaxed = !args.iter().any(|a| a == "--no-relaxed");
-    let diagonal = (defaults.corridor.diagonal_moves || args.iter().any(|a| a == "--diagonal"))
-        && !args.iter().any(|a| a == "--four");
-    let hier_h = hierarchical_heuristic(&args, &defaults)?;
-    let margin: usize = arg(&args, "--margin").unwrap_or(defaults.corridor.margin_cells);
-    let block_m: f64 = arg(&args, "--block").unwrap_or(defaults.corridor.cell_m);
+    let opts = Options::parse(&defaults)?;
     let scene = Scene::default();
     let t0 = Instant::now();
     let terrain = build_terrain(&scene)?;
     println!(
-        "sim-hw default scene (seed {}): terrain {:.1} s; hierarchical: heuristic {hier_h:?}, weight {weight}, corridor margin {margin} × {block_m} m, 8-connected {diagonal}",
+        "sim-hw default scene (seed {}): terrain {:.1} s; hierarchical: heuristic {:?}, weight {}, corridor margin {} × {} m, 8-connected {}",
         scene.seed,
-        t0.elapsed().as_secs_f64()
+        t0.elapsed().as_secs_f64(),
+        opts.hier_h,
+        opts.weight,
+        opts.margin,
+        opts.block_m,
+        opts.diagonal
     );
     let areas: [(&'static str, [f64; 4], f64, f64); 2] = [
         ("7x7 m @ 1 cm", [1.0, 8.0, -3.5, 3.5], 0.01, 5.0),
         ("20x20 m @ 2 cm", [-10.0, 10.0, -10.0, 10.0], 0.02, 14.0),
     ];
-    let only_area: Option<usize> = arg(&args, "--area");
-    // Seed of the start/goal pairs (5: the pairs of every table in BENCHMARKS.md).
-    let pair_seed: u64 = arg(&args, "--seed").unwrap_or(5);
-    let hier_only = args.iter().any(|a| a == "--hier-only");
     let mut rows = Vec::new();
     for (si, (name, b, cell, min_dist)) in areas.into_iter().enumerate() {
-        if only_area.is_some_and(|a| a != si) {
+        if opts.only_area.is_some_and(|a| a != si) {
             continue;
         }
         let w = ((b[1] - b[0]) / cell).round() as usize;
         let h = ((b[3] - b[2]) / cell).round() as usize;
         let grid = GridGeometry::new(b[0], b[2], cell, w, h)?;
         let dem = ElevationMap::new(grid, terrain.sample_grid(b[0], b[2], cell, w, h))?;
-        let mut config = defaults.clone();
-        // Long diagonals of the 20 m area need more than the 25 m default tether.
-        config.tether.length_m = 100.0;
-        // The references are optimal over the whole map (weight 1).
-        config.lattice.heuristic_weight = 1.0;
-        if let Some(x) = arg::<f64>(&args, "--stop") {
-            // Offered to every search alike, the references too.
-            config.lattice.heuristic_stop = x;
-        }
-        let t0 = Instant::now();
-        let full = Planner::new(&dem, config.clone());
-        let cost_map_s = t0.elapsed().as_secs_f64();
-        let with = |weight: f64, heuristic: HeuristicKind| {
-            let mut c = config.clone();
-            c.lattice.heuristic_weight = weight;
-            c.lattice.heuristic = heuristic;
-            Planner::with_cost_map(&dem, full.cost_map().clone(), c)
-        };
-        let mut hier = with(weight, HeuristicKind::HeadingDijkstra);
-        let mut hier_config = hier.config().clone();
-        hier_config.corridor.margin_cells = margin;
-        hier_config.corridor.cell_m = block_m;
-        hier_config.corridor.heuristic = hier_h;
-        hier_config.corridor.diagonal_moves = diagonal;
-        apply_refine_args(&mut hier_config, &args);
-        hier = Planner::with_cost_map(&dem, full.cost_map().clone(), hier_config);
-        let textbook = with(1.0, HeuristicKind::Euclidean);
-        let relaxed_full = with(1.0, HeuristicKind::RelaxedDijkstra);
-        let heading_full = with(1.0, HeuristicKind::HeadingDijkstra);
-        let map = full.cost_map();
-        let g = *map.grid();
-        let passable: Vec<(f64, f64)> = (0..g.len())
-            .filter(|&i| {
-                map.blocked()[i] == 0
-                    && full
-                        .lattice()
-                        .inside(g.width, g.height, i % g.width, i / g.width)
-            })
-            .map(|i| g.cell_centre(i % g.width, i / g.width))
-            .collect();
-        println!(
-            "{name}: {w} x {h} cells, cost map {cost_map_s:.2} s, {:.0} % passable",
-            100.0 * passable.len() as f64 / g.len() as f64
-        );
-        let mut rng = ChaCha8Rng::seed_from_u64(pair_seed + si as u64);
-        let mut done = 0;
-        let mut tries = 0;
-        while done < pairs && tries < 20 * pairs {
-            tries += 1;
-            let pick = |rng: &mut ChaCha8Rng| {
-                let (x, y) = passable[rng.gen_range(0..passable.len())];
-                PlanarPose {
-                    x,
-                    y,
-                    heading: rng.gen_range(-3.1..3.1),
-                }
-            };
-            let start = pick(&mut rng);
-            let goal = pick(&mut rng);
-            if (goal.x - start.x).hypot(goal.y - start.y) < min_dist {
-                continue;
-            }
-            let hp = hier.plan(start, goal, SearchMode::Hierarchical);
-            if hier_only {
-                match &hp {
-                    Ok(p) => println!(
-                        "  hierarchical {:.3} s cost {:.3}",
-                        p.corridor_s + p.refine_s,
-                        p.cost
-                    ),
-                    Err(e) => println!("  hierarchical {e}"),
-                }
-                done += 1;
-                continue;
-            }
-            let fp = heading_full.plan(start, goal, SearchMode::FullResolution);
-            let (hp, fp) = match (hp, fp) {
-                (Ok(hp), Ok(fp)) => (hp, fp),
-                (h, f) => {
-                    println!(
-                        "  ({:.2},{:.2}) → ({:.2},{:.2}): skipped, hierarchical {:?}, full {:?}",
-                        start.x,
-                        start.y,
-                        goal.x,
-                        goal.y,
-                        h.err(),
-                        f.err()
-                    );
-                    continue;
-                }
-            };
-            let ep = if euclid {
-                textbook
-                    .plan(start, goal, SearchMode::FullResolution)
-                    .ok()
-                    .map(|p| summary(&p))
-            } else {
-                None
-            };
-            let rd = if run_relaxed {
-                relaxed_full
-                    .plan(start, goal, SearchMode::FullResolution)
-                    .ok()
-                    .map(|p| summary(&p))
-            } else {
-                None
-            };
-            let row = Row {
-                scene: name,
-                hier: summary(&hp),
-                full: summary(&fp),
-                euclid: ep,
-                relaxed: rd,
-            };
-            print_pair(start, goal, &hp, &fp, &row);
-            rows.push(row);
-            done += 1;
-        }
+        let planners = area_planners(&dem, &defaults, &opts, name);
+        let mut rng = ChaCha8Rng::seed_from_u64(opts.pair_seed + si as u64);
+        run_pairs(name, min_dist, &planners, &opts, &mut rng, &mut rows);
     }
     print_table(&rows);
     Ok(())
+}
+
+/// Builds the cost map of `dem` once and the planners that share it; prints the area's line.
+fn area_planners<'a>(
+    dem: &'a ElevationMap,
+    defaults: &PlannerConfig,
+    opts: &Options,
+    name: &str,
+) -> AreaPlanners<'a> {
+    let mut config = defaults.clone();
+    // Long diagonals of the 20 m area need more than the 25 m default tether.
+    config.tether.length_m = 100.0;
+    // The references are optimal over the whole map (weight 1).
+    config.lattice.heuristic_weight = 1.0;
+    if let Some(x) = arg::<f64>(&opts.args, "--stop") {
+        // Offered to every search alike, the references too.
+        config.lattice.heuristic_stop = x;
+    }
+    let t0 = Instant::now();
+    let full = Planner::new(dem, config.clone());
+    let cost_map_s = t0.elapsed().as_secs_f64();
+    let with = |weight: f64, heuristic: HeuristicKind| {
+        let mut c = config.clone();
+        c.lattice.heuristic_weight = weight;
+        c.lattice.heuristic = heuristic;
+        Planner::with_cost_map(dem, full.cost_map().clone(), c)
+    };
+    let mut hier_config = with(opts.weight, HeuristicKind::HeadingDijkstra)
+        .config()
+        .clone();
+    hier_config.corridor.margin_cells = opts.margin;
+    hier_config.corridor.cell_m = opts.block_m;
+    hier_config.corridor.heuristic = opts.hier_h;
+    hier_config.corridor.diagonal_moves = opts.diagonal;
+    apply_refine_args(&mut hier_config, &opts.args);
+    let map = full.cost_map();
+    let g = *map.grid();
+    let passable: Vec<(f64, f64)> = (0..g.len())
+        .filter(|&i| {
+            map.blocked()[i] == 0
+                && full
+                    .lattice()
+                    .inside(g.width, g.height, i % g.width, i / g.width)
+        })
+        .map(|i| g.cell_centre(i % g.width, i / g.width))
+        .collect();
+    println!(
+        "{name}: {} x {} cells, cost map {cost_map_s:.2} s, {:.0} % passable",
+        g.width,
+        g.height,
+        100.0 * passable.len() as f64 / g.len() as f64
+    );
+    AreaPlanners {
+        hier: Planner::with_cost_map(dem, full.cost_map().clone(), hier_config),
+        heading_full: with(1.0, HeuristicKind::HeadingDijkstra),
+        textbook: with(1.0, HeuristicKind::Euclidean),
+        relaxed_full: with(1.0, HeuristicKind::RelaxedDijkstra),
+        passable,
+    }
+}
+
+/// Plans `opts.pairs` random start/goal pairs at least `min_dist` apart with every planner and
+/// appends a row per pair both searches solved.
+fn run_pairs(
+    name: &'static str,
+    min_dist: f64,
+    planners: &AreaPlanners<'_>,
+    opts: &Options,
+    rng: &mut ChaCha8Rng,
+    rows: &mut Vec<Row>,
+) {
+    let passable = &planners.passable;
+    let (mut done, mut tries) = (0, 0);
+    while done < opts.pairs && tries < 20 * opts.pairs {
+        tries += 1;
+        let mut pick = || {
+            let (x, y) = passable[rng.gen_range(0..passable.len())];
+            PlanarPose {
+                x,
+                y,
+                heading: rng.gen_range(-3.1..3.1),
+            }
+        };
+        let start = pick();
+        let goal = pick();
+        if (goal.x - start.x).hypot(goal.y - start.y) < min_dist {
+            continue;
+        }
+        let hp = planners.hier.plan(start, goal, SearchMode::Hierarchical);
+        if opts.hier_only {
+            match &hp {
+                Ok(p) => println!(
+                    "  hierarchical {:.3} s cost {:.3}",
+                    p.corridor_s + p.refine_s,
+                    p.cost
+                ),
+                Err(e) => println!("  hierarchical {e}"),
+            }
+            done += 1;
+            continue;
+        }
+        let fp = planners
+            .heading_full
+            .plan(start, goal, SearchMode::FullResolution);
+        let (hp, fp) = match (hp, fp) {
+            (Ok(hp), Ok(fp)) => (hp, fp),
+            (h, f) => {
+                println!(
+                    "  ({:.2},{:.2}) → ({:.2},{:.2}): skipped, hierarchical {:?}, full {:?}",
+                    start.x,
+                    start.y,
+                    goal.x,
+                    goal.y,
+                    h.err(),
+                    f.err()
+                );
+                continue;
+            }
+        };
+        let reference = |on: bool, planner: &Planner<'_>| {
+            on.then(|| planner.plan(start, goal, SearchMode::FullResolution).ok())
+                .flatten()
+                .map(|p| summary(&p))
+        };
+        let row = Row {
+            scene: name,
+            hier: summary(&hp),
+            full: summary(&fp),
+            euclid: reference(opts.euclid, &planners.textbook),
+            relaxed: reference(opts.run_relaxed, &planners.relaxed_full),
+        };
+        print_pair(start, goal, &hp, &fp, &row);
+        rows.push(row);
+        done += 1;
+    }
 }
 
 /// `--hier-h heading|relaxed|euclid`: the corridor search's heuristic (the default config's without it).

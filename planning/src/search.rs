@@ -208,49 +208,16 @@ pub fn lattice_a_star_with(
     let cell_m = g_map.cell_m;
     let config = &lattice.config;
     let tether_w = config.tether_per_m as f32;
-    // Distances in metres from a point (col, row) of the map to every window cell.
-    let metres_to = |(pc, pr): (f64, f64)| -> Vec<f32> {
-        let (c0, r0) = costs.col_row(sc);
-        let (c0, r0) = (
-            c0 as f64 - (sc % costs.width) as f64,
-            r0 as f64 - (sc / costs.width) as f64,
-        );
-        (0..costs.len())
-            .map(|w| {
-                let (c, r) = (c0 + (w % costs.width) as f64, r0 + (w / costs.width) as f64);
-                ((c - pc).hypot(r - pr) * cell_m) as f32
-            })
-            .collect()
-    };
-    let radius = metres_to(tether.anchor_cell);
-    let to_goal_m = metres_to((goal.col as f64, goal.row as f64));
+    let radius = window_distances_m(&costs, sc, cell_m, tether.anchor_cell);
+    let to_goal_m = window_distances_m(&costs, sc, cell_m, (goal.col as f64, goal.row as f64));
     let r_goal = radius[gc];
-    let mut heuristic =
-        match kind {
-            HeuristicKind::RelaxedDijkstra => Heuristic::LookAhead(Box::new(
-                HeadingHeuristic::new(lattice, &costs, costs.cost_to_go(gc), gc, goal.heading),
-            )),
-            HeuristicKind::Euclidean => {
-                let per_m = costs.least_cost_per_m(config.energy_per_m as f32);
-                let h2d = to_goal_m.iter().map(|d| d * per_m).collect();
-                Heuristic::LookAhead(Box::new(HeadingHeuristic::new(
-                    lattice,
-                    &costs,
-                    h2d,
-                    gc,
-                    goal.heading,
-                )))
-            }
-            HeuristicKind::HeadingDijkstra => {
-                let stop = (config.heuristic_stop >= 0.0).then(|| {
-                    (
-                        sc * HEADING_COUNT + start.heading,
-                        config.heuristic_stop as f32,
-                    )
-                });
-                Heuristic::Exact(costs.heading_cost_to_go(lattice, gc, goal.heading, stop))
-            }
-        };
+    let ends = SearchEnds {
+        start_cell: sc,
+        goal_cell: gc,
+        start,
+        goal,
+    };
+    let mut heuristic = Heuristic::new(kind, lattice, &costs, &ends, &to_goal_m);
     if !heuristic.at(&costs, sc, start.heading).is_finite() {
         return Err(SearchFailure::Unreachable);
     }
@@ -363,6 +330,35 @@ pub fn lattice_a_star_with(
     })
 }
 
+/// Distances in metres from a point (col, row) of the map to every cell of the search window,
+/// whose cell `sc` is the start.
+fn window_distances_m(
+    costs: &RegionCosts,
+    sc: usize,
+    cell_m: f64,
+    (pc, pr): (f64, f64),
+) -> Vec<f32> {
+    let (c0, r0) = costs.col_row(sc);
+    let (c0, r0) = (
+        c0 as f64 - (sc % costs.width) as f64,
+        r0 as f64 - (sc / costs.width) as f64,
+    );
+    (0..costs.len())
+        .map(|w| {
+            let (c, r) = (c0 + (w % costs.width) as f64, r0 + (w / costs.width) as f64);
+            ((c - pc).hypot(r - pr) * cell_m) as f32
+        })
+        .collect()
+}
+
+/// The start and goal of one search: their window cells and lattice states.
+struct SearchEnds {
+    start_cell: usize,
+    goal_cell: usize,
+    start: LatticeState,
+    goal: LatticeState,
+}
+
 /// The search's heuristic per state, without the tether term and the weight.
 enum Heuristic {
     /// A cell-only relaxation seen one translation ahead.
@@ -372,6 +368,40 @@ enum Heuristic {
 }
 
 impl Heuristic {
+    /// The heuristic `kind` towards `ends.goal` over the window `costs`; `to_goal_m` is each
+    /// window cell's distance to the goal.
+    fn new(
+        kind: HeuristicKind,
+        lattice: &StateLattice,
+        costs: &RegionCosts,
+        ends: &SearchEnds,
+        to_goal_m: &[f32],
+    ) -> Self {
+        let config = &lattice.config;
+        let (gc, heading) = (ends.goal_cell, ends.goal.heading);
+        match kind {
+            HeuristicKind::RelaxedDijkstra => Heuristic::LookAhead(Box::new(
+                HeadingHeuristic::new(lattice, costs, costs.cost_to_go(gc), gc, heading),
+            )),
+            HeuristicKind::Euclidean => {
+                let per_m = costs.least_cost_per_m(config.energy_per_m as f32);
+                let h2d = to_goal_m.iter().map(|d| d * per_m).collect();
+                Heuristic::LookAhead(Box::new(HeadingHeuristic::new(
+                    lattice, costs, h2d, gc, heading,
+                )))
+            }
+            HeuristicKind::HeadingDijkstra => {
+                let stop = (config.heuristic_stop >= 0.0).then(|| {
+                    (
+                        ends.start_cell * HEADING_COUNT + ends.start.heading,
+                        config.heuristic_stop as f32,
+                    )
+                });
+                Heuristic::Exact(costs.heading_cost_to_go(lattice, gc, heading, stop))
+            }
+        }
+    }
+
     #[inline]
     fn at(&mut self, costs: &RegionCosts, n: usize, k: usize) -> f32 {
         match self {
