@@ -266,7 +266,10 @@ fn pump_ground(listener: &TcpListener, ground: &mut Option<TcpLinkEnd>, control:
                 tracing::info!(%peer, "ground station connected");
                 *ground = Some(end);
             }
-            Err(error) => tracing::warn!(%error, "cannot use ground connection"),
+            Err(error) => tracing::warn!(
+                error = %station::daemon::error_chain(&error),
+                "cannot use ground connection"
+            ),
         }
     }
     control.with(|core| {

@@ -74,3 +74,16 @@ impl std::fmt::Display for LinkStats {
         )
     }
 }
+
+/// An error and each of its causes, outermost first, joined by ": " — for a log line, where
+/// `%error` alone would print only the outermost message.
+pub fn error_chain(error: &(dyn std::error::Error + 'static)) -> String {
+    let mut text = error.to_string();
+    let mut cause = error.source();
+    while let Some(c) = cause {
+        text.push_str(": ");
+        text.push_str(&c.to_string());
+        cause = c.source();
+    }
+    text
+}

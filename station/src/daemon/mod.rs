@@ -19,7 +19,7 @@ mod uplink;
 use std::path::{Path, PathBuf};
 
 pub use blocking::{RunningDaemon, serve_until_interrupted};
-pub use link_stats::{LinkStats, StationError};
+pub use link_stats::{LinkStats, StationError, error_chain};
 pub use serve::{DaemonError, DaemonHandle, LinkSpec, Snapshot, spawn};
 pub use station::{GroundStation, StationConfig, StationNotice};
 pub use uplink::CommandTicket;

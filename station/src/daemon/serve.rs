@@ -11,7 +11,7 @@ use protocol::{CommandStatus as AckStatus, Telecommand};
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 use tokio::sync::{broadcast, mpsc, oneshot};
 
-use super::link_stats::{LinkStats, StationError};
+use super::link_stats::{LinkStats, StationError, error_chain};
 use super::station::{GroundStation, StationNotice};
 use super::uplink::CommandTicket;
 
@@ -39,6 +39,16 @@ pub enum LinkSpec {
         /// Bits per second.
         baud: u32,
     },
+}
+
+impl std::fmt::Display for LinkSpec {
+    /// The link as written on the command line (`tcp://HOST:PORT`, `serial:PATH?baud=N`).
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            LinkSpec::Tcp(addr) => write!(f, "tcp://{addr}"),
+            LinkSpec::Serial { path, baud } => write!(f, "serial:{}?baud={baud}", path.display()),
+        }
+    }
 }
 
 /// Baud rate of a serial link that does not name one.
@@ -229,7 +239,7 @@ type LinkHalves = (
 
 async fn open_link(link: &LinkSpec) -> Result<LinkHalves, DaemonError> {
     let err = |source| DaemonError::Link {
-        link: format!("{link:?}"),
+        link: link.to_string(),
         source,
     };
     match link {
@@ -286,7 +296,7 @@ async fn run(
             match open_link(&link).await {
                 Ok(halves) => break halves,
                 Err(error) => {
-                    tracing::debug!(%error, "link not up; retrying");
+                    tracing::debug!(error = %error_chain(&error), "link not up; retrying");
                     tokio::select! {
                         _ = tokio::time::sleep(RECONNECT_DELAY) => {}
                         req = requests.recv() => match req {
@@ -297,7 +307,7 @@ async fn run(
                 }
             }
         };
-        tracing::info!(?link, "link up");
+        tracing::info!(%link, "link up");
         let mut shutdown = false;
         loop {
             let mut link_down = false;
@@ -321,7 +331,7 @@ async fn run(
             }
             if shutdown {
                 let _ = writer.flush().await;
-                tracing::info!(stats = ?station.stats(), "daemon stopped");
+                tracing::info!(stats = %station.stats(), "daemon stopped");
                 return Ok(station.stats());
             }
             if link_down {
@@ -397,6 +407,22 @@ mod tests {
         assert!(e.contains("tcp://HOST:PORT"), "{e}");
         let e = "udp://x:1".parse::<LinkSpec>().unwrap_err();
         assert!(e.contains("serial:/dev/PATH"), "{e}");
+    }
+
+    #[test]
+    fn a_link_spec_prints_as_typed_and_an_error_chain_keeps_every_cause() {
+        for text in ["tcp://127.0.0.1:7000", "serial:/dev/ttyS1?baud=9600"] {
+            assert_eq!(text.parse::<LinkSpec>().unwrap().to_string(), text);
+        }
+        let error = DaemonError::Link {
+            link: "tcp://127.0.0.1:1".into(),
+            source: std::io::Error::other("connection refused"),
+        };
+        let text = error_chain(&error);
+        assert!(
+            text.contains("tcp://127.0.0.1:1") && text.ends_with(": connection refused"),
+            "{text}"
+        );
     }
 
     #[tokio::test]
