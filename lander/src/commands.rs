@@ -31,45 +31,8 @@ impl Lander<'_> {
                 self.outbox.push(crate::outbox::Queued::Pong(token));
                 Ok(())
             }
-            Telecommand::SurveyPlan(plan) => {
-                self.require_idle()?;
-                let positions = if plan.positions.is_empty() {
-                    default_plan(&hw.pan_tilt().limits())
-                } else {
-                    plan.positions
-                };
-                self.check_capture(&positions, 2, hw)?;
-                self.activity = Activity::Survey(SurveyRun::new(
-                    plan.plan_id,
-                    positions,
-                    CameraSelection::Both,
-                ));
-                self.set_mode(Mode::Surveying);
-                self.event(
-                    Severity::Info,
-                    EventCode::SurveyStarted,
-                    &[EventValue::U32(u32::from(plan.plan_id))],
-                );
-                Ok(())
-            }
-            Telecommand::CaptureAt(capture) => {
-                self.require_idle()?;
-                let mut positions: Vec<SurveyPosition, MAX_SURVEY_POSITIONS> = Vec::new();
-                let _ = positions.push(SurveyPosition {
-                    ring: 0,
-                    segment: 0,
-                    pan_tilt: capture.pan_tilt,
-                });
-                let images = if capture.cameras == CameraSelection::Both {
-                    2
-                } else {
-                    1
-                };
-                self.check_capture(&positions, images, hw)?;
-                self.activity = Activity::Survey(SurveyRun::new(0, positions, capture.cameras));
-                self.set_mode(Mode::Capturing);
-                Ok(())
-            }
+            Telecommand::SurveyPlan(plan) => self.start_survey(plan, hw),
+            Telecommand::CaptureAt(capture) => self.start_capture(capture, hw),
             Telecommand::SetCalibration(calibration) => {
                 if matches!(self.mode, Mode::Localising | Mode::Driving) {
                     return Err(RejectReason::WrongMode);
@@ -86,67 +49,8 @@ impl Lander<'_> {
                 }
                 self.accept_path_chunk(&chunk, hw.tether().max_length_m())
             }
-            Telecommand::ExecutePath { path_id } => {
-                self.require_idle()?;
-                let upload = self.path.as_ref().ok_or(RejectReason::PathIncomplete)?;
-                if upload.path_id() != path_id || !upload.is_complete() {
-                    return Err(RejectReason::PathIncomplete);
-                }
-                if self.config.head.is_none() {
-                    return Err(RejectReason::NotCalibrated);
-                }
-                if upload.poses().len() < 2 {
-                    return Err(RejectReason::InvalidParameter);
-                }
-                // The tether pays out along the travelled path: what is out already plus the
-                // path's length must stay within the cable and the payout limit.
-                let length: f32 = upload
-                    .poses()
-                    .windows(2)
-                    .map(|w| match w {
-                        [a, b] => libm::hypotf(b.x - a.x, b.y - a.y),
-                        _ => 0.0,
-                    })
-                    .sum();
-                let payout = hw
-                    .tether()
-                    .read_checked()
-                    .map_err(|_| RejectReason::HardwareFault)?;
-                let allowed = hw
-                    .tether()
-                    .max_length_m()
-                    .min(self.config.limits.max_tether_payout_m);
-                if payout.payout_m + length > allowed || !length.is_finite() {
-                    return Err(RejectReason::InvalidParameter);
-                }
-                let run = PathRun::new(path_id, upload.path());
-                self.start_path(run);
-                self.event(
-                    Severity::Info,
-                    EventCode::PathStarted,
-                    &[EventValue::U32(u32::from(path_id))],
-                );
-                Ok(())
-            }
-            Telecommand::Abort => {
-                self.stop_mechanisms(hw);
-                if let Activity::Path { run, .. } = &self.activity {
-                    self.outbox
-                        .push(crate::outbox::Queued::Progress(protocol::PathProgress {
-                            path_id: run.path_id(),
-                            pose_index: run.target_index(),
-                            total_poses: run.total_poses(),
-                            state: protocol::PathState::Stopped(protocol::StopReason::Aborted),
-                            deviation_m: run.deviation_m,
-                            tether_payout_m: self.last_tether.payout_m,
-                        }));
-                }
-                self.discard_open_image(hw);
-                self.finish_activity(protocol::ActivityOutcome::Stopped(
-                    protocol::StopReason::Aborted,
-                ));
-                Ok(())
-            }
+            Telecommand::ExecutePath { path_id } => self.execute_path(path_id, hw),
+            Telecommand::Abort => self.abort(hw),
             Telecommand::SetLimits(limits) => {
                 if !limits_valid(&limits) {
                     return Err(RejectReason::InvalidParameter);
@@ -188,6 +92,123 @@ impl Lander<'_> {
                 Ok(())
             }
         }
+    }
+
+    /// `SurveyPlan`: the default plan when it has no positions; checked against the pan-tilt
+    /// limits, memory and scratch before the survey starts.
+    fn start_survey<B: Board>(
+        &mut self,
+        plan: protocol::SurveyPlan,
+        hw: &mut B,
+    ) -> Result<(), RejectReason> {
+        self.require_idle()?;
+        let positions = if plan.positions.is_empty() {
+            default_plan(&hw.pan_tilt().limits())
+        } else {
+            plan.positions
+        };
+        self.check_capture(&positions, 2, hw)?;
+        self.activity = Activity::Survey(SurveyRun::new(
+            plan.plan_id,
+            positions,
+            CameraSelection::Both,
+        ));
+        self.set_mode(Mode::Surveying);
+        self.event(
+            Severity::Info,
+            EventCode::SurveyStarted,
+            &[EventValue::U32(u32::from(plan.plan_id))],
+        );
+        Ok(())
+    }
+
+    /// `CaptureAt`: one position, one or both cameras.
+    fn start_capture<B: Board>(
+        &mut self,
+        capture: protocol::CaptureAt,
+        hw: &mut B,
+    ) -> Result<(), RejectReason> {
+        self.require_idle()?;
+        let mut positions: Vec<SurveyPosition, MAX_SURVEY_POSITIONS> = Vec::new();
+        let _ = positions.push(SurveyPosition {
+            ring: 0,
+            segment: 0,
+            pan_tilt: capture.pan_tilt,
+        });
+        let images = if capture.cameras == CameraSelection::Both {
+            2
+        } else {
+            1
+        };
+        self.check_capture(&positions, images, hw)?;
+        self.activity = Activity::Survey(SurveyRun::new(0, positions, capture.cameras));
+        self.set_mode(Mode::Capturing);
+        Ok(())
+    }
+
+    /// `ExecutePath`: the whole uploaded path, a calibration, and tether for its length.
+    fn execute_path<B: Board>(&mut self, path_id: u16, hw: &mut B) -> Result<(), RejectReason> {
+        self.require_idle()?;
+        let upload = self.path.as_ref().ok_or(RejectReason::PathIncomplete)?;
+        if upload.path_id() != path_id || !upload.is_complete() {
+            return Err(RejectReason::PathIncomplete);
+        }
+        if self.config.head.is_none() {
+            return Err(RejectReason::NotCalibrated);
+        }
+        if upload.poses().len() < 2 {
+            return Err(RejectReason::InvalidParameter);
+        }
+        // The tether pays out along the travelled path: what is out already plus the
+        // path's length must stay within the cable and the payout limit.
+        let length: f32 = upload
+            .poses()
+            .windows(2)
+            .map(|w| match w {
+                [a, b] => libm::hypotf(b.x - a.x, b.y - a.y),
+                _ => 0.0,
+            })
+            .sum();
+        let payout = hw
+            .tether()
+            .read_checked()
+            .map_err(|_| RejectReason::HardwareFault)?;
+        let allowed = hw
+            .tether()
+            .max_length_m()
+            .min(self.config.limits.max_tether_payout_m);
+        if payout.payout_m + length > allowed || !length.is_finite() {
+            return Err(RejectReason::InvalidParameter);
+        }
+        let run = PathRun::new(path_id, upload.path());
+        self.start_path(run);
+        self.event(
+            Severity::Info,
+            EventCode::PathStarted,
+            &[EventValue::U32(u32::from(path_id))],
+        );
+        Ok(())
+    }
+
+    /// `Abort`: stops everything and ends the activity, from any mode.
+    fn abort<B: Board>(&mut self, hw: &mut B) -> Result<(), RejectReason> {
+        self.stop_mechanisms(hw);
+        if let Activity::Path { run, .. } = &self.activity {
+            self.outbox
+                .push(crate::outbox::Queued::Progress(protocol::PathProgress {
+                    path_id: run.path_id(),
+                    pose_index: run.target_index(),
+                    total_poses: run.total_poses(),
+                    state: protocol::PathState::Stopped(protocol::StopReason::Aborted),
+                    deviation_m: run.deviation_m,
+                    tether_payout_m: self.last_tether.payout_m,
+                }));
+        }
+        self.discard_open_image(hw);
+        self.finish_activity(protocol::ActivityOutcome::Stopped(
+            protocol::StopReason::Aborted,
+        ));
+        Ok(())
     }
 
     fn require_idle(&self) -> Result<(), RejectReason> {

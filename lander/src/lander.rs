@@ -6,35 +6,25 @@
 //! any hardware fault stops every mechanism and enters safe mode with an event saying which
 //! device failed and how. Telecommand handling is in [`crate::commands`].
 
-use hal::{
-    Board, Instant, Link, MassMemory, ObjectId, PanTilt, PanTiltUnit, Tether, TetherReading,
-};
+use hal::{Board, Instant, MassMemory, ObjectId, PanTilt, PanTiltUnit, Tether, TetherReading};
 use heapless::Vec;
 use nalgebra::Point3;
 use protocol::{
-    ActivityOutcome, AuthKey, CommandAck, CommandStatus, DeframeEvent, Deframer, Event, EventCode,
-    EventValue, Housekeeping, MAX_EVENT_VALUES, MTU, MissionTime, Mode, PathProgress, PathState,
-    PlanarPose, PoseFix, Severity, StopReason, TelecommandVerifier,
+    ActivityOutcome, AuthKey, Deframer, Event, EventCode, EventValue, Housekeeping,
+    MAX_EVENT_VALUES, MissionTime, Mode, PathProgress, PathState, PlanarPose, PoseFix, Severity,
+    StopReason, TelecommandVerifier,
 };
 
-use crate::activity_log::{ActivityCommand, ActivityLog, CommandId, Duplicate, completed};
-use crate::config::{LanderConfig, RX_BYTES_PER_POLL};
+use crate::activity_log::ActivityLog;
+use crate::config::LanderConfig;
 use crate::downlink::{Downlink, DownlinkNotice};
-use crate::localise::{Device, HardwareFault, Localisation, LocaliseError, LocaliseOutcome};
+use crate::localise::{Device, HardwareFault, Localisation, LocaliseError};
 use crate::outbox::{Outbox, Queued};
-use crate::path::{PathRequest, PathRun};
+use crate::path::PathRun;
 use crate::path_upload::PathUpload;
-use crate::persistence::{HighWaterMark, reserve_image_id};
+use crate::persistence::HighWaterMark;
 use crate::rover_fix::RoverFix;
-use crate::survey::{SurveyConfig, SurveyError, SurveyOutcome, SurveyRun};
-
-/// Attempts to find a free image id before a capture gives up.
-const IMAGE_ID_ATTEMPTS: usize = 16;
-/// Shortest time between two [`EventCode::UnauthenticatedFrames`] events.
-pub const UNAUTHENTICATED_EVENT_PERIOD: hal::Duration = hal::Duration::from_secs(60);
-/// Most NAKs for authentic but stale or malformed telecommands (a replayed copy) in one poll;
-/// more are counted as rejected and not answered.
-pub const STALE_NAKS_PER_POLL: u8 = 4;
+use crate::survey::SurveyRun;
 
 /// What the lander is doing.
 #[allow(clippy::large_enum_variant)] // no heap: the biggest activity is the survey's encoder
@@ -53,7 +43,7 @@ pub struct Lander<'s> {
     pub(crate) config: LanderConfig,
     pub(crate) scratch: &'s mut [u16],
     pub(crate) verifier: TelecommandVerifier,
-    deframer: Deframer,
+    pub(crate) deframer: Deframer,
     pub(crate) outbox: Outbox,
     pub(crate) downlink: Downlink,
     pub(crate) mode: Mode,
@@ -62,20 +52,20 @@ pub struct Lander<'s> {
     pub(crate) accepted: u32,
     pub(crate) rejected: u32,
     /// Frames dropped unanswered because they failed authentication, since boot.
-    unauthenticated: u32,
+    pub(crate) unauthenticated: u32,
     /// Earliest time of the next [`EventCode::UnauthenticatedFrames`] event.
-    next_unauthenticated_event: Instant,
+    pub(crate) next_unauthenticated_event: Instant,
     /// NAKs of stale telecommands sent in this poll.
-    stale_naks: u8,
+    pub(crate) stale_naks: u8,
     next_housekeeping: Instant,
     pub(crate) next_image_id: u32,
     /// The persisted anti-replay ceiling (`None` until the non-volatile memory was read).
     pub(crate) counters: Option<HighWaterMark>,
     /// The persisted image-id ceiling (`None` until the non-volatile memory was read).
     pub(crate) image_ids: Option<HighWaterMark>,
-    last_encoder: PanTilt,
+    pub(crate) last_encoder: PanTilt,
     pub(crate) last_tether: TetherReading,
-    last_fix: Option<RoverFix>,
+    pub(crate) last_fix: Option<RoverFix>,
     safe_reason: Option<HardwareFault>,
     /// Whether the first poll has stopped every mechanism.
     booted: bool,
@@ -226,371 +216,6 @@ impl<'s> Lander<'s> {
         }
     }
 
-    fn receive<B: Board>(&mut self, hw: &mut B, now: Instant) {
-        let mut bytes = [0u8; 256];
-        let mut packet = [0u8; MTU];
-        let mut budget = RX_BYTES_PER_POLL;
-        self.stale_naks = 0;
-        while budget > 0 {
-            let want = budget.min(bytes.len());
-            let n = match hw.link().read(bytes.get_mut(..want).unwrap_or_default()) {
-                Ok(n) => n.min(want),
-                Err(e) => {
-                    let fault = HardwareFault::of(Device::Link, &e);
-                    self.enter_safe(hw, fault);
-                    return;
-                }
-            };
-            if n == 0 {
-                break;
-            }
-            budget -= n;
-            for &byte in bytes.get(..n).unwrap_or_default() {
-                let mut len = None;
-                if let Some(DeframeEvent::Frame(frame)) = self.deframer.push(byte)
-                    && let Some(dst) = packet.get_mut(..frame.len())
-                {
-                    dst.copy_from_slice(frame);
-                    len = Some(frame.len());
-                }
-                if let Some(len) = len {
-                    self.handle_packet(packet.get(..len).unwrap_or_default(), hw, now);
-                }
-            }
-        }
-    }
-
-    fn handle_packet<B: Board>(&mut self, bytes: &[u8], hw: &mut B, now: Instant) {
-        let mut then_completed = None;
-        let key_id_before = self.verifier.key_id();
-        let (sequence_count, counter, status) =
-            match protocol::parse_telecommand(bytes, &mut self.verifier) {
-                Ok((header, command)) => {
-                    // Persisted before the command takes effect: after a reset it is refused.
-                    let persisted = self.persist_counter(hw, header.counter);
-                    self.persist_confirmed_key(hw, key_id_before);
-                    let id = CommandId {
-                        sequence_count: header.primary.sequence_count,
-                        counter: header.counter,
-                    };
-                    let activity = ActivityCommand::of(&command, telecommand_payload(bytes));
-                    // (A path chunk forgets the ended activity itself, unless it is a duplicate.)
-                    let changes_state = matches!(
-                        command,
-                        protocol::Telecommand::SetCalibration(_)
-                            | protocol::Telecommand::SetLimits(_)
-                    );
-                    let window = self.config.duplicate_window;
-                    let duplicate = match &activity {
-                        Some(a) => self.activities.check(a, id, now, window),
-                        None => Duplicate::No,
-                    };
-                    let status = match (persisted, duplicate) {
-                        (Err(reason), _) => Err(reason),
-                        // A copy sent again because its acknowledgement was lost: accepted
-                        // again, not executed again.
-                        (Ok(()), Duplicate::OfRunning) => Ok(()),
-                        (Ok(()), Duplicate::OfEnded) => {
-                            let outcome = self
-                                .activities
-                                .report()
-                                .map_or(ActivityOutcome::Completed, |r| r.outcome);
-                            then_completed = Some(completed(id, outcome));
-                            Ok(())
-                        }
-                        (Ok(()), Duplicate::No) => self.execute(command, hw, now).inspect(|()| {
-                            if let Some(a) = activity {
-                                self.activities.begin(a, id);
-                            } else if changes_state {
-                                self.activities.forget_ended();
-                            }
-                        }),
-                    };
-                    let status = match status {
-                        Ok(()) => CommandStatus::Accepted,
-                        Err(reason) => CommandStatus::Rejected(reason),
-                    };
-                    (header.primary.sequence_count, header.counter, status)
-                }
-                Err(error) if !passed_authentication(&error) => {
-                    // Not from the ground (or damaged on the way): nothing in it can be trusted,
-                    // not even the sequence count to answer, so it is counted and dropped. A NAK
-                    // for each would let a flood crowd real acknowledgements and events out of
-                    // the downlink queue.
-                    self.drop_unauthenticated(now);
-                    return;
-                }
-                Err(error) => {
-                    // Authentic but stale or malformed: the ground needs the NAK (a "replayed"
-                    // answer proves an earlier copy was accepted), but a recorded frame replayed
-                    // in a flood gets at most `STALE_NAKS_PER_POLL` answers a poll.
-                    self.rejected = self.rejected.saturating_add(1);
-                    if self.stale_naks >= STALE_NAKS_PER_POLL {
-                        return;
-                    }
-                    self.stale_naks += 1;
-                    let sequence = match (bytes.get(2), bytes.get(3)) {
-                        (Some(&a), Some(&b)) => u16::from_be_bytes([a & 0x3f, b]),
-                        _ => 0,
-                    };
-                    let counter = match bytes.get(15..19) {
-                        Some(&[a, b, c, d]) => u32::from_be_bytes([a, b, c, d]),
-                        _ => 0,
-                    };
-                    let reason = protocol::RejectReason::from(error);
-                    self.outbox.push(Queued::Ack(CommandAck {
-                        sequence_count: sequence,
-                        counter,
-                        status: CommandStatus::Rejected(reason),
-                    }));
-                    return;
-                }
-            };
-        match status {
-            CommandStatus::Rejected(_) => self.rejected = self.rejected.saturating_add(1),
-            _ => self.accepted = self.accepted.saturating_add(1),
-        }
-        self.outbox.push(Queued::Ack(CommandAck {
-            sequence_count,
-            counter,
-            status,
-        }));
-        if let Some(ack) = then_completed {
-            self.outbox.push(Queued::Ack(ack));
-        }
-    }
-
-    /// Counts an unauthenticated frame; says so in an event at most once per
-    /// [`UNAUTHENTICATED_EVENT_PERIOD`].
-    fn drop_unauthenticated(&mut self, now: Instant) {
-        self.unauthenticated = self.unauthenticated.saturating_add(1);
-        if now >= self.next_unauthenticated_event {
-            self.next_unauthenticated_event = now + UNAUTHENTICATED_EVENT_PERIOD;
-            self.event(
-                Severity::Warning,
-                EventCode::UnauthenticatedFrames,
-                &[EventValue::U32(self.unauthenticated)],
-            );
-        }
-    }
-
-    fn step_activity<B: Board>(&mut self, hw: &mut B, now: Instant) {
-        match &mut self.activity {
-            Activity::None => {}
-            Activity::Survey(run) => {
-                let config = SurveyConfig {
-                    settle_timeout: self.config.settle_timeout,
-                    rows_per_poll: self.config.rows_per_poll,
-                };
-                let next_id = &mut self.next_image_id;
-                let image_ids = &mut self.image_ids;
-                let room = self.downlink.has_room();
-                let d = hw.devices();
-                let nv = d.nv;
-                let outcome = run.poll(
-                    &config,
-                    d.pan_tilt,
-                    d.camera,
-                    d.memory,
-                    self.scratch,
-                    |memory: &mut B::Memory| {
-                        let id = allocate_image_id(next_id, memory, room)?;
-                        reserve_image_id(&mut *nv, image_ids, id).then_some(id)
-                    },
-                    now,
-                );
-                let plan_id = u32::from(run.plan_id());
-                self.on_survey(outcome, plan_id, hw);
-            }
-            Activity::Localise(localisation) => {
-                let d = hw.devices();
-                let outcome = localisation.poll(
-                    self.config.head.as_ref(),
-                    &self.config.localise,
-                    d.pan_tilt,
-                    d.camera,
-                    d.leds,
-                    self.scratch,
-                    now,
-                );
-                match outcome {
-                    LocaliseOutcome::Busy => {}
-                    LocaliseOutcome::Fixed(fix, _) => {
-                        self.report_fix(&fix);
-                        self.finish_activity(ActivityOutcome::Completed);
-                    }
-                    LocaliseOutcome::Failed(error) => {
-                        if let Some(fault) = hardware_of(error) {
-                            self.enter_safe(hw, fault);
-                        } else {
-                            self.fix_lost(error);
-                            self.finish_activity(ActivityOutcome::Failed);
-                        }
-                    }
-                }
-            }
-            Activity::Path { run, localisation } => {
-                let limits = self.config.limits;
-                let timeout = self.config.drive_timeout;
-                let mut fixed: Option<RoverFix> = None;
-                let mut lost: Option<LocaliseError> = None;
-                let d = hw.devices();
-                let request = match localisation {
-                    Some(l) => match l.poll(
-                        self.config.head.as_ref(),
-                        &self.config.localise,
-                        &mut *d.pan_tilt,
-                        &mut *d.camera,
-                        &mut *d.leds,
-                        self.scratch,
-                        now,
-                    ) {
-                        LocaliseOutcome::Busy => None,
-                        LocaliseOutcome::Fixed(fix, _) => {
-                            fixed = Some(fix);
-                            *localisation = None;
-                            Some(run.on_fix(Some(&fix), &limits, &mut *d.drive, timeout, now))
-                        }
-                        LocaliseOutcome::Failed(error) => match hardware_of(error) {
-                            Some(fault) => Some(PathRequest::Fault(fault)),
-                            None => {
-                                *localisation = None;
-                                lost = Some(error);
-                                Some(run.on_fix(None, &limits, &mut *d.drive, timeout, now))
-                            }
-                        },
-                    },
-                    None => {
-                        Some(run.poll_motion(&limits, &mut *d.drive, &mut *d.tether, timeout, now))
-                    }
-                };
-                let progress = PathProgress {
-                    path_id: run.path_id(),
-                    pose_index: run.target_index(),
-                    total_poses: run.total_poses(),
-                    state: PathState::Running,
-                    deviation_m: run.deviation_m,
-                    tether_payout_m: self.last_tether.payout_m,
-                };
-                if let Some(fix) = fixed {
-                    self.report_fix(&fix);
-                    self.outbox.push(Queued::Progress(progress));
-                }
-                if let Some(error) = lost {
-                    self.fix_lost(error);
-                }
-                if let Some(request) = request {
-                    self.on_path_request(request, progress, hw);
-                }
-            }
-        }
-    }
-
-    fn on_survey<B: Board>(&mut self, outcome: SurveyOutcome, plan_id: u32, hw: &mut B) {
-        match outcome {
-            SurveyOutcome::Busy => {}
-            SurveyOutcome::Stored(manifest) => {
-                // Without its manifest object the image would not survive a reset; it is still
-                // sent now (a warning says so).
-                if crate::persistence::store_manifest(hw.memory(), &manifest).is_err() {
-                    self.event(
-                        Severity::Warning,
-                        EventCode::StorageFull,
-                        &[EventValue::U32(manifest.image_id), EventValue::U32(3)],
-                    );
-                }
-                // Room was checked when the id was allocated.
-                let _ = self.downlink.add(manifest);
-                self.outbox.push(Queued::Manifest(manifest));
-                self.event(
-                    Severity::Info,
-                    EventCode::ImageStored,
-                    &[
-                        EventValue::U32(manifest.image_id),
-                        EventValue::U32(manifest.byte_len),
-                    ],
-                );
-            }
-            SurveyOutcome::Done => {
-                self.event(
-                    Severity::Info,
-                    EventCode::SurveyCompleted,
-                    &[EventValue::U32(plan_id)],
-                );
-                self.finish_activity(ActivityOutcome::Completed);
-            }
-            SurveyOutcome::Failed(SurveyError::SettleTimeout) => {
-                let fault = HardwareFault {
-                    device: Device::PanTilt,
-                    kind: hal::ErrorKind::Timeout,
-                };
-                self.enter_safe(hw, fault);
-            }
-            SurveyOutcome::Failed(error) => {
-                let code = match error {
-                    SurveyError::StorageFull | SurveyError::TooManyImages => EventCode::StorageFull,
-                    _ => EventCode::CaptureFailed,
-                };
-                self.event(
-                    Severity::Warning,
-                    code,
-                    &[EventValue::U32(plan_id), EventValue::U32(error as u32)],
-                );
-                self.finish_activity(ActivityOutcome::Failed);
-            }
-            SurveyOutcome::Fault(fault) => self.enter_safe(hw, fault),
-        }
-    }
-
-    fn on_path_request<B: Board>(
-        &mut self,
-        request: PathRequest,
-        mut progress: PathProgress,
-        hw: &mut B,
-    ) {
-        match request {
-            PathRequest::Moving => {}
-            PathRequest::Localise(pose) => {
-                let z = self.config.rover_ground_z_m + led_height(&self.config);
-                if let Activity::Path { localisation, .. } = &mut self.activity {
-                    *localisation = Some(Localisation::new(
-                        Point3::new(pose.x, pose.y, z),
-                        Some(pose.heading),
-                    ));
-                }
-            }
-            PathRequest::Completed => {
-                progress.state = PathState::Completed;
-                progress.pose_index = progress.total_poses;
-                self.outbox.push(Queued::Progress(progress));
-                self.event(
-                    Severity::Info,
-                    EventCode::PathCompleted,
-                    &[EventValue::U32(u32::from(progress.path_id))],
-                );
-                self.finish_activity(ActivityOutcome::Completed);
-            }
-            PathRequest::Stop(reason) => {
-                self.stop_mechanisms(hw);
-                progress.state = PathState::Stopped(reason);
-                self.outbox.push(Queued::Progress(progress));
-                self.event(
-                    Severity::Error,
-                    EventCode::PathStopped,
-                    &[
-                        EventValue::U32(u32::from(progress.path_id)),
-                        EventValue::U32(stop_code(reason)),
-                        EventValue::F32(progress.deviation_m),
-                    ],
-                );
-                self.end_activity(ActivityOutcome::Stopped(reason));
-                self.activity = Activity::None;
-                self.set_mode(Mode::Safe);
-            }
-            PathRequest::Fault(fault) => self.enter_safe(hw, fault),
-        }
-    }
-
     fn housekeeping<B: Board>(&mut self, hw: &mut B, now: Instant) {
         let period = self.config.housekeeping_period;
         if period.micros == 0 || now < self.next_housekeeping {
@@ -723,7 +348,7 @@ impl<'s> Lander<'s> {
     }
 
     /// Records how the running activity's command ended and acknowledges its completion.
-    fn end_activity(&mut self, outcome: ActivityOutcome) {
+    pub(crate) fn end_activity(&mut self, outcome: ActivityOutcome) {
         let outbox = &mut self.outbox;
         self.activities
             .end(outcome, self.clock, |ack| outbox.push(Queued::Ack(ack)));
@@ -755,7 +380,7 @@ impl<'s> Lander<'s> {
         }));
     }
 
-    fn report_fix(&mut self, fix: &RoverFix) {
+    pub(crate) fn report_fix(&mut self, fix: &RoverFix) {
         self.last_fix = Some(*fix);
         let sp = fix.sigma_position_m * fix.sigma_position_m;
         let sh = fix.sigma_heading_rad * fix.sigma_heading_rad;
@@ -775,7 +400,7 @@ impl<'s> Lander<'s> {
         }));
     }
 
-    fn fix_lost(&mut self, error: LocaliseError) {
+    pub(crate) fn fix_lost(&mut self, error: LocaliseError) {
         self.event(
             Severity::Warning,
             EventCode::RoverFixLost,
@@ -819,67 +444,13 @@ impl<'s> Lander<'s> {
     }
 }
 
-/// The payload bytes of an authenticated telecommand packet (between its secondary header and
-/// its tag); empty if the packet is shorter than its overhead.
-fn telecommand_payload(packet: &[u8]) -> &[u8] {
-    use protocol::packet::{CRC_LEN, TC_OVERHEAD};
-    let start = TC_OVERHEAD - protocol::TAG_LEN - CRC_LEN;
-    let end = packet.len().saturating_sub(protocol::TAG_LEN + CRC_LEN);
-    packet.get(start..end).unwrap_or_default()
-}
-
-/// Whether a telecommand refused with `error` had a valid tag (it failed a later check: the
-/// anti-replay counter or the payload). Anything else, including any error this version does
-/// not know, is treated as unauthenticated.
-fn passed_authentication(error: &protocol::Error) -> bool {
-    use protocol::Error as E;
-    matches!(
-        error,
-        E::ReplayedCounter { .. }
-            | E::OldCounter { .. }
-            | E::EmptyPayload
-            | E::UnknownMessageType(_)
-            | E::MalformedPayload(_)
-            | E::TrailingPayloadBytes { .. }
-    )
-}
-
 /// Mean LED height above the rover's ground point: what the head aims at.
-fn led_height(config: &LanderConfig) -> f32 {
+pub(crate) fn led_height(config: &LanderConfig) -> f32 {
     let leds = &config.localise.layout.leds;
     if leds.is_empty() {
         return 0.0;
     }
     leds.iter().map(|p| p.z).sum::<f32>() / leds.len() as f32
-}
-
-fn allocate_image_id<M: MassMemory>(next: &mut u32, memory: &mut M, room: bool) -> Option<u32> {
-    if !room {
-        return None;
-    }
-    for _ in 0..IMAGE_ID_ATTEMPTS {
-        let id = (*next).max(1);
-        *next = id.wrapping_add(1);
-        // Only "no such object" means free: a memory that fails to answer says nothing of the
-        // id, and reusing it could overwrite an image not yet downlinked.
-        if let Err(e) = memory.len(ObjectId(id))
-            && hal::Error::kind(&e) == hal::ErrorKind::NotFound
-        {
-            return Some(id);
-        }
-    }
-    None
-}
-
-fn hardware_of(error: LocaliseError) -> Option<HardwareFault> {
-    match error {
-        LocaliseError::Hardware(fault) => Some(fault),
-        LocaliseError::SettleTimeout => Some(HardwareFault {
-            device: Device::PanTilt,
-            kind: hal::ErrorKind::Timeout,
-        }),
-        _ => None,
-    }
 }
 
 /// Numeric mode for event values (index in [`Mode`]).

@@ -16,6 +16,7 @@
 )]
 
 pub mod activity_log;
+mod activity_step;
 mod commands;
 pub mod config;
 pub mod downlink;
@@ -31,6 +32,7 @@ pub mod persistence;
 pub mod rover_fix;
 pub mod safe_stop;
 pub mod survey;
+mod telecommand_gate;
 
 pub use commands::head_from_calibration;
 pub use config::LanderConfig;
