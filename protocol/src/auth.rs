@@ -17,6 +17,7 @@
 //! the `test-keys` feature).
 #![deny(clippy::indexing_slicing)]
 
+use hmac::digest::KeyInit;
 use hmac::{Hmac, Mac};
 use sha2::Sha256;
 use zeroize::Zeroize;
@@ -34,9 +35,25 @@ type HmacSha256 = Hmac<Sha256>;
 /// Domain-separation label of the key-wrapping keystream.
 const KEY_WRAP_LABEL: &[u8] = b"ROBUST key wrap v1";
 
-/// A pre-shared telecommand key. `Debug` does not print it; dropping it wipes it.
-#[derive(Clone, PartialEq, Eq)]
+/// Domain-separation label of the telemetry key derived from a telecommand key.
+const TELEMETRY_KEY_LABEL: &[u8] = b"ROBUST telemetry key v1";
+
+/// A pre-shared telecommand key. `Debug` does not print it; dropping it wipes it. It is not
+/// `Clone` (one copy of a key, moved where it is used); equality is constant-time.
 pub struct AuthKey([u8; KEY_LEN]);
+
+impl PartialEq for AuthKey {
+    /// Constant-time: every byte is compared whatever the first difference.
+    fn eq(&self, other: &Self) -> bool {
+        let mut diff = 0u8;
+        for (a, b) in self.0.iter().zip(other.0.iter()) {
+            diff |= a ^ b;
+        }
+        core::hint::black_box(diff) == 0
+    }
+}
+
+impl Eq for AuthKey {}
 
 impl Drop for AuthKey {
     fn drop(&mut self) {
@@ -67,10 +84,27 @@ impl AuthKey {
         ])
     }
 
-    /// The key's bytes, for the on-board key store only (writing a re-keyed key to
-    /// non-volatile memory); wipe any copy made of them.
+    /// The key's bytes, for a key store only (the lander writing a re-keyed key to
+    /// non-volatile memory, the ground writing its key file); wipe any copy made of them.
+    /// Compiled only with the `key-store` feature (and for this crate's tests).
+    #[cfg(any(test, feature = "key-store"))]
     pub fn expose_secret(&self) -> &[u8; KEY_LEN] {
         &self.0
+    }
+
+    /// The key that authenticates telemetry under this telecommand key: HMAC-SHA-256(this key,
+    /// "ROBUST telemetry key v1"), so one pre-shared key serves both directions and a tag of
+    /// one direction never verifies in the other.
+    pub fn telemetry_key(&self) -> AuthKey {
+        let mut mac = self.hmac();
+        mac.update(TELEMETRY_KEY_LABEL);
+        let mut full = mac.finalize().into_bytes();
+        let mut key = [0u8; KEY_LEN];
+        for (k, f) in key.iter_mut().zip(full.iter()) {
+            *k = *f;
+        }
+        full.as_mut_slice().zeroize();
+        AuthKey(key)
     }
 
     /// `new` wrapped for uplink as key `key_id` under this key: XOR with the keystream
@@ -108,8 +142,19 @@ impl AuthKey {
     }
 
     fn mac(&self) -> Result<HmacSha256, Error> {
-        // HMAC accepts keys of any length, so this never fails; map it anyway, no panic paths.
-        HmacSha256::new_from_slice(&self.0).map_err(|_| Error::BadTag)
+        Ok(self.hmac())
+    }
+
+    /// HMAC-SHA-256 keyed by this key: the key zero-padded to the 64-byte block is exactly the
+    /// key RFC 2104 uses for a shorter key, so no fallible key-length path is needed.
+    fn hmac(&self) -> HmacSha256 {
+        let mut block = [0u8; 64];
+        for (b, k) in block.iter_mut().zip(self.0.iter()) {
+            *b = *k;
+        }
+        let mac = <HmacSha256 as KeyInit>::new(&block.into());
+        block.zeroize();
+        mac
     }
 
     /// The 16-byte tag of `message`.
@@ -139,7 +184,8 @@ impl AuthKey {
 
 /// Which of the verifier's keys authenticated a telecommand.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) enum KeyUsed {
+#[non_exhaustive]
+pub enum KeyUsed {
     /// The key in use.
     Active,
     /// The uplinked key waiting for confirmation.
@@ -147,9 +193,8 @@ pub(crate) enum KeyUsed {
 }
 
 /// The lander's telecommand gate: the key in use (with its id), a re-keyed key waiting for
-/// confirmation, and the last accepted anti-replay counter. (`Clone` is for tests; the lander
-/// holds one.)
-#[derive(Debug, Clone)]
+/// confirmation, and the last accepted anti-replay counter.
+#[derive(Debug)]
 pub struct TelecommandVerifier {
     key: AuthKey,
     key_id: u16,
@@ -226,8 +271,11 @@ impl TelecommandVerifier {
         }
     }
 
-    /// The pending key authenticated an accepted telecommand: it becomes the key in use.
-    pub(crate) fn confirm_pending(&mut self) {
+    /// The pending key authenticated an accepted telecommand
+    /// ([`TelecommandHeader::key_used`](crate::TelecommandHeader::key_used)): it becomes the
+    /// key in use, and the old one is dropped (wiped). The lander calls it once it has stored
+    /// the new key as the one in use, so a reset never brings the old key back.
+    pub fn confirm_pending(&mut self) {
         if let Some((id, key)) = self.pending.take() {
             self.key = key;
             self.key_id = id;
@@ -273,7 +321,7 @@ mod tests {
     #[test]
     fn hmac_sha256_matches_rfc4231_case_2() {
         // RFC 4231 test case 2: key "Jefe", data "what do ya want for nothing?".
-        let mut mac = HmacSha256::new_from_slice(b"Jefe").unwrap();
+        let mut mac = <HmacSha256 as Mac>::new_from_slice(b"Jefe").unwrap();
         mac.update(b"what do ya want for nothing?");
         let full = mac.finalize().into_bytes();
         assert_eq!(
@@ -325,8 +373,8 @@ mod tests {
     fn old_key_is_accepted_until_the_new_one_is_confirmed() {
         let old = AuthKey::test_key();
         let new = AuthKey::new([0x42; KEY_LEN]);
-        let mut v = TelecommandVerifier::new(old.clone());
-        v.set_pending(1, new.clone()).unwrap();
+        let mut v = TelecommandVerifier::new(AuthKey::test_key());
+        v.set_pending(1, AuthKey::new([0x42; KEY_LEN])).unwrap();
         let under_old = old.tag(b"m").unwrap();
         let under_new = new.tag(b"m").unwrap();
         assert_eq!(v.authenticate(b"m", &under_old), Ok(KeyUsed::Active));
@@ -338,11 +386,42 @@ mod tests {
         assert_eq!(v.authenticate(b"m", &under_old), Err(Error::BadTag));
         // Key ids only increase.
         assert_eq!(
-            v.set_pending(1, old.clone()),
+            v.set_pending(1, AuthKey::test_key()),
             Err(Error::StaleKeyId { key_id: 1 })
         );
-        v.set_pending(5, old.clone()).unwrap();
-        assert_eq!(v.set_pending(4, old), Err(Error::StaleKeyId { key_id: 4 }));
+        v.set_pending(5, AuthKey::test_key()).unwrap();
+        assert_eq!(
+            v.set_pending(4, old),
+            Err(Error::StaleKeyId { key_id: 4 })
+        );
+    }
+
+    /// Compiles only while `AuthKey` is not `Clone` (two candidate impls make the path
+    /// ambiguous when it is): a key has one copy.
+    #[test]
+    fn auth_key_is_not_clone() {
+        trait AmbiguousIfClone<A> {
+            fn check() {}
+        }
+        impl<T: ?Sized> AmbiguousIfClone<()> for T {}
+        struct IsClone;
+        impl<T: ?Sized + Clone> AmbiguousIfClone<IsClone> for T {}
+        <AuthKey as AmbiguousIfClone<_>>::check();
+    }
+
+    #[test]
+    fn keys_compare_by_every_byte_and_telemetry_key_differs() {
+        let mut bytes = [9u8; KEY_LEN];
+        let a = AuthKey::new(bytes);
+        for i in [0, KEY_LEN / 2, KEY_LEN - 1] {
+            bytes = [9u8; KEY_LEN];
+            bytes[i] = 8;
+            assert!(a != AuthKey::new(bytes), "differs at byte {i}");
+        }
+        assert!(a == AuthKey::new([9u8; KEY_LEN]));
+        let tm = a.telemetry_key();
+        assert!(tm != a);
+        assert!(tm == AuthKey::new([9u8; KEY_LEN]).telemetry_key());
     }
 
     #[test]

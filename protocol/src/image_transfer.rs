@@ -343,13 +343,13 @@ mod tests {
 
     #[test]
     fn chunk_len_fills_the_mtu() {
-        assert_eq!(IMAGE_CHUNK_LEN, 2020);
+        assert_eq!(IMAGE_CHUNK_LEN, 2000);
         assert_eq!(chunk_count(0), Ok(0));
-        assert_eq!(chunk_count(2020), Ok(1));
-        assert_eq!(chunk_count(2021), Ok(2));
-        assert_eq!(chunk_span(2021, 1), Ok(2020..2021));
+        assert_eq!(chunk_count(2000), Ok(1));
+        assert_eq!(chunk_count(2001), Ok(2));
+        assert_eq!(chunk_span(2001, 1), Ok(2000..2001));
         assert_eq!(
-            chunk_span(2021, 2),
+            chunk_span(2001, 2),
             Err(Error::ChunkOutOfRange { index: 2, count: 2 })
         );
         assert!(chunk_count(MAX_IMAGE_BYTES as u32 + 1).is_err());
@@ -420,7 +420,7 @@ mod tests {
             rx.accept(&short, &mut buf),
             Err(Error::ChunkLength {
                 index: 0,
-                expected: 2020,
+                expected: 2000,
                 got: 10
             })
         );

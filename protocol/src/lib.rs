@@ -15,7 +15,8 @@
 //!
 //! Ground (sends telecommands, receives telemetry):
 //! * [`TelecommandCreator::emit`] — a [`Telecommand`] into a caller buffer, authenticated.
-//! * [`parse_telemetry`] — a packet → `(TelemetryHeader, Telemetry)`;
+//! * [`TelemetryVerifier::verify`] — a packet → `(TelemetryHeader, Telemetry)`, its tag checked
+//!   under the telemetry key and its counter fresh ([`parse_telemetry`] checks the tag only);
 //!   [`SequenceGapDetector`] counts lost packets per APID.
 //! * [`ImageReception`] — chunk reassembly, [`RetransmissionRequest`] for the gaps, CRC-32
 //!   check.
@@ -60,9 +61,10 @@ pub mod sequence;
 pub mod space_packet;
 pub mod telecommand;
 pub mod telemetry;
+pub mod telemetry_gate;
 pub mod values;
 
-pub use auth::{AuthKey, KEY_LEN, TAG_LEN, TelecommandVerifier};
+pub use auth::{AuthKey, KEY_LEN, KeyUsed, TAG_LEN, TelecommandVerifier};
 pub use cobs::{DELIMITER, frame_packet, max_framed_len, unframe};
 pub use deframer::{DeframeEvent, Deframer, DeframerStats, FrameDrop};
 pub use error::{Error, PayloadFault};
@@ -71,7 +73,7 @@ pub use image_transfer::{
     chunk_count, chunk_span, image_crc32,
 };
 pub use packet::{
-    MTU, PROTOCOL_VERSION, TelecommandCreator, TelecommandHeader, TelemetryCreator,
+    MTU, PROTOCOL_VERSION, TELEMETRY_REPLAY_WINDOW, TelecommandCreator, TelecommandHeader, TelemetryCreator,
     TelemetryHeader, encode_telecommand, encode_telemetry, parse_telecommand, parse_telemetry,
 };
 pub use sequence::{SequenceCheck, SequenceCounters, SequenceGapDetector, SequenceStats};
@@ -86,6 +88,7 @@ pub use telemetry::{
     EventCode, EventValue, Housekeeping, ImageChunk, ImageManifest, MAX_EVENT_VALUES, Mode,
     PathProgress, PathState, PoseFix, RejectReason, Severity, StopReason, Telemetry,
 };
+pub use telemetry_gate::TelemetryVerifier;
 pub use values::{
     Calibration, Camera, CameraIntrinsics, CameraSelection, MissionTime, PanTilt, PlanarPose,
     RigidTransform, TiltAxis,

@@ -2,16 +2,22 @@
 //! (DESIGN section 4), as the lander and the ground create and parse them.
 //!
 //! ```text
-//! telemetry:   | primary 6 | ver 1 | time 8 | payload ...             | CRC 2 |
+//! telemetry:   | primary 6 | ver 1 | time 8 | counter 4 | payload ... | tag 16 | CRC 2 |
 //! telecommand: | primary 6 | ver 1 | time 8 | counter 4 | payload ... | tag 16 | CRC 2 |
 //! ```
 //!
 //! * `ver`: [`PROTOCOL_VERSION`], one byte.
 //! * `time`: [`MissionTime`] in microseconds, u64 big-endian.
-//! * `counter`: anti-replay counter, u32 big-endian (telecommands only).
+//! * `counter`: u32 big-endian: a telecommand's anti-replay counter; a telemetry packet's
+//!   telemetry counter (one per packet, all APIDs, persisted by the lander across resets), which
+//!   the ground's [`TelemetryVerifier`](crate::TelemetryVerifier) checks against a window of
+//!   [`TELEMETRY_REPLAY_WINDOW`] so a replayed packet is refused and a reordered one is not.
 //! * `payload`: postcard encoding of a [`Telemetry`] or [`Telecommand`]; its first byte is the
 //!   message type.
-//! * `tag`: first 16 bytes of HMAC-SHA-256 over everything before it (telecommands only).
+//! * `tag`: first 16 bytes of HMAC-SHA-256 over everything before it: under the telecommand key
+//!   for telecommands, under its derived telemetry key ([`AuthKey::telemetry_key`]) for
+//!   telemetry (issue 16, item 8: only the lander's own bytes complete an image or end a
+//!   retransmission).
 //! * `CRC`: CRC-16/CCITT-FALSE (`crc::CRC_16_IBM_3740`: poly 0x1021, init 0xFFFF, no reflection,
 //!   no final xor) over everything before it, big-endian; so the CRC of the whole packet,
 //!   trailer included, is zero, which is what the reader checks.
@@ -19,7 +25,7 @@
 //! Parsing checks in this order and returns the first failure: length against the primary
 //! header ([`Error::TruncatedPacket`], [`Error::TrailingBytes`]), [`MTU`], CRC, primary header
 //! fields, secondary header length and protocol version, APID, tag length and tag, anti-replay
-//! counter, payload. A telecommand's counter is recorded as accepted only when the whole
+//! counter, payload. A packet's counter is recorded as accepted only when the whole
 //! packet parsed.
 #![deny(clippy::indexing_slicing)]
 
@@ -27,7 +33,7 @@ use crc::{CRC_16_IBM_3740, Crc};
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 
-use crate::auth::{AuthKey, TAG_LEN, TelecommandVerifier};
+use crate::auth::{AuthKey, KeyUsed, TAG_LEN, TelecommandVerifier};
 use crate::sequence::SequenceCounters;
 use crate::space_packet::{
     CCSDS_VERSION, PRIMARY_HEADER_LEN, PacketType, PrimaryHeader, SequenceFlags, SpacePacketReader,
@@ -36,7 +42,7 @@ use crate::{Error, MissionTime, PayloadFault, Telecommand, Telemetry, apid};
 
 /// Version of this protocol, first byte of every secondary header. Bump it whenever a message
 /// layout changes.
-pub const PROTOCOL_VERSION: u8 = 3;
+pub const PROTOCOL_VERSION: u8 = 4;
 
 /// Largest packet on the link, bytes, primary header to CRC. 2048 makes the fixed per-packet
 /// cost (28 bytes of headers, CRC and postcard framing on an image chunk) 1.4 % of the chunk
@@ -46,12 +52,15 @@ pub const PROTOCOL_VERSION: u8 = 3;
 pub const MTU: usize = 2048;
 /// Length of the CRC trailer.
 pub const CRC_LEN: usize = 2;
-/// Length of the telemetry secondary header: version (1) and time (8).
-pub const TM_SECONDARY_HEADER_LEN: usize = 9;
+/// Length of the telemetry secondary header: version (1), time (8) and telemetry counter (4).
+pub const TM_SECONDARY_HEADER_LEN: usize = 13;
 /// Length of the telecommand secondary header: version (1), time (8) and counter (4).
 pub const TC_SECONDARY_HEADER_LEN: usize = 13;
 /// Bytes a telemetry packet adds around its payload.
-pub const TM_OVERHEAD: usize = PRIMARY_HEADER_LEN + TM_SECONDARY_HEADER_LEN + CRC_LEN;
+pub const TM_OVERHEAD: usize = PRIMARY_HEADER_LEN + TM_SECONDARY_HEADER_LEN + TAG_LEN + CRC_LEN;
+/// Telemetry counters below the highest accepted one that the ground still accepts once (a
+/// packet the link reordered); older ones are refused as [`Error::OldCounter`].
+pub const TELEMETRY_REPLAY_WINDOW: u32 = 64;
 /// Bytes a telecommand packet adds around its payload.
 pub const TC_OVERHEAD: usize = PRIMARY_HEADER_LEN + TC_SECONDARY_HEADER_LEN + TAG_LEN + CRC_LEN;
 
@@ -66,7 +75,7 @@ pub mod field {
     pub const PROTOCOL_VERSION: usize = 6;
     /// Mission time, microseconds, u64 big-endian.
     pub const TIME: Range<usize> = 7..15;
-    /// Anti-replay counter, u32 big-endian (telecommands only).
+    /// Telecommand anti-replay counter or telemetry counter, u32 big-endian.
     pub const COUNTER: Range<usize> = 15..19;
 }
 
@@ -79,6 +88,8 @@ pub struct TelemetryHeader {
     pub protocol_version: u8,
     /// When the lander created the packet.
     pub time: MissionTime,
+    /// The telemetry counter (the tag covering it already verified).
+    pub counter: u32,
 }
 
 /// Header fields of a parsed telecommand packet.
@@ -94,9 +105,15 @@ pub struct TelecommandHeader {
     pub counter: u32,
     /// The authentication tag (already verified).
     pub tag: [u8; TAG_LEN],
+    /// Which key verified it: [`KeyUsed::Pending`] means a re-keyed key not confirmed yet,
+    /// which the receiver confirms ([`TelecommandVerifier::confirm_pending`]) once it has
+    /// stored it as the key in use.
+    pub key_used: KeyUsed,
 }
 
-/// Writes one telemetry packet for `telemetry` into `out` and returns its length.
+/// Writes one authenticated telemetry packet for `telemetry` with telemetry counter `counter`
+/// into `out` and returns its length; `key` is the telemetry key
+/// ([`AuthKey::telemetry_key`] of the telecommand key).
 ///
 /// The APID is the message type's ([`Telemetry::apid`]). Never writes more than [`MTU`] bytes:
 /// [`Error::MessageTooLarge`] if the message cannot fit, [`Error::BufferTooSmall`] if `out` is
@@ -104,18 +121,23 @@ pub struct TelecommandHeader {
 pub fn encode_telemetry(
     sequence_count: u16,
     time: MissionTime,
+    counter: u32,
     telemetry: &Telemetry,
+    key: &AuthKey,
     out: &mut [u8],
 ) -> Result<usize, Error> {
     let mut secondary = [0u8; TM_SECONDARY_HEADER_LEN];
     write_common_secondary(&mut secondary, time);
+    if let Some(c) = secondary.get_mut(field::COUNTER.start - PRIMARY_HEADER_LEN..) {
+        c.copy_from_slice(&counter.to_be_bytes());
+    }
     encode_packet(
         PacketType::Telemetry,
         telemetry.apid(),
         sequence_count,
         &secondary,
         telemetry,
-        None,
+        Some(key),
         out,
     )
 }
@@ -147,30 +169,79 @@ pub fn encode_telecommand(
     )
 }
 
-/// Parses one telemetry packet (exactly `bytes`, no framing).
-pub fn parse_telemetry(bytes: &[u8]) -> Result<(TelemetryHeader, Telemetry), Error> {
+/// Parses one telemetry packet (exactly `bytes`, no framing) and checks its tag under `key`
+/// (the telemetry key). Freshness of its counter is the
+/// [`TelemetryVerifier`](crate::TelemetryVerifier)'s business.
+pub fn parse_telemetry(bytes: &[u8], key: &AuthKey) -> Result<(TelemetryHeader, Telemetry), Error> {
+    let tm = open_telemetry(bytes)?;
+    key.verify(tm.signed, tm.tag)?;
+    tm.decode()
+}
+
+/// A telemetry packet whose envelope checked, before its tag is.
+pub(crate) struct OpenTelemetry<'a> {
+    primary: PrimaryHeader,
+    time: MissionTime,
+    pub(crate) counter: u32,
+    pub(crate) signed: &'a [u8],
+    pub(crate) tag: &'a [u8],
+    payload: &'a [u8],
+}
+
+impl OpenTelemetry<'_> {
+    pub(crate) fn decode(&self) -> Result<(TelemetryHeader, Telemetry), Error> {
+        let apid = self.primary.apid;
+        let telemetry: Telemetry = decode_payload(self.payload, Telemetry::MESSAGE_TYPES)?;
+        if telemetry.apid() != apid {
+            return Err(Error::ApidMismatch {
+                apid,
+                expected: telemetry.apid(),
+            });
+        }
+        let header = TelemetryHeader {
+            primary: self.primary,
+            protocol_version: PROTOCOL_VERSION,
+            time: self.time,
+            counter: self.counter,
+        };
+        Ok((header, telemetry))
+    }
+}
+
+pub(crate) fn open_telemetry(bytes: &[u8]) -> Result<OpenTelemetry<'_>, Error> {
     let envelope = open_envelope(bytes, PacketType::Telemetry, TM_SECONDARY_HEADER_LEN)?;
     let apid = envelope.primary.apid;
     if !apid::is_telemetry(apid) {
         return Err(Error::UnknownApid(apid));
     }
-    let telemetry: Telemetry = decode_payload(envelope.body, Telemetry::MESSAGE_TYPES)?;
-    if telemetry.apid() != apid {
-        return Err(Error::ApidMismatch {
-            apid,
-            expected: telemetry.apid(),
-        });
-    }
-    let header = TelemetryHeader {
+    let (payload, tag, signed) = split_tag(bytes, envelope.body)?;
+    Ok(OpenTelemetry {
         primary: envelope.primary,
-        protocol_version: PROTOCOL_VERSION,
         time: envelope.time,
-    };
-    Ok((header, telemetry))
+        counter: read_u32(bytes, field::COUNTER.start),
+        signed,
+        tag,
+        payload,
+    })
+}
+
+/// The payload, the tag, and the signed bytes (everything before the tag) of a packet whose
+/// envelope checked.
+fn split_tag<'a>(bytes: &'a [u8], body: &'a [u8]) -> Result<(&'a [u8], &'a [u8], &'a [u8]), Error> {
+    let payload_len = body
+        .len()
+        .checked_sub(TAG_LEN)
+        .ok_or(Error::TruncatedTag { len: body.len() })?;
+    let (payload, tag) = body.split_at_checked(payload_len).ok_or(Error::BadTag)?;
+    let tag_start = bytes.len().saturating_sub(CRC_LEN + TAG_LEN);
+    let signed = bytes.get(..tag_start).ok_or(Error::BadTag)?;
+    Ok((payload, tag, signed))
 }
 
 /// Parses and authenticates one telecommand packet (exactly `bytes`, no framing), and on
 /// success records its counter in `verifier` so that the same packet is never accepted twice.
+/// A telecommand under the verifier's pending key does not confirm that key: the caller does
+/// ([`TelecommandHeader::key_used`]).
 pub fn parse_telecommand(
     bytes: &[u8],
     verifier: &mut TelecommandVerifier,
@@ -179,22 +250,12 @@ pub fn parse_telecommand(
     if envelope.primary.apid != apid::TELECOMMAND {
         return Err(Error::UnknownApid(envelope.primary.apid));
     }
-    let body = envelope.body;
-    let payload_len = body
-        .len()
-        .checked_sub(TAG_LEN)
-        .ok_or(Error::TruncatedTag { len: body.len() })?;
-    let (payload, tag) = body.split_at_checked(payload_len).ok_or(Error::BadTag)?;
-    let tag_start = bytes.len().saturating_sub(CRC_LEN + TAG_LEN);
-    let signed = bytes.get(..tag_start).ok_or(Error::BadTag)?;
+    let (payload, tag, signed) = split_tag(bytes, envelope.body)?;
     let key_used = verifier.authenticate(signed, tag)?;
     let counter = read_u32(bytes, field::COUNTER.start);
     verifier.check_counter(counter)?;
     let telecommand: Telecommand = decode_payload(payload, Telecommand::MESSAGE_TYPES)?;
     verifier.accept(counter);
-    if key_used == crate::auth::KeyUsed::Pending {
-        verifier.confirm_pending();
-    }
     let mut tag_bytes = [0u8; TAG_LEN];
     tag_bytes.copy_from_slice(tag);
     let header = TelecommandHeader {
@@ -203,26 +264,34 @@ pub fn parse_telecommand(
         time: envelope.time,
         counter,
         tag: tag_bytes,
+        key_used,
     };
     Ok((header, telecommand))
 }
 
-/// The lander's telemetry packet factory: keeps one sequence count per APID.
-#[derive(Debug, Clone, Default)]
+/// The lander's telemetry packet factory: the telemetry key, the next telemetry counter (one
+/// per packet) and one sequence count per APID.
+#[derive(Debug)]
 pub struct TelemetryCreator {
+    key: AuthKey,
+    next_counter: Option<u32>,
     counters: SequenceCounters,
 }
 
 impl TelemetryCreator {
-    /// All sequence counts at 0.
-    pub const fn new() -> Self {
+    /// Sequence counts at 0; the first packet carries telemetry counter `first_counter`
+    /// (above every counter used before a reset) and is authenticated under `key` (the
+    /// telemetry key).
+    pub const fn new(key: AuthKey, first_counter: u32) -> Self {
         Self {
+            key,
+            next_counter: Some(first_counter),
             counters: SequenceCounters::new(),
         }
     }
 
-    /// Writes the next packet for `telemetry` into `out`; returns its length. The APID's
-    /// sequence count advances only when the packet was written.
+    /// Writes the next packet for `telemetry` into `out`; returns its length. The counter and
+    /// the APID's sequence count advance only when the packet was written.
     pub fn emit(
         &mut self,
         time: MissionTime,
@@ -230,8 +299,17 @@ impl TelemetryCreator {
         out: &mut [u8],
     ) -> Result<usize, Error> {
         let apid = telemetry.apid();
-        let len = encode_telemetry(self.counters.peek(apid), time, telemetry, out)?;
+        let counter = self.next_counter.ok_or(Error::CounterExhausted)?;
+        let len = encode_telemetry(
+            self.counters.peek(apid),
+            time,
+            counter,
+            telemetry,
+            &self.key,
+            out,
+        )?;
         self.counters.next(apid);
+        self.next_counter = counter.checked_add(1);
         Ok(len)
     }
 
@@ -239,11 +317,23 @@ impl TelemetryCreator {
     pub fn next_sequence_count(&self, apid: u16) -> u16 {
         self.counters.peek(apid)
     }
+
+    /// The telemetry counter the next packet will carry (`None`: exhausted).
+    pub const fn next_counter(&self) -> Option<u32> {
+        self.next_counter
+    }
+
+    /// Authenticates from now on under `key`, counting on from `next_counter` (after a
+    /// re-keying is confirmed).
+    pub fn rekey(&mut self, key: AuthKey, next_counter: u32) {
+        self.key = key;
+        self.next_counter = Some(next_counter);
+    }
 }
 
 /// The ground's telecommand packet factory: holds the key, the next anti-replay counter and
 /// the telecommand APID's sequence count.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct TelecommandCreator {
     key: AuthKey,
     next_counter: Option<u32>,
@@ -534,7 +624,9 @@ mod tests {
         let len = encode_telemetry(
             3,
             MissionTime::from_micros(7),
+            1,
             &Telemetry::Pong { token: 9 },
+            &AuthKey::test_key().telemetry_key(),
             &mut buf,
         )
         .unwrap();
@@ -545,7 +637,7 @@ mod tests {
     #[test]
     fn telecommand_roundtrip_and_replay_rejected() {
         let key = AuthKey::test_key();
-        let mut creator = TelecommandCreator::new(key.clone(), 5);
+        let mut creator = TelecommandCreator::new(AuthKey::test_key(), 5);
         let mut buf = [0u8; MTU];
         let tc = Telecommand::AcknowledgeImage { image_id: 42 };
         let len = creator
@@ -571,7 +663,9 @@ mod tests {
             encode_telemetry(
                 0,
                 MissionTime::default(),
+                0,
                 &Telemetry::Pong { token: 1 },
+                &AuthKey::test_key(),
                 &mut buf
             ),
             Err(Error::BufferTooSmall { capacity: 10 })

@@ -182,6 +182,11 @@ pub enum EventCode {
     /// re-keyed key was stored and is accepted beside the key in use, 1 when a telecommand under
     /// it confirmed it and the old key was dropped].
     KeyChanged,
+    /// A record of the non-volatile store is corrupt (both slots fail their CRC, or its
+    /// length is wrong): the lander refuses every telecommand but `Rekey` until a telecommand
+    /// under a new key re-establishes it. Values: [U32 record id, U32 1 when found corrupt, 0
+    /// when re-established].
+    RecordCorrupt,
 }
 
 /// A typed event argument.
@@ -245,6 +250,10 @@ pub enum RejectReason {
     /// A path chunk differs from the chunk already stored under the same path id and index
     /// (or names another chunk count): a changed path needs a new path id.
     PathConflict,
+    /// A record of the lander's non-volatile store (the anti-replay ceiling, a key) is
+    /// corrupt, so a replay cannot be told from a fresh command: only `Rekey` is accepted until
+    /// a telecommand under the new key re-establishes the records (DESIGN section 4).
+    RecordsLost,
 }
 
 impl From<crate::Error> for RejectReason {

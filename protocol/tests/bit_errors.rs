@@ -62,7 +62,7 @@ fn expected_patterns(bits: usize) -> u64 {
 
 fn telemetry(tm: &Telemetry) -> Vec<u8> {
     let mut buf = [0u8; MTU];
-    let n = encode_telemetry(100, MissionTime::from_micros(5_000_000), tm, &mut buf).unwrap();
+    let n = encode_telemetry(100, MissionTime::from_micros(5_000_000), 1, tm, &AuthKey::test_key().telemetry_key(), &mut buf).unwrap();
     buf[..n].to_vec()
 }
 
@@ -82,8 +82,8 @@ fn flip_addresses_bits_msb_first() {
 #[test]
 fn every_burst_up_to_16_bits_in_a_pong_is_detected() {
     let packet = telemetry(&Telemetry::Pong { token: 0xC0FFEE });
-    assert!(parse_telemetry(&packet).is_ok());
-    let tried = every_burst_is_rejected(&packet, |p| parse_telemetry(p).is_ok());
+    assert!(parse_telemetry(&packet, &AuthKey::test_key().telemetry_key()).is_ok());
+    let tried = every_burst_is_rejected(&packet, |p| parse_telemetry(p, &AuthKey::test_key().telemetry_key()).is_ok());
     assert_eq!(tried, expected_patterns(packet.len() * 8));
 }
 
@@ -94,8 +94,8 @@ fn every_burst_up_to_16_bits_in_housekeeping_is_detected() {
         .find(|(s, _)| *s == "tm_housekeeping")
         .unwrap();
     let packet = telemetry(&hk);
-    assert!(parse_telemetry(&packet).is_ok());
-    let tried = every_burst_is_rejected(&packet, |p| parse_telemetry(p).is_ok());
+    assert!(parse_telemetry(&packet, &AuthKey::test_key().telemetry_key()).is_ok());
+    let tried = every_burst_is_rejected(&packet, |p| parse_telemetry(p, &AuthKey::test_key().telemetry_key()).is_ok());
     assert_eq!(tried, expected_patterns(packet.len() * 8));
 }
 
@@ -112,10 +112,9 @@ fn every_burst_up_to_16_bits_in_a_telecommand_is_detected() {
     });
     let n = encode_telecommand(9, MissionTime::from_micros(1), 77, &tc, &key, &mut buf).unwrap();
     let packet = buf[..n].to_vec();
-    let verifier = TelecommandVerifier::new(key);
-    assert!(parse_telecommand(&packet, &mut verifier.clone()).is_ok());
-    let tried = every_burst_is_rejected(&packet, |p| {
-        parse_telecommand(p, &mut verifier.clone()).is_ok()
-    });
+    let fresh = || TelecommandVerifier::new(AuthKey::test_key());
+    drop(key);
+    assert!(parse_telecommand(&packet, &mut fresh()).is_ok());
+    let tried = every_burst_is_rejected(&packet, |p| parse_telecommand(p, &mut fresh()).is_ok());
     assert_eq!(tried, expected_patterns(packet.len() * 8));
 }

@@ -38,7 +38,7 @@ fn catalogues_cover_every_message_type() {
 fn message_type_is_the_first_payload_byte() {
     let mut buf = [0u8; MTU];
     for tm in common::largest_telemetry() {
-        encode_telemetry(0, TIME_MAX, &tm, &mut buf).unwrap();
+        encode_telemetry(0, TIME_MAX, 1, &tm, &AuthKey::test_key().telemetry_key(), &mut buf).unwrap();
         assert_eq!(buf[15], tm.message_type(), "{}", tm.name());
     }
     for tc in common::largest_telecommands() {
@@ -53,10 +53,10 @@ fn largest_telemetry_fits_the_mtu() {
     let mut buf = vec![0u8; 4 * MTU];
     let mut framed = vec![0u8; 2 * MAX_FRAME_LEN];
     for tm in common::largest_telemetry() {
-        let len = encode_telemetry(0x3FFF, TIME_MAX, &tm, &mut buf)
+        let len = encode_telemetry(0x3FFF, TIME_MAX, 1, &tm, &AuthKey::test_key().telemetry_key(), &mut buf)
             .unwrap_or_else(|e| panic!("{} does not encode: {e}", tm.name()));
         assert!(len <= MTU, "{} encodes to {len} > {MTU}", tm.name());
-        let (_, back) = parse_telemetry(&buf[..len]).unwrap();
+        let (_, back) = parse_telemetry(&buf[..len], &AuthKey::test_key().telemetry_key()).unwrap();
         assert_eq!(back, tm);
         let flen = frame_packet(&buf[..len], &mut framed).unwrap();
         assert!(flen <= MAX_FRAME_LEN, "{} frames to {flen}", tm.name());
@@ -70,7 +70,7 @@ fn largest_image_chunk_fills_the_mtu_exactly() {
         .into_iter()
         .find(|m| matches!(m, Telemetry::ImageChunk(_)))
         .unwrap();
-    let len = encode_telemetry(0, TIME_MAX, &chunk, &mut buf).unwrap();
+    let len = encode_telemetry(0, TIME_MAX, 1, &chunk, &AuthKey::test_key().telemetry_key(), &mut buf).unwrap();
     assert_eq!(len, MTU, "IMAGE_CHUNK_LEN is sized to fill the MTU");
 }
 
@@ -82,7 +82,7 @@ fn largest_telecommands_fit_the_mtu() {
         let len = encode_telecommand(0x3FFF, TIME_MAX, u32::MAX, &tc, &key, &mut buf)
             .unwrap_or_else(|e| panic!("{} does not encode: {e}", tc.name()));
         assert!(len <= MTU, "{} encodes to {len} > {MTU}", tc.name());
-        let mut verifier = TelecommandVerifier::new(key.clone());
+        let mut verifier = TelecommandVerifier::new(AuthKey::test_key());
         let (header, back) = parse_telecommand(&buf[..len], &mut verifier).unwrap();
         assert_eq!(back, tc);
         assert_eq!(header.counter, u32::MAX);
@@ -106,7 +106,7 @@ fn framing_overhead_of_a_full_chunk_is_under_3_percent() {
     assert!(total < 0.03, "link overhead {:.2} %", 100.0 * total);
     let chunk = Telemetry::ImageChunk(ImageChunk::new(1, 1, &[0xA5; IMAGE_CHUNK_LEN]).unwrap());
     let mut packet = [0u8; MTU];
-    let len = encode_telemetry(1, MissionTime::default(), &chunk, &mut packet).unwrap();
+    let len = encode_telemetry(1, MissionTime::default(), 1, &chunk, &AuthKey::test_key().telemetry_key(), &mut packet).unwrap();
     let mut framed = [0u8; MAX_FRAME_LEN];
     let flen = frame_packet(&packet[..len], &mut framed).unwrap();
     assert!(flen <= max_framed_len(len));

@@ -16,7 +16,7 @@ fn tc_packet(counter: u32, tc: &Telecommand) -> Vec<u8> {
 
 fn tm_packet(tm: &Telemetry) -> Vec<u8> {
     let mut buf = [0u8; MTU];
-    let n = encode_telemetry(5, T, tm, &mut buf).unwrap();
+    let n = encode_telemetry(5, T, 1, tm, &AuthKey::test_key().telemetry_key(), &mut buf).unwrap();
     buf[..n].to_vec()
 }
 
@@ -115,7 +115,7 @@ fn rejects_truncated_packet() {
     }
     let tm = tm_packet(&Telemetry::Pong { token: 3 });
     assert_eq!(
-        parse_telemetry(&tm[..tm.len() - 1]),
+        parse_telemetry(&tm[..tm.len() - 1], &AuthKey::test_key().telemetry_key()),
         Err(Error::TruncatedPacket {
             needed: tm.len(),
             got: tm.len() - 1
@@ -128,7 +128,7 @@ fn rejects_bad_crc() {
     let mut tm = tm_packet(&Telemetry::Pong { token: 3 });
     let n = tm.len();
     tm[n - 1] ^= 0x40;
-    assert_eq!(parse_telemetry(&tm), Err(Error::BadCrc));
+    assert_eq!(parse_telemetry(&tm, &AuthKey::test_key().telemetry_key()), Err(Error::BadCrc));
 }
 
 #[test]
@@ -137,7 +137,7 @@ fn rejects_trailing_bytes_and_oversize() {
     let n = tm.len();
     tm.push(0);
     assert_eq!(
-        parse_telemetry(&tm),
+        parse_telemetry(&tm, &AuthKey::test_key().telemetry_key()),
         Err(Error::TrailingBytes {
             expected: n,
             got: n + 1
@@ -147,7 +147,7 @@ fn rejects_trailing_bytes_and_oversize() {
     big[..6].copy_from_slice(&tm[..6]);
     reseal(&mut big, false);
     assert_eq!(
-        parse_telemetry(&big),
+        parse_telemetry(&big, &AuthKey::test_key().telemetry_key()),
         Err(Error::PacketTooLarge { len: MTU + 1 })
     );
 }
@@ -171,7 +171,7 @@ fn rejects_header_faults_each_with_its_error() {
         let mut p = good.clone();
         edit(&mut p);
         reseal(&mut p, false);
-        assert_eq!(parse_telemetry(&p), Err(expected));
+        assert_eq!(parse_telemetry(&p, &AuthKey::test_key().telemetry_key()), Err(expected));
     }
     // A telemetry packet is not a telecommand.
     assert_eq!(
@@ -188,7 +188,7 @@ fn rejects_message_on_the_wrong_apid() {
     p[1] = housekeeping[1];
     reseal(&mut p, false);
     assert_eq!(
-        parse_telemetry(&p),
+        parse_telemetry(&p, &AuthKey::test_key().telemetry_key()),
         Err(Error::ApidMismatch {
             apid: apid::HOUSEKEEPING,
             expected: apid::PONG
@@ -215,7 +215,7 @@ fn rejects_payload_faults_each_with_its_error() {
     p.insert(p.len() - 2, 0xAB);
     reseal(&mut p, false);
     assert_eq!(
-        parse_telemetry(&p),
+        parse_telemetry(&p, &AuthKey::test_key().telemetry_key()),
         Err(Error::TrailingPayloadBytes { extra: 1 })
     );
 
@@ -224,7 +224,7 @@ fn rejects_payload_faults_each_with_its_error() {
     p.remove(p.len() - 3);
     reseal(&mut p, false);
     assert_eq!(
-        parse_telemetry(&p),
+        parse_telemetry(&p, &AuthKey::test_key().telemetry_key()),
         Err(Error::MalformedPayload(PayloadFault::UnexpectedEnd))
     );
 
@@ -235,7 +235,7 @@ fn rejects_payload_faults_each_with_its_error() {
     p.insert(at + 1, 0x00);
     reseal(&mut p, false);
     assert_eq!(
-        parse_telemetry(&p),
+        parse_telemetry(&p, &AuthKey::test_key().telemetry_key()),
         Err(Error::MalformedPayload(PayloadFault::NonCanonical))
     );
 
@@ -243,7 +243,7 @@ fn rejects_payload_faults_each_with_its_error() {
     let mut p = tm_packet(&Telemetry::Pong { token: 3 });
     p.drain(15..p.len() - 2);
     reseal(&mut p, false);
-    assert_eq!(parse_telemetry(&p), Err(Error::EmptyPayload));
+    assert_eq!(parse_telemetry(&p, &AuthKey::test_key().telemetry_key()), Err(Error::EmptyPayload));
 
     // An enum inside the message out of range (Housekeeping's mode).
     let mut p = tm_packet(&Telemetry::Housekeeping(Housekeeping {
@@ -264,7 +264,7 @@ fn rejects_payload_faults_each_with_its_error() {
     p[16] = 50;
     reseal(&mut p, false);
     assert_eq!(
-        parse_telemetry(&p),
+        parse_telemetry(&p, &AuthKey::test_key().telemetry_key()),
         Err(Error::MalformedPayload(PayloadFault::OutOfRange))
     );
 }

@@ -328,7 +328,7 @@ proptest! {
         time in any::<u64>(),
         piece in 1usize..700,
     ) {
-        let mut creator = TelemetryCreator::new();
+        let mut creator = TelemetryCreator::new(AuthKey::test_key().telemetry_key(), 1);
         let mut deframer = Deframer::new();
         let mut gaps = SequenceGapDetector::<16>::new();
         let mut buf = [0u8; MTU];
@@ -337,7 +337,7 @@ proptest! {
             let len = creator.emit(MissionTime::from_micros(time), tm, &mut buf).unwrap();
             prop_assert!(len <= MTU);
             let frame = through_the_link(&mut deframer, &buf[..len], piece);
-            let (header, back) = parse_telemetry(&frame).unwrap();
+            let (header, back) = parse_telemetry(&frame, &AuthKey::test_key().telemetry_key()).unwrap();
             prop_assert_eq!(&back, tm);
             prop_assert_eq!(header.time.micros, time);
             prop_assert_eq!(header.primary.apid, tm.apid());
@@ -356,7 +356,7 @@ proptest! {
         piece in 1usize..700,
     ) {
         let key = AuthKey::test_key();
-        let mut creator = TelecommandCreator::new(key.clone(), first_counter);
+        let mut creator = TelecommandCreator::new(AuthKey::test_key(), first_counter);
         let mut verifier = TelecommandVerifier::new(key);
         let mut deframer = Deframer::new();
         let mut buf = [0u8; MTU];
