@@ -12,6 +12,12 @@
 //! takes the valid slot with the higher sequence number; a torn slot fails its CRC and the other
 //! slot, the previous value, is read instead. Each write is read back and compared.
 //!
+//! A record neither of whose slots is valid is one of two things: never written (both slots
+//! erased, all 0xff or all 0x00), which [`RecordStore::load`] reports as `None`; or corrupt
+//! (at least one slot holds something that is not a valid copy), which it reports as
+//! [`RecordError::Corrupt`], so a caller never mistakes a damaged record for a first boot. (A
+//! power loss during the very first write of a record also reads as corrupt: fail closed.)
+//!
 //! Slot layout (little-endian): magic `b"RS"` (2 bytes), record id (1), payload length (1),
 //! sequence number (4), payload (up to [`MAX_RECORD_LEN`]), CRC-32/ISO-HDLC of all the bytes
 //! before it (4).
@@ -90,6 +96,12 @@ pub enum RecordError {
         /// The stored payload's length.
         len: usize,
     },
+    /// Neither slot holds a valid copy and at least one is not erased: the record was written
+    /// and is now damaged (not a record that was never written).
+    Corrupt {
+        /// The record.
+        record: RecordId,
+    },
 }
 
 impl crate::Error for RecordError {
@@ -99,6 +111,7 @@ impl crate::Error for RecordError {
             Self::TooLong { .. } | Self::BufferTooSmall { .. } => ErrorKind::OutOfRange,
             Self::OutOfSpace { .. } => ErrorKind::Full,
             Self::VerifyFailed { .. } => ErrorKind::Other,
+            Self::Corrupt { .. } => ErrorKind::SensorFault,
         }
     }
 }
@@ -128,10 +141,17 @@ impl<N: NonVolatileMemory> RecordStore<N> {
     }
 
     /// Reads the newest valid copy of `record` into `buf`; returns its length, or `None` when
-    /// neither slot holds a valid copy (never written, or both torn).
+    /// the record was never written (both slots erased). Neither slot valid and one not
+    /// erased is [`RecordError::Corrupt`].
     pub fn load(&mut self, record: RecordId, buf: &mut [u8]) -> Result<Option<usize>, RecordError> {
         let mut slot = [0u8; SLOT_LEN];
         let Some((index, info)) = self.newest(record, &mut slot)? else {
+            for index in 0..2 {
+                self.read_slot(record, index, &mut slot)?;
+                if !is_erased(&slot) {
+                    return Err(RecordError::Corrupt { record });
+                }
+            }
             return Ok(None);
         };
         let out = buf
@@ -258,6 +278,11 @@ fn encode_slot(
     body + CRC_LEN
 }
 
+/// Whether a slot reads as erased memory (all 0xff, as flash and EEPROM erase, or all 0x00).
+fn is_erased(slot: &[u8; SLOT_LEN]) -> bool {
+    slot.iter().all(|&b| b == 0xff) || slot.iter().all(|&b| b == 0)
+}
+
 /// The header of a valid slot of `record`, or `None` for an erased, torn or foreign one.
 fn decode_slot(record: RecordId, slot: &[u8; SLOT_LEN]) -> Option<SlotInfo> {
     let [m0, m1, id, len, s0, s1, s2, s3, ..] = *slot;
@@ -365,6 +390,28 @@ mod tests {
             store.store(RecordId(2), &10u32.to_le_bytes()).unwrap();
             assert_eq!(load_u32(&mut store, RecordId(2)), Some(10), "after {tear}");
         }
+    }
+
+    #[test]
+    fn a_record_with_both_slots_damaged_is_corrupt_not_absent() {
+        let mut store = erased();
+        store.store(RecordId(1), &7u32.to_le_bytes()).unwrap();
+        store.store(RecordId(1), &8u32.to_le_bytes()).unwrap();
+        // One bit flipped in each slot's payload: both fail their CRC.
+        for slot in [2usize, 3] {
+            store.memory_mut().bytes[slot * SLOT_LEN + HEADER_LEN] ^= 0x01;
+        }
+        let mut buf = [0u8; 4];
+        assert_eq!(
+            store.load(RecordId(1), &mut buf),
+            Err(RecordError::Corrupt {
+                record: RecordId(1)
+            })
+        );
+        // Never written (erased) is still absent, and one damaged slot leaves the other.
+        assert_eq!(store.load(RecordId(0), &mut buf), Ok(None));
+        store.store(RecordId(1), &9u32.to_le_bytes()).unwrap();
+        assert_eq!(load_u32(&mut store, RecordId(1)), Some(9));
     }
 
     #[test]

@@ -133,10 +133,10 @@ impl Lander<'_> {
     fn on_survey<B: Board>(&mut self, outcome: SurveyOutcome, plan_id: u32, hw: &mut B) {
         match outcome {
             SurveyOutcome::Busy => {}
-            SurveyOutcome::Stored(manifest) => {
+            SurveyOutcome::Stored(manifest, kept) => {
                 // Without its manifest object the image would not survive a reset; it is still
                 // sent now (a warning says so).
-                if crate::persistence::store_manifest(hw.memory(), &manifest).is_err() {
+                if !kept {
                     self.event(
                         Severity::Warning,
                         EventCode::StorageFull,

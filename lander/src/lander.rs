@@ -63,6 +63,14 @@ pub struct Lander<'s> {
     pub(crate) counters: Option<HighWaterMark>,
     /// The persisted image-id ceiling (`None` until the non-volatile memory was read).
     pub(crate) image_ids: Option<HighWaterMark>,
+    /// The persisted telemetry-counter ceiling (`None` until the non-volatile memory was read).
+    pub(crate) telemetry_counters: Option<HighWaterMark>,
+    /// Records found corrupt (bit n: record n), lost until a new key is confirmed.
+    pub(crate) lost_records: u8,
+    /// Whether the key records were read (telecommands are refused until they are).
+    pub(crate) keys_restored: bool,
+    /// Whether the whole mass-memory directory was read into the image table.
+    pub(crate) images_restored: bool,
     pub(crate) last_encoder: PanTilt,
     pub(crate) last_tether: TetherReading,
     pub(crate) last_fix: Option<RoverFix>,
@@ -94,6 +102,8 @@ impl<'s> Lander<'s> {
     }
 
     fn fresh(config: LanderConfig, key: AuthKey, scratch: &'s mut [u16], now: Instant) -> Self {
+        // Counter 0 until the persisted telemetry counter is read; nothing is sent before.
+        let outbox = Outbox::new(key.telemetry_key(), 0);
         let verifier = TelecommandVerifier::new(key);
         let mut lander = Self {
             next_housekeeping: now,
@@ -101,7 +111,7 @@ impl<'s> Lander<'s> {
             scratch,
             verifier,
             deframer: Deframer::new(),
-            outbox: Outbox::new(),
+            outbox,
             downlink: Downlink::new(),
             mode: Mode::Idle,
             activity: Activity::None,
@@ -114,6 +124,10 @@ impl<'s> Lander<'s> {
             next_image_id: 1,
             counters: None,
             image_ids: None,
+            telemetry_counters: None,
+            lost_records: 0,
+            keys_restored: false,
+            images_restored: false,
             last_encoder: PanTilt::default(),
             last_tether: TetherReading::default(),
             last_fix: None,
@@ -188,6 +202,7 @@ impl<'s> Lander<'s> {
         } else if self.stop_unconfirmed.is_some() {
             self.stop_mechanisms(hw);
         }
+        self.retry_restore(hw);
         self.receive(hw, now);
         self.step_activity(hw, now);
         self.housekeeping(hw, now);
@@ -204,13 +219,13 @@ impl<'s> Lander<'s> {
             None => {}
         }
         let time = MissionTime::from_micros(now.micros);
+        let ceiling = self.telemetry_ceiling(hw.nv());
         let downlink = &mut self.downlink;
         let devices = hw.devices();
         let memory = devices.memory;
-        if let Err(e) = self
-            .outbox
-            .flush(devices.link, time, || downlink.next_chunk(memory, now))
-        {
+        if let Err(e) = self.outbox.flush(devices.link, time, ceiling, || {
+            downlink.next_chunk(memory, now)
+        }) {
             let fault = HardwareFault::of(Device::Link, &e);
             self.enter_safe(hw, fault);
         }

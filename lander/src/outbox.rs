@@ -10,8 +10,8 @@
 use hal::Link;
 use heapless::Vec;
 use protocol::{
-    CommandAck, Event, Housekeeping, ImageManifest, MAX_FRAME_LEN, MTU, MissionTime, PathProgress,
-    PoseFix, Telemetry, TelemetryCreator, apid, frame_packet,
+    AuthKey, CommandAck, Event, Housekeeping, ImageManifest, MAX_FRAME_LEN, MTU, MissionTime,
+    PathProgress, PoseFix, Telemetry, TelemetryCreator, apid, frame_packet,
 };
 
 /// Messages waiting for the link.
@@ -82,18 +82,13 @@ pub struct Outbox {
     pub packets_sent: u32,
 }
 
-impl Default for Outbox {
-    fn default() -> Self {
-        Self::new()
-    }
-}
-
 impl Outbox {
-    /// An empty outbox.
-    pub fn new() -> Self {
+    /// An empty outbox authenticating under telemetry key `key`, its first packet carrying
+    /// telemetry counter `first_counter`.
+    pub fn new(key: AuthKey, first_counter: u32) -> Self {
         Self {
             queue: Vec::new(),
-            creator: TelemetryCreator::new(),
+            creator: TelemetryCreator::new(key, first_counter),
             frame: [0; MAX_FRAME_LEN],
             frame_len: 0,
             frame_sent: 0,
@@ -141,18 +136,39 @@ impl Outbox {
         self.queue.is_empty() && self.frame_sent >= self.frame_len
     }
 
+    /// The telemetry counter the next packet will carry (`None`: all used).
+    pub fn next_counter(&self) -> Option<u32> {
+        self.creator.next_counter()
+    }
+
+    /// Authenticates from now on under telemetry key `key`, the next packet carrying
+    /// `next_counter` (a counter restored at boot, or a confirmed re-keying).
+    pub fn rekey(&mut self, key: AuthKey, next_counter: u32) {
+        self.creator.rekey(key, next_counter);
+    }
+
     /// Sends what the link takes: first the rest of a part-written frame, then queued messages
-    /// by priority, then image chunks from `next_chunk` while the link has room.
+    /// by priority, then image chunks from `next_chunk` while the link has room. No packet is
+    /// started whose telemetry counter is above `ceiling` (the persisted telemetry-counter
+    /// ceiling: `None` while it is unknown, so nothing new goes out).
     ///
     /// Returns the link's error if a write fails.
     pub fn flush<N: Link>(
         &mut self,
         link: &mut N,
         time: MissionTime,
+        ceiling: Option<u32>,
         mut next_chunk: impl FnMut() -> Option<Telemetry>,
     ) -> Result<(), N::Error> {
         for _ in 0..MAX_PACKETS_PER_POLL {
             if !self.write_pending(link)? {
+                return Ok(());
+            }
+            let covered = match (self.creator.next_counter(), ceiling) {
+                (Some(next), Some(ceiling)) => next <= ceiling,
+                _ => false,
+            };
+            if !covered {
                 return Ok(());
             }
             let telemetry = match self.pop() {

@@ -10,15 +10,27 @@
 //!   housekeeping's `last_command_counter`).
 //! * The image-id high-water mark, the same way with [`IMAGE_ID_WINDOW`]: ids stay unique across
 //!   resets, even for images deleted before the reset.
+//! * The telemetry-counter high-water mark, the same way with [`TELEMETRY_COUNTER_WINDOW`]:
+//!   every telemetry packet carries a counter the ground checks (issue 16, item 8), so a reset
+//!   never sends a counter twice and a replayed old packet is refused by the ground.
 //! * A key installed by re-keying, and one waiting for confirmation ([`crate::keys`]).
+//!
+//! A record that reads as corrupt ([`RecordError::Corrupt`], or a payload of the wrong length)
+//! is not a first boot. The anti-replay ceiling, the telemetry-counter ceiling and the key
+//! records are then *lost*: a critical [`EventCode::RecordCorrupt`] names the record, and every
+//! telecommand but `Rekey` is refused ([`RejectReason::RecordsLost`]) until the first
+//! telecommand under a new key confirms it; that rewrites the lost records (a new key makes
+//! every telecommand and telemetry packet recorded before unusable, whatever its counter). A
+//! corrupt image-id ceiling is re-established at once [`IMAGE_ID_JUMP`] above the highest id in
+//! mass memory.
 
 use hal::{
     Board, Error as _, ErrorKind, MassMemory, NonVolatileMemory, ObjectId, RecordError, RecordId,
     RecordStore,
 };
 use protocol::{
-    EventCode, EventValue, ImageManifest, MTU, RejectReason, Severity, Telemetry, encode_telemetry,
-    parse_telemetry,
+    EventCode, EventValue, ImageManifest, MANIFEST_RECORD_MAX_LEN, RejectReason, Severity,
+    encode_manifest_record, parse_manifest_record,
 };
 
 use crate::lander::Lander;
@@ -31,11 +43,20 @@ pub const IMAGE_ID_RECORD: RecordId = RecordId(1);
 pub const ACTIVE_KEY_RECORD: RecordId = RecordId(2);
 /// Record of a key uplinked by re-keying and not yet confirmed.
 pub const PENDING_KEY_RECORD: RecordId = RecordId(3);
+/// Record of the telemetry-counter ceiling.
+pub const TELEMETRY_COUNTER_RECORD: RecordId = RecordId(4);
 
 /// Counters reserved by one write of the anti-replay ceiling.
 pub const COUNTER_WINDOW: u32 = 64;
 /// Image ids reserved by one write of the image-id ceiling.
 pub const IMAGE_ID_WINDOW: u32 = 16;
+/// Telemetry counters reserved by one write of the telemetry-counter ceiling (an image chunk
+/// is a packet: a 35-pair survey of 1024² images is about 1,500 packets, two writes).
+pub const TELEMETRY_COUNTER_WINDOW: u32 = 1024;
+/// How far above the highest stored image id new ids start when the image-id ceiling is
+/// corrupt (ids deleted before the reset lie below it with high probability; the ground's
+/// archive refuses a reused id as a manifest conflict, so a reuse is seen, not silent).
+pub const IMAGE_ID_JUMP: u32 = 1 << 16;
 
 /// Mass-memory objects with this bit set hold the manifest of the image named by the other
 /// bits (as an image-manifest telemetry packet: CRC-checked, and what the ground is sent).
@@ -59,19 +80,24 @@ pub struct HighWaterMark {
 }
 
 impl HighWaterMark {
-    /// The ceiling stored in `record` (`None` when the record was never written).
+    /// The ceiling stored in `record` (`None` when the record was never written). A record of
+    /// the wrong length is [`RecordError::Corrupt`] like one whose slots both fail their CRC.
     pub fn restore<N: NonVolatileMemory>(
         nv: &mut N,
         record: RecordId,
         window: u32,
     ) -> Result<Self, RecordError> {
-        let mut buf = [0u8; 4];
-        let ceiling = match RecordStore::new(nv).load(record, &mut buf)? {
-            Some(4) => Some(u32::from_le_bytes(buf)),
-            // A record of the wrong length is not ours: treat it as the highest mark, so nothing
-            // is ever reused (the ground then sees every counter refused and can re-provision).
-            Some(_) => Some(u32::MAX),
-            None => None,
+        let mut buf = [0u8; 8];
+        let ceiling = match RecordStore::new(nv).load(record, &mut buf) {
+            Ok(Some(4)) => {
+                let [a, b, c, d, ..] = buf;
+                Some(u32::from_le_bytes([a, b, c, d]))
+            }
+            Ok(Some(_)) | Err(RecordError::BufferTooSmall { .. }) => {
+                return Err(RecordError::Corrupt { record });
+            }
+            Ok(None) => None,
+            Err(e) => return Err(e),
         };
         Ok(Self {
             record,
@@ -112,24 +138,42 @@ impl HighWaterMark {
 }
 
 impl Lander<'_> {
-    /// Restores what survived the reset: the anti-replay floor and the next image id from the
-    /// non-volatile memory (the images themselves in [`crate::downlink`]).
+    /// Restores what survived the reset: the keys, the anti-replay floor, the telemetry counter
+    /// and the next image id from the non-volatile memory, the image table from mass memory.
+    /// What could not be read is tried again on every poll ([`Self::retry_restore`]).
     pub(crate) fn restore<B: Board>(&mut self, hw: &mut B) {
         self.restore_keys(hw.nv());
         self.restore_marks(hw.nv());
-        self.restore_images(hw.memory());
+        self.images_restored = self.restore_images(hw.memory());
     }
 
-    /// Rebuilds the downlink table from mass memory (issue 16, item 2): every sealed image whose
-    /// manifest object is intact is held for downlink again and will be announced again; an
-    /// image without a usable manifest (a reset mid-capture) and a manifest without its image
-    /// are deleted, with an [`EventCode::ImageDeleted`] event whose second value is 2. The next
-    /// image id is above every id found.
-    fn restore_images<M: MassMemory>(&mut self, memory: &mut M) {
+    /// Tries again what the boot could not read (a memory that failed to answer).
+    pub(crate) fn retry_restore<B: Board>(&mut self, hw: &mut B) {
+        if !self.keys_restored {
+            self.restore_keys(hw.nv());
+        }
+        self.restore_marks(hw.nv());
+        if !self.images_restored {
+            self.images_restored = self.restore_images(hw.memory());
+        }
+    }
+
+    /// Rebuilds the downlink table from mass memory (issue 16, item 2): every image whose
+    /// manifest object is intact is held for downlink again and will be announced again (and
+    /// sealed, if the reset came between its manifest and its seal). An image whose manifest
+    /// is absent or damaged (a reset mid-capture) and a manifest without its image are deleted,
+    /// with an [`EventCode::ImageDeleted`] event whose second value is 2. A memory that fails
+    /// to answer deletes nothing: the image stays and the table is rebuilt again on a later
+    /// poll. Returns whether the whole directory was read. The next image id is above every id
+    /// found.
+    fn restore_images<M: MassMemory>(&mut self, memory: &mut M) -> bool {
         let mut after = None;
+        let mut complete = true;
         for _ in 0..MAX_BOOT_OBJECTS {
-            let Ok(Some(id)) = memory.next_object(after) else {
-                break;
+            let id = match memory.next_object(after) {
+                Ok(Some(id)) => id,
+                Ok(None) => break,
+                Err(_) => return false,
             };
             after = Some(id);
             let image_id = id.0 & !MANIFEST_OBJECT_BIT;
@@ -145,11 +189,14 @@ impl Lander<'_> {
             }
             self.next_image_id = self.next_image_id.max(image_id.saturating_add(1));
             match load_manifest(memory, image_id) {
-                Some(manifest) => {
+                Ok(Some(manifest)) => {
+                    // The manifest is written before the image is sealed: a reset between the
+                    // two leaves a whole image, sealed here.
+                    let _ = memory.seal(id);
                     // A full table leaves the rest in memory, to be found at the next boot.
                     let _ = self.downlink.restore(manifest);
                 }
-                None => {
+                Ok(None) => {
                     let _ = memory.delete(id);
                     let _ = memory.delete(manifest_object(image_id));
                     self.event(
@@ -158,29 +205,98 @@ impl Lander<'_> {
                         &[EventValue::U32(image_id), EventValue::U32(2)],
                     );
                 }
+                Err(_) => complete = false,
+            }
+        }
+        complete
+    }
+
+    /// Reads the high-water marks not read yet (a failed read is tried again before the next
+    /// command, image id or telemetry packet needs it).
+    fn restore_marks<N: NonVolatileMemory>(&mut self, nv: &mut N) {
+        if self.counters.is_none() {
+            match HighWaterMark::restore(nv, COUNTER_RECORD, COUNTER_WINDOW) {
+                Ok(mark) => {
+                    if let Some(ceiling) = mark.ceiling() {
+                        self.verifier.skip_to(ceiling);
+                    }
+                    self.counters = Some(mark);
+                }
+                Err(RecordError::Corrupt { .. }) => {
+                    self.counters = Some(HighWaterMark::unknown(COUNTER_RECORD, COUNTER_WINDOW));
+                    self.record_lost(COUNTER_RECORD);
+                }
+                Err(_) => {}
+            }
+        }
+        if self.image_ids.is_none() {
+            match HighWaterMark::restore(nv, IMAGE_ID_RECORD, IMAGE_ID_WINDOW) {
+                Ok(mark) => {
+                    if let Some(ceiling) = mark.ceiling() {
+                        self.next_image_id = self.next_image_id.max(ceiling.saturating_add(1));
+                    }
+                    self.image_ids = Some(mark);
+                }
+                Err(RecordError::Corrupt { .. }) => {
+                    self.next_image_id = self.next_image_id.saturating_add(IMAGE_ID_JUMP);
+                    self.image_ids = Some(HighWaterMark::unknown(IMAGE_ID_RECORD, IMAGE_ID_WINDOW));
+                    self.event(
+                        Severity::Critical,
+                        EventCode::RecordCorrupt,
+                        &[
+                            EventValue::U32(u32::from(IMAGE_ID_RECORD.0)),
+                            EventValue::U32(1),
+                        ],
+                    );
+                }
+                Err(_) => {}
+            }
+        }
+        if self.telemetry_counters.is_none() {
+            let window = TELEMETRY_COUNTER_WINDOW;
+            match HighWaterMark::restore(nv, TELEMETRY_COUNTER_RECORD, window) {
+                Ok(mark) => {
+                    let next = mark.ceiling().map_or(0, |c| c.saturating_add(1));
+                    let key = self.verifier.active_key().telemetry_key();
+                    self.outbox.rekey(key, next);
+                    self.telemetry_counters = Some(mark);
+                }
+                Err(RecordError::Corrupt { .. }) => {
+                    self.telemetry_counters =
+                        Some(HighWaterMark::unknown(TELEMETRY_COUNTER_RECORD, window));
+                    self.record_lost(TELEMETRY_COUNTER_RECORD);
+                }
+                Err(_) => {}
             }
         }
     }
 
-    /// Reads the high-water marks not read yet (a failed read is tried again before the next
-    /// command or image id needs it).
-    fn restore_marks<N: NonVolatileMemory>(&mut self, nv: &mut N) {
-        if self.counters.is_none()
-            && let Ok(mark) = HighWaterMark::restore(nv, COUNTER_RECORD, COUNTER_WINDOW)
-        {
-            if let Some(ceiling) = mark.ceiling() {
-                self.verifier.skip_to(ceiling);
-            }
-            self.counters = Some(mark);
+    /// Marks `record` lost (once), with a critical event naming it.
+    pub(crate) fn record_lost(&mut self, record: RecordId) {
+        let bit = 1u8 << (record.0 & 7);
+        if self.lost_records & bit == 0 {
+            self.lost_records |= bit;
+            self.event(
+                Severity::Critical,
+                EventCode::RecordCorrupt,
+                &[EventValue::U32(u32::from(record.0)), EventValue::U32(1)],
+            );
         }
-        if self.image_ids.is_none()
-            && let Ok(mark) = HighWaterMark::restore(nv, IMAGE_ID_RECORD, IMAGE_ID_WINDOW)
-        {
-            if let Some(ceiling) = mark.ceiling() {
-                self.next_image_id = self.next_image_id.max(ceiling.saturating_add(1));
+    }
+
+    /// After a new key was confirmed: the lost records are written again (the anti-replay
+    /// ceiling already was, by the confirming telecommand), each with an event.
+    pub(crate) fn reestablish_records(&mut self) {
+        for record in 0..8u8 {
+            if self.lost_records & (1 << record) != 0 {
+                self.event(
+                    Severity::Critical,
+                    EventCode::RecordCorrupt,
+                    &[EventValue::U32(u32::from(record)), EventValue::U32(0)],
+                );
             }
-            self.image_ids = Some(mark);
         }
+        self.lost_records = 0;
     }
 
     /// Makes sure the accepted `counter` is covered by the persisted ceiling before its command
@@ -195,6 +311,29 @@ impl Lander<'_> {
         mark.cover(hw.nv(), counter)
             .map(|_| ())
             .map_err(|_| RejectReason::HardwareFault)
+    }
+
+    /// The highest telemetry counter the outbox may use in this poll: the persisted ceiling,
+    /// raised first when this poll's packets could pass it. `None` (nothing sent) until the
+    /// ceiling was read once. A failed write does not stop the downlink: the counters then run
+    /// on unpersisted, so after a reset some may repeat, and the ground refuses those as
+    /// replays (the lander is heard again once it passes them), never accepts one twice.
+    pub(crate) fn telemetry_ceiling<N: NonVolatileMemory>(&mut self, nv: &mut N) -> Option<u32> {
+        if self.telemetry_counters.is_none() {
+            self.restore_marks(nv);
+        }
+        let next = self.outbox.next_counter()?;
+        let mark = self.telemetry_counters.as_mut()?;
+        let needed = next.saturating_add(crate::outbox::MAX_PACKETS_PER_POLL as u32);
+        // While the record is lost the ground refuses these counters anyway (until a new key);
+        // the record is written again only once a new key is confirmed.
+        if self.lost_records & (1 << TELEMETRY_COUNTER_RECORD.0) != 0 {
+            return Some(needed);
+        }
+        match mark.cover(nv, needed) {
+            Ok(_) => mark.ceiling(),
+            Err(_) => Some(needed),
+        }
     }
 }
 
@@ -211,16 +350,15 @@ pub(crate) fn reserve_image_id<N: NonVolatileMemory>(
     id < MANIFEST_OBJECT_BIT && mark.as_mut().is_some_and(|m| m.cover(nv, id).is_ok())
 }
 
-/// Writes the manifest object of a sealed image, so the image survives a reset.
+/// Writes the manifest object of a compressed image (before the image is sealed), so the
+/// image survives a reset.
 pub(crate) fn store_manifest<M: MassMemory>(
     memory: &mut M,
     manifest: &ImageManifest,
 ) -> Result<(), ErrorKind> {
-    let mut packet = [0u8; MTU];
-    let telemetry = Telemetry::ImageManifest(*manifest);
-    let len = encode_telemetry(0, manifest.captured_at, &telemetry, &mut packet)
-        .map_err(|_| ErrorKind::OutOfRange)?;
-    let bytes = packet.get(..len).ok_or(ErrorKind::OutOfRange)?;
+    let mut record = [0u8; MANIFEST_RECORD_MAX_LEN];
+    let len = encode_manifest_record(manifest, &mut record).map_err(|_| ErrorKind::OutOfRange)?;
+    let bytes = record.get(..len).ok_or(ErrorKind::OutOfRange)?;
     let id = manifest_object(manifest.image_id);
     match memory.create(id, len as u32) {
         Err(e) if e.kind() == ErrorKind::Busy => {
@@ -233,16 +371,23 @@ pub(crate) fn store_manifest<M: MassMemory>(
     memory.seal(id).map_err(|e| e.kind())
 }
 
-/// The manifest of image `image_id` from its manifest object, if that is intact and agrees
-/// with the image's length.
-fn load_manifest<M: MassMemory>(memory: &mut M, image_id: u32) -> Option<ImageManifest> {
-    let mut packet = [0u8; MTU];
+/// The manifest of image `image_id` from its manifest object: `Some` if that is intact and
+/// agrees with the image's length, `None` if it is absent or does not (the image was cut by a
+/// reset), and the memory's error if it failed to answer (which says nothing of the image).
+fn load_manifest<M: MassMemory>(
+    memory: &mut M,
+    image_id: u32,
+) -> Result<Option<ImageManifest>, ErrorKind> {
+    let mut record = [0u8; MANIFEST_RECORD_MAX_LEN];
     let id = manifest_object(image_id);
-    let len = memory.read(id, 0, &mut packet).ok()?;
-    let (_, telemetry) = parse_telemetry(packet.get(..len)?).ok()?;
-    let Telemetry::ImageManifest(manifest) = telemetry else {
-        return None;
+    let len = match memory.read(id, 0, &mut record) {
+        Ok(len) => len,
+        Err(e) if e.kind() == ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(e.kind()),
     };
-    let stored = memory.len(ObjectId(image_id)).ok()?;
-    (manifest.image_id == image_id && manifest.byte_len == stored).then_some(manifest)
+    let stored = memory.len(ObjectId(image_id)).map_err(|e| e.kind())?;
+    let manifest = record
+        .get(..len)
+        .and_then(|bytes| parse_manifest_record(bytes).ok());
+    Ok(manifest.filter(|m| m.image_id == image_id && m.byte_len == stored))
 }

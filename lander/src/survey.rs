@@ -81,8 +81,9 @@ pub enum SurveyError {
 pub enum SurveyOutcome {
     /// Still working.
     Busy,
-    /// An image is stored and sealed: announce it.
-    Stored(ImageManifest),
+    /// An image is stored and sealed: announce it. The flag says whether its manifest object
+    /// was written too (without it the image does not survive a reset).
+    Stored(ImageManifest, bool),
     /// Every position is done.
     Done,
     /// Stopped early.
@@ -288,17 +289,21 @@ impl SurveyRun {
                 if !job.encoder.is_complete() {
                     return SurveyOutcome::Busy;
                 }
-                let mut manifest = job.manifest;
-                let id = ObjectId(manifest.image_id);
-                if let Err(e) = memory.seal(id) {
-                    return abandon(memory, id, memory_failure(e.kind()));
-                }
                 let Step::Compress(job) = core::mem::replace(&mut self.step, Step::NextImage)
                 else {
                     return SurveyOutcome::Busy;
                 };
+                let mut manifest = job.manifest;
                 manifest.crc32 = job.crc.finalize();
-                SurveyOutcome::Stored(manifest)
+                let id = ObjectId(manifest.image_id);
+                // The manifest goes first: a reset between the two leaves a whole image with its
+                // manifest (sealed at boot), never a sealed image without one.
+                let kept = crate::persistence::store_manifest(memory, &manifest).is_ok();
+                if let Err(e) = memory.seal(id) {
+                    let _ = memory.delete(crate::persistence::manifest_object(id.0));
+                    return abandon(memory, id, memory_failure(e.kind()));
+                }
+                SurveyOutcome::Stored(manifest, kept)
             }
         }
     }

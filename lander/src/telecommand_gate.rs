@@ -6,7 +6,8 @@
 
 use hal::{Board, Instant, Link};
 use protocol::{
-    ActivityOutcome, CommandAck, CommandStatus, DeframeEvent, EventCode, EventValue, MTU, Severity,
+    ActivityOutcome, CommandAck, CommandStatus, DeframeEvent, EventCode, EventValue, KeyUsed, MTU,
+    RejectReason, Severity, Telecommand, TelecommandHeader,
 };
 
 use crate::activity_log::{ActivityCommand, CommandId, Duplicate, completed};
@@ -58,13 +59,10 @@ impl Lander<'_> {
 
     fn handle_packet<B: Board>(&mut self, bytes: &[u8], hw: &mut B, now: Instant) {
         let mut then_completed = None;
-        let key_id_before = self.verifier.key_id();
         let (sequence_count, counter, status) =
             match protocol::parse_telecommand(bytes, &mut self.verifier) {
                 Ok((header, command)) => {
-                    // Persisted before the command takes effect: after a reset it is refused.
-                    let persisted = self.persist_counter(hw, header.counter);
-                    self.persist_confirmed_key(hw, key_id_before);
+                    let persisted = self.admit(hw, &header, &command);
                     let id = CommandId {
                         sequence_count: header.primary.sequence_count,
                         counter: header.counter,
@@ -154,6 +152,35 @@ impl Lander<'_> {
         if let Some(ack) = then_completed {
             self.outbox.push(Queued::Ack(ack));
         }
+    }
+
+    /// What must hold before an authentic, fresh telecommand takes effect: the key records
+    /// were read; its counter is covered by the persisted ceiling (after a reset it is refused);
+    /// a telecommand under the pending key has stored that key as the one in use
+    /// ([`crate::keys`]). While records are lost ([`crate::persistence`]) only `Rekey` and the
+    /// first telecommand under the new key pass, and no counter is persisted before the latter.
+    fn admit<B: Board>(
+        &mut self,
+        hw: &mut B,
+        header: &TelecommandHeader,
+        command: &Telecommand,
+    ) -> Result<(), RejectReason> {
+        if !self.keys_restored {
+            return Err(RejectReason::HardwareFault);
+        }
+        let under_pending = header.key_used == KeyUsed::Pending;
+        if self.lost_records != 0 && !under_pending {
+            return match command {
+                Telecommand::Rekey(_) => Ok(()),
+                _ => Err(RejectReason::RecordsLost),
+            };
+        }
+        // Persisted before the command takes effect: after a reset it is refused.
+        self.persist_counter(hw, header.counter)?;
+        if under_pending {
+            self.confirm_pending_key(hw)?;
+        }
+        Ok(())
     }
 
     /// Counts an unauthenticated frame; says so in an event at most once per

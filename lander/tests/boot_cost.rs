@@ -16,7 +16,8 @@ use lander::Lander;
 use lander::downlink::MAX_STORED_IMAGES;
 use lander::persistence::manifest_object;
 use protocol::{
-    AuthKey, Camera, CodecId, ImageManifest, MTU, MissionTime, Telemetry, encode_telemetry,
+    AuthKey, Camera, CodecId, ImageManifest, MANIFEST_RECORD_MAX_LEN, MissionTime,
+    encode_manifest_record,
 };
 
 /// Puts `count` sealed images of `bytes` bytes with their manifest objects into `hw`'s memory.
@@ -38,14 +39,8 @@ fn fill(hw: &mut Hw, count: u32, bytes: u32) {
             byte_len: bytes,
             crc32: 0,
         };
-        let mut packet = [0u8; MTU];
-        let n = encode_telemetry(
-            0,
-            manifest.captured_at,
-            &Telemetry::ImageManifest(manifest),
-            &mut packet,
-        )
-        .unwrap();
+        let mut packet = [0u8; MANIFEST_RECORD_MAX_LEN];
+        let n = encode_manifest_record(&manifest, &mut packet).unwrap();
         let objects = &mut hw.memory.objects;
         objects.insert(id, (vec![0x5a; bytes as usize], bytes, true));
         objects.insert(

@@ -153,8 +153,9 @@ fn one_non_volatile_write_per_window_of_commands() {
         poll(&mut lander, &mut hw, &world, &mut ground, 1);
     }
     assert_eq!(lander.command_counts(), (commands, 0));
-    // Counters 1..=192 in windows of 64: ceilings 65, 130, 195. Measured: 3 writes.
-    assert_eq!(hw.nv.writes(), 3);
+    // Counters 1..=192 in windows of 64: ceilings 65, 130, 195; and one write of the telemetry
+    // counter's ceiling (1024 + 16: the ~200 packets sent fit it). Measured: 4 writes.
+    assert_eq!(hw.nv.writes(), 4);
 }
 
 #[test]
@@ -218,20 +219,24 @@ fn unreadable_store_refuses_commands_until_it_answers_again() {
         ..lander::config::DEFAULT_LIMITS
     });
     ground.creator = TelecommandCreator::new(AuthKey::test_key(), 2 + COUNTER_WINDOW);
+    let heard_before = ground.telemetry.len();
     ground.send(&mut hw.link, &limits, now(&world));
     poll(&mut lander, &mut hw, &world, &mut ground, 1);
-    assert_eq!(
-        ground.acks().last().unwrap().status,
-        CommandStatus::Rejected(protocol::RejectReason::HardwareFault)
-    );
     assert_eq!(lander.config().limits, lander::config::DEFAULT_LIMITS);
+    // Nor is any telemetry sent: its counter's ceiling is unknown too (the NAK waits).
+    assert_eq!(ground.telemetry.len(), heard_before);
     // The store answers again: the floor is read and the next command runs.
     hw.nv.set_failing(false);
     ground.send(&mut hw.link, &limits, now(&world));
-    poll(&mut lander, &mut hw, &world, &mut ground, 1);
+    poll(&mut lander, &mut hw, &world, &mut ground, 2);
+    let acks = ground.acks();
+    let last_two: Vec<_> = acks.iter().rev().take(2).rev().map(|a| a.status).collect();
     assert_eq!(
-        ground.acks().last().unwrap().status,
-        CommandStatus::Accepted
+        last_two,
+        [
+            CommandStatus::Rejected(protocol::RejectReason::HardwareFault),
+            CommandStatus::Accepted
+        ]
     );
     assert_eq!(lander.config().limits.max_deviation_m, 0.5);
 }

@@ -8,12 +8,21 @@ use common::*;
 use lander::Lander;
 use protocol::{
     AuthKey, CommandStatus, EventCode, EventValue, KEY_LEN, RejectReason, Rekey, Telecommand,
-    TelecommandCreator,
 };
 
-/// The key this test installs (its own, not the test key).
+/// The bytes of the key this test installs (its own, not the test key).
+const NEW_KEY: [u8; KEY_LEN] = {
+    let mut k = [0u8; KEY_LEN];
+    let mut i = 0;
+    while i < KEY_LEN {
+        k[i] = 0x5c ^ (i as u8).wrapping_mul(11);
+        i += 1;
+    }
+    k
+};
+
 fn new_key() -> AuthKey {
-    AuthKey::new(core::array::from_fn(|i| 0x5c ^ (i as u8).wrapping_mul(11)))
+    AuthKey::new(NEW_KEY)
 }
 
 fn boot<'s>(scratch: &'s mut [u16], hw: &mut Hw, world: &Shared) -> Lander<'s> {
@@ -28,12 +37,11 @@ fn send(
     hw: &mut Hw,
     world: &Shared,
     ground: &mut Ground,
-    key: &AuthKey,
+    key: [u8; KEY_LEN],
     tc: &Telecommand,
 ) -> Option<CommandStatus> {
     let counter = ground.creator.next_counter().unwrap();
-    ground.creator = TelecommandCreator::new(key.clone(), counter);
-    ground.key = key.clone();
+    ground.use_key(key);
     let now = world.borrow().now;
     ground.send(&mut hw.link, tc, now);
     run(lander, hw, world, ground, 10, 2, |_, _| false);
@@ -60,6 +68,7 @@ fn key_events(ground: &Ground) -> Vec<(u32, u32)> {
 fn old_key_works_until_the_new_one_is_confirmed_across_resets() {
     let (world, mut hw, mut ground) = rover_at_5_m(TINY_FORMAT, 10_000_000, 1 << 20);
     let mut scratch = vec![0u16; 4 * 64 * 48];
+    const OLD: [u8; KEY_LEN] = TEST_KEY_BYTES;
     let old = AuthKey::test_key();
     let new = new_key();
     let ping = Telecommand::Ping { token: 1 };
@@ -71,36 +80,36 @@ fn old_key_works_until_the_new_one_is_confirmed_across_resets() {
     {
         let mut lander = boot(&mut scratch, &mut hw, &world);
         let (l, h, w, g) = (&mut lander, &mut hw, &world, &mut ground);
-        assert_eq!(send(l, h, w, g, &old, &rekey), accepted);
+        assert_eq!(send(l, h, w, g, OLD, &rekey), accepted);
         assert_eq!(key_events(g), [(1, 0)]);
         // Not confirmed yet: the old key still works, and so does the new.
-        assert_eq!(send(l, h, w, g, &old, &ping), accepted);
+        assert_eq!(send(l, h, w, g, OLD, &ping), accepted);
     }
     // A reset before confirmation: both keys are accepted again; the new one confirms itself.
     {
         let mut lander = boot(&mut scratch, &mut hw, &world);
         let (l, h, w, g) = (&mut lander, &mut hw, &world, &mut ground);
         run(l, h, w, g, 10, 2, |_, _| false); // housekeeping: the ground moves above the floor
-        assert_eq!(send(l, h, w, g, &old, &ping), accepted);
-        assert_eq!(send(l, h, w, g, &new, &ping), accepted);
+        assert_eq!(send(l, h, w, g, OLD, &ping), accepted);
+        assert_eq!(send(l, h, w, g, NEW_KEY, &ping), accepted);
         assert_eq!(key_events(g), [(1, 0), (1, 1)]);
         // Confirmed: the old key is refused (dropped unanswered, as any forged frame).
-        assert_eq!(send(l, h, w, g, &old, &ping), None);
-        assert_eq!(send(l, h, w, g, &new, &ping), accepted);
+        assert_eq!(send(l, h, w, g, OLD, &ping), None);
+        assert_eq!(send(l, h, w, g, NEW_KEY, &ping), accepted);
     }
     // After another reset the store's key is in use, not the provisioned one.
     let mut lander = boot(&mut scratch, &mut hw, &world);
     let (l, h, w, g) = (&mut lander, &mut hw, &world, &mut ground);
     run(l, h, w, g, 10, 2, |_, _| false);
-    assert_eq!(send(l, h, w, g, &old, &ping), None);
-    assert_eq!(send(l, h, w, g, &new, &ping), accepted);
+    assert_eq!(send(l, h, w, g, OLD, &ping), None);
+    assert_eq!(send(l, h, w, g, NEW_KEY, &ping), accepted);
     // A key id not above the one in use is refused, with a clear reason.
     let stale = Telecommand::Rekey(Rekey {
         key_id: 1,
         wrapped_key: new.wrap_key(1, &AuthKey::new([9; KEY_LEN])).unwrap(),
     });
     assert_eq!(
-        send(l, h, w, g, &new, &stale),
+        send(l, h, w, g, NEW_KEY, &stale),
         Some(CommandStatus::Rejected(RejectReason::InvalidParameter))
     );
     assert_eq!(l.command_counts().1, 1);

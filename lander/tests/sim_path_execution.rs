@@ -88,7 +88,7 @@ impl Ground {
                 }
             });
             for p in packets {
-                if let Ok((_, tm)) = parse_telemetry(&p) {
+                if let Ok((_, tm)) = parse_telemetry(&p, &AuthKey::test_key().telemetry_key()) {
                     self.telemetry.push(tm);
                 }
             }

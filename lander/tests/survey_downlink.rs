@@ -210,7 +210,9 @@ fn lose_frames(link: &mut MockLink, mut lose: impl FnMut(&Telemetry) -> bool) {
             }
         });
         let dropped = packet
-            .and_then(|p| protocol::parse_telemetry(&p).ok())
+            .and_then(|p| {
+                protocol::parse_telemetry(&p, &protocol::AuthKey::test_key().telemetry_key()).ok()
+            })
             .is_some_and(|(_, tm)| lose(&tm));
         if !dropped {
             kept.extend_from_slice(&frame);

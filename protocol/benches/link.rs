@@ -55,16 +55,36 @@ fn full_chunk() -> Telemetry {
 fn bench_message(c: &mut Criterion, name: &str, tm: &Telemetry) {
     let time = MissionTime::from_micros(123_456_789);
     let mut packet = vec![0u8; MTU];
-    let len = encode_telemetry(77, time, 1, tm, &AuthKey::test_key().telemetry_key(), &mut packet).unwrap();
+    let len = encode_telemetry(
+        77,
+        time,
+        1,
+        tm,
+        &AuthKey::test_key().telemetry_key(),
+        &mut packet,
+    )
+    .unwrap();
     packet.truncate(len);
     let mut group = c.benchmark_group(format!("link_{name}"));
     group.throughput(Throughput::Bytes(len as u64));
     let mut out = vec![0u8; MTU];
     group.bench_function("encode", |b| {
-        b.iter(|| encode_telemetry(77, time, 1, black_box(tm), &AuthKey::test_key().telemetry_key(), &mut out).unwrap())
+        b.iter(|| {
+            encode_telemetry(
+                77,
+                time,
+                1,
+                black_box(tm),
+                &AuthKey::test_key().telemetry_key(),
+                &mut out,
+            )
+            .unwrap()
+        })
     });
     group.bench_function("decode", |b| {
-        b.iter(|| parse_telemetry(black_box(&packet), &AuthKey::test_key().telemetry_key()).unwrap())
+        b.iter(|| {
+            parse_telemetry(black_box(&packet), &AuthKey::test_key().telemetry_key()).unwrap()
+        })
     });
     group.bench_function("peer_memcpy", |b| {
         b.iter(|| {
@@ -106,7 +126,15 @@ fn link(c: &mut Criterion) {
     let chunk = full_chunk();
     bench_message(c, "image_chunk", &chunk);
     let mut packet = vec![0u8; MTU];
-    let len = encode_telemetry(0, MissionTime::default(), 1, &chunk, &AuthKey::test_key().telemetry_key(), &mut packet).unwrap();
+    let len = encode_telemetry(
+        0,
+        MissionTime::default(),
+        1,
+        &chunk,
+        &AuthKey::test_key().telemetry_key(),
+        &mut packet,
+    )
+    .unwrap();
     let mut framed = vec![0u8; MAX_FRAME_LEN];
     let flen = frame_packet(&packet[..len], &mut framed).unwrap();
     println!(

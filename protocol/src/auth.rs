@@ -243,6 +243,12 @@ impl TelecommandVerifier {
         self.pending.as_ref().map(|(id, _)| *id)
     }
 
+    /// The key waiting for confirmation and its id, for the key store and to recognise a
+    /// re-keying sent again.
+    pub fn pending_key(&self) -> Option<(u16, &AuthKey)> {
+        self.pending.as_ref().map(|(id, key)| (*id, key))
+    }
+
     /// Accepts `key` as key `key_id` beside the key in use, until a telecommand authenticated
     /// by it confirms it (then the old key is dropped and wiped). Key ids only increase: a
     /// `key_id` not above the key in use and any pending one is
@@ -390,10 +396,7 @@ mod tests {
             Err(Error::StaleKeyId { key_id: 1 })
         );
         v.set_pending(5, AuthKey::test_key()).unwrap();
-        assert_eq!(
-            v.set_pending(4, old),
-            Err(Error::StaleKeyId { key_id: 4 })
-        );
+        assert_eq!(v.set_pending(4, old), Err(Error::StaleKeyId { key_id: 4 }));
     }
 
     /// Compiles only while `AuthKey` is not `Clone` (two candidate impls make the path

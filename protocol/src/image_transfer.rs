@@ -40,6 +40,40 @@ pub fn image_crc32(data: &[u8]) -> u32 {
     IMAGE_CRC.checksum(data)
 }
 
+/// Most bytes of a stored manifest record ([`encode_manifest_record`]).
+pub const MANIFEST_RECORD_MAX_LEN: usize = 96;
+
+/// An image manifest as the lander keeps it in mass memory beside its image (a reset rebuilds
+/// the downlink table from these): the manifest's postcard encoding, then its CRC-32
+/// (little-endian). Not telemetry: no key is involved, so a re-keying never makes a stored
+/// manifest unreadable. Returns the length written to `out`.
+pub fn encode_manifest_record(manifest: &ImageManifest, out: &mut [u8]) -> Result<usize, Error> {
+    let capacity = out.len();
+    let body = postcard::to_slice(manifest, out)
+        .map_err(|_| Error::BufferTooSmall { capacity })?
+        .len();
+    let crc = IMAGE_CRC.checksum(out.get(..body).unwrap_or_default());
+    out.get_mut(body..body + 4)
+        .ok_or(Error::BufferTooSmall { capacity })?
+        .copy_from_slice(&crc.to_le_bytes());
+    Ok(body + 4)
+}
+
+/// The manifest of a stored manifest record, checked by its CRC-32 and read whole.
+pub fn parse_manifest_record(bytes: &[u8]) -> Result<ImageManifest, Error> {
+    let body_len = bytes.len().checked_sub(4).ok_or(Error::BadCrc)?;
+    let (body, crc) = bytes.split_at_checked(body_len).ok_or(Error::BadCrc)?;
+    if IMAGE_CRC.checksum(body).to_le_bytes() != crc {
+        return Err(Error::BadCrc);
+    }
+    let (manifest, rest) = postcard::take_from_bytes::<ImageManifest>(body)
+        .map_err(|e| Error::MalformedPayload(crate::PayloadFault::from_postcard(&e)))?;
+    if !rest.is_empty() {
+        return Err(Error::TrailingPayloadBytes { extra: rest.len() });
+    }
+    Ok(manifest)
+}
+
 /// Number of chunks of an image of `byte_len` bytes.
 pub fn chunk_count(byte_len: u32) -> Result<u16, Error> {
     let len = byte_len as usize;
@@ -339,6 +373,20 @@ mod tests {
             byte_len,
             crc32,
         }
+    }
+
+    #[test]
+    fn manifest_record_roundtrips_and_refuses_damage() {
+        let m = manifest(5000, 0x1234_5678);
+        let mut buf = [0u8; MANIFEST_RECORD_MAX_LEN];
+        let n = encode_manifest_record(&m, &mut buf).unwrap();
+        assert_eq!(parse_manifest_record(&buf[..n]), Ok(m));
+        for i in 0..n {
+            let mut bad = buf;
+            bad[i] ^= 0x10;
+            assert!(parse_manifest_record(&bad[..n]).is_err(), "byte {i}");
+        }
+        assert!(parse_manifest_record(&buf[..n - 1]).is_err());
     }
 
     #[test]

@@ -69,12 +69,14 @@ pub use cobs::{DELIMITER, frame_packet, max_framed_len, unframe};
 pub use deframer::{DeframeEvent, Deframer, DeframerStats, FrameDrop};
 pub use error::{Error, PayloadFault};
 pub use image_transfer::{
-    ChunkBitmap, IMAGE_CHUNK_LEN, IMAGE_CRC, ImageReception, MAX_IMAGE_BYTES, MAX_IMAGE_CHUNKS,
-    chunk_count, chunk_span, image_crc32,
+    ChunkBitmap, IMAGE_CHUNK_LEN, IMAGE_CRC, ImageReception, MANIFEST_RECORD_MAX_LEN,
+    MAX_IMAGE_BYTES, MAX_IMAGE_CHUNKS, chunk_count, chunk_span, encode_manifest_record,
+    image_crc32, parse_manifest_record,
 };
 pub use packet::{
-    MTU, PROTOCOL_VERSION, TELEMETRY_REPLAY_WINDOW, TelecommandCreator, TelecommandHeader, TelemetryCreator,
-    TelemetryHeader, encode_telecommand, encode_telemetry, parse_telecommand, parse_telemetry,
+    MTU, PROTOCOL_VERSION, TELEMETRY_REPLAY_WINDOW, TelecommandCreator, TelecommandHeader,
+    TelemetryCreator, TelemetryHeader, encode_telecommand, encode_telemetry, parse_telecommand,
+    parse_telemetry,
 };
 pub use sequence::{SequenceCheck, SequenceCounters, SequenceGapDetector, SequenceStats};
 pub use space_packet::{PacketType, PrimaryHeader, SequenceFlags, SpacePacketReader};

@@ -191,7 +191,11 @@ mod tests {
         let mut wrong = TelemetryCreator::new(AuthKey::test_key(), 1);
         let mut buf = [0u8; MTU];
         let len = wrong
-            .emit(MissionTime::default(), &Telemetry::Pong { token: 1 }, &mut buf)
+            .emit(
+                MissionTime::default(),
+                &Telemetry::Pong { token: 1 },
+                &mut buf,
+            )
             .unwrap();
         assert_eq!(v.verify(&buf[..len]).map(|_| ()), Err(Error::BadTag));
         let under_other = packets(&other, 1, 2);
@@ -209,7 +213,10 @@ mod tests {
         v.set_next_key(other.telemetry_key());
         v.verify(&under_other[0]).unwrap();
         assert_eq!(v.highest(), Some(1));
-        assert_eq!(v.verify(&packets(&key, 501, 1)[0]).map(|_| ()), Err(Error::BadTag));
+        assert_eq!(
+            v.verify(&packets(&key, 501, 1)[0]).map(|_| ()),
+            Err(Error::BadTag)
+        );
     }
 
     #[test]

@@ -42,7 +42,15 @@ fn pool() -> &'static [(Vec<u8>, bool)] {
         }
         let tms = common::sample_telemetry().into_iter().map(|(_, m)| m);
         for (i, tm) in tms.chain(common::largest_telemetry()).enumerate() {
-            let n = encode_telemetry(i as u16, time, 1, &tm, &AuthKey::test_key().telemetry_key(), &mut buf).unwrap();
+            let n = encode_telemetry(
+                i as u16,
+                time,
+                1,
+                &tm,
+                &AuthKey::test_key().telemetry_key(),
+                &mut buf,
+            )
+            .unwrap();
             out.push((buf[..n].to_vec(), false));
         }
         out
@@ -134,7 +142,15 @@ fn feed_every_decoder(bytes: &[u8]) {
     let mut buf = [0u8; MTU];
     match parse_telemetry(bytes, &AuthKey::test_key().telemetry_key()) {
         Ok((h, tm)) => {
-            let n = encode_telemetry(h.primary.sequence_count, h.time, 1, &tm, &AuthKey::test_key().telemetry_key(), &mut buf).unwrap();
+            let n = encode_telemetry(
+                h.primary.sequence_count,
+                h.time,
+                1,
+                &tm,
+                &AuthKey::test_key().telemetry_key(),
+                &mut buf,
+            )
+            .unwrap();
             assert_eq!(&buf[..n], bytes, "accepted telemetry is canonical");
         }
         Err(e) => assert!(!e.to_string().is_empty()),

@@ -62,7 +62,15 @@ fn expected_patterns(bits: usize) -> u64 {
 
 fn telemetry(tm: &Telemetry) -> Vec<u8> {
     let mut buf = [0u8; MTU];
-    let n = encode_telemetry(100, MissionTime::from_micros(5_000_000), 1, tm, &AuthKey::test_key().telemetry_key(), &mut buf).unwrap();
+    let n = encode_telemetry(
+        100,
+        MissionTime::from_micros(5_000_000),
+        1,
+        tm,
+        &AuthKey::test_key().telemetry_key(),
+        &mut buf,
+    )
+    .unwrap();
     buf[..n].to_vec()
 }
 
@@ -83,7 +91,9 @@ fn flip_addresses_bits_msb_first() {
 fn every_burst_up_to_16_bits_in_a_pong_is_detected() {
     let packet = telemetry(&Telemetry::Pong { token: 0xC0FFEE });
     assert!(parse_telemetry(&packet, &AuthKey::test_key().telemetry_key()).is_ok());
-    let tried = every_burst_is_rejected(&packet, |p| parse_telemetry(p, &AuthKey::test_key().telemetry_key()).is_ok());
+    let tried = every_burst_is_rejected(&packet, |p| {
+        parse_telemetry(p, &AuthKey::test_key().telemetry_key()).is_ok()
+    });
     assert_eq!(tried, expected_patterns(packet.len() * 8));
 }
 
@@ -95,7 +105,9 @@ fn every_burst_up_to_16_bits_in_housekeeping_is_detected() {
         .unwrap();
     let packet = telemetry(&hk);
     assert!(parse_telemetry(&packet, &AuthKey::test_key().telemetry_key()).is_ok());
-    let tried = every_burst_is_rejected(&packet, |p| parse_telemetry(p, &AuthKey::test_key().telemetry_key()).is_ok());
+    let tried = every_burst_is_rejected(&packet, |p| {
+        parse_telemetry(p, &AuthKey::test_key().telemetry_key()).is_ok()
+    });
     assert_eq!(tried, expected_patterns(packet.len() * 8));
 }
 

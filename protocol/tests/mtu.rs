@@ -38,7 +38,15 @@ fn catalogues_cover_every_message_type() {
 fn message_type_is_the_first_payload_byte() {
     let mut buf = [0u8; MTU];
     for tm in common::largest_telemetry() {
-        encode_telemetry(0, TIME_MAX, 1, &tm, &AuthKey::test_key().telemetry_key(), &mut buf).unwrap();
+        encode_telemetry(
+            0,
+            TIME_MAX,
+            1,
+            &tm,
+            &AuthKey::test_key().telemetry_key(),
+            &mut buf,
+        )
+        .unwrap();
         assert_eq!(buf[15], tm.message_type(), "{}", tm.name());
     }
     for tc in common::largest_telecommands() {
@@ -53,8 +61,15 @@ fn largest_telemetry_fits_the_mtu() {
     let mut buf = vec![0u8; 4 * MTU];
     let mut framed = vec![0u8; 2 * MAX_FRAME_LEN];
     for tm in common::largest_telemetry() {
-        let len = encode_telemetry(0x3FFF, TIME_MAX, 1, &tm, &AuthKey::test_key().telemetry_key(), &mut buf)
-            .unwrap_or_else(|e| panic!("{} does not encode: {e}", tm.name()));
+        let len = encode_telemetry(
+            0x3FFF,
+            TIME_MAX,
+            1,
+            &tm,
+            &AuthKey::test_key().telemetry_key(),
+            &mut buf,
+        )
+        .unwrap_or_else(|e| panic!("{} does not encode: {e}", tm.name()));
         assert!(len <= MTU, "{} encodes to {len} > {MTU}", tm.name());
         let (_, back) = parse_telemetry(&buf[..len], &AuthKey::test_key().telemetry_key()).unwrap();
         assert_eq!(back, tm);
@@ -70,7 +85,15 @@ fn largest_image_chunk_fills_the_mtu_exactly() {
         .into_iter()
         .find(|m| matches!(m, Telemetry::ImageChunk(_)))
         .unwrap();
-    let len = encode_telemetry(0, TIME_MAX, 1, &chunk, &AuthKey::test_key().telemetry_key(), &mut buf).unwrap();
+    let len = encode_telemetry(
+        0,
+        TIME_MAX,
+        1,
+        &chunk,
+        &AuthKey::test_key().telemetry_key(),
+        &mut buf,
+    )
+    .unwrap();
     assert_eq!(len, MTU, "IMAGE_CHUNK_LEN is sized to fill the MTU");
 }
 
@@ -106,7 +129,15 @@ fn framing_overhead_of_a_full_chunk_is_under_3_percent() {
     assert!(total < 0.03, "link overhead {:.2} %", 100.0 * total);
     let chunk = Telemetry::ImageChunk(ImageChunk::new(1, 1, &[0xA5; IMAGE_CHUNK_LEN]).unwrap());
     let mut packet = [0u8; MTU];
-    let len = encode_telemetry(1, MissionTime::default(), 1, &chunk, &AuthKey::test_key().telemetry_key(), &mut packet).unwrap();
+    let len = encode_telemetry(
+        1,
+        MissionTime::default(),
+        1,
+        &chunk,
+        &AuthKey::test_key().telemetry_key(),
+        &mut packet,
+    )
+    .unwrap();
     let mut framed = [0u8; MAX_FRAME_LEN];
     let flen = frame_packet(&packet[..len], &mut framed).unwrap();
     assert!(flen <= max_framed_len(len));

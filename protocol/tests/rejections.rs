@@ -128,7 +128,10 @@ fn rejects_bad_crc() {
     let mut tm = tm_packet(&Telemetry::Pong { token: 3 });
     let n = tm.len();
     tm[n - 1] ^= 0x40;
-    assert_eq!(parse_telemetry(&tm, &AuthKey::test_key().telemetry_key()), Err(Error::BadCrc));
+    assert_eq!(
+        parse_telemetry(&tm, &AuthKey::test_key().telemetry_key()),
+        Err(Error::BadCrc)
+    );
 }
 
 #[test]
@@ -171,7 +174,10 @@ fn rejects_header_faults_each_with_its_error() {
         let mut p = good.clone();
         edit(&mut p);
         reseal(&mut p, false);
-        assert_eq!(parse_telemetry(&p, &AuthKey::test_key().telemetry_key()), Err(expected));
+        assert_eq!(
+            parse_telemetry(&p, &AuthKey::test_key().telemetry_key()),
+            Err(expected)
+        );
     }
     // A telemetry packet is not a telecommand.
     assert_eq!(
@@ -243,7 +249,10 @@ fn rejects_payload_faults_each_with_its_error() {
     let mut p = tm_packet(&Telemetry::Pong { token: 3 });
     p.drain(15..p.len() - 2);
     reseal(&mut p, false);
-    assert_eq!(parse_telemetry(&p, &AuthKey::test_key().telemetry_key()), Err(Error::EmptyPayload));
+    assert_eq!(
+        parse_telemetry(&p, &AuthKey::test_key().telemetry_key()),
+        Err(Error::EmptyPayload)
+    );
 
     // An enum inside the message out of range (Housekeeping's mode).
     let mut p = tm_packet(&Telemetry::Housekeeping(Housekeeping {

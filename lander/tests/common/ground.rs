@@ -5,8 +5,12 @@ use super::*;
 /// A minimal ground station: authenticates telecommands, decodes telemetry, reassembles images.
 pub struct Ground {
     pub creator: TelecommandCreator,
-    /// The key the creator signs with (kept to continue above the lander's floor).
-    pub key: AuthKey,
+    /// The bytes of the key the creator signs with (kept to continue above the lander's floor).
+    pub key: [u8; protocol::KEY_LEN],
+    /// One telemetry gate per key used so far (the lander's telemetry follows its key in use).
+    pub telemetry_gates: Vec<([u8; protocol::KEY_LEN], TelemetryVerifier)>,
+    /// Telemetry packets refused: forged, replayed or too old.
+    pub telemetry_refused: Vec<protocol::Error>,
     pub deframer: Deframer,
     pub telemetry: Vec<Telemetry>,
     pub receptions: HashMap<u32, (ImageReception, Vec<u8>)>,
@@ -22,7 +26,12 @@ impl Ground {
     pub fn new() -> Self {
         Self {
             creator: TelecommandCreator::new(AuthKey::test_key(), 1),
-            key: AuthKey::test_key(),
+            key: TEST_KEY_BYTES,
+            telemetry_gates: vec![(
+                TEST_KEY_BYTES,
+                TelemetryVerifier::new(AuthKey::test_key().telemetry_key()),
+            )],
+            telemetry_refused: Vec::new(),
             deframer: Deframer::new(),
             telemetry: Vec::new(),
             receptions: HashMap::new(),
@@ -32,6 +41,31 @@ impl Ground {
             rng: Rng(12345),
             frames_lost: 0,
         }
+    }
+
+    /// Signs from now on with the key `bytes`, continuing the counter, and accepts telemetry
+    /// under its telemetry key too.
+    pub fn use_key(&mut self, bytes: [u8; protocol::KEY_LEN]) {
+        let counter = self.creator.next_counter().unwrap();
+        self.creator = TelecommandCreator::new(AuthKey::new(bytes), counter);
+        self.key = bytes;
+        if !self.telemetry_gates.iter().any(|(k, _)| *k == bytes) {
+            let gate = TelemetryVerifier::new(AuthKey::new(bytes).telemetry_key());
+            self.telemetry_gates.push((bytes, gate));
+        }
+    }
+
+    /// Checks a telemetry packet's tag and freshness under the keys used so far.
+    pub fn verify_telemetry(&mut self, packet: &[u8]) -> Result<Telemetry, protocol::Error> {
+        let mut refusal = protocol::Error::BadTag;
+        for (_, gate) in &mut self.telemetry_gates {
+            match gate.verify(packet) {
+                Ok((_, tm)) => return Ok(tm),
+                Err(protocol::Error::BadTag) => {}
+                Err(e) => refusal = e,
+            }
+        }
+        Err(refusal)
     }
 
     /// Encodes, authenticates and frames a telecommand.
@@ -98,8 +132,12 @@ impl Ground {
             });
         }
         for p in packets {
-            let Ok((_, tm)) = parse_telemetry(&p) else {
-                continue;
+            let tm = match self.verify_telemetry(&p) {
+                Ok(tm) => tm,
+                Err(e) => {
+                    self.telemetry_refused.push(e);
+                    continue;
+                }
             };
             self.react(&tm, link, now);
             self.telemetry.push(tm);
@@ -117,7 +155,7 @@ impl Ground {
                     .is_some_and(|next| next <= h.last_command_counter) =>
             {
                 self.creator =
-                    TelecommandCreator::new(self.key.clone(), h.last_command_counter + 1);
+                    TelecommandCreator::new(AuthKey::new(self.key), h.last_command_counter + 1);
             }
             Telemetry::ImageManifest(m) => {
                 if self.images.contains_key(&m.image_id) {

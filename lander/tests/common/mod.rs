@@ -20,7 +20,18 @@ use lander::{Lander, LanderConfig};
 use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3};
 use protocol::{
     AuthKey, Calibration, CameraIntrinsics, DeframeEvent, Deframer, ImageReception, RigidTransform,
-    Telecommand, TelecommandCreator, Telemetry, TiltAxis, frame_packet, parse_telemetry,
+    Telecommand, TelecommandCreator, Telemetry, TelemetryVerifier, TiltAxis, frame_packet,
+};
+
+/// The bytes of `AuthKey::test_key()` (0, 1, ..., 31), for a ground that re-creates its key.
+pub const TEST_KEY_BYTES: [u8; protocol::KEY_LEN] = {
+    let mut k = [0u8; protocol::KEY_LEN];
+    let mut i = 0;
+    while i < protocol::KEY_LEN {
+        k[i] = i as u8;
+        i += 1;
+    }
+    k
 };
 
 /// Deterministic xorshift generator.

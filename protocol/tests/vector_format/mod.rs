@@ -178,4 +178,3 @@ pub fn stems() -> Vec<(String, bool)> {
     }
     out
 }
-
