@@ -170,6 +170,12 @@ impl Tether for MockTether {
 pub struct MockMemory {
     pub objects: HashMap<u32, (Vec<u8>, u32, bool)>,
     pub capacity: u32,
+    /// While above 0, each read, length query or directory listing fails with
+    /// [`ErrorKind::Timeout`] and counts this down (a transient fault).
+    pub failing_reads: u32,
+    /// After this many more seals the power is lost: every later change fails (nothing is
+    /// written) until a test clears it (the reset).
+    pub seals_before_power_off: Option<u32>,
 }
 
 impl ErrorType for MockMemory {
@@ -181,6 +187,21 @@ impl MockMemory {
         Self {
             objects: HashMap::new(),
             capacity,
+            failing_reads: 0,
+            seals_before_power_off: None,
+        }
+    }
+    fn read_fault(&mut self) -> Result<(), ErrorKind> {
+        if self.failing_reads > 0 {
+            self.failing_reads -= 1;
+            return Err(ErrorKind::Timeout);
+        }
+        Ok(())
+    }
+    fn powered(&self) -> Result<(), ErrorKind> {
+        match self.seals_before_power_off {
+            Some(0) => Err(ErrorKind::Other),
+            _ => Ok(()),
         }
     }
     fn used(&self) -> u32 {
@@ -193,6 +214,7 @@ impl MockMemory {
 
 impl MassMemory for MockMemory {
     fn create(&mut self, id: ObjectId, capacity: u32) -> Result<(), ErrorKind> {
+        self.powered()?;
         if self.objects.contains_key(&id.0) {
             return Err(ErrorKind::Busy);
         }
@@ -203,6 +225,7 @@ impl MassMemory for MockMemory {
         Ok(())
     }
     fn append(&mut self, id: ObjectId, data: &[u8]) -> Result<(), ErrorKind> {
+        self.powered()?;
         let (d, cap, _) = self.objects.get_mut(&id.0).ok_or(ErrorKind::NotFound)?;
         if d.len() + data.len() > *cap as usize {
             return Err(ErrorKind::Full);
@@ -211,11 +234,16 @@ impl MassMemory for MockMemory {
         Ok(())
     }
     fn seal(&mut self, id: ObjectId) -> Result<(), ErrorKind> {
+        self.powered()?;
         let o = self.objects.get_mut(&id.0).ok_or(ErrorKind::NotFound)?;
         o.2 = true;
+        if let Some(n) = &mut self.seals_before_power_off {
+            *n -= 1;
+        }
         Ok(())
     }
     fn read(&mut self, id: ObjectId, offset: u32, buf: &mut [u8]) -> Result<usize, ErrorKind> {
+        self.read_fault()?;
         let (d, _, _) = self.objects.get(&id.0).ok_or(ErrorKind::NotFound)?;
         let start = (offset as usize).min(d.len());
         let n = buf.len().min(d.len() - start);
@@ -223,12 +251,14 @@ impl MassMemory for MockMemory {
         Ok(n)
     }
     fn len(&mut self, id: ObjectId) -> Result<u32, ErrorKind> {
+        self.read_fault()?;
         self.objects
             .get(&id.0)
             .map(|o| o.0.len() as u32)
             .ok_or(ErrorKind::NotFound)
     }
     fn delete(&mut self, id: ObjectId) -> Result<(), ErrorKind> {
+        self.powered()?;
         self.objects
             .remove(&id.0)
             .map(|_| ())
