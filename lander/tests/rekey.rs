@@ -114,3 +114,127 @@ fn old_key_works_until_the_new_one_is_confirmed_across_resets() {
     );
     assert_eq!(l.command_counts().1, 1);
 }
+
+fn rekey_to(id: u16, old: &AuthKey, new: &AuthKey) -> Telecommand {
+    Telecommand::Rekey(Rekey {
+        key_id: id,
+        wrapped_key: old.wrap_key(id, new).unwrap(),
+    })
+}
+
+#[test]
+fn a_rekey_sent_again_is_an_accepted_duplicate_and_a_different_key_a_conflict() {
+    let (world, mut hw, mut ground) = rover_at_5_m(TINY_FORMAT, 10_000_000, 1 << 20);
+    let mut scratch = vec![0u16; 4 * 64 * 48];
+    let mut lander = boot(&mut scratch, &mut hw, &world);
+    let (l, h, w, g) = (&mut lander, &mut hw, &world, &mut ground);
+    let rekey = rekey_to(1, &AuthKey::test_key(), &new_key());
+    assert_eq!(
+        send(l, h, w, g, TEST_KEY_BYTES, &rekey),
+        Some(CommandStatus::Accepted)
+    );
+    // Its acknowledgement was lost: the ground sends it again with a fresh counter.
+    assert_eq!(
+        send(l, h, w, g, TEST_KEY_BYTES, &rekey),
+        Some(CommandStatus::Accepted)
+    );
+    assert_eq!(key_events(g), [(1, 0)], "stored once");
+    let other = rekey_to(1, &AuthKey::test_key(), &AuthKey::new([7; KEY_LEN]));
+    assert_eq!(
+        send(l, h, w, g, TEST_KEY_BYTES, &other),
+        Some(CommandStatus::Rejected(RejectReason::InvalidParameter))
+    );
+    // The key stored first is the one that confirms.
+    let ping = Telecommand::Ping { token: 2 };
+    assert_eq!(
+        send(l, h, w, g, NEW_KEY, &ping),
+        Some(CommandStatus::Accepted)
+    );
+}
+
+#[test]
+fn the_new_key_is_stored_before_its_first_command_is_accepted() {
+    let (world, mut hw, mut ground) = rover_at_5_m(TINY_FORMAT, 10_000_000, 1 << 20);
+    let mut scratch = vec![0u16; 4 * 64 * 48];
+    let ping = Telecommand::Ping { token: 3 };
+    let status = {
+        let mut lander = boot(&mut scratch, &mut hw, &world);
+        let (l, h, w, g) = (&mut lander, &mut hw, &world, &mut ground);
+        let rekey = rekey_to(1, &AuthKey::test_key(), &new_key());
+        assert_eq!(
+            send(l, h, w, g, TEST_KEY_BYTES, &rekey),
+            Some(CommandStatus::Accepted)
+        );
+        // The write of the key in use fails while the first command under the new key runs.
+        h.nv.set_failing(true);
+        let status = send(l, h, w, g, NEW_KEY, &ping);
+        h.nv.set_failing(false);
+        // Its answer waits for the store (the telemetry counter); once it answers it is out.
+        run(l, h, w, g, 10, 2, |_, _| false);
+        status.or_else(|| g.acks().last().map(|a| a.status))
+    };
+    assert_eq!(
+        status,
+        Some(CommandStatus::Rejected(RejectReason::HardwareFault)),
+        "confirmed without storing the key"
+    );
+    // Reset: the new key was never reported confirmed, so both are still good; the new one
+    // confirms now, and after a further reset the old key stays retired.
+    {
+        let mut lander = boot(&mut scratch, &mut hw, &world);
+        let (l, h, w, g) = (&mut lander, &mut hw, &world, &mut ground);
+        run(l, h, w, g, 10, 2, |_, _| false);
+        assert_eq!(
+            send(l, h, w, g, NEW_KEY, &ping),
+            Some(CommandStatus::Accepted)
+        );
+    }
+    let mut lander = boot(&mut scratch, &mut hw, &world);
+    let (l, h, w, g) = (&mut lander, &mut hw, &world, &mut ground);
+    run(l, h, w, g, 10, 2, |_, _| false);
+    assert_eq!(
+        send(l, h, w, g, TEST_KEY_BYTES, &ping),
+        None,
+        "retired key back"
+    );
+    assert_eq!(
+        send(l, h, w, g, NEW_KEY, &ping),
+        Some(CommandStatus::Accepted)
+    );
+}
+
+#[test]
+fn key_records_unreadable_at_boot_are_read_again_before_any_command() {
+    let (world, mut hw, mut ground) = rover_at_5_m(TINY_FORMAT, 10_000_000, 1 << 20);
+    let mut scratch = vec![0u16; 4 * 64 * 48];
+    let ping = Telecommand::Ping { token: 4 };
+    {
+        let mut lander = boot(&mut scratch, &mut hw, &world);
+        let (l, h, w, g) = (&mut lander, &mut hw, &world, &mut ground);
+        let rekey = rekey_to(1, &AuthKey::test_key(), &new_key());
+        assert_eq!(
+            send(l, h, w, g, TEST_KEY_BYTES, &rekey),
+            Some(CommandStatus::Accepted)
+        );
+        assert_eq!(
+            send(l, h, w, g, NEW_KEY, &ping),
+            Some(CommandStatus::Accepted)
+        );
+    }
+    // Reset with the store timing out for the boot only: the keys were not read then.
+    hw.nv.set_failing(true);
+    let mut lander = boot(&mut scratch, &mut hw, &world);
+    hw.nv.set_failing(false);
+    let (l, h, w, g) = (&mut lander, &mut hw, &world, &mut ground);
+    run(l, h, w, g, 10, 2, |_, _| false);
+    // The provisioned key was retired by the confirmed re-keying: it must not come back.
+    assert_eq!(
+        send(l, h, w, g, TEST_KEY_BYTES, &ping),
+        None,
+        "retired key back"
+    );
+    assert_eq!(
+        send(l, h, w, g, NEW_KEY, &ping),
+        Some(CommandStatus::Accepted)
+    );
+}
