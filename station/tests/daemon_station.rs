@@ -83,8 +83,8 @@ struct ScriptedLander {
 impl ScriptedLander {
     fn new(key: AuthKey, images: &[(u32, Vec<u8>)]) -> Self {
         let mut lander = Self {
+            creator: TelemetryCreator::new(key.telemetry_key(), 1),
             verifier: TelecommandVerifier::new(key),
-            creator: TelemetryCreator::new(),
             deframer: Deframer::new(),
             images: BTreeMap::new(),
             queue: VecDeque::new(),
@@ -268,10 +268,15 @@ fn run(
     first_step + steps
 }
 
+/// A second copy of a test's key (keys are not `Clone`; the tests copy their bytes).
+fn copy(key: &AuthKey) -> AuthKey {
+    AuthKey::new(*key.expose_secret())
+}
+
 fn open_station(dir: &Path, key: &AuthKey) -> GroundStation {
     GroundStation::new(
         Archive::open(dir).unwrap(),
-        key.clone(),
+        copy(&key),
         config(),
         Duration::ZERO,
     )
@@ -288,7 +293,7 @@ fn images_arrive_byte_identical_through_ten_percent_loss_and_bit_errors() {
     let dir = tempfile::tempdir().unwrap();
     let key = write_random_key(&dir.path().join("tc.key")).unwrap();
     let images = random_images(6, 30_000, 11);
-    let mut lander = ScriptedLander::new(key.clone(), &images);
+    let mut lander = ScriptedLander::new(copy(&key), &images);
     let mut station = open_station(&dir.path().join("archive"), &key);
     let mut down = Channel::new(1, 0.10, 1e-5);
     let mut up = Channel::new(2, 0.10, 1e-5);
@@ -333,7 +338,7 @@ fn restarted_station_resumes_transfers_and_never_reuses_a_counter() {
     let key = write_random_key(&dir.path().join("tc.key")).unwrap();
     let archive_dir = dir.path().join("archive");
     let images = random_images(4, 25_000, 12);
-    let mut lander = ScriptedLander::new(key.clone(), &images);
+    let mut lander = ScriptedLander::new(copy(&key), &images);
     let mut down = Channel::new(3, 0.10, 0.0);
     let mut up = Channel::new(4, 0.05, 0.0);
     let mut station = open_station(&archive_dir, &key);
@@ -397,7 +402,7 @@ fn restarted_station_resumes_transfers_and_never_reuses_a_counter() {
 fn unanswered_command_is_retried_and_a_replayed_answer_counts_as_delivered() {
     let dir = tempfile::tempdir().unwrap();
     let key = write_random_key(&dir.path().join("tc.key")).unwrap();
-    let mut lander = ScriptedLander::new(key.clone(), &[]);
+    let mut lander = ScriptedLander::new(copy(&key), &[]);
     lander.drop_first_commands = 1;
     let mut station = open_station(&dir.path().join("archive"), &key);
     let mut down = Channel::new(5, 0.0, 0.0);
@@ -458,7 +463,7 @@ fn key_bytes_appear_nowhere_in_the_archive() {
         .collect();
     let archive_dir = dir.path().join("archive");
     let images = random_images(2, 9_000, 13);
-    let mut lander = ScriptedLander::new(key.clone(), &images);
+    let mut lander = ScriptedLander::new(copy(&key), &images);
     let mut station = open_station(&archive_dir, &key);
     let mut down = Channel::new(7, 0.05, 0.0);
     let mut up = Channel::new(8, 0.05, 0.0);

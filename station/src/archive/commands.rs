@@ -61,10 +61,19 @@ pub struct CommandRecord {
 }
 
 const COUNTER_KEY: &str = "last_command_counter";
+/// Total of the jumps so far (see [`MAX_COUNTER_RESYNC_TOTAL`]).
+const RESYNC_TOTAL_KEY: &str = "command_counter_resync_total";
+/// Highest telemetry counter accepted (the ground's telemetry floor across its own restarts).
+const TELEMETRY_COUNTER_KEY: &str = "last_telemetry_counter";
 /// Largest jump of the command counter taken from the lander's housekeeping: the lander
 /// reserves 64 counters per write of its anti-replay ceiling, so a reset moves its floor at
 /// most that far past the last counter it accepted.
 pub const MAX_COUNTER_RESYNC: u32 = 1024;
+/// Largest total of all such jumps over the archive's life (review of issue 16, B3: the cap
+/// per jump alone let a stream of housekeeping walk the counter up without end). 65,536 is
+/// a thousand resets' windows of 64; telemetry is authenticated since protocol 4, so only the
+/// lander's own housekeeping raises the counter at all, and this bounds even that.
+pub const MAX_COUNTER_RESYNC_TOTAL: u32 = 1 << 16;
 
 impl Archive {
     /// Reserves the next anti-replay counter (strictly above every counter this archive ever
@@ -109,12 +118,64 @@ impl Archive {
             if floor <= last || floor - last > MAX_COUNTER_RESYNC {
                 return Ok(false);
             }
+            let total: Option<String> = tx
+                .query_row(
+                    "SELECT value FROM meta WHERE key = ?1",
+                    params![RESYNC_TOTAL_KEY],
+                    |r| r.get(0),
+                )
+                .optional()
+                .map_err(|e| db_err(tx, e))?;
+            let total = total.and_then(|v| v.parse::<u32>().ok()).unwrap_or(0);
+            let total = total.saturating_add(floor - last);
+            if total > MAX_COUNTER_RESYNC_TOTAL {
+                return Ok(false);
+            }
             tx.execute(
-                "INSERT OR REPLACE INTO meta (key, value) VALUES (?1, ?2)",
-                params![COUNTER_KEY, floor.to_string()],
+                "INSERT OR REPLACE INTO meta (key, value) VALUES (?1, ?2), (?3, ?4)",
+                params![
+                    COUNTER_KEY,
+                    floor.to_string(),
+                    RESYNC_TOTAL_KEY,
+                    total.to_string()
+                ],
             )
             .map_err(|e| db_err(tx, e))?;
             Ok(true)
+        })
+    }
+
+    /// The highest telemetry counter accepted so far, if any (the station resumes its
+    /// telemetry gate from it, so a packet replayed after a ground restart is refused).
+    pub fn telemetry_floor(&self) -> Result<Option<u32>, ArchiveError> {
+        let value: Option<String> = self.db(|c| {
+            c.query_row(
+                "SELECT value FROM meta WHERE key = ?1",
+                params![TELEMETRY_COUNTER_KEY],
+                |r| r.get(0),
+            )
+            .optional()
+        })?;
+        Ok(value.and_then(|v| v.parse::<u32>().ok()))
+    }
+
+    /// Records `counter` as the highest telemetry counter accepted (`None`: forgets it, when
+    /// telemetry moved to a new key and a new counter window). Not synced to disk per packet:
+    /// a power cut of the ground may lose the last few, which a replay could then reuse once.
+    pub fn set_telemetry_floor(&mut self, counter: Option<u32>) -> Result<(), ArchiveError> {
+        self.transaction(false, |tx| {
+            match counter {
+                Some(c) => tx.execute(
+                    "INSERT OR REPLACE INTO meta (key, value) VALUES (?1, ?2)",
+                    params![TELEMETRY_COUNTER_KEY, c.to_string()],
+                ),
+                None => tx.execute(
+                    "DELETE FROM meta WHERE key = ?1",
+                    params![TELEMETRY_COUNTER_KEY],
+                ),
+            }
+            .map_err(|e| db_err(tx, e))
+            .map(drop)
         })
     }
 

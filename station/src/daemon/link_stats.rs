@@ -48,4 +48,10 @@ pub struct LinkStats {
     pub image_crc_failures: u64,
     /// Packets the per-APID sequence counts say were lost.
     pub sequence_gaps: u64,
+    /// Telemetry packets dropped because their tag did not verify (forged, or damaged with a
+    /// matching CRC); also counted in `packets_rejected`.
+    pub telemetry_forged: u64,
+    /// Authentic telemetry packets dropped because their counter was seen before or is older
+    /// than the window (a replay); also counted in `packets_rejected`.
+    pub telemetry_replayed: u64,
 }

@@ -14,6 +14,7 @@ mod link_stats;
 mod reassembly;
 pub mod serve;
 mod station;
+mod telemetry_auth;
 mod uplink;
 
 use std::path::{Path, PathBuf};

@@ -2,8 +2,9 @@
 //! time passed in. The tokio shell ([`super::serve`]) only moves bytes and ticks the clock, so
 //! every behaviour here is tested synchronously against a lander.
 //!
-//! What it does with each downlinked packet: deframe, parse and verify (CRC, header, version),
-//! archive it raw with what it decoded to, count per-APID sequence gaps, and then by message:
+//! What it does with each downlinked packet: deframe, parse and verify (CRC, header, version,
+//! the telemetry tag and counter: [`super::telemetry_auth`]; forged and replayed packets are
+//! counted and archived as rejected, never acted on), archive it raw with what it decoded to, count per-APID sequence gaps, and then by message:
 //! telemetry and events into the archive and out as [`StationNotice`]s; image manifests and
 //! chunks into the archive's image index, with selective-repeat requests for the gaps
 //! ([`super::reassembly`]) and an acknowledgement once the whole-image CRC-32 matches;
@@ -20,7 +21,8 @@ use std::time::Duration;
 use protocol::{
     AuthKey, CommandStatus as AckStatus, DeframeEvent, Deframer, Event, Housekeeping,
     IMAGE_CHUNK_LEN, ImageChunk, ImageManifest, MTU, MissionTime, PathProgress, PoseFix,
-    RejectReason, RetransmissionRequest, Telecommand, Telemetry, TelemetryHeader, parse_telemetry,
+    RejectReason, RetransmissionRequest, Telecommand, Telemetry, TelemetryHeader,
+    TelemetryVerifier,
 };
 
 use super::link_stats::{LinkStats, StationError};
@@ -101,17 +103,23 @@ pub enum StationNotice {
 
 /// The ground side of the link.
 pub struct GroundStation {
-    archive: Archive,
+    pub(super) archive: Archive,
     config: StationConfig,
     deframer: Box<Deframer<MTU>>,
-    uplink: Uplink,
+    pub(super) uplink: Uplink,
     outgoing: Vec<u8>,
     transfers: BTreeMap<u32, Transfer>,
     orphans: HashMap<u32, Vec<ImageChunk>>,
     orphan_count: usize,
     notices: VecDeque<StationNotice>,
     last_time: Option<(MissionTime, Duration)>,
-    stats: LinkStats,
+    pub(super) stats: LinkStats,
+    /// The telemetry gate: tag and counter of every downlinked packet.
+    pub(super) telemetry: TelemetryVerifier,
+    /// A re-keying sent and not yet answered: its key id and key.
+    pub(super) pending_rekey: Option<(u16, AuthKey)>,
+    /// The id of the key telecommands are signed with.
+    pub(super) key_id: u16,
 }
 
 pub(crate) fn to_json<T: serde::Serialize>(value: &T) -> serde_json::Value {
@@ -156,10 +164,17 @@ impl GroundStation {
         config: StationConfig,
         now: Duration,
     ) -> Result<Self, StationError> {
+        let telemetry = match archive.telemetry_floor()? {
+            Some(floor) => TelemetryVerifier::resume(key.telemetry_key(), floor),
+            None => TelemetryVerifier::new(key.telemetry_key()),
+        };
         let mut station = Self {
             archive,
             config,
             deframer: Box::new(Deframer::new()),
+            telemetry,
+            pending_rekey: None,
+            key_id: 0,
             uplink: Uplink::new(key, config.command_timeout),
             outgoing: Vec::new(),
             transfers: BTreeMap::new(),
@@ -276,7 +291,7 @@ impl GroundStation {
     }
 
     fn on_packet(&mut self, packet: &[u8], now: Duration) -> Result<(), StationError> {
-        let (header, telemetry) = match parse_telemetry(packet) {
+        let (header, telemetry) = match self.verify_telemetry(packet) {
             Ok(parsed) => parsed,
             Err(error) => {
                 self.stats.packets_rejected += 1;
@@ -646,6 +661,9 @@ impl GroundStation {
                 if let Some(t) = self.transfers.get_mut(&r.image_id) {
                     t.on_request_acknowledged(&r.missing, acked_at);
                 }
+            }
+            (Telecommand::Rekey(rekey), AckStatus::Accepted) => {
+                self.on_rekey_accepted(rekey.key_id)
             }
             _ => {}
         }

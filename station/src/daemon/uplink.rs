@@ -103,6 +103,17 @@ impl Uplink {
         }
     }
 
+    /// The key telecommands are signed with.
+    pub fn key(&self) -> &AuthKey {
+        &self.key
+    }
+
+    /// Signs telecommands sent from now on with `key` (a re-keying the lander accepted; retries
+    /// of packets already sent keep their bytes).
+    pub fn set_key(&mut self, key: AuthKey) {
+        self.key = key;
+    }
+
     /// Commands queued or waiting for an answer.
     pub fn outstanding(&self) -> usize {
         self.pending.len() + self.queue.len()
