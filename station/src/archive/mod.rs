@@ -29,7 +29,7 @@ use std::time::{SystemTime, UNIX_EPOCH};
 
 use rusqlite::{Connection, OptionalExtension, params};
 
-pub use commands::{CommandRecord, CommandStatus, MAX_COUNTER_RESYNC};
+pub use commands::{CommandRecord, CommandStatus, MAX_COUNTER_RESYNC, MAX_COUNTER_RESYNC_TOTAL};
 pub use export::{SurveyGeometry, decode_image, export_survey};
 pub use images::{ChunkOutcome, CompletionOutcome, ImageManifestRecord, ImageRecord, ImageState};
 
