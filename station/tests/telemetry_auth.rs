@@ -13,7 +13,7 @@ use protocol::{
     TelemetryCreator, frame_packet, image_crc32,
 };
 use station::archive::{Archive, MAX_COUNTER_RESYNC, MAX_COUNTER_RESYNC_TOTAL};
-use station::daemon::{GroundStation, StationConfig, StationNotice};
+use station::daemon::{GroundStation, StationConfig};
 
 const KEY: [u8; KEY_LEN] = [0x21; KEY_LEN];
 

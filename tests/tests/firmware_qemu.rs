@@ -382,6 +382,8 @@ fn connect_space_link(board: &QemuBoard) -> std::net::TcpStream {
 struct RawGround {
     link: std::net::TcpStream,
     deframer: protocol::Deframer,
+    /// The telemetry key (telemetry is authenticated since protocol 4).
+    telemetry_key: protocol::AuthKey,
 }
 
 impl RawGround {
@@ -403,7 +405,8 @@ impl RawGround {
             };
             self.deframer.feed(&buf[..n], |event| {
                 if let protocol::DeframeEvent::Frame(packet) = event
-                    && let Ok((_, telemetry)) = protocol::parse_telemetry(packet)
+                    && let Ok((_, telemetry)) =
+                        protocol::parse_telemetry(packet, &self.telemetry_key)
                     && found.is_none()
                     && done(&telemetry)
                 {
@@ -433,6 +436,7 @@ fn garbage_on_the_space_link_is_dropped_and_the_next_telecommand_answered() {
     let mut ground = RawGround {
         link,
         deframer: protocol::Deframer::new(),
+        telemetry_key: key.telemetry_key(),
     };
     let booted = ground.wait_for(Duration::from_secs(20), |t| {
         matches!(t, protocol::Telemetry::Event(e)

@@ -157,7 +157,9 @@ impl DemoArgs {
         // A fresh key for this run, outside the output directory, removed at the end.
         let key_path = std::env::temp_dir().join(format!("robust-demo-{}.key", std::process::id()));
         let key = write_random_key(&key_path)?;
-        let result = self.run_mission(&scene, &mission, key, started);
+        // The simulated lander's own copy (keys are not `Clone`).
+        let lander_key = station::daemon::load_key(&key_path)?;
+        let result = self.run_mission(&scene, &mission, (key, lander_key), started);
         let _ = std::fs::remove_file(&key_path);
         let report = result?;
         report.write(out).map_err(files)?;
@@ -168,12 +170,12 @@ impl DemoArgs {
         &self,
         scene: &sim_hw::Scene,
         mission: &MissionFile,
-        key: protocol::AuthKey,
+        (key, lander_key): (protocol::AuthKey, protocol::AuthKey),
         started: Instant,
     ) -> Result<DemoReport, DemoError> {
         let out = &self.out;
         let archive_dir = out.join("archive");
-        let lander = SimLander::start(scene, key.clone(), self.speedup)?;
+        let lander = SimLander::start(scene, lander_key, self.speedup)?;
         let config: StationConfig = mission.station_config();
         let mut daemon = RunningDaemon::start(
             LinkSpec::Tcp(lander.addr().to_string()),
