@@ -17,12 +17,22 @@ use protocol::*;
 fn check_packet(bytes: &[u8]) {
     let _ = SpacePacketReader::new_checked(bytes);
     let mut out = [0u8; MTU];
-    if let Ok((h, tm)) = parse_telemetry(bytes) {
-        let n = encode_telemetry(h.primary.sequence_count, h.time, &tm, &mut out).unwrap();
+    let tm_key = AuthKey::test_key().telemetry_key();
+    if let Ok((h, tm)) = parse_telemetry(bytes, &tm_key) {
+        let n = encode_telemetry(
+            h.primary.sequence_count,
+            h.time,
+            h.counter,
+            &tm,
+            &tm_key,
+            &mut out,
+        )
+        .unwrap();
         assert_eq!(&out[..n], bytes, "accepted telemetry is canonical");
     }
+    let _ = TelemetryVerifier::new(AuthKey::test_key().telemetry_key()).verify(bytes);
     let key = AuthKey::test_key();
-    let mut verifier = TelecommandVerifier::new(key.clone());
+    let mut verifier = TelecommandVerifier::new(AuthKey::test_key());
     if let Ok((h, tc)) = parse_telecommand(bytes, &mut verifier) {
         let n = encode_telecommand(
             h.primary.sequence_count,
@@ -45,7 +55,7 @@ fn wrap(payload: &[u8], packet_type: PacketType) -> Option<Vec<u8>> {
                 apid::TELEMETRY_BY_PRIORITY[usize::from(*t) % apid::TELEMETRY_BY_PRIORITY.len()]
             }),
             TM_SECONDARY_HEADER_LEN,
-            0,
+            TAG_LEN,
         ),
         PacketType::Telecommand => (apid::TELECOMMAND, TC_SECONDARY_HEADER_LEN, TAG_LEN),
     };
@@ -54,14 +64,14 @@ fn wrap(payload: &[u8], packet_type: PacketType) -> Option<Vec<u8>> {
     let mut p = header.to_bytes().to_vec();
     p.push(PROTOCOL_VERSION);
     p.extend_from_slice(&42u64.to_be_bytes());
-    if packet_type == PacketType::Telecommand {
-        p.extend_from_slice(&7u32.to_be_bytes());
-    }
+    p.extend_from_slice(&7u32.to_be_bytes());
     p.extend_from_slice(payload);
-    if tag_len > 0 {
-        let tag = AuthKey::test_key().tag(&p).ok()?;
-        p.extend_from_slice(&tag);
-    }
+    let key = match packet_type {
+        PacketType::Telemetry => AuthKey::test_key().telemetry_key(),
+        PacketType::Telecommand => AuthKey::test_key(),
+    };
+    let tag = key.tag(&p).ok()?;
+    p.extend_from_slice(&tag);
     let crc = PACKET_CRC.checksum(&p);
     p.extend_from_slice(&crc.to_be_bytes());
     Some(p)

@@ -95,6 +95,15 @@ impl RunningDaemon {
         self.runtime.block_on(self.handle.command(telecommand))
     }
 
+    /// Re-keys the lander to key `key_id` and waits for its first answer (`None`: unanswered).
+    pub fn rekey(
+        &self,
+        key_id: u16,
+        key: protocol::AuthKey,
+    ) -> Result<Option<AckStatus>, DaemonError> {
+        self.runtime.block_on(self.handle.rekey(key_id, key))
+    }
+
     /// The station's counters now.
     pub fn snapshot(&self) -> Result<Snapshot, DaemonError> {
         self.runtime.block_on(self.handle.snapshot())

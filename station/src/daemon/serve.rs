@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use std::str::FromStr;
 use std::time::{Duration, Instant};
 
-use protocol::{CommandStatus as AckStatus, Telecommand};
+use protocol::{AuthKey, CommandStatus as AckStatus, Telecommand};
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 use tokio::sync::{broadcast, mpsc, oneshot};
 
@@ -118,6 +118,11 @@ enum Request {
         Box<Telecommand>,
         oneshot::Sender<Result<CommandTicket, StationError>>,
     ),
+    Rekey(
+        u16,
+        AuthKey,
+        oneshot::Sender<Result<CommandTicket, StationError>>,
+    ),
     Snapshot(oneshot::Sender<Snapshot>),
     Shutdown,
 }
@@ -180,6 +185,20 @@ impl DaemonHandle {
         let mut notices = self.subscribe();
         let ticket = self.send(telecommand).await?;
         wait_for_answer(&mut notices, ticket, true).await
+    }
+
+    /// Re-keys the lander to key `key_id` ([`GroundStation::rekey`]) and waits for its first
+    /// answer; once accepted, the daemon signs with `key` (the caller keeps it in its key
+    /// file for the next start).
+    pub async fn rekey(&self, key_id: u16, key: AuthKey) -> Result<Option<AckStatus>, DaemonError> {
+        let mut notices = self.subscribe();
+        let (tx, rx) = oneshot::channel();
+        self.requests
+            .send(Request::Rekey(key_id, key, tx))
+            .await
+            .map_err(|_| DaemonError::Stopped)?;
+        let ticket = rx.await.map_err(|_| DaemonError::Stopped)??;
+        wait_for_answer(&mut notices, ticket, false).await
     }
 
     /// The station's counters now.
@@ -340,6 +359,10 @@ fn serve_request(
     match request {
         Request::Send(tc, reply) => {
             let result = station.send(*tc, started.elapsed());
+            let _ = reply.send(result);
+        }
+        Request::Rekey(key_id, key, reply) => {
+            let result = station.rekey(key_id, key, started.elapsed());
             let _ = reply.send(result);
         }
         Request::Snapshot(reply) => {
