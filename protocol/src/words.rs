@@ -38,6 +38,9 @@ impl Display for RejectReason {
             Self::UnknownImage => "no such image in mass memory",
             Self::HardwareFault => "a hardware fault prevented execution",
             Self::PathConflict => "the chunk differs from the one stored under this path id",
+            Self::RecordsLost => {
+                "the lander's anti-replay or key records are lost: only a re-keying is accepted"
+            }
         })
     }
 }
