@@ -38,7 +38,7 @@ const BAD_HEADING_DEG: f32 = 10.0;
 const PRIOR_OFFSET_DEG: f32 = 2.0;
 
 /// Fixes of one pose: how many captures, how many gave a fix, how many of those were wrong.
-#[derive(Debug, Default, Clone, Copy)]
+#[derive(Debug, Default, Clone)]
 struct Tally {
     captures: u32,
     fixes: u32,
@@ -50,6 +50,9 @@ struct Tally {
     spots: u32,
     /// Largest distance of a fix from the true position in the xy-plane, metres.
     worst_position_m: f32,
+    /// Each fix's error over its own reported σ: |Δx|/σ and |Δy|/σ (σ_position_m is each
+    /// axis's σ) and |Δheading|/σ_heading.
+    normalised: Vec<[f32; 3]>,
 }
 
 impl Tally {
@@ -61,6 +64,7 @@ impl Tally {
         self.worst_deg = self.worst_deg.max(other.worst_deg);
         self.spots += other.spots;
         self.worst_position_m = self.worst_position_m.max(other.worst_position_m);
+        self.normalised.extend_from_slice(&other.normalised);
     }
 
     /// Mean spots per camera and capture (four LEDs on the rover).
@@ -130,6 +134,13 @@ fn fixes_at(x: f64, y: f64, heading_deg: f64, captures: u32, merge: bool) -> Tal
         let dxy = ((f64::from(fix.position.x) - truth.x).hypot(f64::from(fix.position.y) - truth.y))
             as f32;
         tally.worst_position_m = tally.worst_position_m.max(dxy);
+        let sp = fix.sigma_position_m.max(f32::MIN_POSITIVE);
+        tally.normalised.push([
+            (f64::from(fix.position.x) - truth.x).abs() as f32 / sp,
+            (f64::from(fix.position.y) - truth.y).abs() as f32 / sp,
+            lander::path::wrap_angle(fix.heading - truth.heading as f32).abs()
+                / fix.sigma_heading_rad.max(f32::MIN_POSITIVE),
+        ]);
         let wrong = dh > BAD_HEADING_DEG;
         if wrong {
             tally.wrong += 1;
@@ -313,6 +324,14 @@ fn capture_clean(
     c
 }
 
+/// Median and largest of the values.
+fn median_max(values: impl Iterator<Item = f32>) -> (f32, f32) {
+    let mut v: Vec<f32> = values.collect();
+    v.sort_by(f32::total_cmp);
+    let max = v.last().copied().unwrap_or(f32::NAN);
+    (v.get(v.len() / 2).copied().unwrap_or(f32::NAN), max)
+}
+
 /// Poses along the demo's first traverse leg, (x, y) in S, metres.
 const LEG: [(f64, f64); 5] = [
     (3.0, -1.0),
@@ -333,9 +352,26 @@ fn led_fixes_on_the_demo_leg_are_95_percent_found_and_within_a_degree_and_a_cent
         (4.6, -0.4, -30.0),
     ] {
         let t = fixes_at(x, y, heading, 30, true);
-        println!("({x:.2}, {y:.2}) heading {heading}°: {t:?}");
+        println!(
+            "({x:.2}, {y:.2}) heading {heading}°: {} captures, {} fixes, {} wrong, worst {:.2}°, {:.2} mm; |e|/σ position median {:.2} max {:.2}, heading median {:.2} max {:.2}",
+            t.captures,
+            t.fixes,
+            t.wrong,
+            t.worst_deg,
+            1000.0 * t.worst_position_m,
+            median_max(t.normalised.iter().flat_map(|n| [n[0], n[1]])).0,
+            median_max(t.normalised.iter().flat_map(|n| [n[0], n[1]])).1,
+            median_max(t.normalised.iter().map(|n| n[2])).0,
+            median_max(t.normalised.iter().map(|n| n[2])).1,
+        );
         total.add(&t);
     }
+    let (pos_median, pos_max) = median_max(total.normalised.iter().flat_map(|n| [n[0], n[1]]));
+    let (head_median, head_max) = median_max(total.normalised.iter().map(|n| n[2]));
+    println!(
+        "all {} fixes: |e|/σ position median {pos_median:.2} max {pos_max:.2}, heading median {head_median:.2} max {head_max:.2}",
+        total.fixes
+    );
     // The sweep measured 100 % fixes, none wrong, every fix within 0.2° and 2.5 mm (the peer
     // without merging: 89 %, 0.45 % wrong, 3.5° on the good ones); here 1.3 mm at worst.
     assert!(total.fixes * 100 >= total.captures * 95, "{total:?}");
@@ -348,7 +384,7 @@ fn led_fixes_on_the_demo_leg_are_95_percent_found_and_within_a_degree_and_a_cent
 #[ignore = "sweep (about 6 minutes): cargo test --release -p lander --test sim_fix_heading -- --ignored --nocapture"]
 fn sweep_of_the_demo_leg_with_100_noise_keys_per_pose() {
     // Each pose with fragment merging and, as the peer on the same images, without.
-    let mut totals = [Tally::default(); 2];
+    let mut totals = [Tally::default(), Tally::default()];
     for heading in [25.0, 0.0, 30.0, -30.0] {
         for (x, y) in LEG {
             for (merge, total) in [true, false].into_iter().zip(totals.iter_mut()) {
@@ -383,4 +419,59 @@ fn sweep_of_the_demo_leg_with_100_noise_keys_per_pose() {
             && merged.fixes >= peer.fixes,
         "merged {merged:?}, peer {peer:?}"
     );
+}
+
+/// The reported σ of a fix against its true error (issue 21 item 3): over 15 poses at 3–7 m and
+/// three headings, each with 4 noise keys, |Δx|/σ, |Δy|/σ and |Δheading|/σ of the fixes must
+/// have a median between 0.5 and 0.9 (0.674 for an honest Gaussian σ) and none beyond 4.
+///
+/// FAILS today, hence ignored (it is the measurement of a known defect, not a passing check):
+/// measured over the 60 fixes, position median 0.69 (honest) but max 5.41 (7 m, heading 100°:
+/// 2.6 mm off with σ 0.5 mm), heading median 2.12, max 4.57: the heading σ is about 3× too
+/// small. The error of a pose is mostly the same for every noise key (systematic: spot-centroid
+/// bias from the rendered LED disc and the rover body, not pixel noise), while the σ is the
+/// noise's (`led_spots::MIN_CENTROID_SIGMA_PX` 0.02 px floor); a larger floor would make the
+/// position σ pessimistic, so the fix needs a model of that bias per LED, not a constant.
+/// About 90 s (sim-hw renders each pose).
+#[test]
+#[ignore = "known defect (heading σ ~3x small), about 90 s: cargo test --release -p lander --test sim_fix_heading led_fix_sigma -- --ignored --nocapture"]
+fn led_fix_sigma_is_honest_at_3_to_7_m() {
+    let mut total = Tally::default();
+    for (i, range) in [3.0, 4.0, 5.0, 6.0, 7.0].into_iter().enumerate() {
+        for (j, heading) in [10.0, 100.0, -170.0].into_iter().enumerate() {
+            let bearing = -0.6 + 0.25 * (3 * i + j) as f64 / 3.0;
+            let t = fixes_at(
+                range * bearing.cos(),
+                range * bearing.sin(),
+                heading,
+                4,
+                true,
+            );
+            let (pm, px) = median_max(t.normalised.iter().flat_map(|n| [n[0], n[1]]));
+            let (hm, hx) = median_max(t.normalised.iter().map(|n| n[2]));
+            println!(
+                "{range} m bearing {bearing:.2} heading {heading}°: {} fixes, worst {:.2} mm {:.3}°; |e|/σ position median {pm:.2} max {px:.2}, heading median {hm:.2} max {hx:.2}",
+                t.fixes,
+                1000.0 * t.worst_position_m,
+                t.worst_deg
+            );
+            total.add(&t);
+        }
+    }
+    let (pos_median, pos_max) = median_max(total.normalised.iter().flat_map(|n| [n[0], n[1]]));
+    let (head_median, head_max) = median_max(total.normalised.iter().map(|n| n[2]));
+    println!(
+        "all {} fixes: |e|/σ position median {pos_median:.2} max {pos_max:.2}, heading median {head_median:.2} max {head_max:.2}",
+        total.fixes
+    );
+    assert_eq!(total.fixes, total.captures, "{total:?}");
+    for (what, median, max) in [
+        ("position", pos_median, pos_max),
+        ("heading", head_median, head_max),
+    ] {
+        assert!(
+            (0.5..=0.9).contains(&median) && max <= 4.0,
+            "{what}: |e|/σ median {median:.2} (honest 0.674), max {max:.2}"
+        );
+    }
 }
