@@ -34,22 +34,15 @@ fn survey_downlink_is_byte_identical_and_acknowledged() {
     );
 }
 
-/// Link efficiency at the paper's image size on the default link (1 % loss, 1e-6 bit errors,
-/// 1 % reordering), with the demo's speed-up and daemon timing: the useful share of the bytes
-/// on the downlink (image bytes counted once plus telemetry payload) must reach 95 %, i.e. the
-/// daemon asks for next to no chunk that is still in flight. Hand-run: about a minute.
-#[test]
-#[ignore = "hand-run link efficiency benchmark at 1024 px (about a minute)"]
-fn full_size_downlink_useful_share_at_least_95_percent() {
-    let positions: usize = std::env::var("H8_POSITIONS")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(6);
-    let scene = scene(1024);
+/// Useful share of the bytes on the downlink (image bytes counted once plus telemetry payload)
+/// for a survey of `positions` pairs of `size` px on the default link (1 % loss, 1e-6 bit
+/// errors, 1 % reordering), with the demo's daemon timing at `speedup` × the wall clock.
+fn useful_share(size: u32, positions: usize, speedup: f64) -> f64 {
+    let scene = scene(size);
     let (survey, positions) = survey_of(&scene, positions);
     let mut hil = Hil::start_with(
         &scene,
-        200.0,
+        speedup,
         ground::demo::run::DEMO_DAEMON.station_config(),
     );
     let answer = hil.daemon().command(survey).expect("daemon");
@@ -65,7 +58,7 @@ fn full_size_downlink_useful_share_at_least_95_percent() {
     let useful = snapshot.stats.image_payload_bytes + snapshot.stats.telemetry_payload_bytes;
     let share = useful as f64 / view.downlink_sent_bytes as f64;
     eprintln!(
-        "full size, {images} images: useful share {:.2} % of {} bytes sent in {:.0} s mission; \
+        "{size} px, {images} images: useful share {:.2} % of {} bytes sent in {:.0} s mission; \
          frames lost {} corrupted {}; {:?}",
         100.0 * share,
         view.downlink_sent_bytes,
@@ -74,5 +67,30 @@ fn full_size_downlink_useful_share_at_least_95_percent() {
         view.downlink_corrupted,
         snapshot.stats
     );
+    share
+}
+
+/// The README's claim (useful share >= 95 %) in the default suite: one pair at the paper's
+/// 1024 px, about 8 s. The share depends on the image size, not on the number of pairs (each
+/// image's fixed cost, its announcement, manifest and last short chunk, weighs on small images:
+/// one run each measured 93.7 % at 256 px x 2 pairs, 94.0 % at 256 px x 6, 94.8 % at 512 px x 2),
+/// so a smaller image is no equivalent. Measured at 1024 px x 1 pair, four runs: 95.74, 95.96,
+/// 95.70, 95.73 % (the spread comes from the wall-clock pacing: 331-608 s of mission time).
+#[test]
+fn one_full_size_pair_downlinks_with_a_useful_share_of_at_least_95_percent() {
+    let share = useful_share(1024, 1, 200.0);
+    assert!(share >= 0.95, "useful share {share:.4}");
+}
+
+/// Link efficiency at the paper's image size: the useful share must reach 95 %, i.e. the daemon
+/// asks for next to no chunk that is still in flight. Hand-run: about a minute.
+#[test]
+#[ignore = "hand-run link efficiency benchmark at 1024 px (about a minute)"]
+fn full_size_downlink_useful_share_at_least_95_percent() {
+    let positions: usize = std::env::var("H8_POSITIONS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(6);
+    let share = useful_share(1024, positions, 200.0);
     assert!(share >= 0.95, "useful share {share:.4}");
 }
