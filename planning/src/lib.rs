@@ -96,6 +96,8 @@ pub struct PlannedPath {
     pub length_m: f64,
     /// States expanded by the last lattice search.
     pub expanded: usize,
+    /// States its heuristic's Dijkstra settled (see [`search::SearchOutcome::heuristic_settled`]).
+    pub heuristic_settled: usize,
     /// Wall time of the corridor stage(s), seconds.
     pub corridor_s: f64,
     /// Wall time of the lattice search(es), seconds.
@@ -322,6 +324,7 @@ impl<'a> Planner<'a> {
                 cost: outcome.cost,
                 length_m: outcome.length_m,
                 expanded: outcome.expanded,
+                heuristic_settled: outcome.heuristic_settled,
                 corridor_s,
                 refine_s,
                 replans,

@@ -258,7 +258,7 @@ impl RegionCosts {
         let n = self.len();
         let mut d = vec![0u32; n * HEADING_COUNT];
         if goal >= n || !self.stands[goal] || goal_heading >= HEADING_COUNT {
-            return StateCosts(d, f32::INFINITY);
+            return StateCosts(d, f32::INFINITY, 0);
         }
         let mut bound = u64::MAX;
         // Turns into heading k: (heading before, fixed cost, swept metres at the pose of k).
@@ -278,13 +278,15 @@ impl RegionCosts {
         open.push(0, s0 as u32);
         // Costs are non-negative, so no key is raised by the queue: an entry is stale exactly when
         // its key is not the state's distance any more.
+        let mut settled = 0;
         while let Some((key, s)) = open.pop() {
             let s = s as usize;
             if key + 1 != u64::from(d[s]) {
                 continue;
             }
+            settled += 1;
             if key > bound {
-                return StateCosts(d, f32::from_bits(bound as u32));
+                return StateCosts(d, f32::from_bits(bound as u32), settled);
             }
             if let Some((s_stop, x)) = stop
                 && s == s_stop
@@ -314,7 +316,7 @@ impl RegionCosts {
                 }
             }
         }
-        StateCosts(d, f32::INFINITY)
+        StateCosts(d, f32::INFINITY, settled)
     }
 
     /// The least cost per metre of any unit move of the region (the slope of the Euclidean
@@ -338,8 +340,9 @@ impl RegionCosts {
 /// Non-negative costs per state, stored as their `f32` bits + 1 with 0 for "not reached"
 /// (infinite), so that the table starts as zeroed memory, which the system hands out lazily: a
 /// Dijkstra over a corridor pays only for the pages of the states it reaches; and the cap of a
-/// stopped Dijkstra (every state's value is at most it).
-pub(crate) struct StateCosts(Vec<u32>, f32);
+/// stopped Dijkstra (every state's value is at most it); and the states the Dijkstra settled (its
+/// work, for [`super::search::SearchOutcome::heuristic_settled`]).
+pub(crate) struct StateCosts(Vec<u32>, f32, usize);
 
 impl StateCosts {
     #[inline]
@@ -353,6 +356,11 @@ impl StateCosts {
             0 => f32::INFINITY,
             e => f32::from_bits(e - 1),
         }
+    }
+
+    /// States the Dijkstra settled (popped with their final cost).
+    pub fn settled(&self) -> usize {
+        self.2
     }
 
     /// Cost of state `i` (at most the cap), infinite when not reached by a Dijkstra that ran

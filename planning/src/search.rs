@@ -78,6 +78,9 @@ pub struct SearchOutcome {
     pub length_m: f64,
     /// States expanded.
     pub expanded: usize,
+    /// States the heading-aware heuristic's Dijkstra settled before the A* (0 for the other
+    /// heuristics): with `expanded`, a deterministic measure of the search's work.
+    pub heuristic_settled: usize,
 }
 
 /// Why the search found nothing.
@@ -251,6 +254,10 @@ pub fn lattice_a_star_with(
                 Heuristic::Exact(costs.heading_cost_to_go(lattice, gc, goal.heading, stop))
             }
         };
+    let heuristic_settled = match &heuristic {
+        Heuristic::Exact(d) => d.settled(),
+        Heuristic::LookAhead(_) => 0,
+    };
     if !heuristic.at(&costs, sc, start.heading).is_finite() {
         return Err(SearchFailure::Unreachable);
     }
@@ -287,7 +294,11 @@ pub fn lattice_a_star_with(
         if s == goal_index {
             return Ok(reconstruct(
                 lattice, &costs, &g, &parent, &parent_op, s, expanded,
-            ));
+            ))
+            .map(|o| SearchOutcome {
+                heuristic_settled,
+                ..o
+            });
         }
         let (cell, heading) = (s / HEADING_COUNT, s % HEADING_COUNT);
         let (g_here, len_here, r_here) = (g[s], len[s], radius[cell]);
@@ -504,5 +515,6 @@ fn reconstruct(
         cost: f64::from(g[goal]),
         length_m,
         expanded,
+        heuristic_settled: 0,
     }
 }
