@@ -24,6 +24,17 @@ struct Trial {
 }
 
 fn localise(range: f32, bearing: f32, heading: f32, faults: Faults) -> Option<Trial> {
+    localise_seeded(range, bearing, heading, faults, 0).0
+}
+
+/// [`localise`] with the sensor noise's seed mixed with `seed`; also the events the ground got.
+fn localise_seeded(
+    range: f32,
+    bearing: f32,
+    heading: f32,
+    faults: Faults,
+    seed: u64,
+) -> (Option<Trial>, Vec<protocol::Event>) {
     let truth = RoverTruth {
         x: range * bearing.cos(),
         y: range * bearing.sin(),
@@ -33,7 +44,7 @@ fn localise(range: f32, bearing: f32, heading: f32, faults: Faults) -> Option<Tr
     world.borrow_mut().rocky = true;
     world.borrow_mut().faults = faults;
     world.borrow_mut().rng =
-        Rng(0x5eed ^ (range.to_bits() as u64) ^ ((heading.to_bits() as u64) << 20));
+        Rng(0x5eed ^ (range.to_bits() as u64) ^ ((heading.to_bits() as u64) << 20) ^ (seed << 52));
     let mut hw = hardware(&world, 1_000_000, 1 << 20);
     let mut ground = Ground::new();
     let mut cfg = config();
@@ -78,26 +89,40 @@ fn localise(range: f32, bearing: f32, heading: f32, faults: Faults) -> Option<Tr
                 || (l.mode() == Mode::Idle && g.acks().len() == 2 && g.events().len() > 4)
         },
     );
-    let fix = *ground.fixes().first()?;
+    let events = ground.events();
+    let Some(&fix) = ground.fixes().first() else {
+        return (None, events);
+    };
     let site_from_rover = world.borrow().site_from_rover();
     let t = site_from_rover.translation.vector;
     let position_error = ((fix.pose.x - t.x).powi(2) + (fix.pose.y - t.y).powi(2)).sqrt();
     let heading_error = lander::path::wrap_angle(fix.pose.heading - heading).abs();
-    Some(Trial {
+    let trial = Trial {
         position_error,
         heading_error,
         sigma: fix.covariance[0].sqrt(),
         leds_used: fix.leds_used,
-    })
+    };
+    (Some(trial), events)
 }
 
-fn sweep(range: f32, max_position: f32, max_heading_deg: f32) -> (f32, f32, f32) {
+/// Eight orientations at `range`, each with the noise seeds `seeds`; every fix within the bounds.
+fn sweep(range: f32, seeds: u64, max_position: f32, max_heading_deg: f32) -> (f32, f32, f32) {
     let mut worst = (0.0f32, 0.0f32, 0.0f32);
-    for k in 0..8 {
+    for (k, seed) in (0..8).flat_map(|k| (0..seeds).map(move |s| (k, s))) {
         let heading = -3.0 + 0.8 * k as f32;
         let bearing = -0.6 + 0.17 * k as f32;
-        let trial = localise(range, bearing, heading, Faults::default())
-            .unwrap_or_else(|| panic!("no fix at {range} m heading {heading}"));
+        let trial = localise_seeded(range, bearing, heading, Faults::default(), seed)
+            .0
+            .unwrap_or_else(|| panic!("no fix at {range} m heading {heading} seed {seed}"));
+        if std::env::var_os("LOCALISATION_TRIALS").is_some() {
+            println!(
+                "  {range} m heading {heading:.1} seed {seed}: position error {:.5} m, heading error {:.4}°, σ {:.5} m",
+                trial.position_error,
+                trial.heading_error.to_degrees(),
+                trial.sigma
+            );
+        }
         assert!(
             trial.position_error <= max_position,
             "{range} m, heading {heading}: position error {} m",
@@ -119,22 +144,35 @@ fn sweep(range: f32, max_position: f32, max_heading_deg: f32) -> (f32, f32, f32)
         worst.2 = worst.2.max(trial.sigma);
     }
     println!(
-        "range {range} m: worst position error {:.4} m, worst heading error {:.3}°, largest reported σ {:.4} m",
+        "range {range} m, 8 orientations x {seeds} seeds: worst position error {:.6} m, worst heading error {:.4}°, largest reported σ {:.5} m",
         worst.0, worst.1, worst.2
     );
     worst
 }
 
+/// Bounds at 3x the worst of 8 orientations x 5 noise seeds (LOCALISATION_TRIALS=1 prints each
+/// fix). Measured worst: 3 m 0.037 mm, 0.0036°; 5 m 0.19 mm, 0.0117°; 7 m 0.60 mm, 0.0298°
+/// (rendered by the tests' own world through the lander's head model: sim_localisation.rs is
+/// the check against sim-hw's renderer). Was 1 cm and 1°.
 #[test]
-fn led_pose_within_1cm_and_1deg_at_3_to_7m_in_any_orientation() {
-    for range in [3.0, 5.0, 7.0] {
-        sweep(range, 0.01, 1.0);
+fn led_pose_within_a_fraction_of_a_millimetre_and_0_1_deg_at_3_to_7m_in_any_orientation() {
+    for (range, max_position, max_heading_deg) in [
+        (3.0, 0.000_11, 0.011),
+        (5.0, 0.000_6, 0.035),
+        (7.0, 0.001_8, 0.09),
+    ] {
+        sweep(range, 5, max_position, max_heading_deg);
     }
 }
 
+/// At 20 m the depth error is pixel noise times range² over focal length and baseline, so the
+/// error is random from seed to seed: over 8 orientations x 5 seeds the position error runs
+/// from 0.6 mm to 40.5 mm (median about 9 mm; the old 3 cm bound held on seed 0 alone, by the
+/// draw), the heading error to 0.56°. Bounds 1.5x and 2.7x those worst values (6 cm, 1.5°; were
+/// 3 cm and 5°): a tail this long needs more than 40 samples to pin at 3x the spread.
 #[test]
-fn led_pose_within_3cm_and_5deg_at_20m_in_any_orientation() {
-    sweep(20.0, 0.03, 5.0);
+fn led_pose_within_6cm_and_1_5deg_at_20m_in_any_orientation() {
+    sweep(20.0, 5, 0.06, 1.5);
 }
 
 #[test]
@@ -172,5 +210,22 @@ fn two_dead_leds_give_no_fix_and_an_event() {
         dead_leds: 0b0110,
         ..Faults::default()
     };
-    assert!(localise(5.0, 0.0, 0.0, faults).is_none());
+    let (trial, events) = localise_seeded(5.0, 0.0, 0.0, faults, 0);
+    assert!(trial.is_none(), "a fix from two LEDs");
+    let lost: Vec<_> = events
+        .iter()
+        .filter(|e| e.code == protocol::EventCode::RoverFixLost)
+        .collect();
+    assert_eq!(lost.len(), 1, "one RoverFixLost event expected: {events:?}");
+    // Its value is the localisation error's code: the fit had too few LEDs. (protocol's
+    // `EventCode::RoverFixLost` documents "consecutive misses"; the lander sends the code.)
+    let fit_failed = lander::localise_code(lander::localise::LocaliseError::Fit(
+        lander::rover_fix::FixError::TooFewLeds { matched: 2 },
+    ));
+    assert_eq!(
+        lost[0].values.first(),
+        Some(&protocol::EventValue::U32(fit_failed)),
+        "{:?}",
+        lost[0]
+    );
 }
