@@ -64,26 +64,43 @@ fn localise(range: f64, bearing: f64, heading: f64) -> (f32, f32) {
     panic!("localisation did not finish");
 }
 
+// Bounds per pose at 3x the worst of scene seeds 1-5 (this test runs seed 1, the default; a
+// seed changes the terrain, the head's perturbation and the noise). Measured position / heading
+// error: 3 m 0.75 / 0.34 / 0.51 / 0.90 / 0.59 mm, 0.101 / 0.005 / 0.021 / 0.062 / 0.021°; 7 m
+// 1.91 / 1.22 / 2.10 / 1.48 / 2.19 mm, 0.025 / 0.025 / 0.012 / 0.002 / 0.031°; 19.5 m 3.14 /
+// 2.77 / 7.56 / 1.85 / 3.30 mm, 0.146 / 0.244 / 0.026 / 0.092 / 0.214°. The 5 m pose varies
+// more and is not understood: 0.74 mm on seed 1, 1.01 on seed 4, 6.44 mm on seed 5, and on
+// seeds 2 and 3 no fix at all (TooFewLeds, none matched): its position bound stays 1 cm
+// (heading 3x the worst, 0.027°).
 #[test]
-fn sim_led_pose_within_1cm_and_1deg_at_3_to_7m() {
-    for (range, bearing, heading) in [(3.0, -0.3, 0.5), (5.0, 0.2, -1.2), (7.0, 0.5, 2.5)] {
+fn sim_led_pose_within_millimetres_and_tenths_of_a_degree_at_3_to_7m() {
+    for (range, bearing, heading, max_position, max_heading_deg) in [
+        (3.0, -0.3, 0.5, 0.0027, 0.30),
+        (5.0, 0.2, -1.2, 0.01, 0.08),
+        (7.0, 0.5, 2.5, 0.0066, 0.093),
+    ] {
         let (dp, dh) = localise(range, bearing, heading);
         println!(
-            "sim-hw {range} m: position error {dp:.4} m, heading error {:.3}°",
+            "sim-hw {range} m: position error {dp:.5} m, heading error {:.4}°",
             dh.to_degrees()
         );
-        assert!(dp <= 0.01, "{range} m: {dp} m");
-        assert!(dh.to_degrees() <= 1.0, "{range} m: {}°", dh.to_degrees());
+        assert!(dp <= max_position, "{range} m: {dp} m over {max_position}");
+        assert!(
+            dh.to_degrees() <= max_heading_deg,
+            "{range} m: {}° over {max_heading_deg}",
+            dh.to_degrees()
+        );
     }
 }
 
 #[test]
-fn sim_led_pose_within_3cm_and_5deg_at_20m() {
+fn sim_led_pose_within_23mm_and_0_75deg_at_20m() {
     let (dp, dh) = localise(19.5, 0.1, 1.0);
     println!(
-        "sim-hw 19.5 m: position error {dp:.4} m, heading error {:.3}°",
+        "sim-hw 19.5 m: position error {dp:.5} m, heading error {:.4}°",
         dh.to_degrees()
     );
-    assert!(dp <= 0.03, "{dp} m");
-    assert!(dh.to_degrees() <= 5.0, "{}°", dh.to_degrees());
+    // 3x the worst of seeds 1-5 (7.56 mm, 0.244°); were 3 cm and 5°.
+    assert!(dp <= 0.023, "{dp} m");
+    assert!(dh.to_degrees() <= 0.75, "{}°", dh.to_degrees());
 }
