@@ -17,12 +17,44 @@ fn whole_mission_at_384_px_surveys_calibrates_maps_plans_and_drives_to_each_por_
     let dir = tempfile::tempdir().unwrap();
     let args = DemoArgs {
         out: dir.path().to_path_buf(),
-        image_size: 384,
+        image_size: std::env::var("MISSION_SIZE").ok().and_then(|v| v.parse().ok()).unwrap_or(384),
         speedup: 1000.0,
         dem_cell: 0.05,
         max_pairs: None,
     };
     let report = args.run().expect("mission runs");
+    // The figures the bounds below are set from, one line per run (`--nocapture`).
+    if let Some(j) = &report.calibration_joint {
+        eprintln!(
+            "MISSION calibration: tilt axis {:.4}°, pan axis {:.4}°, baseline {:.4}°",
+            j.tilt_axis_deg, j.pan_axis_deg, j.baseline_direction_deg
+        );
+    }
+    if let Some(dem) = &report.dem {
+        for b in &dem.bands {
+            eprintln!(
+                "MISSION DEM band: rmse {:.4} m, completeness {:.3}",
+                b.rmse_m, b.completeness
+            );
+        }
+    }
+    if let Some(t) = &report.traverse {
+        eprintln!(
+            "MISSION start fix error {:.4} m; stopped {:?}",
+            (t.start_fix.x_m - t.start_truth.x_m).hypot(t.start_fix.y_m - t.start_truth.y_m),
+            t.stopped
+        );
+        for leg in &t.legs {
+            eprintln!(
+                "MISSION leg {}: fixes max {:?} final {:?}; truth max/mean {:?} final {:?}",
+                leg.outcome,
+                leg.deviation_fixes.map(|d| d.max_m),
+                leg.final_error_fix_m,
+                leg.deviation_truth.map(|d| (d.max_m, d.mean_m)),
+                leg.final_error_truth_m
+            );
+        }
+    }
     assert!(
         report.stages_not_run.is_empty(),
         "{:?}",

@@ -1,12 +1,18 @@
 //! The lander surveys and downlinks over the emulated link into the ground daemon's archive;
 //! every image the lander stored arrives byte-identical and is acknowledged (and so deleted).
 
+use std::sync::Mutex;
 use std::time::Duration;
 
 use tests::{Hil, scene, survey_of};
 
+/// One HIL run at a time: the lander is paced by the wall clock, and two runs sharing the two
+/// cores made the 60 s wait of the small one time out (seen once, with a mission test running).
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
 #[test]
 fn survey_downlink_is_byte_identical_and_acknowledged() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let scene = scene(96);
     let (survey, positions) = survey_of(&scene, 6);
     let mut hil = Hil::start(&scene);
@@ -38,6 +44,7 @@ fn survey_downlink_is_byte_identical_and_acknowledged() {
 /// for a survey of `positions` pairs of `size` px on the default link (1 % loss, 1e-6 bit
 /// errors, 1 % reordering), with the demo's daemon timing at `speedup` × the wall clock.
 fn useful_share(size: u32, positions: usize, speedup: f64) -> f64 {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let scene = scene(size);
     let (survey, positions) = survey_of(&scene, positions);
     let mut hil = Hil::start_with(
