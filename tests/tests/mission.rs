@@ -6,9 +6,14 @@
 //!
 //! Images are 384 × 384, 3/8 of the paper's 1024: the focal length is 944 px instead of 2517,
 //! so stereo height errors are about 2.7× the full-size ones and the lander's LED fix is about
-//! 2.7× coarser. The tolerances were set for 256 px (4×) and are kept. At 256 px the 5 cm DEM's
-//! height noise made spurious steps that blocked a leg in 5 of 7 runs (measured 2026-12-13);
-//! at 384 px 8 of 8 runs passed, in 21–27 s each.
+//! 2.7× coarser. The bounds are 3× the worst of three runs at 384 px (2026-12-24, issue 21; the
+//! figures beside each). The runs differ: the downlinked images themselves differ from run to
+//! run (the MISSION survey digest printed below), because the simulated lander is paced by the
+//! wall clock, so the pan-tilt settles and the cameras capture at different simulated instants.
+//! At 256 px, 4 of 5 runs passed (2026-12-24); the fifth failed in calibration ("none of the 20
+//! ring-to-ring pairs shares enough features to measure a tilt motion"), not on the DEM steps
+//! that blocked a leg in 5 of 7 runs on 2026-12-13; so the test stays at 384 px until the
+//! lander runs on virtual time (issue 21 item 4). `MISSION_SIZE=256` reruns it at 256 px.
 
 use ground::demo::DemoArgs;
 
@@ -17,13 +22,32 @@ fn whole_mission_at_384_px_surveys_calibrates_maps_plans_and_drives_to_each_por_
     let dir = tempfile::tempdir().unwrap();
     let args = DemoArgs {
         out: dir.path().to_path_buf(),
-        image_size: std::env::var("MISSION_SIZE").ok().and_then(|v| v.parse().ok()).unwrap_or(384),
+        image_size: std::env::var("MISSION_SIZE")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(384),
         speedup: 1000.0,
         dem_cell: 0.05,
         max_pairs: None,
     };
     let report = args.run().expect("mission runs");
-    // The figures the bounds below are set from, one line per run (`--nocapture`).
+    // The figures the bounds below are set from, one line per run (`--nocapture`), and a digest
+    // of the downlinked survey's images (run-to-run differences come from the images or not).
+    let mut digest = std::collections::hash_map::DefaultHasher::new();
+    let mut names: Vec<_> = std::fs::read_dir(dir.path().join("survey"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "png"))
+        .collect();
+    names.sort();
+    for name in &names {
+        std::hash::Hash::hash(&std::fs::read(name).unwrap(), &mut digest);
+    }
+    eprintln!(
+        "MISSION survey digest {:016x} over {} images",
+        std::hash::Hasher::finish(&digest),
+        names.len()
+    );
     if let Some(j) = &report.calibration_joint {
         eprintln!(
             "MISSION calibration: tilt axis {:.4}°, pan axis {:.4}°, baseline {:.4}°",
@@ -73,12 +97,14 @@ fn whole_mission_at_384_px_surveys_calibrates_maps_plans_and_drives_to_each_por_
     assert!(report.link.useful_share > 0.85, "{:?}", report.link);
 
     // Calibration from the downlinked images against the true head.
+    // Measured: tilt axis 0.0027 / 0.0088 / 0.0031°, pan axis 0.0302 / 0.0151 / 0.0007°,
+    // baseline 0.0076 / 0.0057 / 0.0044° (were bounded at 0.5°).
     let joint = report.calibration_joint.expect("calibration ran");
     assert!(
-        joint.tilt_axis_deg < 0.5 && joint.pan_axis_deg < 0.5,
+        joint.tilt_axis_deg < 0.027 && joint.pan_axis_deg < 0.091,
         "{joint:?}"
     );
-    assert!(joint.baseline_direction_deg < 0.5, "{joint:?}");
+    assert!(joint.baseline_direction_deg < 0.023, "{joint:?}");
     let uplink = report
         .stages
         .iter()
@@ -86,10 +112,11 @@ fn whole_mission_at_384_px_surveys_calibrates_maps_plans_and_drives_to_each_por_
         .expect("calibration uplinked");
     assert!(uplink.outcome.contains("Accepted"), "{}", uplink.outcome);
 
-    // DEM against the true terrain, per band (full-size targets 1, 3, 10 cm RMSE; here about
-    // 4× those, tighter where this build does better: measured 0.8–2.2, 2.0–3.9, 4.8–7.3 cm).
+    // DEM against the true terrain, per band (full-size targets 1, 3, 10 cm RMSE). Measured RMSE
+    // 0.71 / 0.66 / 0.70, 1.40 / 1.42 / 1.53, 3.06 / 3.14 / 3.36 cm, completeness 0.992 / 0.993
+    // / 0.994, 0.993 / 0.992 / 0.991, 0.895 / 0.892 / 0.879 (were 4 / 8 / 15 cm, 0.9 / 0.9 / 0.7).
     let dem = report.dem.as_ref().expect("DEM built");
-    let limits = [(0.04, 0.90), (0.08, 0.90), (0.15, 0.70)];
+    let limits = [(0.021, 0.97), (0.046, 0.97), (0.10, 0.85)];
     assert_eq!(dem.bands.len(), limits.len());
     for (band, (rmse, completeness)) in dem.bands.iter().zip(limits) {
         assert!(band.footprint_cells > 1000, "{band:?}");
@@ -101,8 +128,9 @@ fn whole_mission_at_384_px_surveys_calibrates_maps_plans_and_drives_to_each_por_
     let t = report.traverse.as_ref().expect("traverse ran");
     let start_error =
         (t.start_fix.x_m - t.start_truth.x_m).hypot(t.start_fix.y_m - t.start_truth.y_m);
+    // Measured 1.8 / 2.1 / 4.5 mm (was 8 cm).
     assert!(
-        start_error < 0.08,
+        start_error < 0.0135,
         "start fix {start_error} m from the truth"
     );
     assert_eq!(t.legs.len(), 2, "{t:?}");
@@ -120,11 +148,13 @@ fn whole_mission_at_384_px_surveys_calibrates_maps_plans_and_drives_to_each_por_
         let by_fix = leg.deviation_fixes.expect("fixes came down");
         assert!(by_fix.max_m < 0.05, "{leg:?}");
         assert!(leg.final_error_fix_m.unwrap() < 0.03, "{leg:?}");
-        // ... and in truth within what the 256 px fix can see (measured ≤ 5.6 cm off track,
-        // ≤ 7.9 cm from the goal).
+        // ... and in truth within what the 384 px fix can see. Measured, legs 1 / 2 of three
+        // runs: off track at most 3.35 / 1.13, 3.35 / 0.99, 3.35 / 1.79 cm, mean 0.74 / 0.46,
+        // 1.56 / 0.70, 1.68 / 0.74 cm; from the goal 0.02 / 0.26, 1.14 / 1.65, 0.49 / 1.94 cm
+        // (were 12, 8 and 15 cm).
         let truth = leg.deviation_truth.expect("true track recorded");
-        assert!(truth.max_m < 0.12 && truth.mean_m < 0.08, "{leg:?}");
-        assert!(leg.final_error_truth_m.unwrap() < 0.15, "{leg:?}");
+        assert!(truth.max_m < 0.10 && truth.mean_m < 0.05, "{leg:?}");
+        assert!(leg.final_error_truth_m.unwrap() < 0.058, "{leg:?}");
         // The leg ends over its POR (on it, or within the 15 cm the planner may move the goal
         // when the rover cannot stand exactly there, plus the lattice's cell).
         let por_miss = (leg.goal.x_m - leg.por_m.0).hypot(leg.goal.y_m - leg.por_m.1);
