@@ -71,7 +71,10 @@ fn localise(range: f64, bearing: f64, heading: f64) -> (f32, f32) {
 // 2.77 / 7.56 / 1.85 / 3.30 mm, 0.146 / 0.244 / 0.026 / 0.092 / 0.214°. The 5 m pose varies
 // more and is not understood: 0.74 mm on seed 1, 1.01 on seed 4, 6.44 mm on seed 5, and on
 // seeds 2 and 3 no fix at all (TooFewLeds, none matched): its position bound stays 1 cm
-// (heading 3x the worst, 0.027°).
+// (heading 3x the worst, 0.027°). On seed 2 the rover sits on a rock (pitch 38°, roll −25°)
+// and two LEDs have no line of sight to the head, so no fix is right; on seed 3 it is rolled
+// −14° and `World::visible_from_head` sees all four LEDs, yet none is matched (seed 5: roll
+// −6°, 6.4 mm; seeds 1 and 4 within 7°: about 1 mm).
 #[test]
 fn sim_led_pose_within_millimetres_and_tenths_of_a_degree_at_3_to_7m() {
     for (range, bearing, heading, max_position, max_heading_deg) in [
@@ -104,3 +107,4 @@ fn sim_led_pose_within_23mm_and_0_75deg_at_20m() {
     assert!(dp <= 0.023, "{dp} m");
     assert!(dh.to_degrees() <= 0.75, "{}°", dh.to_degrees());
 }
+
