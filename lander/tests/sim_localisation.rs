@@ -107,4 +107,3 @@ fn sim_led_pose_within_23mm_and_0_75deg_at_20m() {
     assert!(dp <= 0.023, "{dp} m");
     assert!(dh.to_degrees() <= 0.75, "{}°", dh.to_degrees());
 }
-
