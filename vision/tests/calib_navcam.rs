@@ -23,7 +23,7 @@ fn fixture(name: &str) -> GreyImage {
 }
 
 #[test]
-fn navcam_pair_median_epipolar_distance_under_half_a_pixel_with_hundreds_of_inliers() {
+fn navcam_pair_median_epipolar_distance_under_a_quarter_pixel_also_on_held_out_matches() {
     let left = fixture("NLB_524534514EDR_F0562034NCAM00280M_.jpeg");
     let right = fixture("NRB_524534514EDR_F0562034NCAM00280M_.jpeg");
     let harris = HarrisConfig::default();
@@ -70,6 +70,36 @@ fn navcam_pair_median_epipolar_distance_under_half_a_pixel_with_hundreds_of_inli
         fit.inliers.len(),
         median
     );
-    assert!(fit.inliers.len() >= 300, "{} inliers", fit.inliers.len());
-    assert!(median < 0.5, "median epipolar distance {median} px");
+    // Measured (fixed seeds): 1,260 inliers of 1,271 guided matches, median 0.079 px; bounds a
+    // third and 3x (were 300 inliers and 0.5 px).
+    assert!(fit.inliers.len() >= 420, "{} inliers", fit.inliers.len());
+    assert!(median < 0.25, "median epipolar distance {median} px");
+
+    // Held out: the median over RANSAC's own inliers is taken on the points it chose. Fit F on
+    // the even-numbered guided matches only and measure it on every odd-numbered one, inlier or
+    // not (the median tolerates the outliers among them).
+    let (even, odd): (Vec<_>, Vec<_>) = pooled.iter().enumerate().partition(|(i, _)| i % 2 == 0);
+    let even: Vec<Correspondence> = even.into_iter().map(|(_, c)| *c).collect();
+    let held_fit =
+        ransac_fundamental(&even, &RansacConfig::default(), &mut fresh_rng(3)).expect("F");
+    let mut held: Vec<f64> = odd
+        .iter()
+        .map(|(_, c)| {
+            let (dl, dr) = epipolar_distances(&held_fit.model, c);
+            0.5 * (dl.abs() + dr.abs())
+        })
+        .collect();
+    held.sort_by(f64::total_cmp);
+    let held_median = held[held.len() / 2];
+    eprintln!(
+        "navcam held out: F from {} even matches, median epipolar distance {held_median:.3} px over all {} odd ones",
+        even.len(),
+        held.len()
+    );
+    // Measured 0.082 px over 635 (the inliers' own median was 0.079: the selection flatters it
+    // by 4 %); bound 3x.
+    assert!(
+        held_median < 0.25,
+        "held-out median epipolar distance {held_median} px"
+    );
 }
