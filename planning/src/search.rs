@@ -78,6 +78,9 @@ pub struct SearchOutcome {
     pub length_m: f64,
     /// States expanded.
     pub expanded: usize,
+    /// States the heading-aware heuristic's Dijkstra settled before the A* (0 for the other
+    /// heuristics): with `expanded`, a deterministic measure of the search's work.
+    pub heuristic_settled: usize,
 }
 
 /// Why the search found nothing.
@@ -218,6 +221,7 @@ pub fn lattice_a_star_with(
         goal,
     };
     let mut heuristic = Heuristic::new(kind, lattice, &costs, &ends, &to_goal_m);
+    let heuristic_settled = heuristic.settled();
     if !heuristic.at(&costs, sc, start.heading).is_finite() {
         return Err(SearchFailure::Unreachable);
     }
@@ -254,23 +258,18 @@ pub fn lattice_a_star_with(
         if s == goal_index {
             return Ok(reconstruct(
                 lattice, &costs, &g, &parent, &parent_op, s, expanded,
-            ));
+            ))
+            .map(|o| SearchOutcome {
+                heuristic_settled,
+                ..o
+            });
         }
         let (cell, heading) = (s / HEADING_COUNT, s % HEADING_COUNT);
         let (g_here, len_here, r_here) = (g[s], len[s], radius[cell]);
         let stand = &costs.pose[cell * HEADING_COUNT..(cell + 1) * HEADING_COUNT];
         let plane_len = costs.len();
         let prog = &program[heading];
-        // Rotations from this heading, each scored once per expansion.
-        for &(ri, _, _) in &prog.turns {
-            rotation_cost[ri] = lattice.rotation_cost_from(&lattice.rotations[ri], |k| stand[k]);
-        }
-        for c in &prog.chains {
-            if let Some(ri) = c.rotation {
-                rotation_cost[ri] =
-                    lattice.rotation_cost_from(&lattice.rotations[ri], |k| stand[k]);
-            }
-        }
+        score_rotations(lattice, prog, stand, &mut rotation_cost);
         let mut relax = |n: usize, to: usize, cost: f32, dlen: f32, op: u8| {
             let ns = n * HEADING_COUNT + to;
             if closed[ns] {
@@ -330,6 +329,25 @@ pub fn lattice_a_star_with(
     })
 }
 
+/// Scores the rotations `prog` uses from one cell (whose per-heading standing costs are
+/// `stand`), each once per expansion, into `rotation_cost`.
+#[inline]
+fn score_rotations(
+    lattice: &StateLattice,
+    prog: &HeadingProgram,
+    stand: &[f32],
+    rotation_cost: &mut [f32],
+) {
+    for &(ri, _, _) in &prog.turns {
+        rotation_cost[ri] = lattice.rotation_cost_from(&lattice.rotations[ri], |k| stand[k]);
+    }
+    for c in &prog.chains {
+        if let Some(ri) = c.rotation {
+            rotation_cost[ri] = lattice.rotation_cost_from(&lattice.rotations[ri], |k| stand[k]);
+        }
+    }
+}
+
 /// Distances in metres from a point (col, row) of the map to every cell of the search window,
 /// whose cell `sc` is the start.
 fn window_distances_m(
@@ -368,6 +386,14 @@ enum Heuristic {
 }
 
 impl Heuristic {
+    /// States the heuristic's own Dijkstra settled (0 for the look-ahead relaxations).
+    fn settled(&self) -> usize {
+        match self {
+            Heuristic::Exact(d) => d.settled(),
+            Heuristic::LookAhead(_) => 0,
+        }
+    }
+
     /// The heuristic `kind` towards `ends.goal` over the window `costs`; `to_goal_m` is each
     /// window cell's distance to the goal.
     fn new(
@@ -534,5 +560,6 @@ fn reconstruct(
         cost: f64::from(g[goal]),
         length_m,
         expanded,
+        heuristic_settled: 0,
     }
 }
