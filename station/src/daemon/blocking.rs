@@ -95,6 +95,26 @@ impl RunningDaemon {
         self.runtime.block_on(self.handle.command(telecommand))
     }
 
+    /// The daemon's live feed (issue 17).
+    pub fn feed(&self) -> super::feed::Feed {
+        self.handle.feed().clone()
+    }
+
+    /// Puts a path the ground uplinked on the feed.
+    pub fn announce_plan(&self, plan: super::feed::PlanUplinked) {
+        self.handle.announce_plan(plan);
+    }
+
+    /// The handle to the daemon (for async users on [`Self::runtime`]).
+    pub fn handle(&self) -> &DaemonHandle {
+        &self.handle
+    }
+
+    /// The tokio runtime the daemon runs on (the operator's console serves on it too).
+    pub fn runtime(&self) -> &tokio::runtime::Handle {
+        self.runtime.handle()
+    }
+
     /// The station's counters now.
     pub fn snapshot(&self) -> Result<Snapshot, DaemonError> {
         self.runtime.block_on(self.handle.snapshot())

@@ -10,6 +10,7 @@
 //! logged (the key type's `Debug` hides it) and never archived.
 
 pub mod blocking;
+pub mod feed;
 mod link_stats;
 mod reassembly;
 pub mod serve;
@@ -19,8 +20,9 @@ mod uplink;
 use std::path::{Path, PathBuf};
 
 pub use blocking::{RunningDaemon, serve_until_interrupted};
+pub use feed::{Feed, FeedSnapshot, PlanUplinked, Sequenced, StationEvent};
 pub use link_stats::{LinkStats, StationError};
-pub use serve::{DaemonError, DaemonHandle, LinkSpec, Snapshot, spawn};
+pub use serve::{DaemonError, DaemonHandle, LinkSpec, OperatorAction, Snapshot, spawn};
 pub use station::{GroundStation, StationConfig, StationNotice};
 pub use uplink::CommandTicket;
 

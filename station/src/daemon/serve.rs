@@ -11,6 +11,7 @@ use protocol::{CommandStatus as AckStatus, Telecommand};
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 use tokio::sync::{broadcast, mpsc, oneshot};
 
+use super::feed::{Feed, ImageArchived, LinkReport, PlanUplinked, StationEvent};
 use super::link_stats::{LinkStats, StationError};
 use super::station::{GroundStation, StationNotice};
 use super::uplink::CommandTicket;
@@ -23,6 +24,8 @@ const RECONNECT_DELAY: Duration = Duration::from_millis(200);
 const NOTICE_CAPACITY: usize = 1 << 16;
 /// Bytes read from the link at a time.
 const READ_BUFFER: usize = 64 * 1024;
+/// Period of the link report on the feed.
+const LINK_REPORT_PERIOD: Duration = Duration::from_millis(500);
 
 /// Where the link is.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -119,7 +122,20 @@ enum Request {
         oneshot::Sender<Result<CommandTicket, StationError>>,
     ),
     Snapshot(oneshot::Sender<Snapshot>),
+    OperatorAction(
+        Box<OperatorAction>,
+        oneshot::Sender<Result<(), StationError>>,
+    ),
     Shutdown,
+}
+
+/// Something an operator did (issue 17), for the archive: what, and its details.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OperatorAction {
+    /// What was done ("plan", "approve", "refused", ...).
+    pub action: String,
+    /// Its details (the goal, the plan id, the reason a request was refused).
+    pub details: serde_json::Value,
 }
 
 /// The station's counters at one moment.
@@ -142,12 +158,24 @@ pub struct Snapshot {
 pub struct DaemonHandle {
     requests: mpsc::Sender<Request>,
     notices: broadcast::Sender<StationNotice>,
+    feed: Feed,
 }
 
 impl DaemonHandle {
     /// Notices from now on.
     pub fn subscribe(&self) -> broadcast::Receiver<StationNotice> {
         self.notices.subscribe()
+    }
+
+    /// The daemon's live feed (issue 17): typed events and the snapshot of the mission so far.
+    pub fn feed(&self) -> &Feed {
+        &self.feed
+    }
+
+    /// Puts a path the ground uplinked on the feed (the station does not know paths; the
+    /// mission that plans them tells it).
+    pub fn announce_plan(&self, plan: PlanUplinked) {
+        self.feed.publish(StationEvent::PlanUplinked(plan));
     }
 
     /// Submits a telecommand; returns its ticket.
@@ -190,6 +218,17 @@ impl DaemonHandle {
             .await
             .map_err(|_| DaemonError::Stopped)?;
         rx.await.map_err(|_| DaemonError::Stopped)
+    }
+
+    /// Writes an operator's action into the archive's events (code `OperatorAction`, source
+    /// ground) with the wall-clock time (Unix seconds) and the ground's estimate of mission time.
+    pub async fn record_operator_action(&self, action: OperatorAction) -> Result<(), DaemonError> {
+        let (tx, rx) = oneshot::channel();
+        self.requests
+            .send(Request::OperatorAction(Box::new(action), tx))
+            .await
+            .map_err(|_| DaemonError::Stopped)?;
+        Ok(rx.await.map_err(|_| DaemonError::Stopped)??)
     }
 
     /// Asks the daemon to stop after writing what it has queued.
@@ -263,24 +302,44 @@ pub fn spawn(
 ) {
     let (req_tx, req_rx) = mpsc::channel(256);
     let (notice_tx, _) = broadcast::channel(NOTICE_CAPACITY);
+    let feed = Feed::new();
     let handle = DaemonHandle {
         requests: req_tx,
         notices: notice_tx.clone(),
+        feed: feed.clone(),
     };
-    let task = tokio::spawn(run(link, station, started, req_rx, notice_tx));
+    let channels = Channels {
+        requests: req_rx,
+        notices: notice_tx,
+        feed,
+    };
+    let task = tokio::spawn(run(link, station, started, channels));
     (handle, task)
+}
+
+/// What the daemon task talks through.
+struct Channels {
+    requests: mpsc::Receiver<Request>,
+    notices: broadcast::Sender<StationNotice>,
+    feed: Feed,
 }
 
 async fn run(
     link: LinkSpec,
     mut station: GroundStation,
     started: Instant,
-    mut requests: mpsc::Receiver<Request>,
-    notices: broadcast::Sender<StationNotice>,
+    channels: Channels,
 ) -> Result<LinkStats, DaemonError> {
+    let Channels {
+        mut requests,
+        notices,
+        feed,
+    } = channels;
     let mut buf = vec![0u8; READ_BUFFER];
     let mut tick = tokio::time::interval(TICK);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut link_report = tokio::time::interval(LINK_REPORT_PERIOD);
+    link_report.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     loop {
         let (mut reader, mut writer) = loop {
             match open_link(&link).await {
@@ -291,13 +350,14 @@ async fn run(
                         _ = tokio::time::sleep(RECONNECT_DELAY) => {}
                         req = requests.recv() => match req {
                             None | Some(Request::Shutdown) => return Ok(station.stats()),
-                            Some(other) => serve_request(&mut station, other, started)?,
+                            Some(other) => serve_request(&mut station, other, started, &feed)?,
                         },
                     }
                 }
             }
         };
         tracing::info!(?link, "link up");
+        feed.publish(link_event(&station, started, true));
         let mut shutdown = false;
         loop {
             let mut link_down = false;
@@ -308,15 +368,17 @@ async fn run(
                 },
                 req = requests.recv() => match req {
                     None | Some(Request::Shutdown) => shutdown = true,
-                    Some(other) => serve_request(&mut station, other, started)?,
+                    Some(other) => serve_request(&mut station, other, started, &feed)?,
                 },
                 _ = tick.tick() => station.tick(started.elapsed())?,
+                _ = link_report.tick() => feed.publish(link_event(&station, started, true)),
             }
             let out = station.take_outgoing();
             if !out.is_empty() && writer.write_all(&out).await.is_err() {
                 link_down = true;
             }
             while let Some(notice) = station.next_notice() {
+                feed.publish(feed_event(&station, &notice)?);
                 let _ = notices.send(notice);
             }
             if shutdown {
@@ -326,20 +388,99 @@ async fn run(
             }
             if link_down {
                 tracing::warn!("link down; reconnecting");
+                feed.publish(link_event(&station, started, false));
                 break;
             }
         }
     }
 }
 
+/// The link's report now.
+fn link_event(station: &GroundStation, started: Instant, up: bool) -> StationEvent {
+    StationEvent::Link(LinkReport {
+        up,
+        wall_s: started.elapsed().as_secs_f64(),
+        stats: station.stats(),
+        transfers_in_progress: station.transfers_in_progress(),
+        commands_pending: station.commands_pending(),
+    })
+}
+
+/// A notice as the feed carries it (an archived image with its place in the survey).
+fn feed_event(
+    station: &GroundStation,
+    notice: &StationNotice,
+) -> Result<StationEvent, DaemonError> {
+    Ok(match notice {
+        StationNotice::CommandAnswered {
+            ticket,
+            counter,
+            kind,
+            status,
+        } => StationEvent::CommandAnswered {
+            ticket: ticket.0,
+            counter: *counter,
+            kind,
+            status: *status,
+        },
+        StationNotice::CommandTimedOut {
+            ticket,
+            counter,
+            kind,
+        } => StationEvent::CommandTimedOut {
+            ticket: ticket.0,
+            counter: *counter,
+            kind,
+        },
+        StationNotice::ImageComplete { image_id, pair_id } => {
+            let record = station.archive().image(*image_id)?;
+            let m = record.as_ref().map(|r| &r.manifest);
+            StationEvent::ImageArchived(ImageArchived {
+                image_id: *image_id,
+                pair_id: *pair_id,
+                camera: m.map_or_else(String::new, |m| m.camera.clone()),
+                ring: m.and_then(|m| m.ring),
+                segment: m.and_then(|m| m.segment),
+                width: m.map_or(0, |m| m.width),
+                height: m.map_or(0, |m| m.height),
+            })
+        }
+        StationNotice::PoseFix(t, fix) => StationEvent::RoverFix {
+            time_s: t.as_secs_f64(),
+            fix: *fix,
+        },
+        StationNotice::PathProgress(t, progress) => StationEvent::PathProgress {
+            time_s: t.as_secs_f64(),
+            progress: *progress,
+        },
+        StationNotice::Event(t, event) => StationEvent::LanderEvent {
+            time_s: t.as_secs_f64(),
+            event: event.clone(),
+        },
+        StationNotice::Housekeeping(t, housekeeping) => StationEvent::Housekeeping {
+            time_s: t.as_secs_f64(),
+            housekeeping: *housekeeping,
+        },
+    })
+}
+
 fn serve_request(
     station: &mut GroundStation,
     request: Request,
     started: Instant,
+    feed: &Feed,
 ) -> Result<(), DaemonError> {
     match request {
         Request::Send(tc, reply) => {
+            let kind = tc.name();
             let result = station.send(*tc, started.elapsed());
+            if let Ok(ticket) = &result {
+                feed.publish(StationEvent::CommandSent {
+                    ticket: ticket.0,
+                    kind,
+                    wall_s: started.elapsed().as_secs_f64(),
+                });
+            }
             let _ = reply.send(result);
         }
         Request::Snapshot(reply) => {
@@ -357,6 +498,25 @@ fn serve_request(
                     .filter(|i| i.state == crate::archive::ImageState::Acknowledged)
                     .count(),
             });
+        }
+        Request::OperatorAction(action, reply) => {
+            let unix_s = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0.0, |d| d.as_secs_f64());
+            let mission_s = station.mission_time(started.elapsed()).as_secs_f64();
+            let body = serde_json::json!({
+                "action": action.action,
+                "unix_time_s": unix_s,
+                "details": action.details,
+            });
+            let result = station.archive().record_event(
+                None,
+                Some(mission_s),
+                "Info",
+                "OperatorAction",
+                &body,
+            );
+            let _ = reply.send(result.map_err(StationError::from));
         }
         Request::Shutdown => {}
     }
