@@ -22,6 +22,7 @@
 mod commands;
 mod export;
 mod images;
+mod replay;
 mod schema;
 
 use std::path::{Path, PathBuf};
@@ -32,6 +33,7 @@ use rusqlite::{Connection, OptionalExtension, params};
 pub use commands::{CommandRecord, CommandStatus, MAX_COUNTER_RESYNC};
 pub use export::{SurveyGeometry, decode_image, export_survey};
 pub use images::{ChunkOutcome, CompletionOutcome, ImageManifestRecord, ImageRecord, ImageState};
+pub use replay::{TimedEvent, TimedPacket, TimedTelemetry};
 
 /// Name of the database file inside an archive directory.
 pub const DATABASE_FILE: &str = "archive.sqlite";
