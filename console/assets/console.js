@@ -3,6 +3,10 @@
 // into `S` exactly as station::daemon::feed::FeedSnapshot::apply does, and redraws.
 'use strict';
 
+// Script errors, for the browser test (it also reads the browser's own log).
+window.consoleErrors = [];
+window.addEventListener('error', (e) => window.consoleErrors.push(String(e.message)));
+
 const TOKEN = new URLSearchParams(location.search).get('token');
 const withToken = (url) => TOKEN ? url + (url.includes('?') ? '&' : '?') + 'token=' + encodeURIComponent(TOKEN) : url;
 const SEVERITIES = ['Info', 'Warning', 'Error', 'Critical'];
@@ -12,7 +16,7 @@ const DEFAULT_GEOMETRY = { x_min: -5, y_max: 5, cell_m: 0.05, width: 200, height
 const S = {
   mode: 'live', feed: null, layers: {}, images: {}, plan: null, approved: false, canPlan: false,
   timeline: null, until: Infinity, lastLink: null, rates: { down: 0, up: 0 },
-  view: null, follow: false,
+  view: null, follow: false, touched: false,
 };
 const $ = (id) => document.getElementById(id);
 const canvas = $('dem');
@@ -43,14 +47,14 @@ function toWorld(sx, sy) {
   return [g.x_min + ((sx - v.ox) / v.scale) * g.cell_m, g.y_max - ((sy - v.oy) / v.scale) * g.cell_m];
 }
 function metresPerPixel() { return baseGeometry().cell_m / S.view.scale; }
-function centreOn(x, y, widthM) {
+// Centres the view on (x, y), `widthM` metres across.
+function placeView(x, y, widthM) {
   const g = baseGeometry();
   const scale = (canvas.width * g.cell_m) / widthM;
   S.view = { scale, ox: 0, oy: 0 };
   const [sx, sy] = toScreen(x, y);
   S.view.ox = canvas.width / 2 - sx;
   S.view.oy = canvas.height / 2 - sy;
-  touch('map');
 }
 
 // ---- folding events ---------------------------------------------------------------------
@@ -67,7 +71,11 @@ function applyStation(e) {
     case 'CommandAnswered': { const c = findCommand(e.ticket); if (c) c.answers.push(e.status); touch('commands'); break; }
     case 'CommandTimedOut': { const c = findCommand(e.ticket); if (c) c.timed_out = true; touch('commands'); break; }
     case 'ImageArchived': f.images.push(e); touch('survey'); break;
-    case 'RoverFix': f.fixes.push([e.time_s, e.fix]); touch('map'); break;
+    case 'RoverFix':
+      f.fixes.push([e.time_s, e.fix]);
+      // Until the operator moves the map, it follows the rover.
+      if (!S.touched) S.follow = true;
+      touch('map'); break;
     case 'PathProgress': f.progress = [e.time_s, e.progress]; touch('map'); break;
     case 'PlanUplinked': f.plans.push(e); touch('map'); break;
     default: break;
@@ -97,6 +105,7 @@ function applySnapshot(snap) {
   for (const [name, version, geometry] of snap.layers) setLayer(name, version, geometry);
   $('source').textContent = S.mode;
   if (S.timeline) setupTimeline();
+  if (!S.touched && S.feed.fixes.length) S.follow = true;
   touch('map', 'events', 'commands', 'survey', 'header');
   showPlan();
 }
@@ -196,6 +205,9 @@ function drawScaleBar() {
 
 function drawMap() {
   if (!S.view) fitView();
+  const fixes = visibleFixes();
+  const last = fixes.length ? fixes[fixes.length - 1][1] : null;
+  if (last && S.follow) placeView(last.pose.x, last.pose.y, 8);
   ctx.clearRect(0, 0, canvas.width, canvas.height);
   if ($('show-hillshade').checked) drawLayer('hillshade');
   if ($('show-sigma').checked) drawLayer('sigma');
@@ -208,15 +220,12 @@ function drawMap() {
     const [gx, gy] = toScreen(S.plan.goal[0], S.plan.goal[1]);
     ctx.strokeStyle = '#ff8c1a'; ctx.lineWidth = 2; ctx.strokeRect(gx - 5, gy - 5, 10, 10);
   }
-  const fixes = visibleFixes();
   polyline(fixes.map(([, f]) => [f.pose.x, f.pose.y]), 'rgba(255,210,63,0.7)', 1.5);
   const recent = fixes.slice(-20);
   for (const [, f] of recent) ellipse(f);
-  const last = fixes.length ? fixes[fixes.length - 1][1] : null;
   if (last) {
     // The tether from its anchor near the pan axis (planning's default, 0.3 m along +x).
     polyline([[0.3, 0], [last.pose.x, last.pose.y]], 'rgba(176,140,255,0.8)', 1, [3, 3]);
-    if (S.follow) centreOn(last.pose.x, last.pose.y, 4);
     drawRover(last);
   }
   drawScaleBar();
@@ -389,7 +398,7 @@ canvas.addEventListener('mousemove', (ev) => {
   if (drag) {
     const dx = sx - drag.p[0], dy = sy - drag.p[1];
     if (Math.abs(dx) + Math.abs(dy) > 3) drag.moved = true;
-    if (drag.moved) { S.view.ox += dx; S.view.oy += dy; drag.p = [sx, sy]; S.follow = false; touch('map'); }
+    if (drag.moved) { S.view.ox += dx; S.view.oy += dy; drag.p = [sx, sy]; S.follow = false; S.touched = true; touch('map'); }
   }
 });
 canvas.addEventListener('mouseup', (ev) => {
@@ -401,9 +410,9 @@ canvas.addEventListener('wheel', (ev) => {
   const [sx, sy] = canvasPoint(ev);
   const k = ev.deltaY < 0 ? 1.25 : 0.8;
   S.view.ox = sx - (sx - S.view.ox) * k; S.view.oy = sy - (sy - S.view.oy) * k; S.view.scale *= k;
-  S.follow = false; touch('map');
+  S.follow = false; S.touched = true; touch('map');
 }, { passive: false });
-$('fit').addEventListener('click', fitView);
+$('fit').addEventListener('click', () => { S.touched = true; fitView(); });
 $('follow').addEventListener('click', () => { S.follow = true; touch('map'); });
 for (const id of ['show-hillshade', 'show-sigma', 'show-cost']) $(id).addEventListener('change', () => touch('map'));
 $('event-severity').addEventListener('change', () => touch('events'));

@@ -37,6 +37,15 @@ pub trait Planner: Send + Sync {
     fn approve(&self, plan: &ProposedPlan) -> Result<(), String>;
 }
 
+impl<T: Planner + ?Sized> Planner for std::sync::Arc<T> {
+    fn plan(&self, plan_id: u64, goal: [f64; 2]) -> Result<ProposedPlan, String> {
+        (**self).plan(plan_id, goal)
+    }
+    fn approve(&self, plan: &ProposedPlan) -> Result<(), String> {
+        (**self).approve(plan)
+    }
+}
+
 /// Why an operator request was refused.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 #[non_exhaustive]

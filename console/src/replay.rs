@@ -3,12 +3,12 @@
 //! on the station's wall clock, so the page's slider shows the rover's fixes against the plan,
 //! the events and the link as they were at that moment.
 
-use std::collections::VecDeque;
+use std::collections::{BTreeMap, VecDeque};
 use std::path::Path;
 
 use protocol::{Event, Housekeeping, PathProgress, PoseFix};
 use station::archive::{Archive, ArchiveError, TimedEvent};
-use station::daemon::FeedSnapshot;
+use station::daemon::{FeedSnapshot, PlanUplinked};
 
 /// Width of one bin of the link's history, seconds.
 pub const LINK_BIN_S: f64 = 1.0;
@@ -81,6 +81,49 @@ fn lander_event(e: &TimedEvent) -> Option<Event> {
     })
 }
 
+/// The paths uplinked, from the archive's `UploadPathChunk` telecommands (the last upload of
+/// each path id; the archive keeps no cost, so it is NaN, shown as null).
+fn uplinked_paths(archive: &Archive) -> Result<Vec<PlanUplinked>, ArchiveError> {
+    let mut chunks: BTreeMap<u16, BTreeMap<u16, Vec<[f64; 3]>>> = BTreeMap::new();
+    for c in archive.commands()? {
+        if c.kind != "UploadPathChunk" {
+            continue;
+        }
+        let body = c.body.get("UploadPathChunk").unwrap_or(&c.body);
+        let Some(chunk) = decode::<protocol::PathChunk>(body) else {
+            continue;
+        };
+        let poses = chunk
+            .poses
+            .iter()
+            .map(|p| [f64::from(p.x), f64::from(p.y), f64::from(p.heading)])
+            .collect();
+        if chunk.chunk_index == 0 {
+            chunks.remove(&chunk.path_id);
+        }
+        chunks
+            .entry(chunk.path_id)
+            .or_default()
+            .insert(chunk.chunk_index, poses);
+    }
+    Ok(chunks
+        .into_iter()
+        .map(|(path_id, parts)| {
+            let poses: Vec<[f64; 3]> = parts.into_values().flatten().collect();
+            let length_m = poses
+                .windows(2)
+                .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
+                .sum();
+            PlanUplinked {
+                path_id,
+                poses,
+                cost: f64::NAN,
+                length_m,
+            }
+        })
+        .collect())
+}
+
 impl Replay {
     /// Reads the archive in `dir`.
     pub fn open(dir: &Path) -> Result<Self, ReplayError> {
@@ -144,6 +187,7 @@ impl Replay {
             }
         }
         snapshot.events = events;
+        snapshot.plans = uplinked_paths(&archive)?.into();
         Ok(Self { snapshot, timeline })
     }
 }

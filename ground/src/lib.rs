@@ -5,3 +5,4 @@
 pub mod cli;
 #[cfg(feature = "sim")]
 pub mod demo;
+pub mod operator;

@@ -38,6 +38,8 @@ enum Command {
     Dem(ground::cli::dem::DemArgs),
     /// Calibrate the stereo head and its pan-tilt axes from a survey's terrain images.
     Calibrate(ground::cli::calibrate::CalibrateArgs),
+    /// Replay a past mission from its archive in the operator's console (read-only).
+    Console(ground::cli::console::ConsoleArgs),
 }
 
 fn main() -> ExitCode {
@@ -74,6 +76,7 @@ fn run(command: Command) -> Result<()> {
         Command::Plan(args) => println!("{}", ground::cli::plan::run(&args)?),
         Command::Calibrate(args) => args.run()?,
         Command::Dem(args) => println!("{}", args.run()?),
+        Command::Console(args) => args.run()?,
     }
     Ok(())
 }

@@ -5,7 +5,8 @@ use std::time::Duration;
 
 use station::archive::Archive;
 use station::daemon::{
-    DaemonError, LinkSpec, LinkStats, StationConfig, load_key, serve_until_interrupted,
+    DaemonError, DaemonHandle, LinkSpec, LinkStats, StationConfig, load_key,
+    serve_until_interrupted_with,
 };
 
 /// Arguments of `ground serve`.
@@ -30,6 +31,14 @@ pub struct ServeArgs {
     /// Seconds to wait after a request trigger for chunks the link only delayed.
     #[arg(long, default_value_t = 1.0)]
     pub nak_grace_s: f64,
+    /// Serve the operator's console at this address (127.0.0.1:8080; any non-loopback address
+    /// needs the token printed at start).
+    #[arg(long, value_name = "ADDR")]
+    pub console: Option<std::net::SocketAddr>,
+    /// A DEM GeoTIFF to show on the console and plan on (`ground plan`'s planner, from the
+    /// rover's latest fix).
+    #[arg(long, requires = "console")]
+    pub dem: Option<PathBuf>,
 }
 
 impl ServeArgs {
@@ -53,6 +62,48 @@ impl ServeArgs {
             nak_grace: positive("--nak-grace-s", self.nak_grace_s)?,
             ..StationConfig::default()
         };
-        serve_until_interrupted(self.link.clone(), archive, key, config)
+        serve_until_interrupted_with(self.link.clone(), archive, key, config, |rt, handle| {
+            self.attach_console(rt, handle)
+        })
+    }
+
+    /// Starts the console when asked for, with the DEM's layers and planner.
+    fn attach_console(
+        &self,
+        runtime: &tokio::runtime::Handle,
+        handle: &DaemonHandle,
+    ) -> Result<Option<operator_console::Console>, DaemonError> {
+        let Some(addr) = self.console else {
+            return Ok(None);
+        };
+        let config_error = |e: &dyn std::fmt::Display| DaemonError::Config(e.to_string());
+        let dem = match &self.dem {
+            Some(path) => Some(std::sync::Arc::new(
+                formats::geotiff::read_dem(path).map_err(|e| config_error(&e))?,
+            )),
+            None => None,
+        };
+        let planner = dem.clone().map(|dem| {
+            Box::new(crate::operator::FeedPlanner {
+                dem,
+                config: planning::PlannerConfig::default(),
+                feed: handle.feed().clone(),
+            }) as Box<dyn operator_console::Planner>
+        });
+        let console = operator_console::Console::start(
+            runtime,
+            addr,
+            operator_console::Source::Live(handle.clone()),
+            planner,
+            Some(&self.archive),
+        )
+        .map_err(|e| config_error(&e))?;
+        if let Some(dem) = &dem {
+            console.set_dem(dem);
+            let planner = planning::Planner::new(dem, planning::PlannerConfig::default());
+            console.set_cost_map(planner.cost_map());
+        }
+        println!("operator's console: {}", console.url());
+        Ok(Some(console))
     }
 }

@@ -53,6 +53,14 @@ pub struct DemoArgs {
     /// Use only the first N survey positions.
     #[arg(long, hide = true)]
     pub max_pairs: Option<usize>,
+    /// Serve the operator's console at this address while the mission runs (127.0.0.1:8080;
+    /// any non-loopback address needs the token printed at start).
+    #[arg(long, value_name = "ADDR")]
+    pub console: Option<std::net::SocketAddr>,
+    /// Wait for the operator to click and approve each leg on the console instead of driving
+    /// the mission's points of reference (needs --console).
+    #[arg(long, requires = "console")]
+    pub operator: bool,
 }
 
 /// The demo's mission: the scene's survey plan, the rover where the scene deploys it, and
@@ -181,6 +189,22 @@ impl DemoArgs {
             key,
             config,
         )?;
+        let mission_console = match self.console {
+            Some(addr) => Some(
+                crate::operator::MissionConsole::start(
+                    daemon.runtime(),
+                    addr,
+                    daemon.handle().clone(),
+                    &archive_dir,
+                    self.operator,
+                )
+                .map_err(|e| DemoError::Stage {
+                    stage: "console",
+                    why: e.to_string(),
+                })?,
+            ),
+            None => None,
+        };
         let mut stages = Stages::new();
         let pairs = mission.survey.positions.len();
         let images = 2 * pairs;
@@ -208,6 +232,7 @@ impl DemoArgs {
                 &exported.truth_file,
                 &mut stages,
                 &mut not_run,
+                mission_console.as_ref(),
             )?,
             None => {
                 not_run.push(("DEM and traverse".into(), "calibration failed".into()));
@@ -221,6 +246,7 @@ impl DemoArgs {
             exported.identical,
         );
 
+        drop(mission_console);
         let snapshot = daemon.snapshot()?;
         let view = lander.view();
         let stats = daemon.stop()?;

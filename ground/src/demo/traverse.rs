@@ -14,6 +14,7 @@ use protocol::{
 
 use super::error::DemoError;
 
+mod operator_legs;
 mod records;
 
 pub use records::{LegRecord, PoseRecord, TraverseRecord};
@@ -68,6 +69,7 @@ pub fn run(
     dem: &ElevationMap,
     products: &Path,
     stages: &mut Stages,
+    console: Option<&crate::operator::MissionConsole>,
 ) -> Result<TraverseRecord, DemoError> {
     let now = || lander.view().now_s;
     uplink_limits(daemon, lander, mission, stages)?;
@@ -118,6 +120,28 @@ pub fn run(
     let config = PlannerConfig::default();
     let anchor = config.tether.anchor_m;
     let mut paid_out = (start.x - anchor[0]).hypot(start.y - anchor[1]);
+    if let Some(c) = console {
+        c.planner
+            .set_context(operator_legs::context(&window, &config, start, paid_out));
+        if c.drives {
+            let (legs, stopped) = operator_legs::drive(
+                daemon,
+                lander,
+                mission,
+                c,
+                (&window, &config),
+                (start, paid_out),
+                stages,
+            )?;
+            return Ok(TraverseRecord {
+                start_fix: PoseRecord::of_fix(&fix),
+                start_truth: PoseRecord::new(truth0.x, truth0.y, truth0.heading),
+                rover_mask,
+                legs,
+                stopped,
+            });
+        }
+    }
     let mut legs = Vec::new();
     let mut plans = Vec::new();
     let mut stopped = None;
@@ -132,6 +156,9 @@ pub fn run(
         leg_config.tether.paid_out_at_start_m = Some(paid_out);
         let t0 = Instant::now();
         let planner = Planner::new(&window, leg_config);
+        if let Some(c) = console {
+            c.console.set_cost_map(planner.cost_map());
+        }
         let result = plan_to_por(&planner, from, goal);
         let plan_wall_s = t0.elapsed().as_secs_f64();
         let stem = format!("path_leg{}", k + 1);
@@ -276,6 +303,12 @@ fn execute_leg(
     leg.waypoints = wp.len();
     stages.begin("uplink-path", 0, now());
     leg.chunks = upload_path(daemon, leg.path_id, &wp)?;
+    daemon.announce_plan(station::daemon::PlanUplinked {
+        path_id: leg.path_id,
+        poses: poses.iter().map(|p| [p.x, p.y, p.heading]).collect(),
+        cost: plan.cost,
+        length_m: plan.length_m,
+    });
     stages.end(
         "uplink-path",
         now(),

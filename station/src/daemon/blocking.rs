@@ -34,11 +34,34 @@ pub fn serve_until_interrupted(
     key: protocol::AuthKey,
     config: StationConfig,
 ) -> Result<LinkStats, DaemonError> {
+    serve_until_interrupted_with(link, archive, key, config, |_, _| Ok(()))
+}
+
+/// [`serve_until_interrupted`], calling `attach` with the runtime and the daemon's handle once
+/// the daemon runs (`ground serve --console` serves the operator's console there); what
+/// `attach` returns is kept until the daemon stops, and an error from it stops the daemon.
+pub fn serve_until_interrupted_with<T>(
+    link: LinkSpec,
+    archive: Archive,
+    key: protocol::AuthKey,
+    config: StationConfig,
+    attach: impl FnOnce(&tokio::runtime::Handle, &DaemonHandle) -> Result<T, DaemonError>,
+) -> Result<LinkStats, DaemonError> {
     let runtime = runtime(2)?;
-    runtime.block_on(async move {
-        let started = Instant::now();
-        let station = GroundStation::new(archive, key, config, started.elapsed())?;
-        let (handle, task) = spawn(link, station, started);
+    let started = Instant::now();
+    let station = GroundStation::new(archive, key, config, started.elapsed())?;
+    let (handle, task) = {
+        let _guard = runtime.enter();
+        spawn(link, station, started)
+    };
+    let attached = match attach(runtime.handle(), &handle) {
+        Ok(attached) => attached,
+        Err(e) => {
+            runtime.block_on(handle.shutdown());
+            return Err(e);
+        }
+    };
+    let stats = runtime.block_on(async move {
         tokio::select! {
             _ = tokio::signal::ctrl_c() => {
                 tracing::info!("Ctrl-C: stopping");
@@ -47,7 +70,9 @@ pub fn serve_until_interrupted(
             _ = std::future::pending::<()>() => {}
         }
         task.await.map_err(|_| DaemonError::Stopped)?
-    })
+    });
+    drop(attached);
+    stats
 }
 
 /// A running daemon.

@@ -19,7 +19,7 @@ mod uplink;
 
 use std::path::{Path, PathBuf};
 
-pub use blocking::{RunningDaemon, serve_until_interrupted};
+pub use blocking::{RunningDaemon, serve_until_interrupted, serve_until_interrupted_with};
 pub use feed::{Feed, FeedSnapshot, PlanUplinked, Sequenced, StationEvent};
 pub use link_stats::{LinkStats, StationError};
 pub use serve::{DaemonError, DaemonHandle, LinkSpec, OperatorAction, Snapshot, spawn};

@@ -243,6 +243,7 @@ pub(super) fn terrain_and_traverse(
     truth_file: &CalibrationFile,
     stages: &mut Stages,
     not_run: &mut Vec<(String, String)>,
+    console: Option<&crate::operator::MissionConsole>,
 ) -> Result<(Option<DemRecord>, Option<TraverseRecord>), DemoError> {
     let now = || lander.view().now_s;
     let out = &args.out;
@@ -262,6 +263,9 @@ pub(super) fn terrain_and_traverse(
     let model = HeadModel::load(&out.join("calibration.json")).map_err(files)?;
     let params = DemParams::around_head(DEM_HALF_EXTENT_M, args.dem_cell)?;
     let result = build_dem(survey, &model, &params)?;
+    if let Some(c) = console {
+        c.console.set_dem(&result.dem);
+    }
     let filled = result
         .dem
         .heights()
@@ -322,6 +326,7 @@ pub(super) fn terrain_and_traverse(
                 &result.dem,
                 &products_dir,
                 stages,
+                console,
             ))
         } else {
             None
