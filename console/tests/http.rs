@@ -135,6 +135,9 @@ fn request(
 
 const JSON: &str = "Content-Type: application/json";
 
+/// A request (method, path, headers, body) and what it must get (status, a phrase of the error).
+type Case<'a> = (&'a str, &'a str, &'a [&'a str], &'a str, u16, &'a str);
+
 fn post(addr: SocketAddr, path: &str, body: &str) -> (u16, String) {
     request(addr, "POST", path, &[JSON], body)
 }
@@ -148,7 +151,7 @@ fn plan_id(body: &str) -> u64 {
 fn bad_requests_get_errors_that_name_what_is_wrong_and_change_nothing() {
     let f = fixture("127.0.0.1:0");
     let addr = f.addr();
-    let cases: [(&str, &str, &[&str], &str, u16, &str); 8] = [
+    let cases: [Case<'_>; 8] = [
         (
             "POST",
             "/api/plan",
