@@ -25,7 +25,8 @@ use crate::operator::{Desk, OperatorError, ProposedPlan};
 use crate::replay::Replay;
 use crate::thumbnail::Thumbnails;
 
-/// The page, its script and its style, served from the binary.
+/// The page, its script and its style, served from the binary (the page inlines the other two;
+/// they are served on their own too, for a developer's tools).
 const INDEX_HTML: &str = include_str!("../assets/index.html");
 const CONSOLE_JS: &str = include_str!("../assets/console.js");
 const CONSOLE_CSS: &str = include_str!("../assets/console.css");
@@ -214,12 +215,24 @@ fn error(status: StatusCode, message: impl Into<String>) -> Response {
     (status, Json(serde_json::json!({ "error": message.into() }))).into_response()
 }
 
+/// The page with its style and script inlined: one request before the first paint.
+fn page() -> &'static str {
+    static PAGE: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    PAGE.get_or_init(|| {
+        INDEX_HTML
+            .replace(
+                r#"<link rel="stylesheet" href="console.css">"#,
+                &format!("<style>\n{CONSOLE_CSS}</style>"),
+            )
+            .replace(
+                r#"<script src="console.js"></script>"#,
+                &format!("<script>\n{CONSOLE_JS}</script>"),
+            )
+    })
+}
+
 async fn index() -> Response {
-    (
-        [(header::CONTENT_TYPE, "text/html; charset=utf-8")],
-        INDEX_HTML,
-    )
-        .into_response()
+    ([(header::CONTENT_TYPE, "text/html; charset=utf-8")], page()).into_response()
 }
 
 async fn script() -> Response {

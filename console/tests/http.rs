@@ -299,6 +299,8 @@ fn a_non_loopback_console_refuses_requests_without_its_token() {
     let (status, page) = request(addr, "GET", &format!("/?token={token}"), &[], "");
     assert_eq!(status, 200);
     assert!(page.contains("ROBUST operator's console"));
+    // Style and script inlined: one request before the first paint.
+    assert!(page.contains("window.consoleErrors") && page.contains("<style>"));
     let bearer = format!("Authorization: Bearer {token}");
     let (status, _) = request(addr, "GET", "/api/snapshot", &[&bearer], "");
     assert_eq!(status, 200);

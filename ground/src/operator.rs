@@ -82,18 +82,26 @@ impl OperatorPlanner {
     /// Sets what plans start from.
     pub fn set_context(&self, context: PlanContext) {
         if let Some(dir) = &self.inputs_dir {
-            let written =
-                formats::geotiff::write_dem(&dir.join(OPERATOR_WINDOW_FILE), &context.dem)
-                    .map_err(|e| e.to_string())
-                    .and_then(|_| toml::to_string(&context.config).map_err(|e| e.to_string()))
-                    .and_then(|text| {
-                        std::fs::write(dir.join(OPERATOR_CONFIG_FILE), text)
-                            .map_err(|e| e.to_string())
-                    });
+            let written = std::fs::create_dir_all(dir)
+                .map_err(|e| e.to_string())
+                .and_then(|()| {
+                    formats::geotiff::write_dem(&dir.join(OPERATOR_WINDOW_FILE), &context.dem)
+                        .map(drop)
+                        .map_err(|e| e.to_string())
+                })
+                .and_then(|_| toml::to_string(&context.config).map_err(|e| e.to_string()))
+                .and_then(|text| {
+                    std::fs::write(dir.join(OPERATOR_CONFIG_FILE), text).map_err(|e| e.to_string())
+                });
             if let Err(error) = written {
                 tracing::warn!(%error, "operator's planning inputs not written");
             }
         }
+        // A plan from the old start is not driven from the new one.
+        self.proposals
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clear();
         *self.context.lock().unwrap_or_else(|e| e.into_inner()) = Some(context);
     }
 }
@@ -209,10 +217,8 @@ impl MissionConsole {
         archive_dir: &std::path::Path,
         drives: bool,
     ) -> Result<Self, operator_console::ConsoleError> {
-        let products = archive_dir
-            .parent()
-            .map(|p| p.join("products"))
-            .filter(|p| p.is_dir());
+        // The demo's products directory (made later, with the DEM).
+        let products = archive_dir.parent().map(|p| p.join("products"));
         let (planner, approved) = OperatorPlanner::new(drives, products);
         let console = operator_console::Console::start(
             runtime,
@@ -268,5 +274,35 @@ impl operator_console::Planner for FeedPlanner {
              plans with `ground demo --console ADDR --operator`)"
                 .into(),
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_planning_inputs_written_read_back_as_ground_plan_reads_them() {
+        let dir = tempfile::tempdir().unwrap();
+        let (planner, _approved) = OperatorPlanner::new(true, Some(dir.path().to_path_buf()));
+        let grid = formats::dem_raster::GridGeometry::new(-1.0, -2.0, 0.05, 40, 60).unwrap();
+        let dem = ElevationMap::filled(grid, 0.25);
+        let mut config = PlannerConfig::default();
+        config.tether.paid_out_at_start_m = Some(1.5);
+        planner.set_context(PlanContext {
+            dem: Arc::new(dem.clone()),
+            config: config.clone(),
+            from: PlanarPose {
+                x: 0.0,
+                y: 0.0,
+                heading: 0.0,
+            },
+        });
+        let text = std::fs::read_to_string(dir.path().join(OPERATOR_CONFIG_FILE)).unwrap();
+        let back: PlannerConfig = toml::from_str(&text).unwrap();
+        assert_eq!(back, config);
+        let window = formats::geotiff::read_dem(&dir.path().join(OPERATOR_WINDOW_FILE)).unwrap();
+        assert_eq!(window.grid(), dem.grid());
+        assert_eq!(window.heights(), dem.heights());
     }
 }
