@@ -55,10 +55,10 @@ impl Ground {
                 .lines
                 .recv_timeout(Duration::from_secs(120))
                 .expect("the console's address on stdout");
-            if let Some((_, url)) = line.split_once("console") {
-                if let Some(i) = url.find("http://") {
-                    return url[i..].trim().to_string();
-                }
+            if let Some((_, url)) = line.split_once("console")
+                && let Some(i) = url.find("http://")
+            {
+                return url[i..].trim().to_string();
             }
         }
     }
