@@ -1,4 +1,4 @@
-//! ROBUST operator's console (issue 17, DESIGN section 11): the mission seen and steered from a
+//! ROBUST operator's console (issue 17, DESIGN section 10): the mission seen and steered from a
 //! browser, served by the ground station itself on the tokio runtime its daemon already runs on.
 //!
 //! One page written without a JavaScript library (HTML, CSS and plain JS in `assets/`, served

@@ -4,7 +4,8 @@
 //!
 //! [`GroundStation`] is the logic, sans-IO and synchronous; [`serve`] is the tokio shell that
 //! connects it to a TCP socket or a serial line and hands a [`DaemonHandle`] to whoever runs the
-//! mission. tokio is used here and nowhere else in the ground crate.
+//! mission. tokio is used here and in the operator's console, which serves on the daemon's
+//! runtime and follows its live feed ([`feed`]).
 //!
 //! The telecommand key comes from a file ([`load_key`]); it is held in memory only, never
 //! logged (the key type's `Debug` hides it) and never archived.
