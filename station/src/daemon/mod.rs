@@ -4,12 +4,14 @@
 //!
 //! [`GroundStation`] is the logic, sans-IO and synchronous; [`serve`] is the tokio shell that
 //! connects it to a TCP socket or a serial line and hands a [`DaemonHandle`] to whoever runs the
-//! mission. tokio is used here and nowhere else in the ground crate.
+//! mission. tokio is used here and in the operator's console, which serves on the daemon's
+//! runtime and follows its live feed ([`feed`]).
 //!
 //! The telecommand key comes from a file ([`load_key`]); it is held in memory only, never
 //! logged (the key type's `Debug` hides it) and never archived.
 
 pub mod blocking;
+pub mod feed;
 mod link_stats;
 mod reassembly;
 pub mod serve;
@@ -19,9 +21,10 @@ mod uplink;
 
 use std::path::{Path, PathBuf};
 
-pub use blocking::{RunningDaemon, serve_until_interrupted};
+pub use blocking::{RunningDaemon, serve_until_interrupted, serve_until_interrupted_with};
+pub use feed::{Feed, FeedSnapshot, PlanUplinked, Sequenced, StationEvent};
 pub use link_stats::{LinkStats, StationError, error_chain};
-pub use serve::{DaemonError, DaemonHandle, LinkSpec, Snapshot, spawn};
+pub use serve::{DaemonError, DaemonHandle, LinkSpec, OperatorAction, Snapshot, spawn};
 pub use station::{GroundStation, StationConfig, StationNotice};
 pub use uplink::CommandTicket;
 
