@@ -35,8 +35,8 @@ mod message;
 pub mod packet;
 
 pub use message::{
-    DeviceDescription, DriveState, FrameFile, MAX_PATH_LEN, Request, Response, WireErrorKind,
-    WireRoi, WireSide,
+    DeviceDescription, DriveState, FrameFile, MAX_NV_CHUNK, MAX_PATH_LEN, NvChunk, Request,
+    Response, WireErrorKind, WireRoi, WireSide,
 };
 pub use packet::{
     MAX_FRAME_LEN, MAX_PACKET_LEN, RequestFrame, ResponseFrame, WIRE_VERSION, WireError,

@@ -1,4 +1,5 @@
-//! The messages of the device wire, version 1: one [`Request`] per `hal` device operation that
+//! The messages of the device wire, version 1 (the non-volatile memory requests were appended
+//! to it: every earlier message encodes as before): one [`Request`] per `hal` device operation that
 //! can fail or take time, and the [`Response`] that answers it. The constant properties of the
 //! devices (sensor format, encoder scale, limits, LED count, tether length) come in one
 //! [`DeviceDescription`] at boot, so the `hal` methods that cannot fail (`format`, `scale`, ...)
@@ -11,8 +12,15 @@ use serde::{Deserialize, Serialize};
 /// Longest host path of a [`FrameFile`], bytes.
 pub const MAX_PATH_LEN: usize = 96;
 
+/// Most bytes of non-volatile memory one [`Request::NvRead`] or [`Request::NvWrite`] moves
+/// (one record-store slot, `hal::nv_store::SLOT_LEN`).
+pub const MAX_NV_CHUNK: usize = 64;
+
+/// A chunk of non-volatile memory on the wire.
+pub type NvChunk = heapless::Vec<u8, MAX_NV_CHUNK>;
+
 /// A request from the firmware to the device server.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[non_exhaustive]
 pub enum Request {
     /// The devices' constant properties; answered with [`Response::Description`].
@@ -47,6 +55,21 @@ pub enum Request {
     DriveStop,
     /// Reads the tether sensors; answered with [`Response::Tether`].
     TetherRead,
+    /// Reads `len` (at most [`MAX_NV_CHUNK`]) bytes of the board's non-volatile memory from
+    /// `offset`; answered with [`Response::NvData`].
+    NvRead {
+        /// First byte.
+        offset: u32,
+        /// Bytes to read.
+        len: u8,
+    },
+    /// Writes `data` to the board's non-volatile memory at `offset`.
+    NvWrite {
+        /// First byte.
+        offset: u32,
+        /// The bytes.
+        data: NvChunk,
+    },
 }
 
 impl Request {
@@ -66,6 +89,8 @@ impl Request {
             Request::DriveStatus => "DriveStatus",
             Request::DriveStop => "DriveStop",
             Request::TetherRead => "TetherRead",
+            Request::NvRead { .. } => "NvRead",
+            Request::NvWrite { .. } => "NvWrite",
         }
     }
 }
@@ -100,6 +125,8 @@ pub enum Response {
     },
     /// The device refused or failed.
     Failed(WireErrorKind),
+    /// Bytes read from the non-volatile memory.
+    NvData(NvChunk),
 }
 
 /// A region of interest on the wire (`hal::Roi`).

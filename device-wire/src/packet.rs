@@ -35,7 +35,7 @@ mod field {
 }
 
 /// A request with its header.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct RequestFrame {
     /// Sequence number, echoed by the response.
     pub sequence: u16,

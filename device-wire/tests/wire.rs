@@ -2,9 +2,9 @@
 //! and mutated or random bytes always give an error, never a panic or a wrong message.
 
 use device_wire::{
-    DeviceDescription, DriveState, FrameFile, MAX_FRAME_LEN, MAX_PACKET_LEN, Request, RequestFrame,
-    Response, ResponseFrame, WIRE_VERSION, WireError, WireErrorKind, WireRoi, WireSide,
-    decode_request, decode_response, encode_request, encode_response,
+    DeviceDescription, DriveState, FrameFile, MAX_FRAME_LEN, MAX_NV_CHUNK, MAX_PACKET_LEN, NvChunk,
+    Request, RequestFrame, Response, ResponseFrame, WIRE_VERSION, WireError, WireErrorKind,
+    WireRoi, WireSide, decode_request, decode_response, encode_request, encode_response,
 };
 use proptest::prelude::*;
 use protocol::{DeframeEvent, Deframer};
@@ -105,6 +105,63 @@ fn golden_capture_pair_request() {
 }
 
 #[test]
+fn golden_non_volatile_memory_requests_and_answer() {
+    let write = RequestFrame {
+        sequence: 7,
+        time_us: 0,
+        body: Request::NvWrite {
+            offset: 300,
+            data: NvChunk::from_slice(&[0xaa, 0xbb, 0xcc]).unwrap(),
+        },
+    };
+    let packet = request_packet(&write);
+    // Appended variants: NvWrite is 14, then offset 300 = 0xac 0x02, length 3, the bytes.
+    assert_eq!(
+        &packet[11..packet.len() - 2],
+        &[0x0e, 0xac, 0x02, 0x03, 0xaa, 0xbb, 0xcc]
+    );
+    assert_eq!(decode_request(&packet).unwrap(), write);
+    let read = RequestFrame {
+        sequence: 8,
+        time_us: 0,
+        body: Request::NvRead { offset: 5, len: 64 },
+    };
+    let packet = request_packet(&read);
+    // NvRead is 13: offset 5, len 64.
+    assert_eq!(&packet[11..packet.len() - 2], &[0x0d, 0x05, 0x40]);
+    assert_eq!(decode_request(&packet).unwrap(), read);
+    let answer = ResponseFrame {
+        sequence: 8,
+        body: Response::NvData(NvChunk::from_slice(&[0x01, 0xff]).unwrap()),
+    };
+    let packet = response_packet(&answer);
+    // NvData is response variant 8 (after Failed), length 2, the bytes.
+    assert_eq!(&packet[3..packet.len() - 2], &[0x08, 0x02, 0x01, 0xff]);
+    assert_eq!(decode_response(&packet).unwrap(), answer);
+}
+
+#[test]
+fn the_largest_non_volatile_write_fits_the_packet() {
+    let frame = RequestFrame {
+        sequence: u16::MAX,
+        time_us: u64::MAX,
+        body: Request::NvWrite {
+            offset: u32::MAX,
+            data: NvChunk::from_slice(&[0xff; MAX_NV_CHUNK]).unwrap(),
+        },
+    };
+    let packet = request_packet(&frame);
+    // 11 header + 1 variant + 5 offset + 1 length + 64 bytes + 2 CRC = 84 bytes of the 160.
+    assert_eq!(packet.len(), 84);
+    assert_eq!(decode_request(&packet).unwrap(), frame);
+}
+
+fn nv_chunk() -> impl Strategy<Value = NvChunk> {
+    prop::collection::vec(any::<u8>(), 0..=MAX_NV_CHUNK)
+        .prop_map(|v| NvChunk::from_slice(&v).unwrap())
+}
+
+#[test]
 fn rejects_a_packet_of_another_version_by_name() {
     let mut packet = request_packet(&RequestFrame {
         sequence: 1,
@@ -194,6 +251,8 @@ fn request() -> impl Strategy<Value = Request> {
         Just(Request::DriveStatus),
         Just(Request::DriveStop),
         Just(Request::TetherRead),
+        (any::<u32>(), any::<u8>()).prop_map(|(offset, len)| Request::NvRead { offset, len }),
+        (any::<u32>(), nv_chunk()).prop_map(|(offset, data)| Request::NvWrite { offset, data }),
     ]
 }
 
@@ -237,6 +296,7 @@ fn response() -> impl Strategy<Value = Response> {
             tension_n
         }),
         Just(Response::Failed(WireErrorKind::Timeout)),
+        nv_chunk().prop_map(Response::NvData),
     ]
 }
 

@@ -159,12 +159,12 @@ impl Default for DeviceBus {
 /// The shared bus, borrowed for one call at a time.
 pub type Bus = &'static RefCell<DeviceBus>;
 
-fn call(bus: Bus, request: Request, timeout_us: u64) -> Result<Response, ErrorKind> {
+pub(crate) fn call(bus: Bus, request: Request, timeout_us: u64) -> Result<Response, ErrorKind> {
     let mut bus = bus.try_borrow_mut().map_err(|_| ErrorKind::Busy)?;
     bus.call(request, timeout_us)
 }
 
-fn expect_done(bus: Bus, request: Request) -> Result<(), ErrorKind> {
+pub(crate) fn expect_done(bus: Bus, request: Request) -> Result<(), ErrorKind> {
     match call(bus, request, CONTROL_TIMEOUT_US)? {
         Response::Done => Ok(()),
         _ => Err(ErrorKind::Other),

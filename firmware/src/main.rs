@@ -38,7 +38,7 @@ use crate::devices::{
     BoardCamera, BoardDrive, BoardLeds, BoardPanTilt, BoardTether, DeviceBus, describe,
 };
 use crate::mass_memory::PsramMemory;
-use crate::nv_memory::RamNvMemory;
+use crate::nv_memory::BoardNvMemory;
 use crate::uart::{Port, SpaceLink};
 use crate::watchdog::Watchdog;
 
@@ -160,7 +160,7 @@ fn main() -> ! {
         BoardDrive { bus },
         BoardTether { bus, description },
         PsramMemory::new(bytes),
-        RamNvMemory::new(),
+        BoardNvMemory { bus },
         SpaceLink,
     );
     // Whatever moved before the reset stops first (issue 15, item 4).

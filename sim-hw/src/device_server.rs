@@ -17,8 +17,8 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use device_wire::{
-    DeviceDescription, FrameFile, MAX_FRAME_LEN, MAX_PACKET_LEN, Request, RequestFrame, Response,
-    ResponseFrame, WireErrorKind, decode_request, encode_response,
+    DeviceDescription, FrameFile, MAX_FRAME_LEN, MAX_NV_CHUNK, MAX_PACKET_LEN, NvChunk, Request,
+    RequestFrame, Response, ResponseFrame, WireErrorKind, decode_request, encode_response,
 };
 use hal::{
     CameraSide, Instant, PanTilt, PanTiltUnit, Roi, RoverDrive, RoverLeds, StereoCamera, Tether,
@@ -113,7 +113,9 @@ impl DeviceServer {
             }
             journal.push(request.body.name());
         }
-        let body = self.serve(request.body).unwrap_or_else(Response::Failed);
+        let body = self
+            .serve(request.body.clone())
+            .unwrap_or_else(Response::Failed);
         self.stats.answered += 1;
         ResponseFrame {
             sequence: request.sequence,
@@ -145,6 +147,19 @@ impl DeviceServer {
             Request::DriveStraight(distance) => done(hw.drive.start_drive(distance)),
             Request::DriveStatus => Ok(Response::Drive(hw.drive.status()?.into())),
             Request::DriveStop => done(hw.drive.stop()),
+            Request::NvRead { offset, len } => {
+                let mut buf = [0u8; MAX_NV_CHUNK];
+                let buf = buf
+                    .get_mut(..usize::from(len))
+                    .ok_or(WireErrorKind::OutOfRange)?;
+                hal::NonVolatileMemory::read(&mut hw.nv, offset, buf)?;
+                NvChunk::from_slice(buf)
+                    .map(Response::NvData)
+                    .map_err(|_| WireErrorKind::OutOfRange)
+            }
+            Request::NvWrite { offset, data } => {
+                done(hal::NonVolatileMemory::write(&mut hw.nv, offset, &data))
+            }
             Request::TetherRead => {
                 let t = hw.tether.read()?;
                 Ok(Response::Tether {
@@ -391,6 +406,57 @@ mod tests {
         };
         assert_eq!(
             ask(&mut s, 0, Request::CapturePair(roi)),
+            Response::Failed(WireErrorKind::OutOfRange)
+        );
+    }
+
+    #[test]
+    fn non_volatile_memory_reads_back_what_was_written_and_refuses_past_the_end() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut s = server(dir.path());
+        let data = NvChunk::from_slice(&[1, 2, 3, 4]).unwrap();
+        let write = Request::NvWrite {
+            offset: 100,
+            data: data.clone(),
+        };
+        assert_eq!(ask(&mut s, 0, write), Response::Done);
+        assert_eq!(
+            ask(
+                &mut s,
+                0,
+                Request::NvRead {
+                    offset: 100,
+                    len: 4
+                }
+            ),
+            Response::NvData(data)
+        );
+        // Erased memory reads 0xff (sim-hw's SimNvMemory).
+        assert_eq!(
+            ask(
+                &mut s,
+                0,
+                Request::NvRead {
+                    offset: 104,
+                    len: 2
+                }
+            ),
+            Response::NvData(NvChunk::from_slice(&[0xff, 0xff]).unwrap())
+        );
+        let end = crate::nv_memory::NV_MEMORY_BYTES - 1;
+        assert_eq!(
+            ask(
+                &mut s,
+                0,
+                Request::NvRead {
+                    offset: end,
+                    len: 2
+                }
+            ),
+            Response::Failed(WireErrorKind::OutOfRange)
+        );
+        assert_eq!(
+            ask(&mut s, 0, Request::NvRead { offset: 0, len: 65 }),
             Response::Failed(WireErrorKind::OutOfRange)
         );
     }
