@@ -142,6 +142,11 @@ impl DeviceBus {
                     }
                 }
             }
+            if got == 0 {
+                // Nothing yet: sleep until the next interrupt (the answer's next byte, or the
+                // 1 kHz SysTick at the latest), which lets QEMU's main loop deliver the bytes.
+                cortex_m::asm::wfi();
+            }
             if clock::now().micros >= deadline {
                 self.stats.timeouts = self.stats.timeouts.saturating_add(1);
                 return Err(ErrorKind::Timeout);

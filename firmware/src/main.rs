@@ -19,6 +19,7 @@ mod mass_memory;
 mod meter;
 mod mmio;
 mod nv_memory;
+mod once;
 mod provision;
 mod psram;
 mod semihost;
@@ -39,6 +40,7 @@ use crate::devices::{
 };
 use crate::mass_memory::PsramMemory;
 use crate::nv_memory::BoardNvMemory;
+use crate::once::Once;
 use crate::uart::{Port, SpaceLink};
 use crate::watchdog::Watchdog;
 
@@ -75,35 +77,10 @@ unsafe impl cortex_m::interrupt::InterruptNumber for Irq {
     }
 }
 
-static DEVICE_BUS: BusCell = BusCell::new();
-
-/// The device bus in `.bss`, taken once.
-struct BusCell {
-    taken: core::sync::atomic::AtomicBool,
-    bus: core::cell::UnsafeCell<Option<RefCell<DeviceBus>>>,
-}
-
-// SAFETY: `take` hands out the one shared reference to the bus after writing it once, guarded
-// by the atomic flag; the bus itself is a `RefCell`, used only from the main loop.
-unsafe impl Sync for BusCell {}
-
-impl BusCell {
-    const fn new() -> Self {
-        Self {
-            taken: core::sync::atomic::AtomicBool::new(false),
-            bus: core::cell::UnsafeCell::new(None),
-        }
-    }
-
-    fn take(&'static self) -> Option<&'static RefCell<DeviceBus>> {
-        if self.taken.swap(true, core::sync::atomic::Ordering::AcqRel) {
-            return None;
-        }
-        // SAFETY: the first and only taker writes the bus once, then only shares it.
-        let slot = unsafe { &mut *self.bus.get() };
-        Some(slot.insert(RefCell::new(DeviceBus::new())))
-    }
-}
+/// The device bus, shared by the device drivers (a `RefCell`: used from the main loop only).
+static DEVICE_BUS: Once<RefCell<DeviceBus>> = Once::new();
+/// The lander.
+static LANDER: Once<Lander<'static>> = Once::new();
 
 #[entry]
 fn main() -> ! {
@@ -130,9 +107,10 @@ fn main() -> ! {
         Ok(key) => key,
         Err(e) => halt(e.message(), &mut watchdog),
     };
-    let Some(bus) = DEVICE_BUS.take() else {
+    let Some(bus) = DEVICE_BUS.init(|| RefCell::new(DeviceBus::new())) else {
         halt("boot: device bus taken twice", &mut watchdog)
     };
+    let bus: &'static RefCell<DeviceBus> = bus;
     let mut description = None;
     for _ in 0..DESCRIBE_ATTEMPTS {
         watchdog.feed();
@@ -178,8 +156,8 @@ fn main() -> ! {
     let scratch: &'static mut [u16] = scratch
         .get_mut(..pair.min(psram::SCRATCH_PIXELS))
         .unwrap_or_default();
-    let Some(lander) = cortex_m::singleton!(: Lander<'static> =
-        Lander::boot(config, key, scratch, &mut hw, clock::now()))
+    // Built with interrupts on: the lander reads its record store over the device wire.
+    let Some(lander) = LANDER.init(|| Lander::boot(config, key, scratch, &mut hw, clock::now()))
     else {
         halt("boot: lander built twice", &mut watchdog)
     };

@@ -8,6 +8,11 @@
 //! answers with the file's path, pixel count and CRC-32: the pixels never cross the UART (see
 //! `device_wire`). A request that does not decode gets no answer (the firmware times out and
 //! says so), and is counted.
+//!
+//! The board's non-volatile memory (`NvRead`, `NvWrite`) is the server's [`SimNvMemory`]: it
+//! outlives a reset of the emulated board, and with [`DeviceServer::with_nv_file`] also the
+//! server and QEMU (the bytes are loaded from the file at start and written back after every
+//! write), as an FRAM on the board would.
 
 use std::io::{ErrorKind as IoErrorKind, Read, Write};
 use std::net::TcpStream;
@@ -25,7 +30,9 @@ use hal::{
 };
 use protocol::{DeframeEvent, Deframer};
 
+use crate::SimError;
 use crate::hardware::{SimControl, SimHal};
+use crate::nv_memory::{NV_MEMORY_BYTES, SimNvMemory};
 
 /// How often a waiting server looks at its stop flag.
 const POLL_INTERVAL: Duration = Duration::from_millis(50);
@@ -56,6 +63,7 @@ pub struct DeviceServer {
     silent: Arc<AtomicBool>,
     corrupt: Arc<AtomicBool>,
     journal: Arc<Mutex<Vec<&'static str>>>,
+    nv_file: Option<PathBuf>,
 }
 
 /// Requests the journal keeps (the oldest are dropped past this).
@@ -74,7 +82,46 @@ impl DeviceServer {
             silent: Arc::new(AtomicBool::new(false)),
             corrupt: Arc::new(AtomicBool::new(false)),
             journal: Arc::new(Mutex::new(Vec::new())),
+            nv_file: None,
         }
+    }
+
+    /// Keeps the board's non-volatile memory in `path`: loaded from it now when it exists
+    /// (it must hold exactly [`NV_MEMORY_BYTES`] bytes), erased memory otherwise, and written
+    /// back (to a temporary file, then renamed) after every `NvWrite`, so the memory outlives
+    /// this server and the QEMU process.
+    pub fn with_nv_file(mut self, path: PathBuf) -> Result<Self, SimError> {
+        let io = |source| SimError::Io {
+            path: path.clone(),
+            source,
+        };
+        let memory = match std::fs::read(&path) {
+            Ok(bytes) if bytes.len() == NV_MEMORY_BYTES as usize => SimNvMemory::from_bytes(bytes),
+            Ok(bytes) => {
+                return Err(io(std::io::Error::new(
+                    IoErrorKind::InvalidData,
+                    format!(
+                        "holds {} bytes; the board's non-volatile memory has {NV_MEMORY_BYTES}",
+                        bytes.len()
+                    ),
+                )));
+            }
+            Err(e) if e.kind() == IoErrorKind::NotFound => SimNvMemory::new(NV_MEMORY_BYTES),
+            Err(e) => return Err(io(e)),
+        };
+        self.hal.nv = memory;
+        self.nv_file = Some(path);
+        Ok(self)
+    }
+
+    /// Writes the non-volatile memory to its file, when it has one.
+    fn save_nv(&self) -> Result<(), WireErrorKind> {
+        let Some(path) = &self.nv_file else {
+            return Ok(());
+        };
+        let staged = path.with_extension("writing");
+        std::fs::write(&staged, self.hal.nv.bytes()).map_err(|_| WireErrorKind::Other)?;
+        std::fs::rename(&staged, path).map_err(|_| WireErrorKind::Other)
     }
 
     /// A flag that, once set, makes the server read requests and answer none: the devices
@@ -158,7 +205,10 @@ impl DeviceServer {
                     .map_err(|_| WireErrorKind::OutOfRange)
             }
             Request::NvWrite { offset, data } => {
-                done(hal::NonVolatileMemory::write(&mut hw.nv, offset, &data))
+                // A torn write (fault injection) keeps its written prefix in the file too.
+                let written = hal::NonVolatileMemory::write(&mut hw.nv, offset, &data);
+                self.save_nv()?;
+                done(written)
             }
             Request::TetherRead => {
                 let t = hw.tether.read()?;
@@ -458,6 +508,36 @@ mod tests {
         assert_eq!(
             ask(&mut s, 0, Request::NvRead { offset: 0, len: 65 }),
             Response::Failed(WireErrorKind::OutOfRange)
+        );
+    }
+
+    #[test]
+    fn non_volatile_memory_in_a_file_outlives_the_server_and_a_wrong_size_is_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("nv-memory.bin");
+        let data = NvChunk::from_slice(&[9, 8, 7]).unwrap();
+        let mut s = server(dir.path()).with_nv_file(file.clone()).unwrap();
+        let write = Request::NvWrite {
+            offset: 4000,
+            data: data.clone(),
+        };
+        assert_eq!(ask(&mut s, 0, write), Response::Done);
+        drop(s);
+        // A new server (a new QEMU run) over the same file reads what the first one stored.
+        let mut s = server(dir.path()).with_nv_file(file.clone()).unwrap();
+        let read = Request::NvRead {
+            offset: 4000,
+            len: 3,
+        };
+        assert_eq!(ask(&mut s, 0, read), Response::NvData(data));
+        std::fs::write(&file, [0u8; 100]).unwrap();
+        let Err(e) = server(dir.path()).with_nv_file(file) else {
+            panic!("a 100-byte file taken as the memory")
+        };
+        let message = e.to_string();
+        assert!(
+            message.contains("nv-memory.bin") && message.contains("holds 100 bytes"),
+            "{message}"
         );
     }
 

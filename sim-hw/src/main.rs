@@ -6,8 +6,9 @@
 //!   chosen positions instead, `--size N` renders N × N images (field of view kept).
 //! - `sim-hw relay --lander ADDR --ground ADDR` runs the link emulator between two TCP sockets
 //!   in wall-clock time.
-//! - `sim-hw devices --socket ADDR --frame FILE` serves the scene's devices over the device wire
-//!   to the lander firmware whose UART1 is the TCP server at ADDR (issue 15).
+//! - `sim-hw devices --socket ADDR --frame FILE [--nv FILE]` serves the scene's devices over the
+//!   device wire to the lander firmware whose UART1 is the TCP server at ADDR (issue 15), with
+//!   the board's non-volatile memory in FILE.
 
 use std::net::TcpListener;
 use std::path::PathBuf;
@@ -90,6 +91,10 @@ enum Command {
         /// Image size N (N × N pixels, the field of view kept).
         #[arg(long)]
         size: Option<u32>,
+        /// File holding the board's non-volatile memory (kept across resets and restarts;
+        /// created erased when missing). Without it the memory lasts as long as this server.
+        #[arg(long)]
+        nv: Option<PathBuf>,
     },
 }
 
@@ -196,6 +201,7 @@ fn main() -> Result<()> {
             frame,
             scene,
             size,
+            nv,
         } => {
             let mut scene = load_scene(scene.as_ref(), None)?;
             if let Some(n) = size {
@@ -204,6 +210,9 @@ fn main() -> Result<()> {
             scene.validate()?;
             let (hal, _clock, control) = SimHardware::build(&scene)?;
             let mut server = DeviceServer::new(hal, control, frame);
+            if let Some(path) = nv {
+                server = server.with_nv_file(path)?;
+            }
             let stop = AtomicBool::new(false);
             let stats = server.serve_tcp(&socket, std::time::Duration::from_secs(30), &stop)?;
             eprintln!("sim-hw devices: the board closed the device UART; {stats:?}");

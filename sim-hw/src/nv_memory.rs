@@ -27,6 +27,17 @@ impl SimNvMemory {
         }
     }
 
+    /// Memory holding `bytes` (its capacity is their length): contents kept from before, for
+    /// instance the device server's file of the board's memory.
+    pub fn from_bytes(bytes: Vec<u8>) -> Self {
+        Self {
+            bytes,
+            tear_after: None,
+            failing: false,
+            writes: 0,
+        }
+    }
+
     /// The next write loses power after `bytes` bytes: that prefix is written, the rest keeps
     /// its old contents, and the write reports [`ErrorKind::Other`] (a real lander would not see
     /// the return at all).

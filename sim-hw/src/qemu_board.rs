@@ -21,6 +21,8 @@ use crate::scene::Scene;
 
 /// The QEMU binary.
 pub const QEMU: &str = "qemu-system-arm";
+/// The board's non-volatile memory in its directory, unless [`BoardOptions::nv_memory`] says.
+pub const NV_MEMORY_FILE: &str = "nv-memory.bin";
 /// How long the device server keeps trying to reach the board's UART1.
 const CONNECT_FOR: Duration = Duration::from_secs(60);
 
@@ -35,6 +37,10 @@ pub struct BoardOptions {
     pub icount: bool,
     /// More `NAME=VALUE` words for the board's semihosting command line (`watchdog_s=N`).
     pub boot_args: Vec<String>,
+    /// The file that holds the board's non-volatile memory (the device server's
+    /// [`DeviceServer::with_nv_file`]); `None`: `nv-memory.bin` in the board's directory, so a
+    /// board started again in the same directory finds what the last one stored.
+    pub nv_memory: Option<PathBuf>,
 }
 
 /// A running emulated board and its device server.
@@ -99,11 +105,11 @@ impl QemuBoard {
             ])
             .args([
                 "-serial",
-                &format!("tcp:127.0.0.1:{link},server=on,wait=on"),
+                &format!("tcp:127.0.0.1:{link},server=on,wait=on,nodelay=on"),
             ])
             .args([
                 "-serial",
-                &format!("tcp:127.0.0.1:{device},server=on,wait=on"),
+                &format!("tcp:127.0.0.1:{device},server=on,wait=on,nodelay=on"),
             ])
             .args(["-semihosting-config", &boot_args])
             .arg("-kernel")
@@ -115,7 +121,12 @@ impl QemuBoard {
             .spawn()
             .map_err(io(Path::new(QEMU)))?;
         let stop = Arc::new(AtomicBool::new(false));
-        let mut server = DeviceServer::new(hal, control.clone(), dir.join("frame.bin"));
+        let nv_file = options
+            .nv_memory
+            .clone()
+            .unwrap_or_else(|| dir.join(NV_MEMORY_FILE));
+        let mut server =
+            DeviceServer::new(hal, control.clone(), dir.join("frame.bin")).with_nv_file(nv_file)?;
         let silent = server.silence_flag();
         let corrupt = server.corruption_flag();
         let journal = server.journal();

@@ -145,9 +145,15 @@ fn firmware_boots_in_qemu_acknowledges_and_downlinks_a_pair() {
     let Some(&EventValue::U32(boot_us)) = boot.values.get(3) else {
         panic!("boot event without its boot time: {boot:?}")
     };
-    // Boot (clock, UARTs, key, device description, Lander::new) measured 0.16 s of board time.
-    assert!(boot_us < 2_000_000, "boot took {boot_us} µs of board time");
-
+    // Boot (clock, UARTs, key, device description, stops, the record store read over the device
+    // wire, Lander::boot) measured 0.14 s of board time; 2.15 s when the lander was built with
+    // interrupts masked (every NvRead timed out), 8.2 s before the bus's quiet period.
+    assert!(
+        boot_us < 1_000_000,
+        "boot took {boot_us} µs of board time; requests {:?}; board log:\n{}",
+        board.device_requests(),
+        board.log()
+    );
     // An authenticated telecommand is acknowledged over the space link.
     let ping = daemon
         .command(Telecommand::Ping { token: 15 })
@@ -385,6 +391,52 @@ struct RawGround {
 }
 
 impl RawGround {
+    /// Connects to the board's space link and waits (20 s at most) for its boot event.
+    fn connect(board: &QemuBoard) -> Self {
+        let link = connect_space_link(board);
+        link.set_read_timeout(Some(Duration::from_millis(100)))
+            .expect("read timeout");
+        let mut ground = Self {
+            link,
+            deframer: protocol::Deframer::new(),
+        };
+        assert!(
+            ground.booted(),
+            "no boot event; board log:\n{}",
+            board.log()
+        );
+        ground
+    }
+
+    /// Waits up to 20 s for the board's boot event.
+    fn booted(&mut self) -> bool {
+        self.wait_for(Duration::from_secs(20), |t| {
+            matches!(t, protocol::Telemetry::Event(e)
+                if e.code == EventCode::Boot && e.values.first() == Some(&EventValue::U32(BOARD_ID)))
+        })
+        .is_some()
+    }
+
+    /// Sends `framed` bytes up the link.
+    fn send(&mut self, framed: &[u8]) {
+        use std::io::Write;
+        self.link.write_all(framed).expect("uplink written");
+    }
+
+    /// Sends `framed` (the telecommand with anti-replay counter `counter`) and returns the
+    /// status of its acknowledgement (10 s at most).
+    fn command(&mut self, framed: &[u8], counter: u32) -> Option<CommandStatus> {
+        self.send(framed);
+        let ack = self.wait_for(
+            Duration::from_secs(10),
+            |t| matches!(t, protocol::Telemetry::CommandAck(a) if a.counter == counter),
+        );
+        match ack {
+            Some(protocol::Telemetry::CommandAck(a)) => Some(a.status),
+            _ => None,
+        }
+    }
+
     /// Reads telemetry until `done` accepts one or `timeout` passes; returns it.
     fn wait_for(
         &mut self,
@@ -415,11 +467,105 @@ impl RawGround {
     }
 }
 
+/// `telecommand` with anti-replay counter `counter`, authenticated with `key` and framed, after
+/// a delimiter (which ends whatever frame came before).
+fn framed_telecommand(counter: u32, telecommand: &Telecommand, key: &protocol::AuthKey) -> Vec<u8> {
+    let mut packet = [0u8; protocol::MTU];
+    let n = protocol::encode_telecommand(
+        0,
+        protocol::MissionTime::from_micros(0),
+        counter,
+        telecommand,
+        key,
+        &mut packet,
+    )
+    .expect("telecommand encodes");
+    let mut framed = vec![0u8; protocol::MAX_FRAME_LEN + 1];
+    let m = protocol::frame_packet(&packet[..n], &mut framed[1..]).expect("telecommand frames");
+    framed.truncate(m + 1);
+    framed
+}
+
+/// The anti-replay ceiling survives the board (issue 15 item 4, issue 16 item 1): the record
+/// store is the device server's file. An accepted telecommand replayed after a QEMU
+/// `system_reset`, and again on a fresh QEMU process and device server over the same file, is
+/// refused and counted; a new one is accepted each time.
+#[test]
+fn a_telecommand_replayed_after_a_reset_or_on_a_new_qemu_is_refused_and_counted() {
+    ensure_qemu();
+    let firmware = build_firmware();
+    let dir = tempfile::tempdir().expect("temporary directory");
+    let key_path = dir.path().join("tc.key");
+    let key = write_random_key(&key_path).expect("key file");
+    let is_replay = |s: Option<CommandStatus>| {
+        matches!(
+            s,
+            Some(CommandStatus::Rejected(
+                protocol::RejectReason::OldCounter | protocol::RejectReason::Replayed
+            ))
+        )
+    };
+    let ping = framed_telecommand(1, &Telecommand::Ping { token: 41 }, &key);
+    // Above the ceiling persisted after counter 1 (1 + issue 16's window of 64).
+    let after_reset = framed_telecommand(1000, &Telecommand::Ping { token: 42 }, &key);
+    let after_restart = framed_telecommand(2000, &Telecommand::Ping { token: 43 }, &key);
+
+    let board =
+        QemuBoard::start(&firmware, &scene(64), &key_path, dir.path()).expect("QEMU starts");
+    let mut ground = RawGround::connect(&board);
+    assert_eq!(ground.command(&ping, 1), Some(CommandStatus::Accepted));
+    board.reset().expect("monitor takes system_reset");
+    assert!(ground.booted(), "no boot after the reset:\n{}", board.log());
+    let replayed = ground.command(&ping, 1);
+    assert!(is_replay(replayed), "replay after the reset: {replayed:?}");
+    assert_eq!(
+        ground.command(&after_reset, 1000),
+        Some(CommandStatus::Accepted)
+    );
+    drop(ground);
+    board.stop();
+
+    // A new QEMU process and device server, over the same directory's non-volatile memory.
+    let board =
+        QemuBoard::start(&firmware, &scene(64), &key_path, dir.path()).expect("QEMU starts");
+    let mut ground = RawGround::connect(&board);
+    for (framed, counter) in [(&ping, 1), (&after_reset, 1000)] {
+        let replayed = ground.command(framed, counter);
+        assert!(
+            is_replay(replayed),
+            "replay of counter {counter} on a new QEMU: {replayed:?}"
+        );
+    }
+    assert_eq!(
+        ground.command(&after_restart, 2000),
+        Some(CommandStatus::Accepted)
+    );
+    // Counted: the sample 10 s after boot (the first, at boot, precedes the commands).
+    let h = ground
+        .wait_for(
+            Duration::from_secs(15),
+            |t| matches!(t, protocol::Telemetry::Housekeeping(h) if h.commands_accepted > 0),
+        )
+        .and_then(|t| match t {
+            protocol::Telemetry::Housekeeping(h) => Some(h),
+            _ => None,
+        })
+        .expect("housekeeping after the restart");
+    assert_eq!(
+        (
+            h.commands_accepted,
+            h.commands_rejected,
+            h.last_command_counter
+        ),
+        (1, 2, 2000),
+        "{h:?}"
+    );
+}
+
 /// 16 KiB of garbage on the space link (zeros among it, so it splits into many bad frames),
 /// then an authenticated ping: the garbage is dropped and counted, the ping answered.
 #[test]
 fn garbage_on_the_space_link_is_dropped_and_the_next_telecommand_answered() {
-    use std::io::Write;
     ensure_qemu();
     let firmware = build_firmware();
     let dir = tempfile::tempdir().expect("temporary directory");
@@ -427,22 +573,7 @@ fn garbage_on_the_space_link_is_dropped_and_the_next_telecommand_answered() {
     let key = write_random_key(&key_path).expect("key file");
     let board =
         QemuBoard::start(&firmware, &scene(64), &key_path, dir.path()).expect("QEMU starts");
-    let link = connect_space_link(&board);
-    link.set_read_timeout(Some(Duration::from_millis(100)))
-        .expect("read timeout");
-    let mut ground = RawGround {
-        link,
-        deframer: protocol::Deframer::new(),
-    };
-    let booted = ground.wait_for(Duration::from_secs(20), |t| {
-        matches!(t, protocol::Telemetry::Event(e)
-            if e.code == EventCode::Boot && e.values.first() == Some(&EventValue::U32(BOARD_ID)))
-    });
-    assert!(
-        booted.is_some(),
-        "no boot event; board log:\n{}",
-        board.log()
-    );
+    let mut ground = RawGround::connect(&board);
     // A fixed pseudo-random stream (64-bit LCG), about one byte in sixteen a zero.
     let mut state = 0x2545_f491_4f6c_dd1du64;
     let garbage: Vec<u8> = (0..16 * 1024)
@@ -454,24 +585,12 @@ fn garbage_on_the_space_link_is_dropped_and_the_next_telecommand_answered() {
             if b < 16 { 0 } else { b }
         })
         .collect();
-    ground.link.write_all(&garbage).expect("garbage written");
-    let mut packet = [0u8; protocol::MTU];
-    let n = protocol::encode_telecommand(
-        0,
-        protocol::MissionTime::from_micros(0),
+    ground.send(&garbage);
+    ground.send(&framed_telecommand(
         1,
         &Telecommand::Ping { token: 99 },
         &key,
-        &mut packet,
-    )
-    .expect("ping encodes");
-    let mut framed = vec![0u8; protocol::MAX_FRAME_LEN + 1];
-    let m = protocol::frame_packet(&packet[..n], &mut framed[1..]).expect("ping frames");
-    // The leading delimiter ends whatever frame the garbage left open.
-    ground
-        .link
-        .write_all(&framed[..m + 1])
-        .expect("ping written");
+    ));
     let pong = ground.wait_for(Duration::from_secs(20), |t| {
         matches!(t, protocol::Telemetry::Pong { token: 99 })
     });
