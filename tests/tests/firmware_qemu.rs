@@ -238,22 +238,48 @@ fn survey_with_broken_devices(
         mut daemon,
         ..
     } = boot();
+    // A first command raises the persisted anti-replay ceiling (a write to the non-volatile
+    // memory, which the same device server holds) by a window of 64, so the survey after the
+    // fault needs no write and fails at its slew, not at its counter.
+    let ping = daemon
+        .command(Telecommand::Ping { token: 14 })
+        .expect("daemon answers");
+    assert_eq!(ping, Some(CommandStatus::Accepted), "ping: {ping:?}");
     fault(&board);
     let (survey, _) = survey_of(&scene(IMAGE_SIDE), 1);
     let status = daemon.command(survey).expect("daemon answers");
     assert_eq!(status, Some(CommandStatus::Accepted), "survey: {status:?}");
-    let fault = daemon.wait_for(
-        Duration::from_secs(30),
-        |n| matches!(n, StationNotice::Event(_, e) if e.code == EventCode::PanTiltFault),
-    );
-    let Some(StationNotice::Event(_, fault)) = fault else {
+    // The fault event and the switch to safe mode (ModeChanged, value 5: `lander::mode_code`
+    // of `Mode::Safe`), in either order.
+    let (mut fault, mut safe) = (None, false);
+    daemon.wait_for(Duration::from_secs(30), |n| {
+        if let StationNotice::Event(_, e) = n {
+            match e.code {
+                EventCode::PanTiltFault => fault = Some(e.clone()),
+                EventCode::ModeChanged => safe |= e.values.as_slice() == [EventValue::U32(5)],
+                _ => {}
+            }
+        }
+        fault.is_some() && safe
+    });
+    let Some(fault) = fault else {
         panic!("no pan-tilt fault in 30 s; board log:\n{}", board.log())
     };
+    assert!(safe, "no switch to safe mode; board log:\n{}", board.log());
     assert_eq!(fault.severity, protocol::Severity::Critical);
     // Values: device 0 (the pan-tilt unit), the error kind.
     assert_eq!(
         fault.values.as_slice(),
         &[EventValue::U32(0), EventValue::U32(kind)]
+    );
+    // Still in safe mode: a new survey (two positions: not a resend of the first, which would
+    // be answered as a duplicate) is refused for the mode.
+    let (survey, _) = survey_of(&scene(IMAGE_SIDE), 2);
+    let again = daemon.command(survey).expect("daemon answers");
+    assert_eq!(
+        again,
+        Some(CommandStatus::Rejected(protocol::RejectReason::WrongMode)),
+        "survey in safe mode: {again:?}"
     );
     // The firmware has not hung: it still answers a telecommand.
     let ping = daemon
