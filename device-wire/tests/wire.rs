@@ -22,6 +22,39 @@ fn packet_of(framed: &[u8]) -> Vec<u8> {
     packets.pop().unwrap()
 }
 
+/// CRC-16/CCITT-FALSE (poly 0x1021, init 0xffff, no reflection, no final xor) bit by bit,
+/// written here so the golden vectors do not check the codec's CRC with the codec's own table.
+fn crc16_ccitt_false(bytes: &[u8]) -> u16 {
+    let mut crc = 0xffffu16;
+    for &byte in bytes {
+        crc ^= u16::from(byte) << 8;
+        for _ in 0..8 {
+            crc = if crc & 0x8000 != 0 {
+                (crc << 1) ^ 0x1021
+            } else {
+                crc << 1
+            };
+        }
+    }
+    crc
+}
+
+#[test]
+fn the_test_s_own_crc_matches_the_published_check_value() {
+    // The catalogue's check value of CRC-16/CCITT-FALSE over "123456789".
+    assert_eq!(crc16_ccitt_false(b"123456789"), 0x29b1);
+}
+
+/// The packet's last two bytes are the big-endian CRC of the rest, by the test's own CRC.
+fn assert_crc(packet: &[u8]) {
+    let (covered, crc) = packet.split_at(packet.len() - 2);
+    assert_eq!(
+        crc,
+        crc16_ccitt_false(covered).to_be_bytes(),
+        "{packet:02x?}"
+    );
+}
+
 fn request_packet(r: &RequestFrame) -> Vec<u8> {
     let mut out = [0u8; MAX_FRAME_LEN];
     let n = encode_request(r, &mut out).unwrap();
@@ -50,27 +83,14 @@ fn golden_settled_request_and_answer() {
         &packet[..12],
         &[0x01, 0x01, 0x02, 0, 0, 0, 0, 0, 0x12, 0xd6, 0x87, 0x02]
     );
-    let crc = protocol::packet::PACKET_CRC.checksum(&packet[..12]);
-    assert_eq!(&packet[12..], &crc.to_be_bytes());
+    // CRC 0x02f9: python3 binascii.crc_hqx(packet[..12], 0xffff), and the test's own CRC.
+    assert_eq!(&packet[12..], &[0x02, 0xf9]);
+    assert_crc(&packet);
     assert_eq!(
         &framed[..n],
         &[
-            0x04,
-            0x01,
-            0x01,
-            0x02,
-            0x01,
-            0x01,
-            0x01,
-            0x01,
-            0x07,
-            0x12,
-            0xd6,
-            0x87,
-            0x02,
-            crc.to_be_bytes()[0],
-            crc.to_be_bytes()[1],
-            0x00
+            0x04, 0x01, 0x01, 0x02, 0x01, 0x01, 0x01, 0x01, 0x07, 0x12, 0xd6, 0x87, 0x02, 0x02,
+            0xf9, 0x00
         ][..]
     );
     let answer = ResponseFrame {
@@ -79,7 +99,9 @@ fn golden_settled_request_and_answer() {
     };
     let packet = response_packet(&answer);
     // version, sequence, variant 2 (Settled), bool true.
-    assert_eq!(&packet[..5], &[0x01, 0x01, 0x02, 0x02, 0x01]);
+    // CRC 0xd5ca (python3 binascii.crc_hqx over those five bytes, 0xffff).
+    assert_eq!(&packet, &[0x01, 0x01, 0x02, 0x02, 0x01, 0xd5, 0xca]);
+    assert_crc(&packet);
     assert_eq!(decode_response(&packet).unwrap(), answer);
 }
 
@@ -101,6 +123,7 @@ fn golden_capture_pair_request() {
         &packet[11..packet.len() - 2],
         &[0x05, 0x01, 0x02, 0xac, 0x02, 0x04]
     );
+    assert_crc(&packet);
     assert_eq!(decode_request(&packet).unwrap(), request);
 }
 
@@ -120,6 +143,7 @@ fn golden_non_volatile_memory_requests_and_answer() {
         &packet[11..packet.len() - 2],
         &[0x0e, 0xac, 0x02, 0x03, 0xaa, 0xbb, 0xcc]
     );
+    assert_crc(&packet);
     assert_eq!(decode_request(&packet).unwrap(), write);
     let read = RequestFrame {
         sequence: 8,
@@ -129,6 +153,7 @@ fn golden_non_volatile_memory_requests_and_answer() {
     let packet = request_packet(&read);
     // NvRead is 13: offset 5, len 64.
     assert_eq!(&packet[11..packet.len() - 2], &[0x0d, 0x05, 0x40]);
+    assert_crc(&packet);
     assert_eq!(decode_request(&packet).unwrap(), read);
     let answer = ResponseFrame {
         sequence: 8,
@@ -137,6 +162,7 @@ fn golden_non_volatile_memory_requests_and_answer() {
     let packet = response_packet(&answer);
     // NvData is response variant 8 (after Failed), length 2, the bytes.
     assert_eq!(&packet[3..packet.len() - 2], &[0x08, 0x02, 0x01, 0xff]);
+    assert_crc(&packet);
     assert_eq!(decode_response(&packet).unwrap(), answer);
 }
 
@@ -153,6 +179,7 @@ fn the_largest_non_volatile_write_fits_the_packet() {
     let packet = request_packet(&frame);
     // 11 header + 1 variant + 5 offset + 1 length + 64 bytes + 2 CRC = 84 bytes of the 160.
     assert_eq!(packet.len(), 84);
+    assert_crc(&packet);
     assert_eq!(decode_request(&packet).unwrap(), frame);
 }
 
