@@ -19,6 +19,11 @@ const CTRL: usize = 0x00;
 const VALUE: usize = 0x04;
 const RELOAD: usize = 0x08;
 const CTRL_ENABLE: u32 = 1 << 0;
+// SAFETY (all three): timer 0's control, value and reload registers (AN386 map: CMSDK timer 0
+// at 0x4000_0000; DDI 0479 section 4.2), device registers, not RAM.
+const TIMER_CTRL: Register = unsafe { Register::at(TIMER0, CTRL) };
+const TIMER_VALUE: Register = unsafe { Register::at(TIMER0, VALUE) };
+const TIMER_RELOAD: Register = unsafe { Register::at(TIMER0, RELOAD) };
 
 /// The wrap count of the timer.
 struct Ticks {
@@ -33,10 +38,10 @@ static TICKS: Mutex<RefCell<Ticks>> = Mutex::new(RefCell::new(Ticks {
 
 /// Starts timer 0 free-running; mission time zero is now.
 pub fn start() {
-    Register::at(TIMER0, CTRL).write(0);
-    Register::at(TIMER0, RELOAD).write(u32::MAX);
-    Register::at(TIMER0, VALUE).write(u32::MAX);
-    Register::at(TIMER0, CTRL).write(CTRL_ENABLE);
+    TIMER_CTRL.write(0);
+    TIMER_RELOAD.write(u32::MAX);
+    TIMER_VALUE.write(u32::MAX);
+    TIMER_CTRL.write(CTRL_ENABLE);
 }
 
 /// Ticks of the 25 MHz clock since [`start`].
@@ -45,7 +50,7 @@ pub fn ticks() -> u64 {
         let Ok(mut t) = TICKS.borrow(cs).try_borrow_mut() else {
             return 0;
         };
-        let value = Register::at(TIMER0, VALUE).read();
+        let value = TIMER_VALUE.read();
         // The timer counts down; a wrap shows as a value above the last one.
         t.total = t
             .total

@@ -59,7 +59,8 @@ const ROWS_PER_POLL: usize = 5;
 /// SysTick reload for a 1 kHz wake-up at the 25 MHz core clock.
 const SYSTICK_RELOAD: u32 = clock::PCLK_HZ / 1000 - 1;
 /// Coprocessor access control register (ARMv7-M ARM B3.2.20): CP10/CP11 full access = FPU on.
-const CPACR: mmio::Register = mmio::Register::at(0xe000_ed88, 0);
+// SAFETY: CPACR is a register of the Cortex-M4's system control space, not RAM.
+const CPACR: mmio::Register = unsafe { mmio::Register::at(0xe000_ed88, 0) };
 
 /// External interrupts of the AN386 used here (QEMU `mps2.c`: UART n RX = 2n, TX = 2n + 1).
 #[derive(Debug, Clone, Copy)]
@@ -125,10 +126,7 @@ fn main() -> ! {
             &mut watchdog,
         )
     };
-    let (Some(scratch), Some(bytes)) = (
-        psram::SCRATCH.take(&psram::SCRATCH_TAKEN),
-        psram::MASS_MEMORY.take(&psram::MASS_MEMORY_TAKEN),
-    ) else {
+    let (Some(scratch), Some(bytes)) = (psram::SCRATCH.take(), psram::MASS_MEMORY.take()) else {
         halt("boot: PSRAM buffers taken twice", &mut watchdog)
     };
     let mut hw = Hardware::new(

@@ -3,23 +3,29 @@
 
 use core::ptr::{read_volatile, write_volatile};
 
-/// A 32-bit device register at a fixed address of the AN386 map. Only the constants and
-/// constructors of this crate's drivers make one, each from a documented base and offset.
+/// A 32-bit device register at a fixed address of the AN386 map. Making one is `unsafe` (its
+/// reads and writes are not), so safe code cannot point one at a Rust object: each driver makes
+/// its registers once, from a documented base and offset, in a `// SAFETY:` block.
 #[derive(Debug, Clone, Copy)]
 pub struct Register(usize);
 
 impl Register {
     /// The register at `base + offset`.
-    pub const fn at(base: usize, offset: usize) -> Self {
+    ///
+    /// # Safety
+    ///
+    /// `base + offset` must be the word-aligned address of a memory-mapped register of the
+    /// AN386 board (or of the Cortex-M4's system control space) whose reads and writes touch no
+    /// memory that Rust code uses: a device register, not RAM.
+    pub const unsafe fn at(base: usize, offset: usize) -> Self {
         Self(base + offset)
     }
 
     /// Reads the register.
     #[inline]
     pub fn read(self) -> u32 {
-        // SAFETY: `self.0` is a word-aligned register address of an AN386 APB peripheral (UART,
-        // timer, watchdog), built only from the board's memory map; a volatile read of it has no
-        // effect on Rust-visible memory.
+        // SAFETY: `self.0` is a word-aligned device register address (the contract of `at`, the
+        // only constructor); a volatile read of it has no effect on Rust-visible memory.
         unsafe { read_volatile(self.0 as *const u32) }
     }
 

@@ -7,12 +7,16 @@
 //! reads timed out: the board took 8.2 s to boot, and restored nothing.)
 
 use core::cell::UnsafeCell;
+use core::mem::MaybeUninit;
 use core::sync::atomic::{AtomicBool, Ordering};
 
 /// A value in `.bss`, made once by [`init`](Self::init).
 pub struct Once<T> {
     taken: AtomicBool,
-    value: UnsafeCell<Option<T>>,
+    /// Uninitialised until `init` (not an `Option`: `None` of a large `T` is not all zeros, so
+    /// the cell would go to `.data` and cost its size in flash; measured 36.8 KB for the
+    /// `Lander`).
+    value: UnsafeCell<MaybeUninit<T>>,
 }
 
 // SAFETY: `init` makes the one reference to the value after winning the atomic flag; no other
@@ -26,7 +30,7 @@ impl<T> Once<T> {
     pub const fn new() -> Self {
         Self {
             taken: AtomicBool::new(false),
-            value: UnsafeCell::new(None),
+            value: UnsafeCell::new(MaybeUninit::uninit()),
         }
     }
 
@@ -38,8 +42,8 @@ impl<T> Once<T> {
             return None;
         }
         // SAFETY: the flag was false and is now true, so this is the only reference to the
-        // cell's contents ever made (see `Sync`).
+        // cell's contents ever made (see `Sync`); `write` initialises it before it is returned.
         let slot = unsafe { &mut *self.value.get() };
-        Some(slot.insert(make()))
+        Some(slot.write(make()))
     }
 }

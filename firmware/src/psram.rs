@@ -1,5 +1,5 @@
 //! The image buffers in the board's 16 MB PSRAM (memory.x's `.psram`): the lander's frame
-//! scratch and the mass memory's bytes, each a static handed out once.
+//! scratch and the mass memory's bytes, each handed out once.
 
 use core::cell::UnsafeCell;
 use core::sync::atomic::{AtomicBool, Ordering};
@@ -12,46 +12,51 @@ pub const SCRATCH_PIXELS: usize = 2 * MAX_FRAME_SIDE * MAX_FRAME_SIDE;
 /// Bytes of mass memory: what is left of the PSRAM after the 4 MB scratch, less 1 MB spare.
 pub const MASS_MEMORY_BYTES: usize = 11 * 1024 * 1024;
 
-/// A buffer in PSRAM, handed out once as `&'static mut` by [`take`](Self::take). The flag that
-/// says whether it was taken lives in `.bss` (zeroed at every boot), not beside the buffer: the
-/// PSRAM keeps its contents across a board reset.
-pub struct PsramBuffer<T> {
-    value: UnsafeCell<T>,
-}
+/// The storage of a buffer in PSRAM. Private to this module: only its [`PsramBuffer`] reaches it.
+struct Storage<T>(UnsafeCell<T>);
 
-// SAFETY: the value is reachable only through the one `&'static mut` that `take` returns,
-// guarded by its atomic flag; no shared reference to it ever exists.
-unsafe impl<T> Sync for PsramBuffer<T> {}
+// SAFETY: the storage is reached only through its one `PsramBuffer`, which hands out a single
+// `&'static mut` (see there); no shared reference to the contents ever exists.
+unsafe impl<T> Sync for Storage<T> {}
+
+/// A buffer in PSRAM, handed out once as `&'static mut` by [`take`](Self::take). It lives in
+/// `.bss` (its flag is zeroed at every boot) and points at its storage in `.psram`, which keeps
+/// its contents across a board reset and so cannot hold the flag. Each storage has exactly one
+/// `PsramBuffer` (the statics below), so one flag guards it.
+pub struct PsramBuffer<T: 'static> {
+    taken: AtomicBool,
+    storage: &'static Storage<T>,
+}
 
 impl<T> PsramBuffer<T> {
-    /// A buffer (its initial value is what the PSRAM holds: the section is not loaded).
-    pub const fn new(value: T) -> Self {
+    const fn new(storage: &'static Storage<T>) -> Self {
         Self {
-            value: UnsafeCell::new(value),
+            taken: AtomicBool::new(false),
+            storage,
         }
     }
 
-    /// The buffer, the first time `taken` is seen false; `None` after.
-    #[allow(clippy::mut_from_ref)] // a cell: the flag makes the one `&mut` unique
-    pub fn take(&'static self, taken: &'static AtomicBool) -> Option<&'static mut T> {
-        if taken.swap(true, Ordering::AcqRel) {
+    /// The buffer, the first time; `None` after.
+    pub fn take(&self) -> Option<&'static mut T> {
+        if self.taken.swap(true, Ordering::AcqRel) {
             return None;
         }
-        // SAFETY: each buffer has one flag (the statics below pair them) and the flag was
-        // false, so this is the only reference ever made (see `Sync`).
-        Some(unsafe { &mut *self.value.get() })
+        // SAFETY: this buffer is the only one pointing at its storage (the storage statics are
+        // private and each is named by one buffer below) and its flag was false, so this is the
+        // only reference to the contents ever made.
+        Some(unsafe { &mut *self.storage.0.get() })
     }
 }
 
-/// Whether [`SCRATCH`] was taken.
-pub static SCRATCH_TAKEN: AtomicBool = AtomicBool::new(false);
-/// The lander's frame scratch.
 #[unsafe(link_section = ".psram")]
-pub static SCRATCH: PsramBuffer<[u16; SCRATCH_PIXELS]> = PsramBuffer::new([0; SCRATCH_PIXELS]);
+static SCRATCH_STORAGE: Storage<[u16; SCRATCH_PIXELS]> =
+    Storage(UnsafeCell::new([0; SCRATCH_PIXELS]));
+#[unsafe(link_section = ".psram")]
+static MASS_MEMORY_STORAGE: Storage<[u8; MASS_MEMORY_BYTES]> =
+    Storage(UnsafeCell::new([0; MASS_MEMORY_BYTES]));
 
-/// Whether [`MASS_MEMORY`] was taken.
-pub static MASS_MEMORY_TAKEN: AtomicBool = AtomicBool::new(false);
+/// The lander's frame scratch.
+pub static SCRATCH: PsramBuffer<[u16; SCRATCH_PIXELS]> = PsramBuffer::new(&SCRATCH_STORAGE);
 /// The mass memory's bytes.
-#[unsafe(link_section = ".psram")]
 pub static MASS_MEMORY: PsramBuffer<[u8; MASS_MEMORY_BYTES]> =
-    PsramBuffer::new([0; MASS_MEMORY_BYTES]);
+    PsramBuffer::new(&MASS_MEMORY_STORAGE);

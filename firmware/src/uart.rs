@@ -62,8 +62,11 @@ impl Port {
         }
     }
 
+    /// One of the register offsets of this module (`DATA` .. `BAUDDIV`) of this port.
     fn reg(self, offset: usize) -> Register {
-        Register::at(self.base(), offset)
+        // SAFETY: `base` is UART0's or UART1's base in the AN386 map and the callers pass only
+        // the register offsets above (DDI 0479 table 4-8), all below 0x14: device registers.
+        unsafe { Register::at(self.base(), offset) }
     }
 }
 

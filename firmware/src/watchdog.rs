@@ -18,6 +18,12 @@ const LOCK: usize = 0xc00;
 const UNLOCK_KEY: u32 = 0x1acc_e551;
 const CTRL_INTEN: u32 = 1 << 0;
 const CTRL_RESEN: u32 = 1 << 1;
+// SAFETY (all four): the watchdog's load, control, interrupt-clear and lock registers (AN386
+// map: CMSDK watchdog at 0x4000_8000; DDI 0479 section 4.4), device registers, not RAM.
+const WDOG_LOAD: Register = unsafe { Register::at(WATCHDOG, LOAD) };
+const WDOG_CTRL: Register = unsafe { Register::at(WATCHDOG, CTRL) };
+const WDOG_INTCLR: Register = unsafe { Register::at(WATCHDOG, INTCLR) };
+const WDOG_LOCK: Register = unsafe { Register::at(WATCHDOG, LOCK) };
 
 /// The armed watchdog.
 pub struct Watchdog;
@@ -25,17 +31,17 @@ pub struct Watchdog;
 impl Watchdog {
     /// Arms the watchdog with a period of `period_s` seconds.
     pub fn arm(period_s: u32) -> Self {
-        Register::at(WATCHDOG, LOCK).write(UNLOCK_KEY);
-        Register::at(WATCHDOG, LOAD).write(PCLK_HZ.saturating_mul(period_s));
-        Register::at(WATCHDOG, CTRL).write(CTRL_INTEN | CTRL_RESEN);
-        Register::at(WATCHDOG, LOCK).write(0);
+        WDOG_LOCK.write(UNLOCK_KEY);
+        WDOG_LOAD.write(PCLK_HZ.saturating_mul(period_s));
+        WDOG_CTRL.write(CTRL_INTEN | CTRL_RESEN);
+        WDOG_LOCK.write(0);
         Self
     }
 
     /// Feeds the watchdog: clears a pending first expiry and restarts the period.
     pub fn feed(&mut self) {
-        Register::at(WATCHDOG, LOCK).write(UNLOCK_KEY);
-        Register::at(WATCHDOG, INTCLR).write(1);
-        Register::at(WATCHDOG, LOCK).write(0);
+        WDOG_LOCK.write(UNLOCK_KEY);
+        WDOG_INTCLR.write(1);
+        WDOG_LOCK.write(0);
     }
 }
