@@ -21,7 +21,7 @@ use protocol::{DeframeEvent, Deframer};
 
 use crate::semihost::HostFile;
 use crate::uart::{self, Port};
-use crate::{clock, semihost};
+use crate::{clock, semihost, watchdog};
 
 /// Longest wait for an answer to a control request (a slew, a reading), microseconds.
 pub const CONTROL_TIMEOUT_US: u64 = 2_000_000;
@@ -111,12 +111,20 @@ impl DeviceBus {
             time_us: sent_at.micros,
             body: request,
         };
-        let mut out = [0u8; MAX_FRAME_LEN];
-        let n = encode_request(&frame, &mut out).map_err(|_| ErrorKind::Other)?;
+        // A delimiter first: whatever came before on the wire (a frame cut short) ends there
+        // and cannot swallow this request.
+        let mut out = [0u8; MAX_FRAME_LEN + 1];
+        let n = match out.split_first_mut() {
+            Some((_, frame_out)) => {
+                1 + encode_request(&frame, frame_out).map_err(|_| ErrorKind::Other)?
+            }
+            None => return Err(ErrorKind::Other),
+        };
         // An answer that came after its request timed out must not be taken for this one.
         uart::discard_received(Port::DeviceWire);
         self.deframer = Deframer::new();
-        if uart::send(Port::DeviceWire, out.get(..n).unwrap_or_default()) < n {
+        // All or nothing: a request is never left half-sent.
+        if !uart::send_all(Port::DeviceWire, out.get(..n).unwrap_or_default()) {
             return Err(ErrorKind::Busy);
         }
         self.stats.requests = self.stats.requests.saturating_add(1);
@@ -147,6 +155,11 @@ impl DeviceBus {
                 // 1 kHz SysTick at the latest), which lets QEMU's main loop deliver the bytes.
                 cortex_m::asm::wfi();
             }
+            // This wait is bounded by its deadline, so it cannot hang: the watchdog is fed
+            // while it lasts, and a slow device (a capture may take 30 s) does not reset the
+            // board whatever the watchdog's period (`watchdog_s`). The watchdog guards the
+            // unbounded rest: a poll that hangs in computation.
+            watchdog::feed();
             if clock::now().micros >= deadline {
                 self.stats.timeouts = self.stats.timeouts.saturating_add(1);
                 return Err(ErrorKind::Timeout);
@@ -182,6 +195,34 @@ pub fn describe(bus: Bus) -> Result<DeviceDescription, ErrorKind> {
         Response::Description(d) => Ok(d),
         _ => Err(ErrorKind::Other),
     }
+}
+
+/// Why a device description cannot be used: the message names the field and the bound.
+pub fn check_description(d: &DeviceDescription) -> Result<(), &'static str> {
+    let side = 1..=crate::psram::MAX_FRAME_SIDE;
+    if !side.contains(&usize::from(d.width)) || !side.contains(&usize::from(d.height)) {
+        return Err(
+            "boot: the camera's sensor is not 1 to 1024 pixels a side (the PSRAM scratch holds two 1024x1024 frames)",
+        );
+    }
+    if !(1..=16).contains(&d.bits) {
+        return Err("boot: the camera's bits per pixel are not 1 to 16");
+    }
+    let finite_range = |r: [f32; 2]| r[0].is_finite() && r[1].is_finite() && r[0] < r[1];
+    if !finite_range(d.pan_range) || !finite_range(d.tilt_range) {
+        return Err("boot: a pan-tilt range is not finite with min < max");
+    }
+    let scale = |x: f32| x.is_finite() && x > 0.0;
+    if !scale(d.pan_rad_per_count) || !scale(d.tilt_rad_per_count) {
+        return Err("boot: an encoder scale is not finite and positive");
+    }
+    if d.led_count > 8 {
+        return Err("boot: more than 8 rover LEDs (the LED mask has 8 bits)");
+    }
+    if !scale(d.tether_length_m) {
+        return Err("boot: the tether length is not finite and positive");
+    }
+    Ok(())
 }
 
 /// The pan-tilt unit.

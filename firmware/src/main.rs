@@ -139,10 +139,16 @@ fn main() -> ! {
         BoardNvMemory { bus },
         SpaceLink,
     );
-    // Whatever moved before the reset stops first (issue 15, item 4).
+    // Whatever moved before the reset stops first (issue 15, item 4), whatever the devices
+    // describe.
     let _ = hw.drive.stop();
     let _ = hw.pan_tilt.stop();
     let _ = hw.leds.all_off();
+    // Then a description the board cannot serve (a sensor larger than the scratch, ranges
+    // that are not finite) stops the boot here, with its reason in the log.
+    if let Err(reason) = devices::check_description(&description) {
+        halt(reason, &mut watchdog)
+    }
 
     let Ok(layout) = lander::config::default_layout() else {
         halt("boot: the default LED layout is invalid", &mut watchdog)

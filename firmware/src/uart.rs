@@ -37,6 +37,10 @@ const INT_TX: u32 = 1 << 0;
 const INT_RX: u32 = 1 << 1;
 /// Bytes moved per interrupt at most (the data register holds one; this bounds the loop).
 const BYTES_PER_INTERRUPT: usize = 16;
+/// Bytes copied per critical section at most by the main loop's `send` and `receive`: bounds
+/// the time interrupts are masked to one copy of 64 bytes (a few hundred cycles) instead of
+/// the queue's whole 8 KiB, so the other UART's bytes and the SysTick are never held long.
+const BYTES_PER_CRITICAL_SECTION: usize = 64;
 
 /// One of the board's UARTs used here.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -142,20 +146,37 @@ fn feed_transmitter(port: Port, b: &mut Buffers) {
     }
 }
 
-/// Queues `bytes` for sending; returns how many fit.
+/// Queues `bytes` for sending; returns how many fit (a prefix of `bytes`).
 pub fn send(port: Port, bytes: &[u8]) -> usize {
-    with_buffers(port, |b| {
-        let mut taken = 0;
-        for &byte in bytes {
-            if b.tx.push_back(byte).is_err() {
-                break;
+    let mut taken = 0;
+    // Bounded: one turn per BYTES_PER_CRITICAL_SECTION bytes of `bytes`.
+    for chunk in bytes.chunks(BYTES_PER_CRITICAL_SECTION) {
+        let queued = with_buffers(port, |b| {
+            let mut n = 0;
+            for &byte in chunk {
+                if b.tx.push_back(byte).is_err() {
+                    break;
+                }
+                n += 1;
             }
-            taken += 1;
+            feed_transmitter(port, b);
+            n
+        })
+        .unwrap_or(0);
+        taken += queued;
+        if queued < chunk.len() {
+            break;
         }
-        feed_transmitter(port, b);
-        taken
-    })
-    .unwrap_or(0)
+    }
+    taken
+}
+
+/// Queues all of `bytes`, or nothing when the queue lacks room for them all; returns whether
+/// it queued them. Only the main loop adds to the queue (the TX interrupt only takes from it),
+/// so the room seen first cannot shrink before the bytes are in: a request is never cut short
+/// on the wire, where its head would run into the next request's frame and spoil it.
+pub fn send_all(port: Port, bytes: &[u8]) -> bool {
+    writable(port) >= bytes.len() && send(port, bytes) == bytes.len()
 }
 
 /// Free room in the transmit queue, bytes.
@@ -165,20 +186,29 @@ pub fn writable(port: Port) -> usize {
 
 /// Moves received bytes into `buf`; returns how many.
 pub fn receive(port: Port, buf: &mut [u8]) -> usize {
-    with_buffers(port, |b| {
-        let mut n = 0;
-        for slot in buf.iter_mut() {
-            match b.rx.pop_front() {
-                Some(byte) => {
-                    *slot = byte;
-                    n += 1;
+    let mut n = 0;
+    // Bounded: one turn per BYTES_PER_CRITICAL_SECTION bytes of `buf`.
+    for chunk in buf.chunks_mut(BYTES_PER_CRITICAL_SECTION) {
+        let moved = with_buffers(port, |b| {
+            let mut moved = 0;
+            for slot in chunk.iter_mut() {
+                match b.rx.pop_front() {
+                    Some(byte) => {
+                        *slot = byte;
+                        moved += 1;
+                    }
+                    None => break,
                 }
-                None => break,
             }
+            moved
+        })
+        .unwrap_or(0);
+        n += moved;
+        if moved < chunk.len() {
+            break;
         }
-        n
-    })
-    .unwrap_or(0)
+    }
+    n
 }
 
 /// Drops everything received so far (a stale answer after a timeout).

@@ -40,8 +40,13 @@ impl Watchdog {
 
     /// Feeds the watchdog: clears a pending first expiry and restarts the period.
     pub fn feed(&mut self) {
-        WDOG_LOCK.write(UNLOCK_KEY);
-        WDOG_INTCLR.write(1);
-        WDOG_LOCK.write(0);
+        feed();
     }
+}
+
+/// Feeds the watchdog from a wait that is bounded by its own deadline (the device bus).
+pub fn feed() {
+    WDOG_LOCK.write(UNLOCK_KEY);
+    WDOG_INTCLR.write(1);
+    WDOG_LOCK.write(0);
 }

@@ -17,7 +17,7 @@
 use std::io::{ErrorKind as IoErrorKind, Read, Write};
 use std::net::TcpStream;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -62,6 +62,7 @@ pub struct DeviceServer {
     stats: ServeStats,
     silent: Arc<AtomicBool>,
     corrupt: Arc<AtomicBool>,
+    delay_ms: Arc<AtomicU64>,
     journal: Arc<Mutex<Vec<&'static str>>>,
     nv_file: Option<PathBuf>,
 }
@@ -81,6 +82,7 @@ impl DeviceServer {
             stats: ServeStats::default(),
             silent: Arc::new(AtomicBool::new(false)),
             corrupt: Arc::new(AtomicBool::new(false)),
+            delay_ms: Arc::new(AtomicU64::new(0)),
             journal: Arc::new(Mutex::new(Vec::new())),
             nv_file: None,
         }
@@ -144,6 +146,12 @@ impl DeviceServer {
     /// flipped: a device whose answers arrive damaged (issue 15, "Bad input").
     pub fn corruption_flag(&self) -> Arc<AtomicBool> {
         self.corrupt.clone()
+    }
+
+    /// Milliseconds the server waits before sending each answer (0 by default): a device that
+    /// answers slowly but in time.
+    pub fn delay_flag(&self) -> Arc<AtomicU64> {
+        self.delay_ms.clone()
     }
 
     /// The names of the requests answered so far, oldest first (the last [`JOURNAL_LEN`]).
@@ -280,6 +288,10 @@ impl DeviceServer {
                     continue;
                 }
                 let answer = self.answer(&request);
+                let delay = self.delay_ms.load(Ordering::Relaxed);
+                if delay > 0 {
+                    std::thread::sleep(Duration::from_millis(delay));
+                }
                 let mut out = [0u8; MAX_FRAME_LEN];
                 let len = encode_response(&answer, &mut out).map_err(|e| {
                     std::io::Error::other(format!("device answer does not encode: {e:?}"))

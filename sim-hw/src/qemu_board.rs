@@ -9,7 +9,7 @@
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
@@ -52,6 +52,7 @@ pub struct QemuBoard {
     stop: Arc<AtomicBool>,
     silent: Arc<AtomicBool>,
     corrupt: Arc<AtomicBool>,
+    delay_ms: Arc<AtomicU64>,
     journal: Arc<Mutex<Vec<&'static str>>>,
     devices: Option<JoinHandle<std::io::Result<ServeStats>>>,
     log: PathBuf,
@@ -129,6 +130,7 @@ impl QemuBoard {
             DeviceServer::new(hal, control.clone(), dir.join("frame.bin")).with_nv_file(nv_file)?;
         let silent = server.silence_flag();
         let corrupt = server.corruption_flag();
+        let delay_ms = server.delay_flag();
         let journal = server.journal();
         let device_addr = format!("127.0.0.1:{device}");
         let flag = stop.clone();
@@ -142,6 +144,7 @@ impl QemuBoard {
             stop,
             silent,
             corrupt,
+            delay_ms,
             journal,
             devices: Some(devices),
             log,
@@ -171,6 +174,12 @@ impl QemuBoard {
     /// From now on every device answer arrives with a wrong checksum.
     pub fn corrupt_device_answers(&self) {
         self.corrupt.store(true, Ordering::Relaxed);
+    }
+
+    /// From now on every device answer is sent `delay` late (a slow device that still answers).
+    pub fn delay_device_answers(&self, delay: Duration) {
+        let ms = u64::try_from(delay.as_millis()).unwrap_or(u64::MAX);
+        self.delay_ms.store(ms, Ordering::Relaxed);
     }
 
     /// The names of the device requests the board made so far, oldest first.

@@ -95,13 +95,18 @@ fn boot_with(icount: bool, side: u32) -> Booted {
         icount,
         ..BoardOptions::default()
     };
+    boot_with_options(&options, side)
+}
+
+/// [`boot`] at `side`² pixels with `options`.
+fn boot_with_options(options: &BoardOptions, side: u32) -> Booted {
     ensure_qemu();
     let firmware = build_firmware();
     let dir = tempfile::tempdir().expect("temporary directory");
     let key_path = dir.path().join("tc.key");
     let key = write_random_key(&key_path).expect("key file");
     let started = Instant::now();
-    let board = QemuBoard::start_with(&firmware, &scene(side), &key_path, dir.path(), &options)
+    let board = QemuBoard::start_with(&firmware, &scene(side), &key_path, dir.path(), options)
         .expect("QEMU starts");
     let config = StationConfig {
         command_timeout: Duration::from_secs(3),
@@ -308,6 +313,70 @@ fn a_device_answer_with_a_wrong_checksum_is_a_fault_in_safe_mode() {
     // Kind 7: other (the answer did not decode).
     let stats = survey_with_broken_devices(QemuBoard::corrupt_device_answers, 7);
     assert!(stats.corrupted >= 1, "{stats:?}");
+}
+
+/// A device that answers slowly but in time (1.5 s an answer, under the 2 s timeout) does not
+/// trip a watchdog shorter than the wait (`watchdog_s=1`): the bounded device wait feeds it.
+/// (Fed once a poll only, the first expiry came within a second of the first slow answer and
+/// a poll with two answers reset the board.)
+#[test]
+fn a_slow_device_answer_does_not_trip_a_shorter_watchdog() {
+    let options = BoardOptions {
+        boot_args: vec!["watchdog_s=1".into()],
+        ..BoardOptions::default()
+    };
+    let Booted {
+        dir: _dir,
+        board,
+        mut daemon,
+        ..
+    } = boot_with_options(&options, IMAGE_SIDE);
+    board.delay_device_answers(Duration::from_millis(1500));
+    // A survey: a slew, then settle polls, each a device answer of 1.5 s.
+    let (survey, _) = survey_of(&scene(IMAGE_SIDE), 1);
+    let _ = daemon.command(survey);
+    let before = board.device_requests().len();
+    std::thread::sleep(Duration::from_secs(8));
+    let log = board.log();
+    let answered = board.device_requests().len() - before;
+    assert!(
+        answered >= 3,
+        "{answered} slow answers in 8 s; board log:\n{log}"
+    );
+    assert!(!log.contains("watchdog:"), "the watchdog expired:\n{log}");
+    assert_eq!(
+        log.matches("lander firmware 1 booted").count(),
+        1,
+        "the board reset:\n{log}"
+    );
+}
+
+/// A device server describing a camera larger than the PSRAM scratch (2048², the scratch holds
+/// two 1024² frames) stops the boot with the reason in the board log, after the stops and
+/// before any motion, and the board never reports itself booted.
+#[test]
+fn an_oversized_camera_description_stops_the_boot_with_its_reason() {
+    ensure_qemu();
+    let firmware = build_firmware();
+    let dir = tempfile::tempdir().expect("temporary directory");
+    let key_path = dir.path().join("tc.key");
+    write_random_key(&key_path).expect("key file");
+    let board =
+        QemuBoard::start(&firmware, &scene(2048), &key_path, dir.path()).expect("QEMU starts");
+    let _link = connect_space_link(&board);
+    let reason = "the camera's sensor is not 1 to 1024 pixels a side";
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while !board.log().contains(reason) && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let log = board.log();
+    assert!(log.contains(reason), "no reason in the board log:\n{log}");
+    assert!(!log.contains("booted"), "{log}");
+    assert_eq!(
+        board.device_requests(),
+        ["Describe", "DriveStop", "PanTiltStop", "LedsSet"],
+        "{log}"
+    );
 }
 
 /// The board's own figures under `-icount shift=0` (one tick = 40 instructions): boot, an
