@@ -328,7 +328,7 @@ fn a_slow_device_answer_does_not_trip_a_shorter_watchdog() {
     let Booted {
         dir: _dir,
         board,
-        mut daemon,
+        daemon,
         ..
     } = boot_with_options(&options, IMAGE_SIDE);
     board.delay_device_answers(Duration::from_millis(1500));
