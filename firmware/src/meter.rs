@@ -4,6 +4,10 @@
 //! `0xcccc_cccc` at reset; the first word from the bottom that is not paint is the deepest the
 //! stack has been). Logged every [`REPORT_PERIOD_TICKS`] by semihosting.
 //!
+//! The stack region is what the statics leave of the 4 MB SRAM (about 1 M words), so the paint
+//! is scanned [`SCAN_WORDS_PER_POLL`] words a poll ([`StackScan`]), never all at once: a whole
+//! scan in one report stalled that poll by about a million word reads.
+//!
 //! Under QEMU's `-icount shift=0` one timer tick (40 ns) is 40 guest instructions, so the
 //! figures read as instruction counts as well as times.
 
@@ -21,6 +25,9 @@ const MODES: usize = 8;
 const CAPTURE_ROW: usize = MODES;
 /// The paint cortex-m-rt fills the stack with.
 const PAINT: u32 = 0xcccc_cccc;
+/// Stack words the high-water scan reads per poll (a full pass over the ~1 M-word region takes
+/// about a thousand polls, one second at the 1 kHz idle rate).
+pub const SCAN_WORDS_PER_POLL: usize = 1024;
 
 unsafe extern "C" {
     /// Bottom of the stack region (end of the statics), from memory.x.
@@ -42,6 +49,7 @@ struct ModePolls {
 pub struct PollMeter {
     modes: [ModePolls; MODES + 1],
     next_report: u64,
+    stack: StackScan,
 }
 
 impl PollMeter {
@@ -55,6 +63,7 @@ impl PollMeter {
                 compute: 0,
             }; MODES + 1],
             next_report: REPORT_PERIOD_TICKS,
+            stack: StackScan::new(),
         }
     }
 
@@ -76,8 +85,9 @@ impl PollMeter {
         m.compute = m.compute.saturating_add(compute);
     }
 
-    /// Logs the figures when a report is due at `now` (ticks).
+    /// Logs the figures when a report is due at `now` (ticks); advances the stack scan.
     pub fn report_if_due(&mut self, now: u64) {
+        self.stack.step();
         if now < self.next_report {
             return;
         }
@@ -97,9 +107,10 @@ impl PollMeter {
             ));
         }
         crate::log_line(format_args!(
-            "meter: stack high-water {} bytes of {}",
-            stack_high_water(),
-            stack_size()
+            "meter: stack high-water {} bytes of {} (scan passes {})",
+            self.stack.high_water(),
+            stack_size(),
+            self.stack.passes
         ));
     }
 }
@@ -117,19 +128,61 @@ pub fn stack_size() -> usize {
     top.saturating_sub(bottom)
 }
 
-/// The deepest the stack has reached since reset, bytes.
-pub fn stack_high_water() -> usize {
-    let (bottom, top) = stack_bounds();
-    let mut at = (bottom + 3) & !3;
-    while at < top {
-        // SAFETY: `at` is a word-aligned address inside the stack region (between the linker's
-        // `_stack_end` and `_stack_start`), which is RAM painted at reset or written by the
-        // stack since: initialised memory; a volatile read of it changes nothing.
-        let word = unsafe { read_volatile(at as *const u32) };
-        if word != PAINT {
-            break;
+/// The stack's high-water mark, found a bounded number of words at a time: a cursor walks up
+/// from the bottom of the region while the words are paint; a word that is not paint below the
+/// mark found so far is the new mark, and the walk starts again from the bottom (the stack
+/// only ever grows down into the paint, so a pass that reaches the mark has seen it all).
+pub struct StackScan {
+    /// Next word to read.
+    cursor: usize,
+    /// The lowest word found not painted (the top of the region until one is).
+    mark: usize,
+    /// Passes completed (the figure is at most one pass old).
+    pub passes: u32,
+}
+
+impl StackScan {
+    /// A scan that has seen nothing yet.
+    pub const fn new() -> Self {
+        Self {
+            cursor: 0,
+            mark: usize::MAX,
+            passes: 0,
         }
-        at += 4;
     }
-    top.saturating_sub(at)
+
+    /// Reads up to [`SCAN_WORDS_PER_POLL`] words.
+    pub fn step(&mut self) {
+        let (bottom, top) = stack_bounds();
+        let bottom = (bottom + 3) & !3;
+        let mark = self.mark.min(top);
+        if self.cursor < bottom || self.cursor >= mark {
+            self.cursor = bottom;
+        }
+        for _ in 0..SCAN_WORDS_PER_POLL {
+            if self.cursor >= mark {
+                self.passes = self.passes.saturating_add(1);
+                self.cursor = bottom;
+                return;
+            }
+            // SAFETY: `cursor` is a word-aligned address inside the stack region (between the
+            // linker's `_stack_end` and `_stack_start`, below `mark` <= `_stack_start`), which is
+            // RAM painted at reset or written by the stack since: initialised memory; a
+            // volatile read of it changes nothing.
+            let word = unsafe { read_volatile(self.cursor as *const u32) };
+            if word != PAINT {
+                self.mark = self.cursor;
+                self.passes = self.passes.saturating_add(1);
+                self.cursor = bottom;
+                return;
+            }
+            self.cursor += 4;
+        }
+    }
+
+    /// The deepest the stack has been as far as the scan has seen, bytes.
+    pub fn high_water(&self) -> usize {
+        let (_, top) = stack_bounds();
+        top.saturating_sub(self.mark.min(top))
+    }
 }

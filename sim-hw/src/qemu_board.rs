@@ -188,17 +188,15 @@ impl QemuBoard {
     }
 
     /// Resets the emulated board (QEMU monitor `system_reset`), as a power glitch would.
+    /// Returns once the monitor has carried the command out (its next prompt), 5 s at most.
     pub fn reset(&self) -> std::io::Result<()> {
-        use std::io::{Read, Write};
-        let mut monitor = std::net::TcpStream::connect(&self.monitor_addr)?;
-        monitor.set_read_timeout(Some(Duration::from_millis(500)))?;
+        use std::io::Write;
+        let mut monitor = connect_monitor(&self.monitor_addr)?;
+        // The banner's prompt first: the monitor is ready for a command.
+        wait_for_prompt(&mut monitor, 1)?;
         monitor.write_all(b"system_reset\n")?;
-        // Read the prompt and the echo, so the command is taken before the socket closes.
-        let mut echo = [0u8; 512];
-        let _ = monitor.read(&mut echo);
-        std::thread::sleep(Duration::from_millis(200));
-        let _ = monitor.read(&mut echo);
-        Ok(())
+        // The prompt after the command: it was carried out.
+        wait_for_prompt(&mut monitor, 1)
     }
 
     /// What the board has logged so far (semihosting output, QEMU's messages).
@@ -225,6 +223,57 @@ impl QemuBoard {
 impl Drop for QemuBoard {
     fn drop(&mut self) {
         let _ = self.shutdown();
+    }
+}
+
+/// The monitor's prompt.
+const MONITOR_PROMPT: &[u8] = b"(qemu) ";
+/// Longest wait for the monitor.
+const MONITOR_TIMEOUT: Duration = Duration::from_secs(5);
+
+fn connect_monitor(addr: &str) -> std::io::Result<std::net::TcpStream> {
+    let monitor = std::net::TcpStream::connect(addr)?;
+    monitor.set_read_timeout(Some(Duration::from_millis(100)))?;
+    Ok(monitor)
+}
+
+/// Reads the monitor until it has printed its prompt `count` more times.
+fn wait_for_prompt(monitor: &mut impl std::io::Read, count: usize) -> std::io::Result<()> {
+    let deadline = std::time::Instant::now() + MONITOR_TIMEOUT;
+    let mut seen = Vec::new();
+    let mut buf = [0u8; 512];
+    loop {
+        let prompts = seen
+            .windows(MONITOR_PROMPT.len())
+            .filter(|w| *w == MONITOR_PROMPT)
+            .count();
+        if prompts >= count {
+            return Ok(());
+        }
+        if std::time::Instant::now() >= deadline {
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::TimedOut,
+                format!(
+                    "QEMU monitor: no prompt in {MONITOR_TIMEOUT:?}; it said {:?}",
+                    String::from_utf8_lossy(&seen)
+                ),
+            ));
+        }
+        match monitor.read(&mut buf) {
+            Ok(0) => {
+                return Err(std::io::Error::new(
+                    std::io::ErrorKind::UnexpectedEof,
+                    "QEMU monitor closed before its prompt",
+                ));
+            }
+            Ok(n) => seen.extend_from_slice(&buf[..n]),
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) => {}
+            Err(e) => return Err(e),
+        }
     }
 }
 

@@ -707,10 +707,11 @@ fn garbage_on_the_space_link_is_dropped_and_the_next_telecommand_answered() {
     assert_eq!(h.commands_accepted, 1, "{h:?}");
 }
 
-/// A reset of the board (QEMU `system_reset`) during the downlink: the firmware boots again,
-/// stops every mechanism before anything else, and answers the ground. (What the lander keeps
-/// across a reset, and the replay check after it, need the non-volatile store of the
-/// resets-and-hostile-link issue; not tested here.)
+/// A reset of the board (QEMU `system_reset`) during the downlink, with the head slewing, the
+/// rover driving and its LEDs lit: the firmware boots again, stops every mechanism before
+/// anything else (the simulated world shows them stopped and dark) and answers the ground. The
+/// anti-replay ceiling across a reset is tested by
+/// `a_telecommand_replayed_after_a_reset_or_on_a_new_qemu_is_refused_and_counted`.
 #[test]
 fn a_reset_during_the_downlink_boots_again_and_stops_every_mechanism_first() {
     let Booted {
@@ -730,6 +731,18 @@ fn a_reset_during_the_downlink_boots_again_and_stops_every_mechanism_first() {
         "no image downlinked; board log:\n{}",
         board.log()
     );
+    // Mechanisms in motion, as a reset in the middle of a drive would find them.
+    let moving = board.control().with(|core| {
+        let now = core.now_s();
+        let (pan, tilt) = core.pan_tilt.commanded();
+        let slew = core.pan_tilt.command(pan + 0.5, tilt, now).is_ok()
+            && core.pan_tilt.true_angles(now + 10.0) != core.pan_tilt.true_angles(now);
+        let rover = core.world.rover.as_mut().expect("the scene has a rover");
+        rover.start_drive(5.0);
+        rover.set_leds(0xff);
+        slew && matches!(rover.activity(), sim_hw::rover::RoverActivity::Moving(_))
+    });
+    assert!(moving, "the head or the rover did not start moving");
     let before = board.device_requests().len();
     board.reset().expect("monitor takes system_reset");
     let boot = daemon.wait_for(Duration::from_secs(20), |n| {
@@ -752,6 +765,23 @@ fn a_reset_during_the_downlink_boots_again_and_stops_every_mechanism_first() {
         &["DriveStop", "PanTiltStop", "LedsSet"],
         "requests after the reset: {after:?}"
     );
+    // The world agrees: the head holds where it is, the rover stands, every LED is dark.
+    let (head_stopped, rover_idle, leds_dark) = board.control().with(|core| {
+        let now = core.now_s();
+        // Stopped: where the head is now is where it will be in 10 s.
+        let (cp, ct) = core.pan_tilt.true_angles(now + 10.0);
+        let (p, t) = core.pan_tilt.true_angles(now);
+        let rover = core.world.rover.as_ref().expect("the scene has a rover");
+        let dark = (0..8).all(|i| !rover.led_lit(i));
+        (
+            (cp - p).abs() < 1e-9 && (ct - t).abs() < 1e-9,
+            matches!(rover.activity(), sim_hw::rover::RoverActivity::Idle),
+            dark,
+        )
+    });
+    assert!(head_stopped, "the head is still slewing after the boot");
+    assert!(rover_idle, "the rover still drives after the boot");
+    assert!(leds_dark, "an LED is still lit after the boot");
     let ping = daemon
         .command(Telecommand::Ping { token: 18 })
         .expect("daemon answers");
@@ -761,4 +791,7 @@ fn a_reset_during_the_downlink_boots_again_and_stops_every_mechanism_first() {
         "ping after the reset: {ping:?}"
     );
     assert_eq!(board.log().matches("lander firmware 1 booted").count(), 2);
+    // Not checked: the pair's other image. The board's mass memory is PSRAM whose object
+    // table is in `.bss`, so an image not yet downlinked is lost at a reset (measured: the second
+    // image never arrived in 40 s after the reset; issue 15, open).
 }
