@@ -320,22 +320,52 @@ impl DeviceServer {
         connect_for: Duration,
         stop: &AtomicBool,
     ) -> std::io::Result<ServeStats> {
-        let start = std::time::Instant::now();
-        let mut stream = loop {
-            match TcpStream::connect(addr) {
-                Ok(s) => break s,
-                Err(e) if start.elapsed() >= connect_for || stop.load(Ordering::Relaxed) => {
-                    return Err(std::io::Error::new(
-                        e.kind(),
-                        format!("device UART at {addr}: {e}"),
-                    ));
-                }
-                Err(_) => std::thread::sleep(POLL_INTERVAL),
-            }
-        };
+        let mut stream = connect_retrying(addr, || TcpStream::connect(addr), connect_for, stop)?;
         stream.set_nodelay(true)?;
         stream.set_read_timeout(Some(POLL_INTERVAL))?;
         self.serve_stream(&mut stream, stop)
+    }
+
+    /// As [`serve_tcp`](Self::serve_tcp), over QEMU's Unix-domain socket server at `path`
+    /// (no port to pick, so no race for a free one).
+    pub fn serve_unix(
+        &mut self,
+        path: &Path,
+        connect_for: Duration,
+        stop: &AtomicBool,
+    ) -> std::io::Result<ServeStats> {
+        let what = path.display().to_string();
+        let mut stream = connect_retrying(
+            &what,
+            || std::os::unix::net::UnixStream::connect(path),
+            connect_for,
+            stop,
+        )?;
+        stream.set_read_timeout(Some(POLL_INTERVAL))?;
+        self.serve_stream(&mut stream, stop)
+    }
+}
+
+/// Calls `connect` until it succeeds, `connect_for` has passed or `stop` is set (QEMU may not
+/// listen yet); the error names `what`.
+fn connect_retrying<S>(
+    what: &str,
+    connect: impl Fn() -> std::io::Result<S>,
+    connect_for: Duration,
+    stop: &AtomicBool,
+) -> std::io::Result<S> {
+    let start = std::time::Instant::now();
+    loop {
+        match connect() {
+            Ok(s) => return Ok(s),
+            Err(e) if start.elapsed() >= connect_for || stop.load(Ordering::Relaxed) => {
+                return Err(std::io::Error::new(
+                    e.kind(),
+                    format!("device UART at {what}: {e}"),
+                ));
+            }
+            Err(_) => std::thread::sleep(POLL_INTERVAL),
+        }
     }
 }
 

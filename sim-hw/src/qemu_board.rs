@@ -1,12 +1,18 @@
 //! The emulated lander board (issue 15): QEMU's `mps2-an386` running the lander firmware, with
-//! its UART0 (the space link) and UART1 (the device wire) as TCP servers on loopback, the
-//! device server of this crate on UART1, and the telecommand key passed by semihosting.
+//! its UART0 (the space link), UART1 (the device wire) and its monitor as Unix-domain socket
+//! servers in the board's directory, the device server of this crate on UART1, and the
+//! telecommand key passed by semihosting. The ground reaches the space link over TCP: the
+//! board holds a loopback listener on a port the system picked (bound before QEMU starts and
+//! kept, so no other process can take it in between) and relays each ground connection to
+//! UART0's socket.
 //!
-//! QEMU waits at start for a client on each UART (`wait=on`, UART0 first), so the boot event
-//! is not lost before the ground connects: start the board, connect the ground to
-//! [`QemuBoard::link_addr`], and the board boots once the device server has connected too.
+//! QEMU waits at start for a client on each UART (`wait=on`, UART0 first), and the relay
+//! connects to UART0 only when the ground connects, so the boot event is not lost before the
+//! ground is there: start the board, connect the ground to [`QemuBoard::link_addr`], and the
+//! board boots once the device server has connected too.
 
-use std::net::TcpListener;
+use std::net::{TcpListener, TcpStream};
+use std::os::unix::net::UnixStream;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -47,7 +53,7 @@ pub struct BoardOptions {
 pub struct QemuBoard {
     qemu: Child,
     link_addr: String,
-    monitor_addr: String,
+    monitor_socket: PathBuf,
     control: SimControl,
     stop: Arc<AtomicBool>,
     silent: Arc<AtomicBool>,
@@ -79,9 +85,15 @@ impl QemuBoard {
             move |source| SimError::Io { path, source }
         };
         let (hal, _clock, control) = SimHardware::build(scene)?;
-        let link = free_port().map_err(io(dir))?;
-        let device = free_port().map_err(io(dir))?;
-        let monitor = free_port().map_err(io(dir))?;
+        let link_socket = dir.join("uart0.sock");
+        let device_socket = dir.join("uart1.sock");
+        let monitor_socket = dir.join("monitor.sock");
+        for socket in [&link_socket, &device_socket, &monitor_socket] {
+            // A socket file left by an earlier board in this directory.
+            let _ = std::fs::remove_file(socket);
+        }
+        let listener = TcpListener::bind("127.0.0.1:0").map_err(io(dir))?;
+        let link_addr = listener.local_addr().map_err(io(dir))?.to_string();
         let log = dir.join("qemu.log");
         let log_file = std::fs::File::create(&log).map_err(io(&log))?;
         let stderr = log_file.try_clone().map_err(io(&log))?;
@@ -100,18 +112,12 @@ impl QemuBoard {
             } else {
                 &[][..]
             })
-            .args([
-                "-monitor",
-                &format!("tcp:127.0.0.1:{monitor},server=on,wait=off"),
-            ])
-            .args([
-                "-serial",
-                &format!("tcp:127.0.0.1:{link},server=on,wait=on,nodelay=on"),
-            ])
-            .args([
-                "-serial",
-                &format!("tcp:127.0.0.1:{device},server=on,wait=on,nodelay=on"),
-            ])
+            .arg("-monitor")
+            .arg(unix_server(&monitor_socket, "wait=off"))
+            .arg("-serial")
+            .arg(unix_server(&link_socket, "wait=on"))
+            .arg("-serial")
+            .arg(unix_server(&device_socket, "wait=on"))
             .args(["-semihosting-config", &boot_args])
             .arg("-kernel")
             .arg(firmware)
@@ -132,14 +138,15 @@ impl QemuBoard {
         let corrupt = server.corruption_flag();
         let delay_ms = server.delay_flag();
         let journal = server.journal();
-        let device_addr = format!("127.0.0.1:{device}");
         let flag = stop.clone();
         let devices =
-            std::thread::spawn(move || server.serve_tcp(&device_addr, CONNECT_FOR, &flag));
+            std::thread::spawn(move || server.serve_unix(&device_socket, CONNECT_FOR, &flag));
+        let flag = stop.clone();
+        std::thread::spawn(move || relay_link(&listener, &link_socket, &flag));
         Ok(Self {
             qemu,
-            link_addr: format!("127.0.0.1:{link}"),
-            monitor_addr: format!("127.0.0.1:{monitor}"),
+            link_addr,
+            monitor_socket,
             control,
             stop,
             silent,
@@ -151,14 +158,15 @@ impl QemuBoard {
         })
     }
 
-    /// The space link's address (a TCP server): the ground connects here.
+    /// The space link's address (a TCP server on loopback, relayed to UART0): the ground
+    /// connects here, one connection at a time.
     pub fn link_addr(&self) -> &str {
         &self.link_addr
     }
 
-    /// QEMU's human monitor (a TCP server), for `system_reset`.
-    pub fn monitor_addr(&self) -> &str {
-        &self.monitor_addr
+    /// QEMU's human monitor (a Unix-domain socket server), for `system_reset`.
+    pub fn monitor_socket(&self) -> &Path {
+        &self.monitor_socket
     }
 
     /// The simulated world behind the devices (truth, faults).
@@ -191,7 +199,7 @@ impl QemuBoard {
     /// Returns once the monitor has carried the command out (its next prompt), 5 s at most.
     pub fn reset(&self) -> std::io::Result<()> {
         use std::io::Write;
-        let mut monitor = connect_monitor(&self.monitor_addr)?;
+        let mut monitor = connect_monitor(&self.monitor_socket)?;
         // The banner's prompt first: the monitor is ready for a command.
         wait_for_prompt(&mut monitor, 1)?;
         monitor.write_all(b"system_reset\n")?;
@@ -231,8 +239,8 @@ const MONITOR_PROMPT: &[u8] = b"(qemu) ";
 /// Longest wait for the monitor.
 const MONITOR_TIMEOUT: Duration = Duration::from_secs(5);
 
-fn connect_monitor(addr: &str) -> std::io::Result<std::net::TcpStream> {
-    let monitor = std::net::TcpStream::connect(addr)?;
+fn connect_monitor(path: &Path) -> std::io::Result<UnixStream> {
+    let monitor = UnixStream::connect(path)?;
     monitor.set_read_timeout(Some(Duration::from_millis(100)))?;
     Ok(monitor)
 }
@@ -277,7 +285,71 @@ fn wait_for_prompt(monitor: &mut impl std::io::Read, count: usize) -> std::io::R
     }
 }
 
-/// A loopback port free now (bound, then released for QEMU to bind).
-fn free_port() -> std::io::Result<u16> {
-    Ok(TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
+/// QEMU's chardev for a Unix-domain socket server at `path`.
+fn unix_server(path: &Path, wait: &str) -> std::ffi::OsString {
+    let mut spec = std::ffi::OsString::from("unix:");
+    spec.push(path.as_os_str());
+    spec.push(",server=on,");
+    spec.push(wait);
+    spec
+}
+
+/// Relays each ground connection on `listener` to the space link's socket `uart0` (QEMU's UART0
+/// server), one at a time, until `stop` is set.
+fn relay_link(listener: &TcpListener, uart0: &Path, stop: &AtomicBool) {
+    if listener.set_nonblocking(true).is_err() {
+        return;
+    }
+    while !stop.load(Ordering::Relaxed) {
+        let ground = match listener.accept() {
+            Ok((ground, _)) => ground,
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                std::thread::sleep(RELAY_POLL);
+                continue;
+            }
+            Err(_) => return,
+        };
+        let Ok(board) = connect_uart0(uart0, stop) else {
+            return;
+        };
+        pump_both_ways(ground, board);
+    }
+}
+
+/// How often the relay looks for a ground connection or at the stop flag.
+const RELAY_POLL: Duration = Duration::from_millis(20);
+
+/// Connects to UART0's socket, retrying while QEMU is not yet listening (60 s at most).
+fn connect_uart0(path: &Path, stop: &AtomicBool) -> std::io::Result<UnixStream> {
+    let start = std::time::Instant::now();
+    loop {
+        match UnixStream::connect(path) {
+            Ok(s) => return Ok(s),
+            Err(e) if start.elapsed() >= CONNECT_FOR || stop.load(Ordering::Relaxed) => {
+                return Err(e);
+            }
+            Err(_) => std::thread::sleep(RELAY_POLL),
+        }
+    }
+}
+
+/// Copies bytes between the ground and the board until either side closes; then closes both.
+fn pump_both_ways(ground: TcpStream, board: UnixStream) {
+    use std::net::Shutdown;
+    let (Ok(ground_up), Ok(board_up)) = (ground.try_clone(), board.try_clone()) else {
+        return;
+    };
+    let _ = ground.set_nonblocking(false);
+    let _ = ground.set_nodelay(true);
+    let uplink = std::thread::spawn(move || {
+        let (mut from, mut to) = (ground_up, board_up);
+        let _ = std::io::copy(&mut from, &mut to);
+        let _ = to.shutdown(Shutdown::Both);
+        let _ = from.shutdown(Shutdown::Both);
+    });
+    let (mut from, mut to) = (board, ground);
+    let _ = std::io::copy(&mut from, &mut to);
+    let _ = to.shutdown(Shutdown::Both);
+    let _ = from.shutdown(Shutdown::Both);
+    let _ = uplink.join();
 }

@@ -331,10 +331,12 @@ fn a_slow_device_answer_does_not_trip_a_shorter_watchdog() {
         daemon,
         ..
     } = boot_with_options(&options, IMAGE_SIDE);
-    board.delay_device_answers(Duration::from_millis(1500));
-    // A survey: a slew, then settle polls, each a device answer of 1.5 s.
+    // A survey: a slew, then settle polls; from its acceptance on, each device answer takes
+    // 1.5 s.
     let (survey, _) = survey_of(&scene(IMAGE_SIDE), 1);
-    let _ = daemon.command(survey);
+    let status = daemon.command(survey).expect("daemon answers");
+    assert_eq!(status, Some(CommandStatus::Accepted), "survey: {status:?}");
+    board.delay_device_answers(Duration::from_millis(1500));
     let before = board.device_requests().len();
     std::thread::sleep(Duration::from_secs(8));
     let log = board.log();
