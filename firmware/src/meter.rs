@@ -107,6 +107,11 @@ impl PollMeter {
             ));
         }
         crate::log_line(format_args!(
+            "meter: receive bytes dropped (ring full): space link {}, device wire {}",
+            crate::uart::rx_dropped(crate::uart::Port::SpaceLink),
+            crate::uart::rx_dropped(crate::uart::Port::DeviceWire)
+        ));
+        crate::log_line(format_args!(
             "meter: stack high-water {} bytes of {} (scan passes {})",
             self.stack.high_water(),
             stack_size(),

@@ -211,6 +211,11 @@ pub fn receive(port: Port, buf: &mut [u8]) -> usize {
     n
 }
 
+/// Bytes the port's receive ring had no room for since boot (dropped by the RX interrupt).
+pub fn rx_dropped(port: Port) -> u32 {
+    with_buffers(port, |b| b.rx_dropped).unwrap_or(0)
+}
+
 /// Drops everything received so far (a stale answer after a timeout).
 pub fn discard_received(port: Port) {
     let _ = with_buffers(port, |b| b.rx.clear());
