@@ -150,11 +150,9 @@ impl DeviceBus {
                     }
                 }
             }
-            if got == 0 {
-                // Nothing yet: sleep until the next interrupt (the answer's next byte, or the
-                // 1 kHz SysTick at the latest), which lets QEMU's main loop deliver the bytes.
-                cortex_m::asm::wfi();
-            }
+            // No `wfi` while waiting: under QEMU's `-icount sleep=off` a sleeping guest's clock
+            // jumps to the next timer event, so the 30 s capture deadline passed while the host
+            // was still rendering a 1024² pair (measured: the capture timed out, safe mode).
             // This wait is bounded by its deadline, so it cannot hang: the watchdog is fed
             // while it lasts, and a slow device (a capture may take 30 s) does not reset the
             // board whatever the watchdog's period (`watchdog_s`). The watchdog guards the
@@ -304,6 +302,12 @@ impl BoardCamera {
     }
 }
 
+/// The frame files' CRC-32 ([`protocol::IMAGE_CRC`]'s algorithm, CRC-32/ISO-HDLC) with
+/// slice-by-16 tables (16 KiB of flash) instead of one 1 KiB table: the check of a 1024² pair
+/// (4 MiB) is most of the capture poll.
+const FRAME_CRC: crc::Crc<u32, crc::Table<16>> =
+    crc::Crc::<u32, crc::Table<16>>::new(&crc::CRC_32_ISO_HDLC);
+
 /// Pulls `file` into `outs` (each `pixels` long, in order) and checks its size and CRC-32.
 fn pull_frame(
     file: &FrameFile,
@@ -315,7 +319,7 @@ fn pull_frame(
         return Err(ErrorKind::SensorFault);
     }
     let mut host = HostFile::open(&file.path).map_err(|_| ErrorKind::SensorFault)?;
-    let mut digest = protocol::IMAGE_CRC.digest();
+    let mut digest = FRAME_CRC.digest();
     for out in outs.into_iter().take(count) {
         let out = out.get_mut(..pixels).ok_or(ErrorKind::OutOfRange)?;
         host.read_pixels(out).map_err(|_| ErrorKind::SensorFault)?;
