@@ -155,6 +155,9 @@ fn main() -> ! {
     };
     let mut config = LanderConfig::new(layout);
     config.rows_per_poll = ROWS_PER_POLL;
+    if let Some(ms) = provision::housekeeping_period_ms() {
+        config.housekeeping_period = hal::Duration::from_millis(u64::from(ms));
+    }
     // Two frames (a pair exposed at once) of the sensor's size.
     let pair = 2 * description.format().pixels();
     let scratch: &'static mut [u16] = scratch

@@ -52,6 +52,18 @@ pub fn watchdog_period_s() -> u32 {
         .unwrap_or(crate::watchdog::PERIOD_S)
 }
 
+/// The housekeeping period, milliseconds, when the command line sets one: `housekeeping_ms=N`
+/// (at least `lander::config::MIN_HOUSEKEEPING_PERIOD_MS`, at most 10 minutes); `None` keeps
+/// the lander's default (10 s). The tests shorten it so their counters arrive in a second.
+pub fn housekeeping_period_ms() -> Option<u32> {
+    let mut line = [0u8; 256];
+    semihost::command_line(&mut line)
+        .ok()
+        .and_then(|line| argument(line, "housekeeping_ms"))
+        .and_then(|v| v.parse::<u32>().ok())
+        .filter(|ms| (lander::config::MIN_HOUSEKEEPING_PERIOD_MS..=600_000).contains(ms))
+}
+
 /// Reads the telecommand key named on the command line.
 pub fn telecommand_key() -> Result<AuthKey, ProvisionError> {
     let mut line = [0u8; 256];

@@ -363,8 +363,14 @@ fn garbage_on_the_space_link_is_dropped_and_the_next_telecommand_answered() {
     let dir = tempfile::tempdir().expect("temporary directory");
     let key_path = dir.path().join("tc.key");
     let key = write_random_key(&key_path).expect("key file");
-    let board =
-        QemuBoard::start(&firmware, &scene(64), &key_path, dir.path()).expect("QEMU starts");
+    let board = QemuBoard::start_with(
+        &firmware,
+        &scene(64),
+        &key_path,
+        dir.path(),
+        &quick_housekeeping(),
+    )
+    .expect("QEMU starts");
     let mut ground = RawGround::connect(&board);
     // A fixed pseudo-random stream (64-bit LCG), about one byte in sixteen a zero.
     let mut state = 0x2545_f491_4f6c_dd1du64;
@@ -391,10 +397,11 @@ fn garbage_on_the_space_link_is_dropped_and_the_next_telecommand_answered() {
         "no pong after the garbage; board log:\n{}",
         board.log()
     );
-    // Housekeeping (every 10 s) counts the dropped frames.
+    // Housekeeping (every 0.5 s here) counts the dropped frames, in the first sample that has
+    // counted the ping (a sample sent before the pong may arrive after it).
     let housekeeping = ground.wait_for(
-        Duration::from_secs(25),
-        |t| matches!(t, protocol::Telemetry::Housekeeping(h) if h.frames_dropped > 0),
+        Duration::from_secs(10),
+        |t| matches!(t, protocol::Telemetry::Housekeeping(h) if h.commands_accepted > 0),
     );
     let Some(protocol::Telemetry::Housekeeping(h)) = housekeeping else {
         panic!("no housekeeping counting the dropped frames")

@@ -33,8 +33,14 @@ fn a_telecommand_replayed_after_a_reset_or_on_a_new_qemu_is_refused_and_counted(
     let after_reset = framed_telecommand(1000, &Telecommand::Ping { token: 42 }, &key);
     let after_restart = framed_telecommand(2000, &Telecommand::Ping { token: 43 }, &key);
 
-    let board =
-        QemuBoard::start(&firmware, &scene(64), &key_path, dir.path()).expect("QEMU starts");
+    let board = QemuBoard::start_with(
+        &firmware,
+        &scene(64),
+        &key_path,
+        dir.path(),
+        &quick_housekeeping(),
+    )
+    .expect("QEMU starts");
     let mut ground = RawGround::connect(&board);
     assert_eq!(ground.command(&ping, 1), Some(CommandStatus::Accepted));
     board.reset().expect("monitor takes system_reset");
@@ -49,8 +55,14 @@ fn a_telecommand_replayed_after_a_reset_or_on_a_new_qemu_is_refused_and_counted(
     board.stop();
 
     // A new QEMU process and device server, over the same directory's non-volatile memory.
-    let board =
-        QemuBoard::start(&firmware, &scene(64), &key_path, dir.path()).expect("QEMU starts");
+    let board = QemuBoard::start_with(
+        &firmware,
+        &scene(64),
+        &key_path,
+        dir.path(),
+        &quick_housekeeping(),
+    )
+    .expect("QEMU starts");
     let mut ground = RawGround::connect(&board);
     for (framed, counter) in [(&ping, 1), (&after_reset, 1000)] {
         let replayed = ground.command(framed, counter);
@@ -63,10 +75,10 @@ fn a_telecommand_replayed_after_a_reset_or_on_a_new_qemu_is_refused_and_counted(
         ground.command(&after_restart, 2000),
         Some(CommandStatus::Accepted)
     );
-    // Counted: the sample 10 s after boot (the first, at boot, precedes the commands).
+    // Counted: the first sample after the new command (housekeeping every 0.5 s here).
     let h = ground
         .wait_for(
-            Duration::from_secs(15),
+            Duration::from_secs(10),
             |t| matches!(t, protocol::Telemetry::Housekeeping(h) if h.commands_accepted > 0),
         )
         .and_then(|t| match t {

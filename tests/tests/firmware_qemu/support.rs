@@ -128,6 +128,15 @@ pub fn boot_with_options(options: &BoardOptions, side: u32) -> Booted {
     }
 }
 
+/// Board options with housekeeping every 0.5 s (the firmware's `housekeeping_ms` boot
+/// argument), so a test reads the lander's counters without waiting 10 s for a sample.
+pub fn quick_housekeeping() -> BoardOptions {
+    BoardOptions {
+        boot_args: vec!["housekeeping_ms=500".into()],
+        ..BoardOptions::default()
+    }
+}
+
 /// Connects to the board's space link as soon as QEMU listens (within 30 s).
 pub fn connect_space_link(board: &QemuBoard) -> std::net::TcpStream {
     let deadline = Instant::now() + Duration::from_secs(30);
