@@ -21,7 +21,7 @@ use protocol::{DeframeEvent, Deframer};
 
 use crate::semihost::HostFile;
 use crate::uart::{self, Port};
-use crate::{clock, semihost};
+use crate::{clock, semihost, watchdog};
 
 /// Longest wait for an answer to a control request (a slew, a reading), microseconds.
 pub const CONTROL_TIMEOUT_US: u64 = 2_000_000;
@@ -111,12 +111,20 @@ impl DeviceBus {
             time_us: sent_at.micros,
             body: request,
         };
-        let mut out = [0u8; MAX_FRAME_LEN];
-        let n = encode_request(&frame, &mut out).map_err(|_| ErrorKind::Other)?;
+        // A delimiter first: whatever came before on the wire (a frame cut short) ends there
+        // and cannot swallow this request.
+        let mut out = [0u8; MAX_FRAME_LEN + 1];
+        let n = match out.split_first_mut() {
+            Some((_, frame_out)) => {
+                1 + encode_request(&frame, frame_out).map_err(|_| ErrorKind::Other)?
+            }
+            None => return Err(ErrorKind::Other),
+        };
         // An answer that came after its request timed out must not be taken for this one.
         uart::discard_received(Port::DeviceWire);
         self.deframer = Deframer::new();
-        if uart::send(Port::DeviceWire, out.get(..n).unwrap_or_default()) < n {
+        // All or nothing: a request is never left half-sent.
+        if !uart::send_all(Port::DeviceWire, out.get(..n).unwrap_or_default()) {
             return Err(ErrorKind::Busy);
         }
         self.stats.requests = self.stats.requests.saturating_add(1);
@@ -142,6 +150,14 @@ impl DeviceBus {
                     }
                 }
             }
+            // No `wfi` while waiting: under QEMU's `-icount sleep=off` a sleeping guest's clock
+            // jumps to the next timer event, so the 30 s capture deadline passed while the host
+            // was still rendering a 1024² pair (measured: the capture timed out, safe mode).
+            // This wait is bounded by its deadline, so it cannot hang: the watchdog is fed
+            // while it lasts, and a slow device (a capture may take 30 s) does not reset the
+            // board whatever the watchdog's period (`watchdog_s`). The watchdog guards the
+            // unbounded rest: a poll that hangs in computation.
+            watchdog::feed();
             if clock::now().micros >= deadline {
                 self.stats.timeouts = self.stats.timeouts.saturating_add(1);
                 return Err(ErrorKind::Timeout);
@@ -159,12 +175,12 @@ impl Default for DeviceBus {
 /// The shared bus, borrowed for one call at a time.
 pub type Bus = &'static RefCell<DeviceBus>;
 
-fn call(bus: Bus, request: Request, timeout_us: u64) -> Result<Response, ErrorKind> {
+pub(crate) fn call(bus: Bus, request: Request, timeout_us: u64) -> Result<Response, ErrorKind> {
     let mut bus = bus.try_borrow_mut().map_err(|_| ErrorKind::Busy)?;
     bus.call(request, timeout_us)
 }
 
-fn expect_done(bus: Bus, request: Request) -> Result<(), ErrorKind> {
+pub(crate) fn expect_done(bus: Bus, request: Request) -> Result<(), ErrorKind> {
     match call(bus, request, CONTROL_TIMEOUT_US)? {
         Response::Done => Ok(()),
         _ => Err(ErrorKind::Other),
@@ -177,6 +193,34 @@ pub fn describe(bus: Bus) -> Result<DeviceDescription, ErrorKind> {
         Response::Description(d) => Ok(d),
         _ => Err(ErrorKind::Other),
     }
+}
+
+/// Why a device description cannot be used: the message names the field and the bound.
+pub fn check_description(d: &DeviceDescription) -> Result<(), &'static str> {
+    let side = 1..=crate::psram::MAX_FRAME_SIDE;
+    if !side.contains(&usize::from(d.width)) || !side.contains(&usize::from(d.height)) {
+        return Err(
+            "boot: the camera's sensor is not 1 to 1024 pixels a side (the PSRAM scratch holds two 1024x1024 frames)",
+        );
+    }
+    if !(1..=16).contains(&d.bits) {
+        return Err("boot: the camera's bits per pixel are not 1 to 16");
+    }
+    let finite_range = |r: [f32; 2]| r[0].is_finite() && r[1].is_finite() && r[0] < r[1];
+    if !finite_range(d.pan_range) || !finite_range(d.tilt_range) {
+        return Err("boot: a pan-tilt range is not finite with min < max");
+    }
+    let scale = |x: f32| x.is_finite() && x > 0.0;
+    if !scale(d.pan_rad_per_count) || !scale(d.tilt_rad_per_count) {
+        return Err("boot: an encoder scale is not finite and positive");
+    }
+    if d.led_count > 8 {
+        return Err("boot: more than 8 rover LEDs (the LED mask has 8 bits)");
+    }
+    if !scale(d.tether_length_m) {
+        return Err("boot: the tether length is not finite and positive");
+    }
+    Ok(())
 }
 
 /// The pan-tilt unit.
@@ -258,6 +302,12 @@ impl BoardCamera {
     }
 }
 
+/// The frame files' CRC-32 ([`protocol::IMAGE_CRC`]'s algorithm, CRC-32/ISO-HDLC) with
+/// slice-by-16 tables (16 KiB of flash) instead of one 1 KiB table: the check of a 1024² pair
+/// (4 MiB) is most of the capture poll.
+const FRAME_CRC: crc::Crc<u32, crc::Table<16>> =
+    crc::Crc::<u32, crc::Table<16>>::new(&crc::CRC_32_ISO_HDLC);
+
 /// Pulls `file` into `outs` (each `pixels` long, in order) and checks its size and CRC-32.
 fn pull_frame(
     file: &FrameFile,
@@ -269,7 +319,7 @@ fn pull_frame(
         return Err(ErrorKind::SensorFault);
     }
     let mut host = HostFile::open(&file.path).map_err(|_| ErrorKind::SensorFault)?;
-    let mut digest = protocol::IMAGE_CRC.digest();
+    let mut digest = FRAME_CRC.digest();
     for out in outs.into_iter().take(count) {
         let out = out.get_mut(..pixels).ok_or(ErrorKind::OutOfRange)?;
         host.read_pixels(out).map_err(|_| ErrorKind::SensorFault)?;

@@ -19,6 +19,7 @@ mod mass_memory;
 mod meter;
 mod mmio;
 mod nv_memory;
+mod once;
 mod provision;
 mod psram;
 mod semihost;
@@ -38,7 +39,8 @@ use crate::devices::{
     BoardCamera, BoardDrive, BoardLeds, BoardPanTilt, BoardTether, DeviceBus, describe,
 };
 use crate::mass_memory::PsramMemory;
-use crate::nv_memory::RamNvMemory;
+use crate::nv_memory::BoardNvMemory;
+use crate::once::Once;
 use crate::uart::{Port, SpaceLink};
 use crate::watchdog::Watchdog;
 
@@ -57,7 +59,8 @@ const ROWS_PER_POLL: usize = 5;
 /// SysTick reload for a 1 kHz wake-up at the 25 MHz core clock.
 const SYSTICK_RELOAD: u32 = clock::PCLK_HZ / 1000 - 1;
 /// Coprocessor access control register (ARMv7-M ARM B3.2.20): CP10/CP11 full access = FPU on.
-const CPACR: mmio::Register = mmio::Register::at(0xe000_ed88, 0);
+// SAFETY: CPACR is a register of the Cortex-M4's system control space, not RAM.
+const CPACR: mmio::Register = unsafe { mmio::Register::at(0xe000_ed88, 0) };
 
 /// External interrupts of the AN386 used here (QEMU `mps2.c`: UART n RX = 2n, TX = 2n + 1).
 #[derive(Debug, Clone, Copy)]
@@ -75,35 +78,10 @@ unsafe impl cortex_m::interrupt::InterruptNumber for Irq {
     }
 }
 
-static DEVICE_BUS: BusCell = BusCell::new();
-
-/// The device bus in `.bss`, taken once.
-struct BusCell {
-    taken: core::sync::atomic::AtomicBool,
-    bus: core::cell::UnsafeCell<Option<RefCell<DeviceBus>>>,
-}
-
-// SAFETY: `take` hands out the one shared reference to the bus after writing it once, guarded
-// by the atomic flag; the bus itself is a `RefCell`, used only from the main loop.
-unsafe impl Sync for BusCell {}
-
-impl BusCell {
-    const fn new() -> Self {
-        Self {
-            taken: core::sync::atomic::AtomicBool::new(false),
-            bus: core::cell::UnsafeCell::new(None),
-        }
-    }
-
-    fn take(&'static self) -> Option<&'static RefCell<DeviceBus>> {
-        if self.taken.swap(true, core::sync::atomic::Ordering::AcqRel) {
-            return None;
-        }
-        // SAFETY: the first and only taker writes the bus once, then only shares it.
-        let slot = unsafe { &mut *self.bus.get() };
-        Some(slot.insert(RefCell::new(DeviceBus::new())))
-    }
-}
+/// The device bus, shared by the device drivers (a `RefCell`: used from the main loop only).
+static DEVICE_BUS: Once<RefCell<DeviceBus>> = Once::new();
+/// The lander.
+static LANDER: Once<Lander<'static>> = Once::new();
 
 #[entry]
 fn main() -> ! {
@@ -130,9 +108,10 @@ fn main() -> ! {
         Ok(key) => key,
         Err(e) => halt(e.message(), &mut watchdog),
     };
-    let Some(bus) = DEVICE_BUS.take() else {
+    let Some(bus) = DEVICE_BUS.init(|| RefCell::new(DeviceBus::new())) else {
         halt("boot: device bus taken twice", &mut watchdog)
     };
+    let bus: &'static RefCell<DeviceBus> = bus;
     let mut description = None;
     for _ in 0..DESCRIBE_ATTEMPTS {
         watchdog.feed();
@@ -147,10 +126,7 @@ fn main() -> ! {
             &mut watchdog,
         )
     };
-    let (Some(scratch), Some(bytes)) = (
-        psram::SCRATCH.take(&psram::SCRATCH_TAKEN),
-        psram::MASS_MEMORY.take(&psram::MASS_MEMORY_TAKEN),
-    ) else {
+    let (Some(scratch), Some(bytes)) = (psram::SCRATCH.take(), psram::MASS_MEMORY.take()) else {
         halt("boot: PSRAM buffers taken twice", &mut watchdog)
     };
     let mut hw = Hardware::new(
@@ -160,26 +136,35 @@ fn main() -> ! {
         BoardDrive { bus },
         BoardTether { bus, description },
         PsramMemory::new(bytes),
-        RamNvMemory::new(),
+        BoardNvMemory { bus },
         SpaceLink,
     );
-    // Whatever moved before the reset stops first (issue 15, item 4).
+    // Whatever moved before the reset stops first (issue 15, item 4), whatever the devices
+    // describe.
     let _ = hw.drive.stop();
     let _ = hw.pan_tilt.stop();
     let _ = hw.leds.all_off();
+    // Then a description the board cannot serve (a sensor larger than the scratch, ranges
+    // that are not finite) stops the boot here, with its reason in the log.
+    if let Err(reason) = devices::check_description(&description) {
+        halt(reason, &mut watchdog)
+    }
 
     let Ok(layout) = lander::config::default_layout() else {
         halt("boot: the default LED layout is invalid", &mut watchdog)
     };
     let mut config = LanderConfig::new(layout);
     config.rows_per_poll = ROWS_PER_POLL;
+    if let Some(ms) = provision::housekeeping_period_ms() {
+        config.housekeeping_period = hal::Duration::from_millis(u64::from(ms));
+    }
     // Two frames (a pair exposed at once) of the sensor's size.
     let pair = 2 * description.format().pixels();
     let scratch: &'static mut [u16] = scratch
         .get_mut(..pair.min(psram::SCRATCH_PIXELS))
         .unwrap_or_default();
-    let Some(lander) = cortex_m::singleton!(: Lander<'static> =
-        Lander::boot(config, key, scratch, &mut hw, clock::now()))
+    // Built with interrupts on: the lander reads its record store over the device wire.
+    let Some(lander) = LANDER.init(|| Lander::boot(config, key, scratch, &mut hw, clock::now()))
     else {
         halt("boot: lander built twice", &mut watchdog)
     };

@@ -8,24 +8,31 @@
 //! answers with the file's path, pixel count and CRC-32: the pixels never cross the UART (see
 //! `device_wire`). A request that does not decode gets no answer (the firmware times out and
 //! says so), and is counted.
+//!
+//! The board's non-volatile memory (`NvRead`, `NvWrite`) is the server's [`SimNvMemory`]: it
+//! outlives a reset of the emulated board, and with [`DeviceServer::with_nv_file`] also the
+//! server and QEMU (the bytes are loaded from the file at start and written back after every
+//! write), as an FRAM on the board would.
 
 use std::io::{ErrorKind as IoErrorKind, Read, Write};
 use std::net::TcpStream;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use device_wire::{
-    DeviceDescription, FrameFile, MAX_FRAME_LEN, MAX_PACKET_LEN, Request, RequestFrame, Response,
-    ResponseFrame, WireErrorKind, decode_request, encode_response,
+    DeviceDescription, FrameFile, MAX_FRAME_LEN, MAX_NV_CHUNK, MAX_PACKET_LEN, NvChunk, Request,
+    RequestFrame, Response, ResponseFrame, WireErrorKind, decode_request, encode_response,
 };
 use hal::{
     CameraSide, Instant, PanTilt, PanTiltUnit, Roi, RoverDrive, RoverLeds, StereoCamera, Tether,
 };
 use protocol::{DeframeEvent, Deframer};
 
+use crate::SimError;
 use crate::hardware::{SimControl, SimHal};
+use crate::nv_memory::{NV_MEMORY_BYTES, SimNvMemory};
 
 /// How often a waiting server looks at its stop flag.
 const POLL_INTERVAL: Duration = Duration::from_millis(50);
@@ -55,7 +62,9 @@ pub struct DeviceServer {
     stats: ServeStats,
     silent: Arc<AtomicBool>,
     corrupt: Arc<AtomicBool>,
+    delay_ms: Arc<AtomicU64>,
     journal: Arc<Mutex<Vec<&'static str>>>,
+    nv_file: Option<PathBuf>,
 }
 
 /// Requests the journal keeps (the oldest are dropped past this).
@@ -73,8 +82,48 @@ impl DeviceServer {
             stats: ServeStats::default(),
             silent: Arc::new(AtomicBool::new(false)),
             corrupt: Arc::new(AtomicBool::new(false)),
+            delay_ms: Arc::new(AtomicU64::new(0)),
             journal: Arc::new(Mutex::new(Vec::new())),
+            nv_file: None,
         }
+    }
+
+    /// Keeps the board's non-volatile memory in `path`: loaded from it now when it exists
+    /// (it must hold exactly [`NV_MEMORY_BYTES`] bytes), erased memory otherwise, and written
+    /// back (to a temporary file, then renamed) after every `NvWrite`, so the memory outlives
+    /// this server and the QEMU process.
+    pub fn with_nv_file(mut self, path: PathBuf) -> Result<Self, SimError> {
+        let io = |source| SimError::Io {
+            path: path.clone(),
+            source,
+        };
+        let memory = match std::fs::read(&path) {
+            Ok(bytes) if bytes.len() == NV_MEMORY_BYTES as usize => SimNvMemory::from_bytes(bytes),
+            Ok(bytes) => {
+                return Err(io(std::io::Error::new(
+                    IoErrorKind::InvalidData,
+                    format!(
+                        "holds {} bytes; the board's non-volatile memory has {NV_MEMORY_BYTES}",
+                        bytes.len()
+                    ),
+                )));
+            }
+            Err(e) if e.kind() == IoErrorKind::NotFound => SimNvMemory::new(NV_MEMORY_BYTES),
+            Err(e) => return Err(io(e)),
+        };
+        self.hal.nv = memory;
+        self.nv_file = Some(path);
+        Ok(self)
+    }
+
+    /// Writes the non-volatile memory to its file, when it has one.
+    fn save_nv(&self) -> Result<(), WireErrorKind> {
+        let Some(path) = &self.nv_file else {
+            return Ok(());
+        };
+        let staged = path.with_extension("writing");
+        std::fs::write(&staged, self.hal.nv.bytes()).map_err(|_| WireErrorKind::Other)?;
+        std::fs::rename(&staged, path).map_err(|_| WireErrorKind::Other)
     }
 
     /// A flag that, once set, makes the server read requests and answer none: the devices
@@ -99,6 +148,12 @@ impl DeviceServer {
         self.corrupt.clone()
     }
 
+    /// Milliseconds the server waits before sending each answer (0 by default): a device that
+    /// answers slowly but in time.
+    pub fn delay_flag(&self) -> Arc<AtomicU64> {
+        self.delay_ms.clone()
+    }
+
     /// The names of the requests answered so far, oldest first (the last [`JOURNAL_LEN`]).
     pub fn journal(&self) -> Arc<Mutex<Vec<&'static str>>> {
         self.journal.clone()
@@ -113,7 +168,9 @@ impl DeviceServer {
             }
             journal.push(request.body.name());
         }
-        let body = self.serve(request.body).unwrap_or_else(Response::Failed);
+        let body = self
+            .serve(request.body.clone())
+            .unwrap_or_else(Response::Failed);
         self.stats.answered += 1;
         ResponseFrame {
             sequence: request.sequence,
@@ -145,6 +202,22 @@ impl DeviceServer {
             Request::DriveStraight(distance) => done(hw.drive.start_drive(distance)),
             Request::DriveStatus => Ok(Response::Drive(hw.drive.status()?.into())),
             Request::DriveStop => done(hw.drive.stop()),
+            Request::NvRead { offset, len } => {
+                let mut buf = [0u8; MAX_NV_CHUNK];
+                let buf = buf
+                    .get_mut(..usize::from(len))
+                    .ok_or(WireErrorKind::OutOfRange)?;
+                hal::NonVolatileMemory::read(&mut hw.nv, offset, buf)?;
+                NvChunk::from_slice(buf)
+                    .map(Response::NvData)
+                    .map_err(|_| WireErrorKind::OutOfRange)
+            }
+            Request::NvWrite { offset, data } => {
+                // A torn write (fault injection) keeps its written prefix in the file too.
+                let written = hal::NonVolatileMemory::write(&mut hw.nv, offset, &data);
+                self.save_nv()?;
+                done(written)
+            }
             Request::TetherRead => {
                 let t = hw.tether.read()?;
                 Ok(Response::Tether {
@@ -215,6 +288,10 @@ impl DeviceServer {
                     continue;
                 }
                 let answer = self.answer(&request);
+                let delay = self.delay_ms.load(Ordering::Relaxed);
+                if delay > 0 {
+                    std::thread::sleep(Duration::from_millis(delay));
+                }
                 let mut out = [0u8; MAX_FRAME_LEN];
                 let len = encode_response(&answer, &mut out).map_err(|e| {
                     std::io::Error::other(format!("device answer does not encode: {e:?}"))
@@ -243,22 +320,52 @@ impl DeviceServer {
         connect_for: Duration,
         stop: &AtomicBool,
     ) -> std::io::Result<ServeStats> {
-        let start = std::time::Instant::now();
-        let mut stream = loop {
-            match TcpStream::connect(addr) {
-                Ok(s) => break s,
-                Err(e) if start.elapsed() >= connect_for || stop.load(Ordering::Relaxed) => {
-                    return Err(std::io::Error::new(
-                        e.kind(),
-                        format!("device UART at {addr}: {e}"),
-                    ));
-                }
-                Err(_) => std::thread::sleep(POLL_INTERVAL),
-            }
-        };
+        let mut stream = connect_retrying(addr, || TcpStream::connect(addr), connect_for, stop)?;
         stream.set_nodelay(true)?;
         stream.set_read_timeout(Some(POLL_INTERVAL))?;
         self.serve_stream(&mut stream, stop)
+    }
+
+    /// As [`serve_tcp`](Self::serve_tcp), over QEMU's Unix-domain socket server at `path`
+    /// (no port to pick, so no race for a free one).
+    pub fn serve_unix(
+        &mut self,
+        path: &Path,
+        connect_for: Duration,
+        stop: &AtomicBool,
+    ) -> std::io::Result<ServeStats> {
+        let what = path.display().to_string();
+        let mut stream = connect_retrying(
+            &what,
+            || std::os::unix::net::UnixStream::connect(path),
+            connect_for,
+            stop,
+        )?;
+        stream.set_read_timeout(Some(POLL_INTERVAL))?;
+        self.serve_stream(&mut stream, stop)
+    }
+}
+
+/// Calls `connect` until it succeeds, `connect_for` has passed or `stop` is set (QEMU may not
+/// listen yet); the error names `what`.
+fn connect_retrying<S>(
+    what: &str,
+    connect: impl Fn() -> std::io::Result<S>,
+    connect_for: Duration,
+    stop: &AtomicBool,
+) -> std::io::Result<S> {
+    let start = std::time::Instant::now();
+    loop {
+        match connect() {
+            Ok(s) => return Ok(s),
+            Err(e) if start.elapsed() >= connect_for || stop.load(Ordering::Relaxed) => {
+                return Err(std::io::Error::new(
+                    e.kind(),
+                    format!("device UART at {what}: {e}"),
+                ));
+            }
+            Err(_) => std::thread::sleep(POLL_INTERVAL),
+        }
     }
 }
 
@@ -314,137 +421,4 @@ fn frame_path_on_wire(
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::hardware::SimHardware;
-    use crate::scene::Scene;
-    use device_wire::encode_request;
-
-    fn server(dir: &Path) -> DeviceServer {
-        let mut scene = Scene::default().with_image_size(64);
-        scene.link.loss = 0.0;
-        let (hal, _clock, control) = SimHardware::build(&scene).unwrap();
-        DeviceServer::new(hal, control, dir.join("frame.bin"))
-    }
-
-    fn ask(s: &mut DeviceServer, time_us: u64, body: Request) -> Response {
-        s.answer(&RequestFrame {
-            sequence: 1,
-            time_us,
-            body,
-        })
-        .body
-    }
-
-    #[test]
-    fn slew_settles_in_the_firmware_s_time_and_captures_match_the_file() {
-        let dir = tempfile::tempdir().unwrap();
-        let mut s = server(dir.path());
-        let Response::Description(d) = ask(&mut s, 0, Request::Describe) else {
-            panic!("no description")
-        };
-        assert_eq!((d.width, d.height), (64, 64));
-        let slew = Request::PanTiltCommand {
-            pan: 0.1,
-            tilt: 0.5,
-        };
-        assert_eq!(ask(&mut s, 0, slew), Response::Done);
-        assert_eq!(
-            ask(&mut s, 1000, Request::PanTiltSettled),
-            Response::Settled(false)
-        );
-        // Ten seconds later by the firmware's clock the head has settled.
-        assert_eq!(
-            ask(&mut s, 10_000_000, Request::PanTiltSettled),
-            Response::Settled(true)
-        );
-        let roi = device_wire::WireRoi {
-            x: 0,
-            y: 0,
-            width: 64,
-            height: 64,
-        };
-        let Response::Frame(f) = ask(&mut s, 10_000_000, Request::CapturePair(roi)) else {
-            panic!("no frame")
-        };
-        let bytes = std::fs::read(f.path.as_str()).unwrap();
-        assert_eq!(f.pixels, 2 * 64 * 64);
-        assert_eq!(bytes.len(), 4 * 64 * 64);
-        assert_eq!(protocol::image_crc32(&bytes), f.crc32);
-        // The rendered terrain is not blank: most pixels are lit.
-        let lit = bytes
-            .chunks(2)
-            .filter(|b| u16::from_le_bytes([b[0], b[1]]) > 0)
-            .count();
-        assert!(lit > 2 * 64 * 64 / 2, "{lit} lit pixels");
-    }
-
-    #[test]
-    fn refuses_an_roi_outside_the_sensor_by_kind() {
-        let dir = tempfile::tempdir().unwrap();
-        let mut s = server(dir.path());
-        let roi = device_wire::WireRoi {
-            x: 60,
-            y: 0,
-            width: 10,
-            height: 1,
-        };
-        assert_eq!(
-            ask(&mut s, 0, Request::CapturePair(roi)),
-            Response::Failed(WireErrorKind::OutOfRange)
-        );
-    }
-
-    #[test]
-    fn answers_over_a_stream_and_skips_garbage() {
-        let dir = tempfile::tempdir().unwrap();
-        let mut s = server(dir.path());
-        // A frame that deframes but is no request (two bytes: shorter than any header).
-        let mut input = vec![0x03, 0x01, 0x02, 0x00];
-        let mut framed = [0u8; MAX_FRAME_LEN];
-        let n = encode_request(
-            &RequestFrame {
-                sequence: 42,
-                time_us: 0,
-                body: Request::TetherRead,
-            },
-            &mut framed,
-        )
-        .unwrap();
-        input.extend_from_slice(&framed[..n]);
-        let mut stream = Duplex {
-            input: std::io::Cursor::new(input),
-            output: Vec::new(),
-        };
-        let stats = s
-            .serve_stream(&mut stream, &AtomicBool::new(false))
-            .unwrap();
-        assert_eq!((stats.answered, stats.rejected), (1, 1));
-        let packet = &stream.output[..stream.output.len() - 1];
-        let mut decoded = [0u8; MAX_PACKET_LEN];
-        let len = protocol::unframe(packet, &mut decoded).unwrap();
-        let answer = device_wire::decode_response(&decoded[..len]).unwrap();
-        assert_eq!(answer.sequence, 42);
-        assert!(matches!(answer.body, Response::Tether { .. }), "{answer:?}");
-    }
-
-    struct Duplex {
-        input: std::io::Cursor<Vec<u8>>,
-        output: Vec<u8>,
-    }
-
-    impl Read for Duplex {
-        fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
-            self.input.read(buf)
-        }
-    }
-
-    impl Write for Duplex {
-        fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-            self.output.write(buf)
-        }
-        fn flush(&mut self) -> std::io::Result<()> {
-            Ok(())
-        }
-    }
-}
+mod tests;

@@ -29,6 +29,8 @@ fn whole_mission_at_384_px_surveys_calibrates_maps_plans_and_drives_to_each_por_
         speedup: 1000.0,
         dem_cell: 0.05,
         max_pairs: None,
+        console: None,
+        operator: false,
     };
     let report = args.run().expect("mission runs");
     // The figures the bounds below are set from, one line per run (`--nocapture`), and a digest

@@ -7,127 +7,17 @@
 //! Installs `qemu-system-arm` with apt-get when it is missing (CI runs as root) and builds the
 //! firmware with `cargo build --release` in `firmware/` (a no-op when CI built it already).
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
 use std::time::{Duration, Instant};
 
 use protocol::{CommandStatus, EventCode, EventValue, Telecommand};
-use sim_hw::qemu_board::{BoardOptions, QEMU, QemuBoard};
-use station::daemon::{LinkSpec, RunningDaemon, StationConfig, StationNotice, write_random_key};
+use sim_hw::qemu_board::{BoardOptions, QemuBoard};
+use station::daemon::{StationNotice, write_random_key};
 use tests::{scene, survey_of};
 
-/// The board's identity in its boot event ("AN38", firmware/src/main.rs `BOARD_ID`).
-const BOARD_ID: u32 = u32::from_be_bytes(*b"AN38");
-/// Image side for the test: small, so a capture renders and transfers in well under a second.
-const IMAGE_SIDE: u32 = 128;
+mod resets;
+mod support;
 
-fn repo_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .expect("tests/ has a parent")
-        .to_path_buf()
-}
-
-/// Makes sure QEMU is there, installing it with apt-get (as root) when it is not.
-fn ensure_qemu() {
-    let present = || {
-        Command::new(QEMU)
-            .arg("--version")
-            .output()
-            .is_ok_and(|o| o.status.success())
-    };
-    if present() {
-        return;
-    }
-    let status = Command::new("apt-get")
-        .args(["install", "-y", "qemu-system-arm"])
-        .status();
-    assert!(
-        status.is_ok_and(|s| s.success()) && present(),
-        "{QEMU} is missing and `apt-get install -y qemu-system-arm` did not install it"
-    );
-}
-
-/// Builds the firmware (README: `cd firmware && cargo build --release`); returns the ELF.
-fn build_firmware() -> PathBuf {
-    build_firmware_in("target", &[])
-}
-
-/// Builds the firmware with `args` into `firmware/<target_dir>`; returns the ELF.
-fn build_firmware_in(target_dir: &str, args: &[&str]) -> PathBuf {
-    let dir = repo_root().join("firmware");
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let status = Command::new(cargo)
-        .args(["build", "--release", "--quiet", "--target-dir", target_dir])
-        .args(args)
-        .current_dir(&dir)
-        .env_remove("RUSTFLAGS")
-        .env_remove("CARGO_TARGET_DIR")
-        .env_remove("CARGO_BUILD_TARGET")
-        .status()
-        .expect("cargo runs");
-    assert!(status.success(), "the firmware does not build");
-    dir.join(target_dir)
-        .join("thumbv7em-none-eabihf/release/lander-firmware")
-}
-
-/// A booted board with the ground daemon on its space link.
-struct Booted {
-    dir: tempfile::TempDir,
-    board: QemuBoard,
-    daemon: RunningDaemon,
-    /// The board's boot event.
-    boot: protocol::Event,
-    started: Instant,
-    boot_wall: Duration,
-}
-
-/// Starts QEMU with the firmware, the device server and the daemon; waits for the board's boot
-/// event.
-fn boot() -> Booted {
-    boot_with(false, IMAGE_SIDE)
-}
-
-/// [`boot`] at `side`² pixels, optionally with QEMU's instruction-counting clock
-/// (`QemuBoard::start_with`).
-fn boot_with(icount: bool, side: u32) -> Booted {
-    let options = BoardOptions {
-        icount,
-        ..BoardOptions::default()
-    };
-    ensure_qemu();
-    let firmware = build_firmware();
-    let dir = tempfile::tempdir().expect("temporary directory");
-    let key_path = dir.path().join("tc.key");
-    let key = write_random_key(&key_path).expect("key file");
-    let started = Instant::now();
-    let board = QemuBoard::start_with(&firmware, &scene(side), &key_path, dir.path(), &options)
-        .expect("QEMU starts");
-    let config = StationConfig {
-        command_timeout: Duration::from_secs(3),
-        ..StationConfig::default()
-    };
-    let link = LinkSpec::Tcp(board.link_addr().to_string());
-    let mut daemon =
-        RunningDaemon::start(link, &dir.path().join("archive"), key, config).expect("daemon");
-    // The firmware boots and says it is the board build: the second boot event carries the
-    // board id, the firmware version, the FPU access bits and the boot time.
-    let boot = daemon.wait_for(Duration::from_secs(20), |n| {
-        matches!(n, StationNotice::Event(_, e)
-            if e.code == EventCode::Boot && e.values.first() == Some(&EventValue::U32(BOARD_ID)))
-    });
-    let Some(StationNotice::Event(_, boot)) = boot else {
-        panic!("no board boot event in 20 s; board log:\n{}", board.log())
-    };
-    Booted {
-        boot_wall: started.elapsed(),
-        dir,
-        board,
-        daemon,
-        boot,
-        started,
-    }
-}
+use support::*;
 
 #[test]
 fn firmware_boots_in_qemu_acknowledges_and_downlinks_a_pair() {
@@ -145,9 +35,15 @@ fn firmware_boots_in_qemu_acknowledges_and_downlinks_a_pair() {
     let Some(&EventValue::U32(boot_us)) = boot.values.get(3) else {
         panic!("boot event without its boot time: {boot:?}")
     };
-    // Boot (clock, UARTs, key, device description, Lander::new) measured 0.16 s of board time.
-    assert!(boot_us < 2_000_000, "boot took {boot_us} µs of board time");
-
+    // Boot (clock, UARTs, key, device description, stops, the record store read over the device
+    // wire, Lander::boot) measured 0.14 s of board time; 2.15 s when the lander was built with
+    // interrupts masked (every NvRead timed out), 8.2 s before the bus's quiet period.
+    assert!(
+        boot_us < 1_000_000,
+        "boot took {boot_us} µs of board time; requests {:?}; board log:\n{}",
+        board.device_requests(),
+        board.log()
+    );
     // An authenticated telecommand is acknowledged over the space link.
     let ping = daemon
         .command(Telecommand::Ping { token: 15 })
@@ -232,22 +128,48 @@ fn survey_with_broken_devices(
         mut daemon,
         ..
     } = boot();
+    // A first command raises the persisted anti-replay ceiling (a write to the non-volatile
+    // memory, which the same device server holds) by a window of 64, so the survey after the
+    // fault needs no write and fails at its slew, not at its counter.
+    let ping = daemon
+        .command(Telecommand::Ping { token: 14 })
+        .expect("daemon answers");
+    assert_eq!(ping, Some(CommandStatus::Accepted), "ping: {ping:?}");
     fault(&board);
     let (survey, _) = survey_of(&scene(IMAGE_SIDE), 1);
     let status = daemon.command(survey).expect("daemon answers");
     assert_eq!(status, Some(CommandStatus::Accepted), "survey: {status:?}");
-    let fault = daemon.wait_for(
-        Duration::from_secs(30),
-        |n| matches!(n, StationNotice::Event(_, e) if e.code == EventCode::PanTiltFault),
-    );
-    let Some(StationNotice::Event(_, fault)) = fault else {
+    // The fault event and the switch to safe mode (ModeChanged, value 5: `lander::mode_code`
+    // of `Mode::Safe`), in either order.
+    let (mut fault, mut safe) = (None, false);
+    daemon.wait_for(Duration::from_secs(30), |n| {
+        if let StationNotice::Event(_, e) = n {
+            match e.code {
+                EventCode::PanTiltFault => fault = Some(e.clone()),
+                EventCode::ModeChanged => safe |= e.values.as_slice() == [EventValue::U32(5)],
+                _ => {}
+            }
+        }
+        fault.is_some() && safe
+    });
+    let Some(fault) = fault else {
         panic!("no pan-tilt fault in 30 s; board log:\n{}", board.log())
     };
+    assert!(safe, "no switch to safe mode; board log:\n{}", board.log());
     assert_eq!(fault.severity, protocol::Severity::Critical);
     // Values: device 0 (the pan-tilt unit), the error kind.
     assert_eq!(
         fault.values.as_slice(),
         &[EventValue::U32(0), EventValue::U32(kind)]
+    );
+    // Still in safe mode: a new survey (two positions: not a resend of the first, which would
+    // be answered as a duplicate) is refused for the mode.
+    let (survey, _) = survey_of(&scene(IMAGE_SIDE), 2);
+    let again = daemon.command(survey).expect("daemon answers");
+    assert_eq!(
+        again,
+        Some(CommandStatus::Rejected(protocol::RejectReason::WrongMode)),
+        "survey in safe mode: {again:?}"
     );
     // The firmware has not hung: it still answers a telecommand.
     let ping = daemon
@@ -276,6 +198,72 @@ fn a_device_answer_with_a_wrong_checksum_is_a_fault_in_safe_mode() {
     // Kind 7: other (the answer did not decode).
     let stats = survey_with_broken_devices(QemuBoard::corrupt_device_answers, 7);
     assert!(stats.corrupted >= 1, "{stats:?}");
+}
+
+/// A device that answers slowly but in time (1.5 s an answer, under the 2 s timeout) does not
+/// trip a watchdog shorter than the wait (`watchdog_s=1`): the bounded device wait feeds it.
+/// (Fed once a poll only, the first expiry came within a second of the first slow answer and
+/// a poll with two answers reset the board.)
+#[test]
+fn a_slow_device_answer_does_not_trip_a_shorter_watchdog() {
+    let options = BoardOptions {
+        boot_args: vec!["watchdog_s=1".into()],
+        ..BoardOptions::default()
+    };
+    let Booted {
+        dir: _dir,
+        board,
+        daemon,
+        ..
+    } = boot_with_options(&options, IMAGE_SIDE);
+    // A survey: a slew, then settle polls; from its acceptance on, each device answer takes
+    // 1.5 s.
+    let (survey, _) = survey_of(&scene(IMAGE_SIDE), 1);
+    let status = daemon.command(survey).expect("daemon answers");
+    assert_eq!(status, Some(CommandStatus::Accepted), "survey: {status:?}");
+    board.delay_device_answers(Duration::from_millis(1500));
+    let before = board.device_requests().len();
+    std::thread::sleep(Duration::from_secs(8));
+    let log = board.log();
+    let answered = board.device_requests().len() - before;
+    assert!(
+        answered >= 3,
+        "{answered} slow answers in 8 s; board log:\n{log}"
+    );
+    assert!(!log.contains("watchdog:"), "the watchdog expired:\n{log}");
+    assert_eq!(
+        log.matches("lander firmware 1 booted").count(),
+        1,
+        "the board reset:\n{log}"
+    );
+}
+
+/// A device server describing a camera larger than the PSRAM scratch (2048², the scratch holds
+/// two 1024² frames) stops the boot with the reason in the board log, after the stops and
+/// before any motion, and the board never reports itself booted.
+#[test]
+fn an_oversized_camera_description_stops_the_boot_with_its_reason() {
+    ensure_qemu();
+    let firmware = build_firmware();
+    let dir = tempfile::tempdir().expect("temporary directory");
+    let key_path = dir.path().join("tc.key");
+    write_random_key(&key_path).expect("key file");
+    let board =
+        QemuBoard::start(&firmware, &scene(2048), &key_path, dir.path()).expect("QEMU starts");
+    let _link = connect_space_link(&board);
+    let reason = "the camera's sensor is not 1 to 1024 pixels a side";
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while !board.log().contains(reason) && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let log = board.log();
+    assert!(log.contains(reason), "no reason in the board log:\n{log}");
+    assert!(!log.contains("booted"), "{log}");
+    assert_eq!(
+        board.device_requests(),
+        ["Describe", "DriveStop", "PanTiltStop", "LedsSet"],
+        "{log}"
+    );
 }
 
 /// The board's own figures under `-icount shift=0` (one tick = 40 instructions): boot, an
@@ -366,87 +354,24 @@ fn the_watchdog_resets_a_poll_that_hangs() {
     );
 }
 
-/// Connects to the board's space link as soon as QEMU listens (within 30 s).
-fn connect_space_link(board: &QemuBoard) -> std::net::TcpStream {
-    let deadline = Instant::now() + Duration::from_secs(30);
-    loop {
-        match std::net::TcpStream::connect(board.link_addr()) {
-            Ok(link) => return link,
-            Err(e) if Instant::now() > deadline => panic!("space link: {e}"),
-            Err(_) => std::thread::sleep(Duration::from_millis(50)),
-        }
-    }
-}
-
-/// The ground end of the space link without the daemon: raw bytes in, parsed telemetry out.
-struct RawGround {
-    link: std::net::TcpStream,
-    deframer: protocol::Deframer,
-    /// The telemetry key (telemetry is authenticated since protocol 4).
-    telemetry_key: protocol::AuthKey,
-}
-
-impl RawGround {
-    /// Reads telemetry until `done` accepts one or `timeout` passes; returns it.
-    fn wait_for(
-        &mut self,
-        timeout: Duration,
-        mut done: impl FnMut(&protocol::Telemetry) -> bool,
-    ) -> Option<protocol::Telemetry> {
-        use std::io::Read;
-        let deadline = Instant::now() + timeout;
-        let mut buf = [0u8; 4096];
-        let mut found = None;
-        while found.is_none() && Instant::now() < deadline {
-            let n = match self.link.read(&mut buf) {
-                Ok(0) => return None,
-                Ok(n) => n,
-                Err(_) => continue,
-            };
-            self.deframer.feed(&buf[..n], |event| {
-                if let protocol::DeframeEvent::Frame(packet) = event
-                    && let Ok((_, telemetry)) =
-                        protocol::parse_telemetry(packet, &self.telemetry_key)
-                    && found.is_none()
-                    && done(&telemetry)
-                {
-                    found = Some(telemetry);
-                }
-            });
-        }
-        found
-    }
-}
-
 /// 16 KiB of garbage on the space link (zeros among it, so it splits into many bad frames),
 /// then an authenticated ping: the garbage is dropped and counted, the ping answered.
 #[test]
 fn garbage_on_the_space_link_is_dropped_and_the_next_telecommand_answered() {
-    use std::io::Write;
     ensure_qemu();
     let firmware = build_firmware();
     let dir = tempfile::tempdir().expect("temporary directory");
     let key_path = dir.path().join("tc.key");
     let key = write_random_key(&key_path).expect("key file");
-    let board =
-        QemuBoard::start(&firmware, &scene(64), &key_path, dir.path()).expect("QEMU starts");
-    let link = connect_space_link(&board);
-    link.set_read_timeout(Some(Duration::from_millis(100)))
-        .expect("read timeout");
-    let mut ground = RawGround {
-        link,
-        deframer: protocol::Deframer::new(),
-        telemetry_key: key.telemetry_key(),
-    };
-    let booted = ground.wait_for(Duration::from_secs(20), |t| {
-        matches!(t, protocol::Telemetry::Event(e)
-            if e.code == EventCode::Boot && e.values.first() == Some(&EventValue::U32(BOARD_ID)))
-    });
-    assert!(
-        booted.is_some(),
-        "no boot event; board log:\n{}",
-        board.log()
-    );
+    let board = QemuBoard::start_with(
+        &firmware,
+        &scene(64),
+        &key_path,
+        dir.path(),
+        &quick_housekeeping(),
+    )
+    .expect("QEMU starts");
+    let mut ground = RawGround::connect(&board, &key);
     // A fixed pseudo-random stream (64-bit LCG), about one byte in sixteen a zero.
     let mut state = 0x2545_f491_4f6c_dd1du64;
     let garbage: Vec<u8> = (0..16 * 1024)
@@ -458,24 +383,12 @@ fn garbage_on_the_space_link_is_dropped_and_the_next_telecommand_answered() {
             if b < 16 { 0 } else { b }
         })
         .collect();
-    ground.link.write_all(&garbage).expect("garbage written");
-    let mut packet = [0u8; protocol::MTU];
-    let n = protocol::encode_telecommand(
-        0,
-        protocol::MissionTime::from_micros(0),
+    ground.send(&garbage);
+    ground.send(&framed_telecommand(
         1,
         &Telecommand::Ping { token: 99 },
         &key,
-        &mut packet,
-    )
-    .expect("ping encodes");
-    let mut framed = vec![0u8; protocol::MAX_FRAME_LEN + 1];
-    let m = protocol::frame_packet(&packet[..n], &mut framed[1..]).expect("ping frames");
-    // The leading delimiter ends whatever frame the garbage left open.
-    ground
-        .link
-        .write_all(&framed[..m + 1])
-        .expect("ping written");
+    ));
     let pong = ground.wait_for(Duration::from_secs(20), |t| {
         matches!(t, protocol::Telemetry::Pong { token: 99 })
     });
@@ -484,10 +397,11 @@ fn garbage_on_the_space_link_is_dropped_and_the_next_telecommand_answered() {
         "no pong after the garbage; board log:\n{}",
         board.log()
     );
-    // Housekeeping (every 10 s) counts the dropped frames.
+    // Housekeeping (every 0.5 s here) counts the dropped frames, in the first sample that has
+    // counted the ping (a sample sent before the pong may arrive after it).
     let housekeeping = ground.wait_for(
-        Duration::from_secs(25),
-        |t| matches!(t, protocol::Telemetry::Housekeeping(h) if h.frames_dropped > 0),
+        Duration::from_secs(10),
+        |t| matches!(t, protocol::Telemetry::Housekeeping(h) if h.commands_accepted > 0),
     );
     let Some(protocol::Telemetry::Housekeeping(h)) = housekeeping else {
         panic!("no housekeeping counting the dropped frames")
@@ -495,60 +409,4 @@ fn garbage_on_the_space_link_is_dropped_and_the_next_telecommand_answered() {
     // About one zero in sixteen bytes: hundreds of frames, nearly all malformed or unparsable.
     assert!(h.frames_dropped >= 100, "{h:?}");
     assert_eq!(h.commands_accepted, 1, "{h:?}");
-}
-
-/// A reset of the board (QEMU `system_reset`) during the downlink: the firmware boots again,
-/// stops every mechanism before anything else, and answers the ground. (What the lander keeps
-/// across a reset, and the replay check after it, need the non-volatile store of the
-/// resets-and-hostile-link issue; not tested here.)
-#[test]
-fn a_reset_during_the_downlink_boots_again_and_stops_every_mechanism_first() {
-    let Booted {
-        dir: _dir,
-        board,
-        mut daemon,
-        ..
-    } = boot();
-    let (survey, _) = survey_of(&scene(IMAGE_SIDE), 1);
-    let status = daemon.command(survey).expect("daemon answers");
-    assert_eq!(status, Some(CommandStatus::Accepted), "survey: {status:?}");
-    let first = daemon.wait_for(Duration::from_secs(40), |n| {
-        matches!(n, StationNotice::ImageComplete { .. })
-    });
-    assert!(
-        first.is_some(),
-        "no image downlinked; board log:\n{}",
-        board.log()
-    );
-    let before = board.device_requests().len();
-    board.reset().expect("monitor takes system_reset");
-    let boot = daemon.wait_for(Duration::from_secs(20), |n| {
-        matches!(n, StationNotice::Event(_, e)
-            if e.code == EventCode::Boot && e.values.first() == Some(&EventValue::U32(BOARD_ID)))
-    });
-    assert!(
-        boot.is_some(),
-        "no boot after the reset; board log:\n{}",
-        board.log()
-    );
-    let requests = board.device_requests();
-    let after: Vec<&str> = requests[before..].to_vec();
-    let describe = after
-        .iter()
-        .position(|r| *r == "Describe")
-        .expect("the rebooted board describes its devices");
-    assert_eq!(
-        &after[describe + 1..describe + 4],
-        &["DriveStop", "PanTiltStop", "LedsSet"],
-        "requests after the reset: {after:?}"
-    );
-    let ping = daemon
-        .command(Telecommand::Ping { token: 18 })
-        .expect("daemon answers");
-    assert_eq!(
-        ping,
-        Some(CommandStatus::Accepted),
-        "ping after the reset: {ping:?}"
-    );
-    assert_eq!(board.log().matches("lander firmware 1 booted").count(), 2);
 }
