@@ -16,6 +16,7 @@
 //! lander runs on virtual time (issue 21 item 4). `MISSION_SIZE=256` reruns it at 256 px.
 
 use ground::demo::DemoArgs;
+use ground::demo::report::DemoReport;
 
 #[test]
 fn whole_mission_at_384_px_surveys_calibrates_maps_plans_and_drives_to_each_por_within_tolerance() {
@@ -33,10 +34,86 @@ fn whole_mission_at_384_px_surveys_calibrates_maps_plans_and_drives_to_each_por_
         operator: false,
     };
     let report = args.run().expect("mission runs");
-    // The figures the bounds below are set from, one line per run (`--nocapture`), and a digest
-    // of the downlinked survey's images (run-to-run differences come from the images or not).
+    print_figures(&report, dir.path());
+    assert!(
+        report.stages_not_run.is_empty(),
+        "{:?}",
+        report.stages_not_run
+    );
+
+    // Downlink.
+    assert!(
+        report.pairs >= 20,
+        "the default survey plan: {} pairs",
+        report.pairs
+    );
+    assert_eq!(report.images, 2 * report.pairs);
+    assert!(report.images_byte_identical);
+    // The default link loses 1 % of frames and flips 1e-6 of bits: most bytes are still useful.
+    assert!(report.link.useful_share > 0.85, "{:?}", report.link);
+
+    // Calibration from the downlinked images against the true head.
+    // Measured: tilt axis 0.0027 / 0.0088 / 0.0031°, pan axis 0.0302 / 0.0151 / 0.0007°,
+    // baseline 0.0076 / 0.0057 / 0.0044° (were bounded at 0.5°).
+    let joint = report.calibration_joint.expect("calibration ran");
+    assert!(
+        joint.tilt_axis_deg < 0.027 && joint.pan_axis_deg < 0.091,
+        "{joint:?}"
+    );
+    assert!(joint.baseline_direction_deg < 0.023, "{joint:?}");
+    let uplink = report
+        .stages
+        .iter()
+        .find(|s| s.name == "uplink-calibration")
+        .expect("calibration uplinked");
+    assert!(
+        uplink.outcome == "lander answered accepted",
+        "{}",
+        uplink.outcome
+    );
+
+    // DEM against the true terrain, per band (full-size targets 1, 3, 10 cm RMSE). Measured RMSE
+    // 0.71 / 0.66 / 0.70, 1.40 / 1.42 / 1.53, 3.06 / 3.14 / 3.36 cm, completeness 0.992 / 0.993
+    // / 0.994, 0.993 / 0.992 / 0.991, 0.895 / 0.892 / 0.879 (were 4 / 8 / 15 cm, 0.9 / 0.9 / 0.7).
+    let dem = report.dem.as_ref().expect("DEM built");
+    // Completeness bounds at 1 − 3 × the worst run's missing share (band 1 and 2 capped at the
+    // 0.97 set before; band 3: 1 − 3 × 0.121).
+    let limits = [(0.021, 0.97), (0.046, 0.97), (0.10, 0.64)];
+    assert_eq!(dem.bands.len(), limits.len());
+    for (band, (rmse, completeness)) in dem.bands.iter().zip(limits) {
+        assert!(band.footprint_cells > 1000, "{band:?}");
+        assert!(band.rmse_m <= rmse, "{band:?}");
+        assert!(band.completeness >= completeness, "{band:?}");
+    }
+
+    check_traverse(&report);
+
+    for file in [
+        "report.json",
+        "report.md",
+        "calibration.json",
+        "survey/survey.json",
+        "products/dem.tif",
+        "products/ortho.png",
+        "products/mesh.glb",
+        "products/path_leg1.json",
+        "products/path_leg2.json",
+        "products/path_leg1_hillshade.png",
+    ] {
+        assert!(dir.path().join(file).is_file(), "{file} written");
+    }
+    formats::survey::Survey::load(&dir.path().join("survey")).expect("exported survey loads");
+    planning::path_file::PathFile::read(&dir.path().join("products/path_leg1.json"))
+        .expect("path file reads");
+    let md = std::fs::read_to_string(dir.path().join("report.md")).unwrap();
+    assert!(!md.contains("Not run"), "{md}");
+}
+
+/// Prints the figures the bounds are set from, one line per run (`--nocapture`), and a digest of
+/// the downlinked survey's images (run-to-run differences come from the images or not).
+fn print_figures(report: &DemoReport, out: &std::path::Path) {
     let mut digest = std::collections::hash_map::DefaultHasher::new();
-    let mut names: Vec<_> = std::fs::read_dir(dir.path().join("survey"))
+    let mut names: Vec<_> = std::fs::read_dir(out.join("survey"))
         .unwrap()
         .map(|e| e.unwrap().path())
         .filter(|p| p.extension().is_some_and(|x| x == "png"))
@@ -81,52 +158,10 @@ fn whole_mission_at_384_px_surveys_calibrates_maps_plans_and_drives_to_each_por_
             );
         }
     }
-    assert!(
-        report.stages_not_run.is_empty(),
-        "{:?}",
-        report.stages_not_run
-    );
+}
 
-    // Downlink.
-    assert!(
-        report.pairs >= 20,
-        "the default survey plan: {} pairs",
-        report.pairs
-    );
-    assert_eq!(report.images, 2 * report.pairs);
-    assert!(report.images_byte_identical);
-    // The default link loses 1 % of frames and flips 1e-6 of bits: most bytes are still useful.
-    assert!(report.link.useful_share > 0.85, "{:?}", report.link);
-
-    // Calibration from the downlinked images against the true head.
-    // Measured: tilt axis 0.0027 / 0.0088 / 0.0031°, pan axis 0.0302 / 0.0151 / 0.0007°,
-    // baseline 0.0076 / 0.0057 / 0.0044° (were bounded at 0.5°).
-    let joint = report.calibration_joint.expect("calibration ran");
-    assert!(
-        joint.tilt_axis_deg < 0.027 && joint.pan_axis_deg < 0.091,
-        "{joint:?}"
-    );
-    assert!(joint.baseline_direction_deg < 0.023, "{joint:?}");
-    let uplink = report
-        .stages
-        .iter()
-        .find(|s| s.name == "uplink-calibration")
-        .expect("calibration uplinked");
-    assert!(uplink.outcome.contains("Accepted"), "{}", uplink.outcome);
-
-    // DEM against the true terrain, per band (full-size targets 1, 3, 10 cm RMSE). Measured RMSE
-    // 0.71 / 0.66 / 0.70, 1.40 / 1.42 / 1.53, 3.06 / 3.14 / 3.36 cm, completeness 0.992 / 0.993
-    // / 0.994, 0.993 / 0.992 / 0.991, 0.895 / 0.892 / 0.879 (were 4 / 8 / 15 cm, 0.9 / 0.9 / 0.7).
-    let dem = report.dem.as_ref().expect("DEM built");
-    let limits = [(0.021, 0.97), (0.046, 0.97), (0.10, 0.85)];
-    assert_eq!(dem.bands.len(), limits.len());
-    for (band, (rmse, completeness)) in dem.bands.iter().zip(limits) {
-        assert!(band.footprint_cells > 1000, "{band:?}");
-        assert!(band.rmse_m <= rmse, "{band:?}");
-        assert!(band.completeness >= completeness, "{band:?}");
-    }
-
-    // Traverse: the start fix, every leg planned, executed to its end and compared.
+/// The traverse: the start fix, every leg planned, executed to its end and compared.
+fn check_traverse(report: &DemoReport) {
     let t = report.traverse.as_ref().expect("traverse ran");
     let start_error =
         (t.start_fix.x_m - t.start_truth.x_m).hypot(t.start_fix.y_m - t.start_truth.y_m);
@@ -165,24 +200,4 @@ fn whole_mission_at_384_px_surveys_calibrates_maps_plans_and_drives_to_each_por_
     // Consecutive legs join.
     let (a, b) = (&t.legs[0], &t.legs[1]);
     assert!((a.goal.x_m - b.start.x_m).hypot(a.goal.y_m - b.start.y_m) < 1e-9);
-
-    for file in [
-        "report.json",
-        "report.md",
-        "calibration.json",
-        "survey/survey.json",
-        "products/dem.tif",
-        "products/ortho.png",
-        "products/mesh.glb",
-        "products/path_leg1.json",
-        "products/path_leg2.json",
-        "products/path_leg1_hillshade.png",
-    ] {
-        assert!(dir.path().join(file).is_file(), "{file} written");
-    }
-    formats::survey::Survey::load(&dir.path().join("survey")).expect("exported survey loads");
-    planning::path_file::PathFile::read(&dir.path().join("products/path_leg1.json"))
-        .expect("path file reads");
-    let md = std::fs::read_to_string(dir.path().join("report.md")).unwrap();
-    assert!(!md.contains("Not run"), "{md}");
 }
