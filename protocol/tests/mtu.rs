@@ -47,7 +47,7 @@ fn message_type_is_the_first_payload_byte() {
             &mut buf,
         )
         .unwrap();
-        assert_eq!(buf[15], tm.message_type(), "{}", tm.name());
+        assert_eq!(buf[19], tm.message_type(), "{}", tm.name());
     }
     for tc in common::largest_telecommands() {
         encode_telecommand(0, TIME_MAX, 0, &tc, &AuthKey::test_key(), &mut buf).unwrap();

@@ -20,13 +20,19 @@ fn tm_packet(tm: &Telemetry) -> Vec<u8> {
     buf[..n].to_vec()
 }
 
-/// Fixes the data length field, then the tag (telecommands) and the CRC.
+/// Fixes the data length field, then the tag (under the telecommand key or the telemetry key)
+/// and the CRC.
 fn reseal(packet: &mut [u8], telecommand: bool) {
     let data_length = (packet.len() - 7) as u16;
     packet[4..6].copy_from_slice(&data_length.to_be_bytes());
     let n = packet.len();
-    if telecommand && n >= 6 + 13 + 16 + 2 {
-        let tag = AuthKey::test_key().tag(&packet[..n - 18]).unwrap();
+    if n >= 6 + 13 + 16 + 2 {
+        let key = if telecommand {
+            AuthKey::test_key()
+        } else {
+            AuthKey::test_key().telemetry_key()
+        };
+        let tag = key.tag(&packet[..n - 18]).unwrap();
         packet[n - 18..n - 2].copy_from_slice(&tag);
     }
     let crc = PACKET_CRC.checksum(&packet[..n - 2]);
@@ -218,7 +224,7 @@ fn rejects_payload_faults_each_with_its_error() {
 
     // Trailing payload bytes.
     let mut p = tm_packet(&Telemetry::Pong { token: 3 });
-    p.insert(p.len() - 2, 0xAB);
+    p.insert(p.len() - 18, 0xAB);
     reseal(&mut p, false);
     assert_eq!(
         parse_telemetry(&p, &AuthKey::test_key().telemetry_key()),
@@ -227,7 +233,7 @@ fn rejects_payload_faults_each_with_its_error() {
 
     // Payload cut inside a field: Pong's token varint loses its end.
     let mut p = tm_packet(&Telemetry::Pong { token: 300 });
-    p.remove(p.len() - 3);
+    p.remove(p.len() - 19);
     reseal(&mut p, false);
     assert_eq!(
         parse_telemetry(&p, &AuthKey::test_key().telemetry_key()),
@@ -236,7 +242,7 @@ fn rejects_payload_faults_each_with_its_error() {
 
     // An overlong varint (token 0 as 0x80 0x00) decodes in postcard but is not canonical.
     let mut p = tm_packet(&Telemetry::Pong { token: 0 });
-    let at = p.len() - 3;
+    let at = p.len() - 19;
     p[at] = 0x80;
     p.insert(at + 1, 0x00);
     reseal(&mut p, false);
@@ -247,7 +253,7 @@ fn rejects_payload_faults_each_with_its_error() {
 
     // Empty payload.
     let mut p = tm_packet(&Telemetry::Pong { token: 3 });
-    p.drain(15..p.len() - 2);
+    p.drain(19..p.len() - 18);
     reseal(&mut p, false);
     assert_eq!(
         parse_telemetry(&p, &AuthKey::test_key().telemetry_key()),
@@ -270,7 +276,7 @@ fn rejects_payload_faults_each_with_its_error() {
         last_command_counter: 0,
         last_activity: None,
     }));
-    p[16] = 50;
+    p[20] = 50;
     reseal(&mut p, false);
     assert_eq!(
         parse_telemetry(&p, &AuthKey::test_key().telemetry_key()),
