@@ -225,9 +225,12 @@ pub(crate) fn open_telemetry(bytes: &[u8]) -> Result<OpenTelemetry<'_>, Error> {
     })
 }
 
+/// A packet's payload, tag, and signed bytes (everything before the tag).
+type TaggedParts<'a> = (&'a [u8], &'a [u8], &'a [u8]);
+
 /// The payload, the tag, and the signed bytes (everything before the tag) of a packet whose
 /// envelope checked.
-fn split_tag<'a>(bytes: &'a [u8], body: &'a [u8]) -> Result<(&'a [u8], &'a [u8], &'a [u8]), Error> {
+fn split_tag<'a>(bytes: &'a [u8], body: &'a [u8]) -> Result<TaggedParts<'a>, Error> {
     let payload_len = body
         .len()
         .checked_sub(TAG_LEN)

@@ -276,7 +276,7 @@ fn copy(key: &AuthKey) -> AuthKey {
 fn open_station(dir: &Path, key: &AuthKey) -> GroundStation {
     GroundStation::new(
         Archive::open(dir).unwrap(),
-        copy(&key),
+        copy(key),
         config(),
         Duration::ZERO,
     )
