@@ -53,6 +53,7 @@ pub mod cobs;
 // checks, the codec's property tests and the `deframe_and_parse` fuzz target.
 #[allow(clippy::indexing_slicing)]
 pub mod codec;
+pub mod creator;
 pub mod deframer;
 pub mod error;
 pub mod image_transfer;
@@ -66,6 +67,7 @@ pub mod values;
 
 pub use auth::{AuthKey, KEY_LEN, KeyUsed, TAG_LEN, TelecommandVerifier};
 pub use cobs::{DELIMITER, frame_packet, max_framed_len, unframe};
+pub use creator::{TelecommandCreator, TelemetryCreator};
 pub use deframer::{DeframeEvent, Deframer, DeframerStats, FrameDrop};
 pub use error::{Error, PayloadFault};
 pub use image_transfer::{
@@ -74,9 +76,8 @@ pub use image_transfer::{
     image_crc32, parse_manifest_record,
 };
 pub use packet::{
-    MTU, PROTOCOL_VERSION, TELEMETRY_REPLAY_WINDOW, TelecommandCreator, TelecommandHeader,
-    TelemetryCreator, TelemetryHeader, encode_telecommand, encode_telemetry, parse_telecommand,
-    parse_telemetry,
+    MTU, PROTOCOL_VERSION, TELEMETRY_REPLAY_WINDOW, TelecommandHeader, TelemetryHeader,
+    encode_telecommand, encode_telemetry, parse_telecommand, parse_telemetry,
 };
 pub use sequence::{SequenceCheck, SequenceCounters, SequenceGapDetector, SequenceStats};
 pub use space_packet::{PacketType, PrimaryHeader, SequenceFlags, SpacePacketReader};
