@@ -6,11 +6,13 @@ from PyPI). For every `<name>.bin` / `<name>.json` pair in the directory given a
 - COBS (framed vectors): `cobs.cobs.decode` of the bytes before the 0x00 delimiter;
 - CCSDS primary header (CCSDS 133.0-B): `spacepackets.ccsds.SpacePacketHeader.unpack`, each field
   against the JSON, and the packet length against the header's data length;
-- secondary header: protocol version (u8), time (u64 BE), telecommands' counter (u32 BE);
+- secondary header: protocol version (u8), time (u64 BE), anti-replay counter (u32 BE; both
+  directions since version 4);
 - CRC-16/CCITT-FALSE: `crcmod.predefined` over every byte before the trailer, and over the whole
   packet (residue 0);
-- telecommands' tag: the first 16 bytes of HMAC-SHA-256 (Python's `hmac`) under the test-only
-  key 0x00..0x1f over every byte before the tag;
+- the tag: the first 16 bytes of HMAC-SHA-256 (Python's `hmac`) over every byte before the tag,
+  under the test-only key 0x00..0x1f (telecommands) or the telemetry key derived from it
+  (HMAC-SHA-256(key, "ROBUST telemetry key v1"));
 - payload: the bytes between the headers and the tag/CRC equal `payload_hex`, and a postcard
   decoder written here, guided by the JSON value (which gives the values, not the types), must
   consume exactly those bytes: unsigned varints (LEB128), zig-zag varints, raw u8, f32 LE,
@@ -35,6 +37,7 @@ import crcmod.predefined
 from spacepackets.ccsds.spacepacket import SpacePacketHeader
 
 TEST_KEY = bytes(range(32))
+TELEMETRY_KEY_LABEL = b"ROBUST telemetry key v1"
 TAG_LEN = 16
 CRC_LEN = 2
 PRIMARY_LEN = 6
@@ -167,12 +170,10 @@ def check_vector(json_path):
     (time_us,) = struct.unpack(">Q", packet[pos + 1 : pos + 9])
     check(time_us == sh["time_us"], "secondary.time_us")
     pos += 9
-    if telecommand:
-        (counter,) = struct.unpack(">I", packet[pos : pos + 4])
-        check(counter == sh["counter"], "secondary.counter")
-        pos += 4
-    else:
-        check("counter" not in sh, "telemetry has no counter")
+    # Both directions carry an anti-replay counter since protocol version 4.
+    (counter,) = struct.unpack(">I", packet[pos : pos + 4])
+    check(counter == sh["counter"], "secondary.counter")
+    pos += 4
 
     crc = crcmod.predefined.mkCrcFun("crc-ccitt-false")
     check(packet[-CRC_LEN:].hex() == vec["crc_hex"], "crc_hex")
@@ -180,12 +181,14 @@ def check_vector(json_path):
     check(crc(packet) == 0, "CRC residue over the whole packet")
 
     end = len(packet) - CRC_LEN
-    if telecommand:
-        tag = packet[end - TAG_LEN : end]
-        check(tag.hex() == vec["auth_tag_hex"], "auth_tag_hex")
-        mac = hmac.new(TEST_KEY, packet[: end - TAG_LEN], hashlib.sha256).digest()[:TAG_LEN]
-        check(hmac.compare_digest(mac, tag), "HMAC-SHA-256 tag under the test key")
-        end -= TAG_LEN
+    # Telecommands are tagged under the key itself, telemetry under the telemetry key derived
+    # from it: HMAC-SHA-256(key, "ROBUST telemetry key v1"), all 32 bytes.
+    key = TEST_KEY if telecommand else hmac.new(TEST_KEY, TELEMETRY_KEY_LABEL, hashlib.sha256).digest()
+    tag = packet[end - TAG_LEN : end]
+    check(tag.hex() == vec["auth_tag_hex"], "auth_tag_hex")
+    mac = hmac.new(key, packet[: end - TAG_LEN], hashlib.sha256).digest()[:TAG_LEN]
+    check(hmac.compare_digest(mac, tag), "HMAC-SHA-256 tag under the " + ("test key" if telecommand else "telemetry key"))
+    end -= TAG_LEN
     payload = packet[pos:end]
     check(payload.hex() == vec["payload_hex"], "payload_hex")
     first = varint(payload, 0)
