@@ -52,7 +52,14 @@ impl Lander<'_> {
         if let Some((id, key)) = active
             && id > self.verifier.key_id()
         {
+            // The anti-replay floor goes over to the restored key's verifier: the counter record
+            // may have been read before the key records (a read that failed once), and a fresh
+            // verifier would accept the whole recorded session again.
+            let floor = self.verifier.last_accepted();
             self.verifier = TelecommandVerifier::with_key_id(key, id);
+            if let Some(floor) = floor {
+                self.verifier.skip_to(floor);
+            }
             let next = self.outbox.next_counter().unwrap_or(0);
             self.outbox
                 .rekey(self.verifier.active_key().telemetry_key(), next);

@@ -15,6 +15,7 @@ use crate::config::RX_BYTES_PER_POLL;
 use crate::lander::Lander;
 use crate::localise::{Device, HardwareFault};
 use crate::outbox::Queued;
+use crate::persistence::ACTIVE_KEY_RECORD;
 
 /// Shortest time between two [`EventCode::UnauthenticatedFrames`] events.
 pub const UNAUTHENTICATED_EVENT_PERIOD: hal::Duration = hal::Duration::from_secs(60);
@@ -165,13 +166,17 @@ impl Lander<'_> {
         header: &TelecommandHeader,
         command: &Telecommand,
     ) -> Result<(), RejectReason> {
-        if !self.keys_restored {
+        // Until the key records and the counter's ceiling were read, the counter just checked
+        // was checked against no floor: refused, not admitted (the memory is retried each poll).
+        if !self.keys_restored || self.counters.is_none() {
             return Err(RejectReason::HardwareFault);
         }
         let under_pending = header.key_used == KeyUsed::Pending;
         if self.lost_records != 0 && !under_pending {
+            // While the key in use is itself lost it may be a retired key: it cannot re-key.
+            let active_lost = self.lost_records & (1 << ACTIVE_KEY_RECORD.0) != 0;
             return match command {
-                Telecommand::Rekey(_) => Ok(()),
+                Telecommand::Rekey(_) if !active_lost => Ok(()),
                 _ => Err(RejectReason::RecordsLost),
             };
         }

@@ -238,3 +238,59 @@ fn key_records_unreadable_at_boot_are_read_again_before_any_command() {
         Some(CommandStatus::Accepted)
     );
 }
+
+/// Review of session 7: when the key records are read a poll after the anti-replay ceiling (one
+/// read failed at boot), the restored key's verifier keeps the floor: a session recorded under
+/// the new key and replayed after the reset changes nothing.
+#[test]
+fn a_session_replayed_after_a_reset_is_refused_when_the_keys_are_read_late() {
+    let (world, mut hw, mut ground) = rover_at_5_m(TINY_FORMAT, 10_000_000, 1 << 20);
+    let mut scratch = vec![0u16; 4 * 64 * 48];
+    let mut recorded = Vec::new();
+    {
+        let mut lander = boot(&mut scratch, &mut hw, &world);
+        let (l, h, w, g) = (&mut lander, &mut hw, &world, &mut ground);
+        let rekey = rekey_to(1, &AuthKey::test_key(), &new_key());
+        assert_eq!(
+            send(l, h, w, g, TEST_KEY_BYTES, &rekey),
+            Some(CommandStatus::Accepted)
+        );
+        g.use_key(NEW_KEY);
+        for token in 10..13 {
+            let frame = g.frame(&Telecommand::Ping { token }, w.borrow().now);
+            h.link.up.extend(&frame);
+            recorded.push(frame);
+            run(l, h, w, g, 10, 2, |_, _| false);
+        }
+        let accepted = g
+            .acks()
+            .iter()
+            .filter(|a| a.status == CommandStatus::Accepted)
+            .count();
+        assert_eq!(accepted, 4, "the re-keying and the three pings");
+    }
+    // The first read at boot (the key in use) misses; the ceiling is read before the keys.
+    hw.nv.fail_next_reads(1);
+    let mut lander = boot(&mut scratch, &mut hw, &world);
+    let (l, h, w, g) = (&mut lander, &mut hw, &world, &mut ground);
+    run(l, h, w, g, 10, 2, |_, _| false);
+    g.telemetry.clear();
+    for frame in &recorded {
+        h.link.up.extend(frame);
+    }
+    run(l, h, w, g, 10, 4, |_, _| false);
+    let acks = g.acks();
+    assert_eq!(acks.len(), recorded.len(), "{acks:?}");
+    assert!(
+        acks.iter().all(|a| matches!(
+            a.status,
+            CommandStatus::Rejected(RejectReason::Replayed | RejectReason::OldCounter)
+        )),
+        "replayed session accepted: {acks:?}"
+    );
+    // The key in use is the new one: a fresh command under it is obeyed.
+    assert_eq!(
+        send(l, h, w, g, NEW_KEY, &Telecommand::Ping { token: 99 }),
+        Some(CommandStatus::Accepted)
+    );
+}

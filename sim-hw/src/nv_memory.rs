@@ -13,6 +13,7 @@ pub struct SimNvMemory {
     bytes: Vec<u8>,
     tear_after: Option<usize>,
     failing: bool,
+    failing_reads: u32,
     writes: u64,
 }
 
@@ -23,6 +24,7 @@ impl SimNvMemory {
             bytes: vec![0xff; capacity as usize],
             tear_after: None,
             failing: false,
+            failing_reads: 0,
             writes: 0,
         }
     }
@@ -34,6 +36,7 @@ impl SimNvMemory {
             bytes,
             tear_after: None,
             failing: false,
+            failing_reads: 0,
             writes: 0,
         }
     }
@@ -43,6 +46,12 @@ impl SimNvMemory {
     /// the return at all).
     pub fn tear_next_write(&mut self, bytes: usize) {
         self.tear_after = Some(bytes);
+    }
+
+    /// The next `reads` reads fail with [`ErrorKind::Timeout`] (a memory that misses a few
+    /// answers), then reads work again.
+    pub fn fail_next_reads(&mut self, reads: u32) {
+        self.failing_reads = reads;
     }
 
     /// Every read and write fails with [`ErrorKind::Timeout`] while `failing` is set.
@@ -87,6 +96,10 @@ impl NonVolatileMemory for SimNvMemory {
 
     fn read(&mut self, offset: u32, buf: &mut [u8]) -> Result<(), ErrorKind> {
         if self.failing {
+            return Err(ErrorKind::Timeout);
+        }
+        if self.failing_reads > 0 {
+            self.failing_reads -= 1;
             return Err(ErrorKind::Timeout);
         }
         let range = self.range(offset, buf.len())?;
