@@ -227,6 +227,10 @@ function drawMap() {
     // The tether from its anchor near the pan axis (planning's default, 0.3 m along +x).
     polyline([[0.3, 0], [last.pose.x, last.pose.y]], 'rgba(176,140,255,0.8)', 1, [3, 3]);
     drawRover(last);
+  } else {
+    const el = $('rover-fix');
+    el.dataset.x = ''; el.dataset.y = '';
+    el.textContent = S.feed.fixes.length ? 'no fix by this time' : 'no fix yet';
   }
   drawScaleBar();
 }
@@ -442,11 +446,16 @@ function setupTimeline() {
 function connect() {
   const source = new EventSource(withToken('api/events'));
   source.addEventListener('snapshot', (m) => applySnapshot(JSON.parse(m.data)));
-  source.addEventListener('station', (m) => { if (S.feed) applyStation(JSON.parse(m.data).event); });
+  source.addEventListener('station', (m) => {
+    if (S.feed) applyStation(JSON.parse(m.data).event);
+    $('source').textContent = S.mode;
+  });
   source.addEventListener('console', (m) => applyConsole(JSON.parse(m.data)));
+  // The browser reconnects by itself; the server then sends a fresh snapshot.
+  source.onopen = () => { $('source').textContent = S.mode; };
   source.onerror = () => {
+    window.streamErrors = (window.streamErrors || 0) + 1;
     $('source').textContent = 'reconnecting';
-    // A replay has nothing more to send once the snapshot is in: the browser retries itself.
   };
 }
 

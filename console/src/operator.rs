@@ -56,8 +56,8 @@ pub enum OperatorError {
     /// The goal is unusable.
     #[error(transparent)]
     Goal(#[from] GoalError),
-    /// The planner found no path (the reason and the place).
-    #[error("no path: {0}")]
+    /// The mission could not plan (not ready, or no path: the reason and the place).
+    #[error("plan refused: {0}")]
     NoPath(String),
     /// No plan has been proposed.
     #[error("plan {0} is unknown: no plan has been proposed")]

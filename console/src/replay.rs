@@ -6,8 +6,11 @@
 use std::collections::{BTreeMap, VecDeque};
 use std::path::Path;
 
-use protocol::{Event, Housekeeping, PathProgress, PoseFix};
-use station::archive::{Archive, ArchiveError, TimedEvent};
+use protocol::{
+    CommandStatus as AckStatus, Event, Housekeeping, PathProgress, PoseFix, RejectReason,
+};
+use station::archive::{Archive, ArchiveError, CommandStatus, ImageState, TimedEvent};
+use station::daemon::feed::{CommandRecord, ImageArchived};
 use station::daemon::{FeedSnapshot, PlanUplinked};
 
 /// Width of one bin of the link's history, seconds.
@@ -79,6 +82,57 @@ fn lander_event(e: &TimedEvent) -> Option<Event> {
         code,
         values,
     })
+}
+
+/// The images archived whole, in image id order.
+fn archived_images(archive: &Archive) -> Result<Vec<ImageArchived>, ArchiveError> {
+    Ok(archive
+        .images()?
+        .into_iter()
+        .filter(|r| !matches!(r.state, ImageState::Receiving { .. }))
+        .map(|r| ImageArchived {
+            image_id: r.manifest.image_id,
+            pair_id: r.manifest.pair_id,
+            camera: r.manifest.camera.clone(),
+            ring: r.manifest.ring,
+            segment: r.manifest.segment,
+            width: r.manifest.width,
+            height: r.manifest.height,
+        })
+        .collect())
+}
+
+/// The telecommands sent, by anti-replay counter, with the answer the archive kept (it keeps
+/// acceptance or rejection, not a long command's completion).
+fn sent_commands(archive: &Archive) -> Result<Vec<CommandRecord>, ArchiveError> {
+    Ok(archive
+        .commands()?
+        .into_iter()
+        .filter(|c| {
+            !matches!(
+                c.kind.as_str(),
+                "AcknowledgeImage" | "RequestRetransmission"
+            )
+        })
+        .map(|c| {
+            let rejected = c
+                .reason
+                .as_ref()
+                .and_then(|r| decode::<RejectReason>(&serde_json::Value::String(r.clone())));
+            let answers = match (c.status, rejected) {
+                (CommandStatus::Accepted, _) => vec![AckStatus::Accepted],
+                (CommandStatus::Rejected, Some(reason)) => vec![AckStatus::Rejected(reason)],
+                _ => Vec::new(),
+            };
+            CommandRecord {
+                ticket: u64::from(c.counter),
+                kind: c.kind,
+                sent_wall_s: 0.0,
+                answers,
+                timed_out: c.status == CommandStatus::TimedOut,
+            }
+        })
+        .collect())
 }
 
 /// The paths uplinked, from the archive's `UploadPathChunk` telecommands (the last upload of
@@ -188,6 +242,8 @@ impl Replay {
         }
         snapshot.events = events;
         snapshot.plans = uplinked_paths(&archive)?.into();
+        snapshot.images = archived_images(&archive)?.into();
+        snapshot.commands = sent_commands(&archive)?.into();
         Ok(Self { snapshot, timeline })
     }
 }

@@ -15,7 +15,7 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
-use support::webdriver::{Browser, http_json};
+use support::webdriver::{Browser, try_http_json};
 
 /// One DEM cell of the demo, metres.
 const CELL_M: f64 = 0.05;
@@ -183,12 +183,21 @@ fn ground_plan(products: &Path, plan: &Value) -> Value {
 }
 
 /// Follows the drive: each fix the station has must be on the page within FOLLOW_LAG_S, drawn
-/// within one cell. Returns (fixes compared by position, worst lag seconds).
-fn follow_the_rover(browser: &Browser, console: SocketAddr, path_id: u64) -> (usize, f64) {
+/// within one cell. Returns (fixes compared by position, worst lag seconds) when the leg is
+/// complete, or when the console has gone (`last_leg`: the demo ends after its last leg).
+fn follow_the_rover(
+    browser: &Browser,
+    console: SocketAddr,
+    path_id: u64,
+    last_leg: bool,
+) -> (usize, f64) {
     let (mut compared, mut worst) = (0, 0.0f64);
     let deadline = Instant::now() + Duration::from_secs(300);
     loop {
-        let snap = http_json(console, "GET", "/api/snapshot", None);
+        let Some(snap) = try_http_json(console, "GET", "/api/snapshot", None) else {
+            assert!(last_leg, "the console went away during leg {path_id}");
+            return (compared, worst);
+        };
         let fixes = snap["feed"]["fixes"]
             .as_array()
             .cloned()
@@ -228,12 +237,10 @@ fn follow_the_rover(browser: &Browser, console: SocketAddr, path_id: u64) -> (us
     }
 }
 
-#[test]
-fn the_console_follows_a_short_mission_in_a_real_browser() {
-    let browser = Browser::start();
-    let dir = tempfile::tempdir().expect("temp dir");
-    let out = dir.path().join("demo");
-    let products = out.join("products");
+/// Starts `ground demo --operator` with 256-px images in `dir/demo{attempt}`; returns it, its
+/// output directory and the console's URL.
+fn start_demo(dir: &Path, attempt: u32) -> (Ground, std::path::PathBuf, String) {
+    let out = dir.join(format!("demo{attempt}"));
     let demo = Ground::start(
         &[
             "demo",
@@ -245,10 +252,21 @@ fn the_console_follows_a_short_mission_in_a_real_browser() {
             "127.0.0.1:0",
             "--operator",
         ],
-        &dir.path().join("demo.log"),
+        &dir.join(format!("demo{attempt}.log")),
     );
     let url = demo.console_url();
-    let console = addr_of(&url);
+    (demo, out, url)
+}
+
+#[test]
+fn the_console_follows_a_short_mission_in_a_real_browser() {
+    let browser = Browser::start();
+    let dir = tempfile::tempdir().expect("temp dir");
+    // The 256-px demo's calibration fails now and then (BENCHMARKS.md, "Not measured": 2 runs of
+    // 9 this session); such a run ends before its DEM and is started again, at most 3 times.
+    let (mut demo, mut out, mut url) = start_demo(dir.path(), 1);
+    let mut attempt = 1;
+    let ready = "return S.layers.hillshade && S.layers.hillshade.img.complete && S.feed.fixes.length > 0 && S.feed.housekeeping ? 1 : null";
 
     // First paint: the first load in a fresh browser also starts its renderer; the later loads
     // are what an operator opening the console in a running browser sees. On a machine shared
@@ -273,11 +291,26 @@ fn the_console_follows_a_short_mission_in_a_real_browser() {
             .trim()
     );
     assert!(warm[0] < 1000.0, "first paint {warm:?} ms");
-    browser.wait_for(
-        "the DEM and the rover's start fix",
-        Duration::from_secs(240),
-        "return S.layers.hillshade && S.layers.hillshade.img.complete && S.feed.fixes.length > 0 && S.feed.housekeeping",
-    );
+    let deadline = Instant::now() + Duration::from_secs(300);
+    loop {
+        if !browser.run(ready).is_null() {
+            break;
+        }
+        if demo.child.try_wait().expect("wait").is_some() {
+            assert!(attempt < 3, "the demo ended before its DEM in 3 runs");
+            attempt += 1;
+            println!("the demo ended before its DEM (calibration failed): run {attempt}");
+            (demo, out, url) = start_demo(dir.path(), attempt);
+            browser.goto(&url);
+        }
+        assert!(
+            Instant::now() < deadline,
+            "no DEM and start fix on the page"
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    let console = addr_of(&url);
+    let products = out.join("products");
     // Leg 1: the plan on the page is `ground plan`'s for the same poses, then approved.
     let plan = loop {
         let plan = propose(&browser, GOALS[0]);
@@ -308,7 +341,7 @@ fn the_console_follows_a_short_mission_in_a_real_browser() {
         plan["plan_id"],
         plan["poses"].as_array().map_or(0, Vec::len)
     );
-    let (compared, worst) = follow_the_rover(&browser, console, 1);
+    let (compared, worst) = follow_the_rover(&browser, console, 1, false);
     println!("leg 1: {compared} fixes compared on the page, worst lag {worst:.2} s");
     assert!(compared >= 3, "only {compared} fixes compared");
     let second = loop {
@@ -318,17 +351,22 @@ fn the_console_follows_a_short_mission_in_a_real_browser() {
         }
         std::thread::sleep(Duration::from_millis(500));
     };
-    let (compared, worst) = follow_the_rover(&browser, console, 2);
+    // The page as the second leg starts (the demo ends with its last leg, and the console too).
+    std::thread::sleep(Duration::from_millis(500));
+    assert_eq!(console_errors(&browser), Vec::<String>::new());
+    let stream = browser
+        .run("return [document.getElementById('source').textContent, window.streamErrors || 0]");
+    println!("event stream as leg 2 starts: {stream}");
+    assert_eq!(stream[0], "live", "the page lost its event stream");
+    if let Ok(path) = std::env::var("CONSOLE_SCREENSHOT") {
+        std::fs::write(path, browser.screenshot()).expect("screenshot");
+    }
+    let (compared, worst) = follow_the_rover(&browser, console, 2, true);
     println!(
         "leg 2: {compared} fixes compared on the page, worst lag {worst:.2} s (plan {})",
         second["plan_id"]
     );
-    assert_eq!(console_errors(&browser), Vec::<String>::new());
-    if let Ok(path) = std::env::var("CONSOLE_SCREENSHOT") {
-        std::fs::write(path, browser.screenshot()).expect("screenshot");
-    }
     let live_track = browser.run("return S.feed.fixes.map(([, f]) => [f.pose.x, f.pose.y])");
-    let mut demo = demo;
     let deadline = Instant::now() + Duration::from_secs(300);
     let status = loop {
         if let Some(status) = demo.child.try_wait().expect("wait") {
@@ -340,8 +378,20 @@ fn the_console_follows_a_short_mission_in_a_real_browser() {
     assert!(
         status.success(),
         "the demo failed: see {}",
-        dir.path().join("demo.log").display()
+        out.with_extension("log").display()
     );
+    let report: Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("report.json")).expect("report.json"),
+    )
+    .expect("JSON");
+    let outcomes: Vec<Value> = report["traverse"]["legs"]
+        .as_array()
+        .cloned()
+        .unwrap_or_default()
+        .iter()
+        .map(|l| l["outcome"].clone())
+        .collect();
+    assert_eq!(outcomes, ["Completed", "Completed"], "the operator's legs");
 
     // The replay shows the same track.
     let replay = Ground::start(
@@ -384,5 +434,8 @@ fn the_console_follows_a_short_mission_in_a_real_browser() {
         shown < all,
         "scrubbed to the middle, {shown} of {all} fixes shown"
     );
+    if let Ok(path) = std::env::var("CONSOLE_REPLAY_SCREENSHOT") {
+        std::fs::write(path, browser.screenshot()).expect("screenshot");
+    }
     assert_eq!(console_errors(&browser), Vec::<String>::new());
 }

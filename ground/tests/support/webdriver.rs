@@ -15,8 +15,18 @@ const ELEMENT: &str = "element-6066-11e4-a52e-4f735466cecf";
 
 /// One HTTP request to `addr`; the JSON body of the answer (Null if none).
 pub fn http_json(addr: SocketAddr, method: &str, path: &str, body: Option<&Value>) -> Value {
+    try_http_json(addr, method, path, body).expect("connect")
+}
+
+/// [`http_json`], or `None` when nothing listens at `addr` any more.
+pub fn try_http_json(
+    addr: SocketAddr,
+    method: &str,
+    path: &str,
+    body: Option<&Value>,
+) -> Option<Value> {
     let text = body.map(Value::to_string).unwrap_or_default();
-    let mut stream = TcpStream::connect(addr).expect("connect");
+    let mut stream = TcpStream::connect(addr).ok()?;
     stream
         .set_read_timeout(Some(Duration::from_secs(120)))
         .expect("timeout");
@@ -64,7 +74,7 @@ pub fn http_json(addr: SocketAddr, method: &str, path: &str, body: Option<&Value
     }
     let body = String::from_utf8_lossy(&response[head_end..]).into_owned();
     let body = if chunked { dechunk(&body) } else { body };
-    serde_json::from_str(&body).unwrap_or(Value::Null)
+    Some(serde_json::from_str(&body).unwrap_or(Value::Null))
 }
 
 fn find(hay: &[u8], needle: &[u8]) -> Option<usize> {

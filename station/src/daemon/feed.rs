@@ -151,7 +151,7 @@ pub struct CommandRecord {
     /// Its ticket.
     pub ticket: u64,
     /// The message name.
-    pub kind: &'static str,
+    pub kind: String,
     /// Seconds since the daemon started when it was sent.
     pub sent_wall_s: f64,
     /// The answers in order (Accepted, then Completed; or Rejected).
@@ -211,7 +211,7 @@ impl FeedSnapshot {
                 &mut self.commands,
                 CommandRecord {
                     ticket: *ticket,
-                    kind,
+                    kind: (*kind).to_string(),
                     sent_wall_s: *wall_s,
                     answers: Vec::new(),
                     timed_out: false,
