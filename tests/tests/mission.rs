@@ -21,6 +21,8 @@ fn whole_mission_at_384_px_surveys_calibrates_maps_plans_and_drives_to_each_por_
         speedup: 1000.0,
         dem_cell: 0.05,
         max_pairs: None,
+        console: None,
+        operator: false,
     };
     let report = args.run().expect("mission runs");
     assert!(
