@@ -99,6 +99,13 @@ fn console_errors(browser: &Browser) -> Vec<String> {
             .console_log()
             .into_iter()
             .filter(|e| e["level"] == "SEVERE")
+            // An operator request the mission refused (409, 422) is shown on the page, and
+            // Chromium logs its status too: that is the console working, not a page error.
+            .filter(|e| {
+                let m = e["message"].as_str().unwrap_or("");
+                !((m.contains("/api/plan") || m.contains("/api/approve"))
+                    && (m.contains("status of 409") || m.contains("status of 422")))
+            })
             .map(|e| e["message"].to_string()),
     );
     errors
