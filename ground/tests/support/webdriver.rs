@@ -132,11 +132,14 @@ impl Browser {
             },
             "goog:loggingPrefs": { "browser": "ALL" },
         }}});
-        let answer = http_json(addr, "POST", "/session", Some(&caps));
-        let session = answer["value"]["sessionId"]
-            .as_str()
-            .unwrap_or_else(|| panic!("no WebDriver session: {answer}"))
-            .to_string();
+        let mut driver = driver;
+        let answer = try_http_json(addr, "POST", "/session", Some(&caps)).unwrap_or_default();
+        let Some(session) = answer["value"]["sessionId"].as_str().map(str::to_string) else {
+            // Not left running when the browser cannot start.
+            let _ = driver.kill();
+            let _ = driver.wait();
+            panic!("no WebDriver session: {answer}");
+        };
         Self {
             addr,
             session,
