@@ -431,7 +431,7 @@ function setupTimeline() {
     const v = Number(scrub.value) / 1000;
     S.until = v >= 1 ? Infinity : v * t.end_s;
     const shownT = Math.min(S.until, t.end_s);
-    const bin = t.link[Math.min(Math.floor(shownT), t.link.length - 1)] || { down_bytes: 0, up_bytes: 0, rejected: 0 };
+    const bin = t.link[Math.min(Math.floor(shownT / (t.link_bin_s || 1)), t.link.length - 1)] || { down_bytes: 0, up_bytes: 0, rejected: 0 };
     const hk = t.housekeeping.filter(([at]) => at <= shownT).pop();
     if (hk) S.feed.housekeeping = [hk[0], hk[1]];
     $('scrub-time').textContent = 't = ' + shownT.toFixed(1) + ' s of ' + t.end_s.toFixed(1) +

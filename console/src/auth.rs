@@ -1,7 +1,9 @@
 //! Who may use the console: anyone on a loopback address; on any other address only a request
 //! carrying the token generated at start (`Authorization: Bearer TOKEN`, or `?token=TOKEN` for
 //! the browser's own requests: an `EventSource` cannot set headers). The token is printed once to
-//! stdout by the caller and never logged.
+//! stdout by the caller and never logged. On loopback the request's `Host` must name a loopback
+//! host too: a page elsewhere whose name was rebound to 127.0.0.1 (DNS rebinding) sends its own
+//! name and is refused.
 
 use std::net::SocketAddr;
 
@@ -78,8 +80,43 @@ fn same_secret(a: &[u8], b: &[u8]) -> bool {
     a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
 }
 
-/// Middleware: refuses with 401 a request the access does not admit.
+/// Whether a `Host` header names a loopback host (`localhost`, `127.0.0.1`, `[::1]`, with or
+/// without a port).
+pub fn loopback_host(host: Option<&str>) -> bool {
+    let Some(host) = host else {
+        return false;
+    };
+    let name = if let Some(rest) = host.strip_prefix('[') {
+        rest.split(']').next().unwrap_or_default()
+    } else {
+        host.rsplit_once(':').map_or(host, |(name, _)| name)
+    };
+    name.eq_ignore_ascii_case("localhost")
+        || name
+            .parse::<std::net::IpAddr>()
+            .is_ok_and(|ip| ip.is_loopback())
+}
+
+/// Middleware: refuses with 401 a request the access does not admit, and with 403 one to an
+/// open (loopback) console whose `Host` is not a loopback name.
 pub async fn require_token(State(access): State<Access>, request: Request, next: Next) -> Response {
+    if access == Access::Open {
+        let host = request
+            .headers()
+            .get(header::HOST)
+            .and_then(|v| v.to_str().ok());
+        if !loopback_host(host) {
+            tracing::warn!(
+                path = %request.uri().path(),
+                "console request for another host name refused (DNS rebinding?)"
+            );
+            return (
+                StatusCode::FORBIDDEN,
+                "this console serves loopback names only (localhost, 127.0.0.1, [::1])",
+            )
+                .into_response();
+        }
+    }
     let authorization = request
         .headers()
         .get(header::AUTHORIZATION)
@@ -116,5 +153,27 @@ mod tests {
         assert!(!format!("{guarded:?}").contains(&token));
         let other = Access::for_address(&"0.0.0.0:0".parse().unwrap());
         assert_ne!(other.token(), guarded.token());
+    }
+
+    #[test]
+    fn only_loopback_host_names_pass_the_open_console() {
+        for host in [
+            "127.0.0.1:8080",
+            "localhost:8080",
+            "LOCALHOST",
+            "[::1]:8080",
+            "127.0.0.2",
+        ] {
+            assert!(loopback_host(Some(host)), "{host}");
+        }
+        for host in [
+            "evil.example:8080",
+            "evil.example",
+            "10.0.0.1:8080",
+            "[2001:db8::1]:80",
+        ] {
+            assert!(!loopback_host(Some(host)), "{host}");
+        }
+        assert!(!loopback_host(None));
     }
 }

@@ -16,6 +16,9 @@ use station::daemon::{FeedSnapshot, PlanUplinked};
 /// Width of one bin of the link's history, seconds.
 pub const LINK_BIN_S: f64 = 1.0;
 
+/// Most link bins a replay holds (a day at [`LINK_BIN_S`]); a longer archive gets wider bins.
+pub const MAX_LINK_BINS: usize = 86_400;
+
 /// The link in one bin of the timeline.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
 pub struct LinkBin {
@@ -40,8 +43,11 @@ pub struct Timeline {
     pub event_at: Vec<f64>,
     /// Housekeeping samples with their arrival.
     pub housekeeping: Vec<(f64, Housekeeping)>,
-    /// The link in bins of [`LINK_BIN_S`], the first at 0.
+    /// The link in bins of `link_bin_s`, the first at 0.
     pub link: Vec<LinkBin>,
+    /// Width of a link bin, seconds: [`LINK_BIN_S`], widened so that a long archive (or one
+    /// whose clock stepped) has at most [`MAX_LINK_BINS`] bins.
+    pub link_bin_s: f64,
     /// Operator actions with their time (from the action's own wall-clock stamp).
     pub operator: Vec<(f64, serde_json::Value)>,
 }
@@ -194,10 +200,12 @@ impl Replay {
             end_s,
             ..Timeline::default()
         };
-        let bins = (end_s / LINK_BIN_S) as usize + 1;
+        let bin_s = LINK_BIN_S.max(end_s / MAX_LINK_BINS as f64);
+        let bins = ((end_s / bin_s) as usize + 1).min(MAX_LINK_BINS);
         timeline.link = vec![LinkBin::default(); bins];
+        timeline.link_bin_s = bin_s;
         for p in &packets {
-            let k = ((rel(p.received_unix_s) / LINK_BIN_S) as usize).min(bins - 1);
+            let k = ((rel(p.received_unix_s) / bin_s) as usize).min(bins - 1);
             if let Some(bin) = timeline.link.get_mut(k) {
                 match (p.downlink, p.ok) {
                     (true, true) => bin.down_bytes += p.bytes,

@@ -306,6 +306,38 @@ fn a_non_loopback_console_refuses_requests_without_its_token() {
     assert_eq!(status, 200);
 }
 
+/// DNS rebinding: a page elsewhere whose name was rebound to 127.0.0.1 reaches the loopback
+/// console with its own name in `Host`; it is refused, and nothing is planned or approved.
+#[test]
+fn a_loopback_console_refuses_requests_for_another_host_name() {
+    let f = fixture("127.0.0.1:0");
+    let addr = f.addr();
+    for (method, path, body) in [
+        ("GET", "/api/snapshot", ""),
+        ("POST", "/api/plan", r#"{"x":1.0,"y":0.0}"#),
+        ("POST", "/api/approve", r#"{"plan_id":1}"#),
+    ] {
+        let mut stream = TcpStream::connect(addr).unwrap();
+        stream
+            .set_read_timeout(Some(Duration::from_secs(10)))
+            .unwrap();
+        write!(
+            stream,
+            "{method} {path} HTTP/1.1\r\nHost: rebound.example:{}\r\nConnection: close\r\n\
+             {JSON}\r\nContent-Length: {}\r\n\r\n{body}",
+            addr.port(),
+            body.len()
+        )
+        .unwrap();
+        let mut response = String::new();
+        stream.read_to_string(&mut response).unwrap();
+        assert!(response.starts_with("HTTP/1.1 403"), "{path}: {response}");
+    }
+    assert_eq!(f.approvals.load(Ordering::SeqCst), 0);
+    let (status, _) = request(addr, "GET", "/api/snapshot", &[], "");
+    assert_eq!(status, 200, "its own name still passes");
+}
+
 #[test]
 fn the_event_stream_opens_with_a_snapshot_and_survives_a_client_that_disconnects() {
     let f = fixture("127.0.0.1:0");

@@ -209,7 +209,7 @@ impl GreyImage {
             let data = self
                 .pixels
                 .iter()
-                .flat_map(|&p| (p << shift).to_be_bytes())
+                .flat_map(|&p| (p.min(self.max_value()) << shift).to_be_bytes())
                 .collect();
             (png::BitDepth::Sixteen, data)
         };

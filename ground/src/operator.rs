@@ -186,6 +186,25 @@ impl operator_console::Planner for OperatorPlanner {
             .unwrap_or_else(|e| e.into_inner())
             .remove(&plan.plan_id)
             .ok_or_else(|| format!("plan {} is no longer held", plan.plan_id))?;
+        // A plan made from an older start (planned while the context changed) is not driven.
+        let from = self
+            .context
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .as_ref()
+            .map(|c| c.from);
+        let [x, y, heading] = plan.start;
+        match from {
+            Some(from) if from.x == x && from.y == y && from.heading == heading => {}
+            Some(from) => {
+                return Err(format!(
+                    "plan {} starts at ({x:.2}, {y:.2}) m but the rover now stands at ({:.2}, \
+                     {:.2}) m: plan again",
+                    plan.plan_id, from.x, from.y
+                ));
+            }
+            None => return Err("the mission cannot drive yet: no start".into()),
+        }
         self.approved
             .lock()
             .unwrap_or_else(|e| e.into_inner())

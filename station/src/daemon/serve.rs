@@ -462,7 +462,16 @@ fn feed_event(
             kind,
         },
         StationNotice::ImageComplete { image_id, pair_id } => {
-            let record = station.archive().image(*image_id)?;
+            // Best effort: the image is archived; a manifest the feed cannot read back (a busy
+            // or failing disk) costs the console its ring and segment, never the daemon.
+            let record = station.archive().image(*image_id).unwrap_or_else(|error| {
+                tracing::warn!(
+                    image_id,
+                    error = %error_chain(&error),
+                    "the live feed could not read an archived image's manifest"
+                );
+                None
+            });
             let m = record.as_ref().map(|r| &r.manifest);
             StationEvent::ImageArchived(ImageArchived {
                 image_id: *image_id,
