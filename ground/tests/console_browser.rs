@@ -275,29 +275,7 @@ fn the_console_follows_a_short_mission_in_a_real_browser() {
     let mut attempt = 1;
     let ready = "return S.layers.hillshade && S.layers.hillshade.img.complete && S.feed.fixes.length > 0 && S.feed.housekeeping ? 1 : null";
 
-    // First paint: the first load in a fresh browser also starts its renderer; the later loads
-    // are what an operator opening the console in a running browser sees. On a machine shared
-    // by several builds the renderer is starved at times: the best of three is the page's own
-    // cost, the median what it was like then.
-    let fcp = "const p = performance.getEntriesByName('first-contentful-paint')[0]; return p ? p.startTime : null;";
-    browser.goto(&url);
-    let cold = f(&browser.wait_for("the first contentful paint", Duration::from_secs(10), fcp));
-    let mut warm: Vec<f64> = (0..3)
-        .map(|_| {
-            browser.goto(&url);
-            f(&browser.wait_for("the first contentful paint", Duration::from_secs(10), fcp))
-        })
-        .collect();
-    warm.sort_by(f64::total_cmp);
-    println!(
-        "first contentful paint: best {:.0} ms, median {:.0} ms of 3 loads (fresh browser {cold:.0} ms), load {}",
-        warm[0],
-        warm[1],
-        std::fs::read_to_string("/proc/loadavg")
-            .unwrap_or_default()
-            .trim()
-    );
-    assert!(warm[0] < 1000.0, "first paint {warm:?} ms");
+    check_first_paint(&browser, &url);
     let deadline = Instant::now() + Duration::from_secs(300);
     loop {
         if !browser.run(ready).is_null() {
@@ -400,7 +378,39 @@ fn the_console_follows_a_short_mission_in_a_real_browser() {
         .collect();
     assert_eq!(outcomes, ["Completed", "Completed"], "the operator's legs");
 
-    // The replay shows the same track.
+    check_replay(&browser, dir.path(), &out, &live_track);
+    assert_eq!(console_errors(&browser), Vec::<String>::new());
+}
+
+/// First paint: the first load in a fresh browser also starts its renderer; the later loads are
+/// what an operator opening the console in a running browser sees. On a machine shared by several
+/// builds the renderer is starved at times: the best of three is the page's own cost, the median
+/// what it was like then.
+fn check_first_paint(browser: &Browser, url: &str) {
+    let fcp = "const p = performance.getEntriesByName('first-contentful-paint')[0]; return p ? p.startTime : null;";
+    browser.goto(url);
+    let cold = f(&browser.wait_for("the first contentful paint", Duration::from_secs(10), fcp));
+    let mut warm: Vec<f64> = (0..3)
+        .map(|_| {
+            browser.goto(url);
+            f(&browser.wait_for("the first contentful paint", Duration::from_secs(10), fcp))
+        })
+        .collect();
+    warm.sort_by(f64::total_cmp);
+    println!(
+        "first contentful paint: best {:.0} ms, median {:.0} ms of 3 loads (fresh browser {cold:.0} ms), load {}",
+        warm[0],
+        warm[1],
+        std::fs::read_to_string("/proc/loadavg")
+            .unwrap_or_default()
+            .trim()
+    );
+    assert!(warm[0] < 1000.0, "first paint {warm:?} ms");
+}
+
+/// The replay of the demo's archive shows the track the live page showed (`live_track`), and
+/// its timeline scrubs.
+fn check_replay(browser: &Browser, dir: &Path, out: &Path, live_track: &Value) {
     let replay = Ground::start(
         &[
             "console",
@@ -409,7 +419,7 @@ fn the_console_follows_a_short_mission_in_a_real_browser() {
             "--addr",
             "127.0.0.1:0",
         ],
-        &dir.path().join("replay.log"),
+        &dir.join("replay.log"),
     );
     let replay_url = replay.console_url();
     // The live page's stream ended with the demo: leave it and forget its log.
@@ -444,5 +454,4 @@ fn the_console_follows_a_short_mission_in_a_real_browser() {
     if let Ok(path) = std::env::var("CONSOLE_REPLAY_SCREENSHOT") {
         std::fs::write(path, browser.screenshot()).expect("screenshot");
     }
-    assert_eq!(console_errors(&browser), Vec::<String>::new());
 }

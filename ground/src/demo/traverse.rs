@@ -119,7 +119,7 @@ pub fn run(
     );
     let config = PlannerConfig::default();
     let anchor = config.tether.anchor_m;
-    let mut paid_out = (start.x - anchor[0]).hypot(start.y - anchor[1]);
+    let paid_out = (start.x - anchor[0]).hypot(start.y - anchor[1]);
     if let Some(c) = console {
         c.planner
             .set_context(operator_legs::context(&window, &config, start, paid_out));
@@ -142,52 +142,14 @@ pub fn run(
             });
         }
     }
-    let mut legs = Vec::new();
-    let mut plans = Vec::new();
-    let mut stopped = None;
-    let mut from = start;
-    for (k, por) in mission.pors.iter().enumerate() {
-        let goal = PlanarPose {
-            x: por.x_m,
-            y: por.y_m,
-            heading: (por.y_m - from.y).atan2(por.x_m - from.x),
-        };
-        let mut leg_config = config.clone();
-        leg_config.tether.paid_out_at_start_m = Some(paid_out);
-        let t0 = Instant::now();
-        let planner = Planner::new(&window, leg_config);
-        if let Some(c) = console {
-            c.console.set_cost_map(planner.cost_map());
-        }
-        let result = plan_to_por(&planner, from, goal);
-        let plan_wall_s = t0.elapsed().as_secs_f64();
-        let stem = format!("path_leg{}", k + 1);
-        save_png(
-            &cost_map_image(planner.cost_map()),
-            &products.join(format!("{stem}_cost.png")),
-        )
-        .map_err(|e| stage_error("plan", e))?;
-        save_png(
-            &path_image(&window, result.as_ref().ok()),
-            &products.join(format!("{stem}_hillshade.png")),
-        )
-        .map_err(|e| stage_error("plan", e))?;
-        let plan = match result {
-            Ok(p) => p,
-            Err(e) => {
-                stopped = Some(format!("leg {} to ({}, {}): {e}", k + 1, por.x_m, por.y_m));
-                break;
-            }
-        };
-        plan.to_path_file(from, goal, "dem.tif")
-            .write(&products.join(format!("{stem}.json")))
-            .map_err(|e| stage_error("plan", e))?;
-        let last = plan.poses.last().map(|p| p.pose).unwrap_or(goal);
-        legs.push(LegRecord::planned(k, por, from, last, &plan, plan_wall_s));
-        paid_out += plan.length_m;
-        from = last;
-        plans.push(plan);
-    }
+    let (mut legs, plans, mut stopped) = plan_legs(
+        &window,
+        &config,
+        (start, paid_out),
+        mission,
+        products,
+        console,
+    )?;
     let summary = legs
         .iter()
         .map(|l| format!("{:.2} m cost {:.1}", l.length_m, l.cost))
@@ -217,6 +179,69 @@ pub fn run(
         legs,
         stopped,
     })
+}
+
+/// The legs planned, their plans, and why planning stopped early, if it did.
+type PlannedLegs = (Vec<LegRecord>, Vec<PlannedPath>, Option<String>);
+
+/// Plans each leg through the mission's points of reference on `window`, from `start` (the pose
+/// and the tether paid out there), writing each leg's path file and pictures into `products`.
+/// The legs and their plans, and why planning stopped early, if it did.
+fn plan_legs(
+    window: &ElevationMap,
+    config: &PlannerConfig,
+    start: (PlanarPose, f64),
+    mission: &MissionFile,
+    products: &Path,
+    console: Option<&crate::operator::MissionConsole>,
+) -> Result<PlannedLegs, DemoError> {
+    let (mut from, mut paid_out) = start;
+    let mut legs = Vec::new();
+    let mut plans = Vec::new();
+    let mut stopped = None;
+    for (k, por) in mission.pors.iter().enumerate() {
+        let goal = PlanarPose {
+            x: por.x_m,
+            y: por.y_m,
+            heading: (por.y_m - from.y).atan2(por.x_m - from.x),
+        };
+        let mut leg_config = config.clone();
+        leg_config.tether.paid_out_at_start_m = Some(paid_out);
+        let t0 = Instant::now();
+        let planner = Planner::new(window, leg_config);
+        if let Some(c) = console {
+            c.console.set_cost_map(planner.cost_map());
+        }
+        let result = plan_to_por(&planner, from, goal);
+        let plan_wall_s = t0.elapsed().as_secs_f64();
+        let stem = format!("path_leg{}", k + 1);
+        save_png(
+            &cost_map_image(planner.cost_map()),
+            &products.join(format!("{stem}_cost.png")),
+        )
+        .map_err(|e| stage_error("plan", e))?;
+        save_png(
+            &path_image(window, result.as_ref().ok()),
+            &products.join(format!("{stem}_hillshade.png")),
+        )
+        .map_err(|e| stage_error("plan", e))?;
+        let plan = match result {
+            Ok(p) => p,
+            Err(e) => {
+                stopped = Some(format!("leg {} to ({}, {}): {e}", k + 1, por.x_m, por.y_m));
+                break;
+            }
+        };
+        plan.to_path_file(from, goal, "dem.tif")
+            .write(&products.join(format!("{stem}.json")))
+            .map_err(|e| stage_error("plan", e))?;
+        let last = plan.poses.last().map(|p| p.pose).unwrap_or(goal);
+        legs.push(LegRecord::planned(k, por, from, last, &plan, plan_wall_s));
+        paid_out += plan.length_m;
+        from = last;
+        plans.push(plan);
+    }
+    Ok((legs, plans, stopped))
 }
 
 /// Uplinks the mission's safety limits (over the lander's defaults) and checks they are accepted.
