@@ -356,7 +356,12 @@ impl GroundStation {
                     &format!("{:?}", event.code),
                     &to_json(&event.values),
                 )?;
-                tracing::info!(severity = ?event.severity, code = ?event.code, values = ?event.values, "lander event");
+                tracing::info!(
+                    severity = ?event.severity,
+                    code = ?event.code,
+                    values = %event_values(&event.values),
+                    "lander event"
+                );
                 self.notices.push_back(StationNotice::Event(time, event));
             }
             Telemetry::Housekeeping(hk) => {
@@ -480,4 +485,17 @@ impl GroundStation {
         }
         Ok(())
     }
+}
+
+/// An event's values as an operator reads them: "1, 32805, -0.25".
+fn event_values(values: &[protocol::EventValue]) -> String {
+    values
+        .iter()
+        .map(|v| match v {
+            protocol::EventValue::U32(x) => x.to_string(),
+            protocol::EventValue::I32(x) => x.to_string(),
+            protocol::EventValue::F32(x) => x.to_string(),
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
 }

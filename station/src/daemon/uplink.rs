@@ -318,7 +318,7 @@ impl Uplink {
             self.running.insert(counter, (p.ticket, kind));
         }
         if let AckStatus::Rejected(reason) = status {
-            tracing::warn!(counter, kind, ?reason, "telecommand rejected");
+            tracing::warn!(counter, kind, %reason, "telecommand rejected");
         }
         self.flush(archive, now, time, out)?;
         Ok(Some(Answer {
