@@ -65,6 +65,12 @@ fn serve_stderr(flags: &[&str], until: &str, settle: Duration, limit: Duration) 
             Err(mpsc::RecvTimeoutError::Disconnected) => break,
         }
     }
+    // The daemon retries the link for ever: had it exited (a bad flag, a crash), an empty stderr
+    // would pass for a quiet one.
+    assert!(
+        child.try_wait().unwrap().is_none(),
+        "ground {flags:?} serve exited early: {text}"
+    );
     child.kill().unwrap();
     child.wait().unwrap();
     text
