@@ -59,8 +59,12 @@ fn hierarchical_search_handles_5x_fewer_states_than_the_full_search() {
         }
         let hier = planner.plan(start, goal, SearchMode::Hierarchical);
         let full = planner.plan(start, goal, SearchMode::FullResolution);
-        let (Ok(hier), Ok(full)) = (hier, full) else {
-            continue;
+        // A pair the full search solves must be solved by the hierarchy too (skipping it would
+        // flatter the ratio); a pair neither solves is not a pair of this comparison.
+        let (hier, full) = match (hier, full) {
+            (Ok(hier), Ok(full)) => (hier, full),
+            (Err(e), Ok(_)) => panic!("the hierarchy failed where the full search planned: {e}"),
+            _ => continue,
         };
         assert_eq!(
             hier.mode,
