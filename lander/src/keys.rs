@@ -64,6 +64,10 @@ impl Lander<'_> {
             self.outbox
                 .rekey(self.verifier.active_key().telemetry_key(), next);
         }
+        // The pending record is written before any active one: never written, no re-keying
+        // ever began and the provisioned key is the genuine one.
+        self.never_rekeyed =
+            pending.is_none() && self.lost_records & (1 << PENDING_KEY_RECORD.0) == 0;
         if let Some((id, key)) = pending {
             // Refused (and wiped) when it is not above the key in use: it was confirmed.
             let _ = self.verifier.set_pending(id, key);

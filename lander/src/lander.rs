@@ -69,6 +69,9 @@ pub struct Lander<'s> {
     pub(crate) lost_records: u8,
     /// Whether the key records were read (telecommands are refused until they are).
     pub(crate) keys_restored: bool,
+    /// Whether the pending-key record read as never written: no re-keying ever began, so the
+    /// provisioned key was never retired (a lost active-key record may then still re-key).
+    pub(crate) never_rekeyed: bool,
     /// Whether the whole mass-memory directory was read into the image table.
     pub(crate) images_restored: bool,
     pub(crate) last_encoder: PanTilt,
@@ -127,6 +130,7 @@ impl<'s> Lander<'s> {
             telemetry_counters: None,
             lost_records: 0,
             keys_restored: false,
+            never_rekeyed: false,
             images_restored: false,
             last_encoder: PanTilt::default(),
             last_tether: TetherReading::default(),

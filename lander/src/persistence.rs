@@ -19,7 +19,9 @@
 //! is not a first boot. The anti-replay ceiling, the telemetry-counter ceiling and the key
 //! records are then *lost*: a critical [`EventCode::RecordCorrupt`] names the record, and every
 //! telecommand but `Rekey` is refused ([`RejectReason::RecordsLost`]) until the first
-//! telecommand under a new key confirms it; that rewrites the lost records (a new key makes
+//! telecommand under a new key confirms it (while the active-key record itself is lost, `Rekey`
+//! passes only under a pending key, or when no re-keying ever began: the key in use may be a
+//! retired one); that rewrites the lost records (a new key makes
 //! every telecommand and telemetry packet recorded before unusable, whatever its counter). A
 //! corrupt image-id ceiling is re-established at once [`IMAGE_ID_JUMP`] above the highest id in
 //! mass memory.

@@ -173,10 +173,11 @@ impl Lander<'_> {
         }
         let under_pending = header.key_used == KeyUsed::Pending;
         if self.lost_records != 0 && !under_pending {
-            // While the key in use is itself lost it may be a retired key: it cannot re-key.
+            // While the key in use is itself lost it may be a retired key: it cannot re-key,
+            // unless no re-keying ever began (then it is the provisioned key, never retired).
             let active_lost = self.lost_records & (1 << ACTIVE_KEY_RECORD.0) != 0;
             return match command {
-                Telecommand::Rekey(_) if !active_lost => Ok(()),
+                Telecommand::Rekey(_) if !active_lost || self.never_rekeyed => Ok(()),
                 _ => Err(RejectReason::RecordsLost),
             };
         }

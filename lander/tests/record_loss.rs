@@ -10,7 +10,7 @@ mod common;
 use common::*;
 use hal::{NonVolatileMemory, RecordStore, SLOT_LEN};
 use lander::Lander;
-use lander::persistence::COUNTER_RECORD;
+use lander::persistence::{ACTIVE_KEY_RECORD, COUNTER_RECORD};
 use protocol::{
     AuthKey, CommandStatus, EventCode, EventValue, KEY_LEN, RejectReason, Rekey, SafetyLimits,
     Severity, Telecommand,
@@ -161,4 +161,62 @@ fn a_counter_record_of_the_wrong_length_is_lost_and_recoverable() {
         .store(COUNTER_RECORD, &[0x11; 8])
         .unwrap();
     replay_then_rekey(&world, &mut hw, &mut ground, &recorded);
+}
+
+/// Review of session 7: a lander never re-keyed whose active-key record is damaged (an erased
+/// slot with a flipped bit) is not locked out: the provisioned key was never retired, so a
+/// `Rekey` under it passes and the new key confirms and re-establishes the record. (While a
+/// re-keying had begun, the same damage lets only the pending key through: the key in use may be
+/// a retired one.)
+#[test]
+fn a_damaged_active_key_record_of_a_lander_never_rekeyed_is_recovered_by_a_rekey() {
+    let (world, mut hw, mut ground) = rover_at_5_m(TINY_FORMAT, 10_000_000, 1 << 20);
+    let base = u32::from(ACTIVE_KEY_RECORD.0) * 2 * SLOT_LEN as u32;
+    hw.nv.write(base + 8, &[0xbf]).unwrap();
+    let mut scratch = vec![0u16; 4 * 64 * 48];
+    let mut lander = boot(&mut scratch, &mut hw, &world);
+    run(&mut lander, &mut hw, &world, &mut ground, 10, 2, |_, _| {
+        false
+    });
+    let now = world.borrow().now;
+    ground.send(&mut hw.link, &limits(), now);
+    run(&mut lander, &mut hw, &world, &mut ground, 10, 2, |_, _| {
+        false
+    });
+    assert_eq!(
+        ground.acks().last().unwrap().status,
+        CommandStatus::Rejected(RejectReason::RecordsLost)
+    );
+    let rekey = Telecommand::Rekey(Rekey {
+        key_id: 1,
+        wrapped_key: AuthKey::test_key()
+            .wrap_key(1, &AuthKey::new(NEW_KEY))
+            .unwrap(),
+    });
+    ground.send(&mut hw.link, &rekey, now);
+    run(&mut lander, &mut hw, &world, &mut ground, 10, 2, |_, _| {
+        false
+    });
+    assert_eq!(
+        ground.acks().last().unwrap().status,
+        CommandStatus::Accepted,
+        "locked out"
+    );
+    ground.use_key(NEW_KEY);
+    ground.send(&mut hw.link, &limits(), now);
+    run(&mut lander, &mut hw, &world, &mut ground, 10, 3, |_, _| {
+        false
+    });
+    assert_eq!(
+        ground.acks().last().unwrap().status,
+        CommandStatus::Accepted
+    );
+    assert_eq!(lander.config().limits.max_deviation_m, 0.5);
+    assert_eq!(
+        record_events(&ground),
+        [
+            (u32::from(ACTIVE_KEY_RECORD.0), 1),
+            (u32::from(ACTIVE_KEY_RECORD.0), 0)
+        ]
+    );
 }

@@ -42,7 +42,7 @@ pub struct CalibrateArgs {
 impl CalibrateArgs {
     /// Runs the calibration and writes the file.
     pub fn run(&self) -> anyhow::Result<()> {
-        let bar = ProgressBar::new(6);
+        let bar = super::logging::bars().add(ProgressBar::new(6));
         bar.set_style(
             ProgressStyle::with_template("{spinner} [{bar:30}] {pos}/{len} {msg} ({elapsed})")
                 .unwrap_or_else(|_| ProgressStyle::default_bar())

@@ -87,7 +87,7 @@ impl DemArgs {
         let disparity_dir = self.out.join("disparity");
         std::fs::create_dir_all(&disparity_dir)
             .with_context(|| format!("creating {}", disparity_dir.display()))?;
-        let bar = ProgressBar::new(survey.pairs().len() as u64);
+        let bar = super::logging::bars().add(ProgressBar::new(survey.pairs().len() as u64));
         bar.set_style(
             ProgressStyle::with_template(
                 "{spinner} [{bar:30}] {pos}/{len} pairs matched ({elapsed})",

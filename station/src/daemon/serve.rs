@@ -526,7 +526,14 @@ fn serve_request(
             let _ = reply.send(result);
         }
         Request::Snapshot(reply) => {
-            let images = station.archive().images()?;
+            // Best effort: a snapshot with no image counts beats a daemon stopped by a busy disk.
+            let images = station.archive().images().unwrap_or_else(|error| {
+                tracing::warn!(
+                    error = %error_chain(&error),
+                    "snapshot without image counts: the archive's image table could not be read"
+                );
+                Vec::new()
+            });
             let complete = |i: &&crate::archive::ImageRecord| {
                 !matches!(i.state, crate::archive::ImageState::Receiving { .. })
             };
