@@ -378,8 +378,7 @@ fn the_console_follows_a_short_mission_in_a_real_browser() {
         .collect();
     assert_eq!(outcomes, ["Completed", "Completed"], "the operator's legs");
 
-    check_replay(&browser, dir.path(), &out, &live_track);
-    assert_eq!(console_errors(&browser), Vec::<String>::new());
+    check_replay(&browser, dir.path(), &out, &live_track, console);
 }
 
 /// First paint: the first load in a fresh browser also starts its renderer; the later loads are
@@ -410,7 +409,13 @@ fn check_first_paint(browser: &Browser, url: &str) {
 
 /// The replay of the demo's archive shows the track the live page showed (`live_track`), and
 /// its timeline scrubs.
-fn check_replay(browser: &Browser, dir: &Path, out: &Path, live_track: &Value) {
+fn check_replay(
+    browser: &Browser,
+    dir: &Path,
+    out: &Path,
+    live_track: &Value,
+    live_console: SocketAddr,
+) {
     let replay = Ground::start(
         &[
             "console",
@@ -454,4 +459,13 @@ fn check_replay(browser: &Browser, dir: &Path, out: &Path, live_track: &Value) {
     if let Ok(path) = std::env::var("CONSOLE_REPLAY_SCREENSHOT") {
         std::fs::write(path, browser.screenshot()).expect("screenshot");
     }
+    // Checked while the replay server still runs (it stops when `replay` drops). The live page's
+    // own requests that the demo's end cut short (thumbnails still loading, the event stream) can
+    // reach the log after it was cleared: only the replay's errors count here.
+    let live_origin = format!("//{live_console}/");
+    let replay_errors: Vec<String> = console_errors(browser)
+        .into_iter()
+        .filter(|e| !e.contains(&live_origin))
+        .collect();
+    assert_eq!(replay_errors, Vec::<String>::new());
 }
