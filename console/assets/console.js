@@ -184,6 +184,8 @@ function drawRover(fix) {
   const el = $('rover-fix');
   el.dataset.x = wx.toFixed(4); el.dataset.y = wy.toFixed(4);
   el.dataset.t = String(Date.now());
+  // Which fix was drawn (the map is drawn on animation frames, a frame behind the data at times).
+  el.dataset.fx = String(fix.pose.x); el.dataset.fy = String(fix.pose.y);
   const leds = fix.leds_used.toString(2).split('').filter((c) => c === '1').length;
   el.textContent = 'x ' + wx.toFixed(3) + ' m, y ' + wy.toFixed(3) + ' m, heading ' +
     (h * 180 / Math.PI).toFixed(1) + '°, σx ' + Math.sqrt(Math.max(fix.covariance[0], 0)).toFixed(3) +

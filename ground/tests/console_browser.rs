@@ -218,6 +218,8 @@ fn follow_the_rover(
             &format!(
                 "const f = S.feed.fixes; if (f.length < {n}) return null;\
                  const e = document.getElementById('rover-fix').dataset;\
+                 const g = f[f.length - 1][1].pose;\
+                 if (Number(e.fx) !== g.x || Number(e.fy) !== g.y) return null;\
                  return [f.length, Number(e.x), Number(e.y), f[{n} - 1][1].pose.x, f[{n} - 1][1].pose.y];"
             ),
         );
