@@ -80,15 +80,9 @@ impl Archive {
     /// handed out) and commits it durably before returning it.
     pub fn next_command_counter(&mut self) -> Result<u32, ArchiveError> {
         self.transaction(true, |tx| {
-            let last: Option<String> = tx
-                .query_row(
-                    "SELECT value FROM meta WHERE key = ?1",
-                    params![COUNTER_KEY],
-                    |r| r.get(0),
-                )
-                .optional()
-                .map_err(|e| db_err(tx, e))?;
-            let last = last.and_then(|v| v.parse::<u32>().ok()).unwrap_or(0);
+            let last = meta_u32(tx, COUNTER_KEY)
+                .map_err(|e| db_err(tx, e))?
+                .unwrap_or(0);
             let next = last.checked_add(1).ok_or(ArchiveError::CounterExhausted)?;
             tx.execute(
                 "INSERT OR REPLACE INTO meta (key, value) VALUES (?1, ?2)",
@@ -106,27 +100,15 @@ impl Archive {
     /// what a forged housekeeping packet can burn until telemetry is authenticated.)
     pub fn raise_command_counter(&mut self, floor: u32) -> Result<bool, ArchiveError> {
         self.transaction(true, |tx| {
-            let last: Option<String> = tx
-                .query_row(
-                    "SELECT value FROM meta WHERE key = ?1",
-                    params![COUNTER_KEY],
-                    |r| r.get(0),
-                )
-                .optional()
-                .map_err(|e| db_err(tx, e))?;
-            let last = last.and_then(|v| v.parse::<u32>().ok()).unwrap_or(0);
+            let last = meta_u32(tx, COUNTER_KEY)
+                .map_err(|e| db_err(tx, e))?
+                .unwrap_or(0);
             if floor <= last || floor - last > MAX_COUNTER_RESYNC {
                 return Ok(false);
             }
-            let total: Option<String> = tx
-                .query_row(
-                    "SELECT value FROM meta WHERE key = ?1",
-                    params![RESYNC_TOTAL_KEY],
-                    |r| r.get(0),
-                )
-                .optional()
-                .map_err(|e| db_err(tx, e))?;
-            let total = total.and_then(|v| v.parse::<u32>().ok()).unwrap_or(0);
+            let total = meta_u32(tx, RESYNC_TOTAL_KEY)
+                .map_err(|e| db_err(tx, e))?
+                .unwrap_or(0);
             let total = total.saturating_add(floor - last);
             if total > MAX_COUNTER_RESYNC_TOTAL {
                 return Ok(false);
@@ -148,15 +130,7 @@ impl Archive {
     /// The highest telemetry counter accepted so far, if any (the station resumes its
     /// telemetry gate from it, so a packet replayed after a ground restart is refused).
     pub fn telemetry_floor(&self) -> Result<Option<u32>, ArchiveError> {
-        let value: Option<String> = self.db(|c| {
-            c.query_row(
-                "SELECT value FROM meta WHERE key = ?1",
-                params![TELEMETRY_COUNTER_KEY],
-                |r| r.get(0),
-            )
-            .optional()
-        })?;
-        Ok(value.and_then(|v| v.parse::<u32>().ok()))
+        self.db(|c| meta_u32(c, TELEMETRY_COUNTER_KEY))
     }
 
     /// Records `counter` as the highest telemetry counter accepted (`None`: forgets it, when
@@ -266,4 +240,15 @@ impl Archive {
             })
             .collect()
     }
+}
+
+/// The counter stored under `key` in the archive's meta table (`None`: never stored, or not a
+/// number).
+fn meta_u32(conn: &rusqlite::Connection, key: &str) -> rusqlite::Result<Option<u32>> {
+    let value: Option<String> = conn
+        .query_row("SELECT value FROM meta WHERE key = ?1", params![key], |r| {
+            r.get(0)
+        })
+        .optional()?;
+    Ok(value.and_then(|v| v.parse::<u32>().ok()))
 }
