@@ -154,8 +154,9 @@ impl GreyImage {
             path: path.to_path_buf(),
             source,
         };
-        let decoded = image::ImageReader::open(path)
-            .map_err(|e| read_err(image::ImageError::IoError(e)))?
+        // Read once: decoded by the image crate, its sBIT chunk (if a PNG) read from the same bytes.
+        let bytes = std::fs::read(path).map_err(|e| read_err(image::ImageError::IoError(e)))?;
+        let decoded = image::ImageReader::new(std::io::Cursor::new(&bytes))
             .with_guessed_format()
             .map_err(|e| read_err(image::ImageError::IoError(e)))?
             .decode()
@@ -175,7 +176,7 @@ impl GreyImage {
                     bits: 16,
                     pixels: img.into_raw(),
                 };
-                if let Some(bits) = png_significant_bits(path) {
+                if let Some(bits) = png_significant_bits(&bytes) {
                     let shift = 16 - u32::from(bits);
                     image.pixels.iter_mut().for_each(|p| *p >>= shift);
                     image.bits = bits;
@@ -241,11 +242,10 @@ impl GreyImage {
 }
 
 /// The significant bits a 16-bit PNG's `sBIT` chunk names, when it names fewer than 16; `None`
-/// for a file that is not a PNG, has no such chunk, or cannot be read (the caller has decoded it
-/// already, so a read error here leaves the samples as decoded).
-fn png_significant_bits(path: &Path) -> Option<u8> {
-    let file = std::fs::File::open(path).ok()?;
-    let reader = png::Decoder::new(std::io::BufReader::new(file))
+/// for bytes that are not a PNG or have no such chunk (the caller has decoded them already, so
+/// an unreadable header here leaves the samples as decoded).
+fn png_significant_bits(bytes: &[u8]) -> Option<u8> {
+    let reader = png::Decoder::new(std::io::Cursor::new(bytes))
         .read_info()
         .ok()?;
     let info = reader.info();
@@ -286,7 +286,10 @@ mod tests {
         let other = image::open(&path).unwrap().into_luma16();
         let expected: Vec<u16> = img.pixels.iter().map(|&p| p << 4).collect();
         assert_eq!(other.into_raw(), expected);
-        assert_eq!(png_significant_bits(&path), Some(12));
+        assert_eq!(
+            png_significant_bits(&std::fs::read(&path).unwrap()),
+            Some(12)
+        );
         assert_eq!(GreyImage::load(&path).unwrap(), img);
     }
 
