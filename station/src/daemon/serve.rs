@@ -407,7 +407,7 @@ async fn run(
                 link_down = true;
             }
             while let Some(notice) = station.next_notice() {
-                feed.publish(feed_event(&station, &notice)?);
+                feed.publish(feed_event(&station, &notice));
                 let _ = notices.send(notice);
             }
             if shutdown {
@@ -436,11 +436,8 @@ fn link_event(station: &GroundStation, started: Instant, up: bool) -> StationEve
 }
 
 /// A notice as the feed carries it (an archived image with its place in the survey).
-fn feed_event(
-    station: &GroundStation,
-    notice: &StationNotice,
-) -> Result<StationEvent, DaemonError> {
-    Ok(match notice {
+fn feed_event(station: &GroundStation, notice: &StationNotice) -> StationEvent {
+    match notice {
         StationNotice::CommandAnswered {
             ticket,
             counter,
@@ -499,7 +496,7 @@ fn feed_event(
             time_s: t.as_secs_f64(),
             housekeeping: *housekeeping,
         },
-    })
+    }
 }
 
 fn serve_request(
