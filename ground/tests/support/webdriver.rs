@@ -94,6 +94,36 @@ fn dechunk(mut body: &str) -> String {
     out
 }
 
+/// Makes sure chromedriver and Chromium are there (Debian's `chromium`, `chromium-driver`),
+/// installing them with apt-get when they are not.
+fn ensure_chromium() {
+    let present = |program: &str| {
+        Command::new(program)
+            .arg("--version")
+            .output()
+            .is_ok_and(|o| o.status.success())
+    };
+    if present("chromedriver") && present("chromium") {
+        return;
+    }
+    let installed = |args: &[&str]| {
+        Command::new("apt-get")
+            .args(args)
+            .status()
+            .is_ok_and(|s| s.success())
+    };
+    let ok = (installed(&["install", "-y", "chromium", "chromium-driver"])
+        || (installed(&["update"])
+            && installed(&["install", "-y", "chromium", "chromium-driver"])))
+        && present("chromedriver")
+        && present("chromium");
+    assert!(
+        ok,
+        "chromium or chromedriver is missing and `apt-get install -y chromium chromium-driver` \
+         did not install them"
+    );
+}
+
 /// A headless Chromium driven through chromedriver; both end when this is dropped.
 pub struct Browser {
     addr: SocketAddr,
@@ -102,8 +132,10 @@ pub struct Browser {
 }
 
 impl Browser {
-    /// Starts chromedriver and a headless Chromium session; panics naming what is missing.
+    /// Starts chromedriver and a headless Chromium session, installing both with apt-get (as
+    /// root, as CI runs) when they are missing; panics naming what is missing otherwise.
     pub fn start() -> Self {
+        ensure_chromium();
         let port = TcpListener::bind("127.0.0.1:0")
             .and_then(|l| l.local_addr())
             .expect("a free port")
