@@ -288,6 +288,9 @@ fn the_console_follows_a_short_mission_in_a_real_browser() {
             attempt += 1;
             println!("the demo ended before its DEM (calibration failed): run {attempt}");
             (demo, out, url) = start_demo(dir.path(), attempt);
+            // The ended run's page lost its event stream: leave it and forget its log.
+            browser.goto("about:blank");
+            browser.console_log();
             browser.goto(&url);
         }
         assert!(
